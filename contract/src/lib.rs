@@ -1,0 +1,28 @@
+//! The contract every rlilc process shares.
+//!
+//! - [`wire`]: the `#[repr(C)]` shared-memory messages (state, command, reset, reports, gains).
+//! - [`services`]: service names under one versioned prefix, one QoS per service.
+//! - [`config`]: the scenario (TOML), with the paper's values compiled in.
+//! - [`trajectory`], [`metrics`]: the reference and how tracking is scored, for everyone alike.
+//! - [`random`]: counter-based seeded noise, identical in every process.
+//! - [`clock`], [`signals`], [`wait`]: time stamps, clean stops, waiting strategies.
+//!
+//! ```
+//! use rlilc_contract::{config::Scenario, trajectory};
+//! let scenario = Scenario::default();
+//! assert_eq!(scenario.horizon_samples(), 6000);
+//! let p = trajectory::evaluate(&scenario.trajectory, 30.0).position_m;
+//! assert!((p[0] - 72.0).abs() < 1e-9);
+//! ```
+#![deny(missing_docs)]
+
+pub mod cli;
+pub mod clock;
+pub mod config;
+pub mod metrics;
+pub mod random;
+pub mod services;
+pub mod signals;
+pub mod trajectory;
+pub mod wait;
+pub mod wire;

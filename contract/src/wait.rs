@@ -1,0 +1,167 @@
+//! Waiting for the peer's next message with a configurable strategy.
+//!
+//! The strategies ([`WaitStrategy`]) trade CPU for latency. `spin` polls the subscriber in a busy
+//! loop: the lowest latency, a whole core. `event` blocks on an iceoryx2 event listener that the
+//! sender notifies after each send: no CPU, but waking a sleeping process costs 100+ us on a
+//! small VM. `hybrid` spins for a budget first (catching the immediate answers of a lockstep
+//! exchange), then blocks on the event; when messages come periodically (realtime, one per
+//! period), it sleeps instead until a budget *before* the next one is due and spins from there,
+//! so it gets spin-like latency for a few percent of a core. The numbers are in `docs/BENCHMARKS.md`.
+
+use crate::config::WaitStrategy;
+use crate::services::{IpcContext, IpcError};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::ipc;
+use std::cell::Cell;
+use std::time::{Duration, Instant};
+
+/// Waits for messages on one inbox (a subscriber or server polled by the caller), woken by an
+/// event listener when the strategy sleeps.
+#[derive(Debug)]
+pub struct Waiter {
+    strategy: WaitStrategy,
+    spin_budget: Duration,
+    period: Duration,
+    listener: Listener<ipc::Service>,
+    /// Publish stamp of the last message [ns], the anchor of the next one's due time. The
+    /// sender's stamp, not our detection time: a late detection would otherwise shift every
+    /// later alarm by the same amount.
+    last_stamp_ns: Cell<Option<u64>>,
+    periodic: Cell<bool>,
+}
+
+impl Waiter {
+    /// A waiter with `strategy`; `period` is the expected interval of periodic traffic;
+    /// `listener` is the event the peer notifies.
+    pub fn new(
+        strategy: WaitStrategy,
+        spin_budget: Duration,
+        period: Duration,
+        listener: Listener<ipc::Service>,
+    ) -> Self {
+        Self {
+            strategy,
+            spin_budget,
+            period,
+            listener,
+            last_stamp_ns: Cell::new(None),
+            periodic: Cell::new(false),
+        }
+    }
+
+    /// The configured strategy.
+    pub fn strategy(&self) -> WaitStrategy {
+        self.strategy
+    }
+
+    /// Calls `poll` until it yields a value, the timeout passes (`Ok(None)`), or a stop signal
+    /// arrives (`Ok(None)`; check [`crate::signals::stop_requested`]). `stamp` gives a
+    /// message's publish time [ns, `CLOCK_MONOTONIC`], if it has one, for the periodic alarm.
+    pub fn wait_for<T>(
+        &self,
+        timeout: Duration,
+        mut poll: impl FnMut() -> Result<Option<T>, IpcError>,
+        stamp: impl Fn(&T) -> Option<u64>,
+    ) -> Result<Option<T>, IpcError> {
+        let start = Instant::now();
+        let got = self.wait_inner(start, timeout, &mut poll)?;
+        if let Some(stamp_ns) = got.as_ref().and_then(stamp) {
+            if let Some(last) = self.last_stamp_ns.get() {
+                // Periodic when messages come about one period apart (realtime), not back to back.
+                self.periodic.set(stamp_ns.saturating_sub(last) >= self.period.as_nanos() as u64 / 2);
+            }
+            self.last_stamp_ns.set(Some(stamp_ns));
+        }
+        Ok(got)
+    }
+
+    fn wait_inner<T>(
+        &self,
+        start: Instant,
+        timeout: Duration,
+        poll: &mut impl FnMut() -> Result<Option<T>, IpcError>,
+    ) -> Result<Option<T>, IpcError> {
+        if let Some(v) = poll()? {
+            return Ok(Some(v));
+        }
+        let deadline = start + timeout;
+        let spin_until = match self.strategy {
+            WaitStrategy::Spin => deadline,
+            WaitStrategy::Event => start,
+            WaitStrategy::Hybrid => start + self.spin_budget.min(timeout),
+        };
+        if let Some(v) = self.spin(spin_until, poll)? {
+            return Ok(Some(v));
+        }
+        if self.strategy == WaitStrategy::Hybrid
+            && self.periodic.get()
+            && let Some(last_ns) = self.last_stamp_ns.get()
+        {
+            {
+                let due_ns = last_ns + self.period.as_nanos() as u64;
+                let (now, now_ns) = (Instant::now(), crate::clock::now_ns());
+                let due = now + Duration::from_nanos(due_ns.saturating_sub(now_ns));
+                let wake = due.checked_sub(self.spin_budget).unwrap_or(due).min(deadline);
+                // Sleep on the precise clock, not on the event: an event wait's timeout overslept
+                // by milliseconds here. The price: a message that comes before it is due waits for
+                // the alarm (at most one period, and only in periodic traffic).
+                let now = Instant::now();
+                if wake > now {
+                    crate::clock::sleep_until_ns(crate::clock::now_ns() + (wake - now).as_nanos() as u64);
+                }
+                if let Some(v) = self.spin((due + self.spin_budget).min(deadline), poll)? {
+                    return Ok(Some(v));
+                }
+            }
+        }
+        self.block(deadline, poll)
+    }
+
+    /// Polls in a tight loop until `until`.
+    fn spin<T>(
+        &self,
+        until: Instant,
+        poll: &mut impl FnMut() -> Result<Option<T>, IpcError>,
+    ) -> Result<Option<T>, IpcError> {
+        // `Instant::now` is a vDSO read, not a system call.
+        while Instant::now() < until {
+            if let Some(v) = poll()? {
+                return Ok(Some(v));
+            }
+            if crate::signals::stop_requested() {
+                return Ok(None);
+            }
+        }
+        Ok(None)
+    }
+
+    /// Sleeps on the event until it fires or `until` passes, polling after each wake-up.
+    /// Notifications are counted, so one that arrived between a poll and the wait wakes it at once.
+    fn block<T>(
+        &self,
+        until: Instant,
+        poll: &mut impl FnMut() -> Result<Option<T>, IpcError>,
+    ) -> Result<Option<T>, IpcError> {
+        loop {
+            if crate::signals::stop_requested() {
+                return Ok(None);
+            }
+            let now = Instant::now();
+            if now >= until {
+                return poll();
+            }
+            if let Err(e) = self.listener.timed_wait(|_| {}, until - now) {
+                // A signal interrupts the wait; that is how a stop request reaches us here.
+                if crate::signals::stop_requested() {
+                    return Ok(None);
+                }
+                return Err(e).ipc(|| "wait on event listener".into());
+            }
+            // Drain whatever else is pending, so the next wait does not return at once.
+            self.listener.try_wait(|_| {}).ipc(|| "drain event listener".into())?;
+            if let Some(v) = poll()? {
+                return Ok(Some(v));
+            }
+        }
+    }
+}

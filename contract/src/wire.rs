@@ -1,0 +1,386 @@
+//! The messages that cross process boundaries.
+//!
+//! Every type here is `#[repr(C)]`, fixed-size and [`ZeroCopySend`], so it lives in shared memory
+//! as is. iceoryx2 checks the type *name*, size and alignment when a service is opened, not the
+//! fields: **bump the `.vN` suffix of `type_name` whenever a layout or a meaning changes**, so a
+//! process built from another version is refused instead of silently misreading bytes.
+//!
+//! Conventions: positions in metres in the NED world frame (z down), angles in radians
+//! (roll, pitch, yaw; ZYX Euler), times as `CLOCK_MONOTONIC` nanoseconds (comparable between
+//! processes on one host). Enumerations travel as `u32` codes with conversion helpers, so a code
+//! from a newer peer is an error rather than undefined behaviour.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Bit flags of [`State::flags`].
+pub mod state_flags {
+    /// The plant is flying its failsafe (level attitude, hover thrust) because commands went stale.
+    pub const FAILSAFE: u32 = 1 << 0;
+    /// The plant has not started a flight yet (waiting for the first reset request); it holds the
+    /// initial state and does not integrate.
+    pub const IDLE: u32 = 1 << 1;
+    /// `true_position_m`/`true_velocity_m_s` hold ground truth (a simulator). A bridge to a real
+    /// vehicle clears it and puts its best estimate there instead.
+    pub const GROUND_TRUTH: u32 = 1 << 2;
+    /// At least one rotor force was clipped to its limits in the step that produced this state.
+    pub const SATURATED: u32 = 1 << 3;
+    /// The command applied in the step that produced this state was rejected (NaN or infinite
+    /// input); the previous valid command was held instead.
+    pub const COMMAND_REJECTED: u32 = 1 << 4;
+}
+
+/// Bit flags of [`Command::flags`].
+pub mod command_flags {
+    /// The learned feedforward contributed to this command.
+    pub const FEEDFORWARD_ACTIVE: u32 = 1 << 0;
+    /// The ILC divergence guard tripped: the feedforward was dropped, feedback only.
+    pub const DIVERGED: u32 = 1 << 1;
+    /// The sample lies past the iteration's horizon (the controller answers it, but it is not
+    /// part of the iteration's metrics).
+    pub const PAST_HORIZON: u32 = 1 << 2;
+}
+
+/// One sample of the vehicle, published by the plant once per period (100 Hz).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::State.v1")]
+pub struct State {
+    /// Plant sequence number: +1 per published state, never reset during a plant's life.
+    pub seq: u64,
+    /// Iteration (trial) index this sample belongs to.
+    pub iteration: u32,
+    /// Sample index n within the iteration (t = n dt).
+    pub sample: u32,
+    /// Monotonic time at which the plant published this state [ns].
+    pub published_ns: u64,
+    /// Simulated time since the iteration started [s].
+    pub time_s: f64,
+    /// Measured position, what a controller may use (truth plus measurement noise) [m, NED].
+    pub measured_position_m: [f64; 3],
+    /// Measured velocity [m/s, NED].
+    pub measured_velocity_m_s: [f64; 3],
+    /// Ground-truth position (see [`state_flags::GROUND_TRUTH`]); metrics use this [m, NED].
+    pub true_position_m: [f64; 3],
+    /// Ground-truth velocity [m/s, NED].
+    pub true_velocity_m_s: [f64; 3],
+    /// Euler angles (roll, pitch, yaw), ZYX [rad].
+    pub attitude_rad: [f64; 3],
+    /// Euler angle rates (roll, pitch, yaw) [rad/s].
+    pub attitude_rate_rad_s: [f64; 3],
+    /// Rotor forces F1..F4 applied in the step that produced this state, after clipping [N].
+    pub rotor_force_n: [f64; 4],
+    /// Sequence number of the command applied in the step that produced this state
+    /// (`u64::MAX` when none was: idle, failsafe or first sample).
+    pub applied_command_seq: u64,
+    /// Rotor-force clip events since the plant started.
+    pub saturation_count: u64,
+    /// Consecutive periods without a fresh command.
+    pub stale_periods: u32,
+    /// [`state_flags`] bits.
+    pub flags: u32,
+}
+
+/// Which control law produced a command (wire code of [`Command::method`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[repr(u32)]
+pub enum Method {
+    /// PID feedback alone.
+    Pid = 1,
+    /// PID feedback plus the PD-type iterative-learning feedforward.
+    Ilc = 2,
+    /// Sliding-mode control with the reference-acceleration feedforward.
+    Smc = 3,
+    /// The controller holds (stale state or end of run): level attitude, hover thrust.
+    Hold = 4,
+}
+
+impl Method {
+    /// Decodes a wire code; `None` for codes this build does not know.
+    pub fn from_code(code: u32) -> Option<Self> {
+        Some(match code {
+            1 => Self::Pid,
+            2 => Self::Ilc,
+            3 => Self::Smc,
+            4 => Self::Hold,
+            _ => return None,
+        })
+    }
+
+    /// The short name used in configs, logs and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Pid => "pid",
+            Self::Ilc => "ilc",
+            Self::Smc => "smc",
+            Self::Hold => "hold",
+        }
+    }
+}
+
+/// Control inputs answering one [`State`], published by the controller.
+///
+/// The loop-latency stamps travel with it: the plant subtracts `state_published_ns` from its own
+/// receive time, and splits the total with `received_ns` and `published_ns`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::Command.v1")]
+pub struct Command {
+    /// Controller sequence number: +1 per published command.
+    pub seq: u64,
+    /// Echo of the answered state's `seq`.
+    pub state_seq: u64,
+    /// Echo of the answered state's `published_ns` [ns].
+    pub state_published_ns: u64,
+    /// Monotonic time at which the controller took the state off the wire [ns].
+    pub received_ns: u64,
+    /// Monotonic time at which the controller published this command [ns].
+    pub published_ns: u64,
+    /// Echo of the answered state's iteration.
+    pub iteration: u32,
+    /// Echo of the answered state's sample index.
+    pub sample: u32,
+    /// U1 total thrust [N], U2 roll force difference [N], U3 pitch force difference [N],
+    /// U4 yaw torque [N m]. This is what the plant applies.
+    pub inputs: [f64; 4],
+    /// Feedback part of (U1 [N], pitch set-point [rad], roll set-point [rad]).
+    pub feedback: [f64; 3],
+    /// Feedforward part of (U1 [N], pitch set-point [rad], roll set-point [rad]); zero for PID.
+    pub feedforward: [f64; 3],
+    /// [`Method`] code of the law that produced the command.
+    pub method: u32,
+    /// [`command_flags`] bits.
+    pub flags: u32,
+}
+
+/// Controller -> plant: end the current iteration and start another from the initial state,
+/// or end the run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::ResetRequest.v1")]
+pub struct ResetRequest {
+    /// Iteration the plant shall fly next (ignored when `end_of_run` is set).
+    pub next_iteration: u32,
+    /// 1: the run is over; the plant publishes its final loop statistics and idles.
+    pub end_of_run: u32,
+}
+
+/// Plant -> controller: answer to a [`ResetRequest`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::ResetResponse.v1")]
+pub struct ResetResponse {
+    /// The iteration the plant now flies.
+    pub iteration: u32,
+    /// 1 when the request was carried out.
+    pub accepted: u32,
+    /// Sequence number the plant's first state of the new iteration will carry.
+    pub first_state_seq: u64,
+}
+
+/// Percentiles of one latency distribution [ns].
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize)]
+#[repr(C)]
+#[type_name("rlilc::LatencyPercentiles.v1")]
+pub struct LatencyPercentiles {
+    /// Number of samples.
+    pub count: u64,
+    /// Median [ns].
+    pub p50: u64,
+    /// 90th percentile [ns].
+    pub p90: u64,
+    /// 99th percentile [ns].
+    pub p99: u64,
+    /// 99.9th percentile [ns].
+    pub p999: u64,
+    /// Largest sample [ns].
+    pub max: u64,
+}
+
+/// Plant -> everyone: loop-timing statistics since the plant started, published at every
+/// iteration boundary and at the end of the run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::LoopStats.v1")]
+pub struct LoopStats {
+    /// Iteration that just ended.
+    pub iteration: u32,
+    /// 1 in realtime mode, 0 in lockstep mode.
+    pub realtime: u32,
+    /// State published -> command received at the plant.
+    pub loop_latency: LatencyPercentiles,
+    /// State published (plant) -> state received (controller).
+    pub plant_to_controller: LatencyPercentiles,
+    /// State received -> command published, inside the controller.
+    pub controller_compute: LatencyPercentiles,
+    /// Command published (controller) -> command received (plant).
+    pub controller_to_plant: LatencyPercentiles,
+    /// |actual tick - scheduled tick| in realtime mode (empty in lockstep) [ns].
+    pub period_jitter: LatencyPercentiles,
+    /// Periods whose command arrived after the next tick (realtime mode).
+    pub deadline_misses: u64,
+    /// Times the plant entered the failsafe.
+    pub failsafe_entries: u64,
+    /// Commands rejected as NaN or infinite.
+    pub rejected_commands: u64,
+    /// Rotor-force clip events.
+    pub saturation_count: u64,
+    /// 1 when this is the final report of the run.
+    pub end_of_run: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+}
+
+/// Number of axes whose error is reported separately (x, y, z).
+pub const AXES: usize = 3;
+
+/// Controller -> everyone: the metrics of one finished iteration (`SPEC.md` section 8), computed
+/// from ground truth.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::IterationReport.v1")]
+pub struct IterationReport {
+    /// Iteration index (0 = the first, flown with zero feedforward).
+    pub iteration: u32,
+    /// [`Method`] code.
+    pub method: u32,
+    /// Learning gain K_P in force during the iteration (0 for PID/SMC).
+    pub kp: f64,
+    /// Learning gain K_D in force during the iteration (0 for PID/SMC).
+    pub kd: f64,
+    /// Total absolute error sum_n sum_axes |e| dt [m s].
+    pub total_error_m_s: f64,
+    /// Per-axis total absolute error (x, y, z) [m s].
+    pub axis_error_m_s: [f64; AXES],
+    /// RMS of the error norm [m].
+    pub rms_m: f64,
+    /// Largest error norm [m].
+    pub max_error_m: f64,
+    /// Time after which the error norm stays below 0.05 m [s] (0 if never above, T if never settles).
+    pub settling_time_s: f64,
+    /// Fraction of samples with error norm above 0.05 m.
+    pub time_above_fraction: f64,
+    /// Least-squares feedback lag (positive: the vehicle trails the reference) [s].
+    pub lag_ls_s: f64,
+    /// Velocity cross-correlation lag with sub-sample interpolation [s].
+    pub lag_xcorr_s: f64,
+    /// Total variation per second of U1..U4 (chattering) [N/s, N/s, N/s, N m/s].
+    pub chattering: [f64; 4],
+    /// Samples recorded in the iteration.
+    pub samples: u32,
+    /// 1 when the divergence guard tripped during or after this iteration.
+    pub diverged: u32,
+    /// 1 when a learned feedforward was applied during this iteration.
+    pub feedforward_active: u32,
+    /// 1 for the last report of the run.
+    pub end_of_run: u32,
+    /// Wall-clock time from the iteration's first state to its last, in the controller process
+    /// (0 in-process) [ns].
+    pub wall_ns: u64,
+}
+
+/// Learner -> controller: use these ILC learning gains from the next iteration on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::GainsRequest.v1")]
+pub struct GainsRequest {
+    /// Proportional learning gain K_P (dimensionless in normalized mode).
+    pub kp: f64,
+    /// Derivative learning gain K_D.
+    pub kd: f64,
+    /// 1: also clear the learned feedforward, so learning restarts from zero.
+    pub reset_feedforward: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+}
+
+/// Why a [`GainsRequest`] was refused (wire code of [`GainsResponse::refusal`]).
+pub mod refusal {
+    /// Accepted.
+    pub const NONE: u32 = 0;
+    /// A gain is NaN or infinite.
+    pub const NOT_FINITE: u32 = 1;
+    /// A gain lies outside the configured bounds.
+    pub const OUT_OF_BOUNDS: u32 = 2;
+    /// The controller does not fly an ILC method.
+    pub const NOT_LEARNING: u32 = 3;
+
+    /// Human-readable reason for a refusal code.
+    pub fn describe(code: u32) -> &'static str {
+        match code {
+            NONE => "accepted",
+            NOT_FINITE => "a gain is NaN or infinite",
+            OUT_OF_BOUNDS => "a gain is outside the configured bounds",
+            NOT_LEARNING => "the controller is not flying an ILC method",
+            _ => "unknown refusal code (peer from another version?)",
+        }
+    }
+}
+
+/// Controller -> learner: answer to a [`GainsRequest`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::GainsResponse.v1")]
+pub struct GainsResponse {
+    /// 1 when the gains were accepted.
+    pub accepted: u32,
+    /// Iteration from which the accepted gains apply.
+    pub applies_from_iteration: u32,
+    /// [`refusal`] code.
+    pub refusal: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+    /// Gains in force after the request (the previous ones when refused): K_P.
+    pub kp: f64,
+    /// Gains in force after the request: K_D.
+    pub kd: f64,
+}
+
+/// Controller -> everyone: the ILC gains currently in force (history 1: late joiners see it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::CurrentGains.v1")]
+pub struct CurrentGains {
+    /// K_P.
+    pub kp: f64,
+    /// K_D.
+    pub kd: f64,
+    /// Iteration from which they apply.
+    pub from_iteration: u32,
+    /// [`Method`] code the controller flies.
+    pub method: u32,
+}
+
+/// Learner -> everyone: training progress, published after every evaluation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::LearnerProgress.v1")]
+pub struct LearnerProgress {
+    /// Current episode (0-based).
+    pub episode: u32,
+    /// Total episodes planned.
+    pub episodes: u32,
+    /// Actions taken so far.
+    pub actions: u64,
+    /// Distinct evaluations (ILC runs) actually flown, cache misses.
+    pub evaluations: u64,
+    /// Gains evaluated by the last action: K_P.
+    pub kp: f64,
+    /// Gains evaluated by the last action: K_D.
+    pub kd: f64,
+    /// Reward of the last action.
+    pub reward: f64,
+    /// Best reward so far.
+    pub best_reward: f64,
+    /// Gains of the best reward: K_P.
+    pub best_kp: f64,
+    /// Gains of the best reward: K_D.
+    pub best_kd: f64,
+    /// 1 when training is over.
+    pub done: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+}
+
+/// Sentinel for "no command" in [`State::applied_command_seq`].
+pub const NO_COMMAND: u64 = u64::MAX;

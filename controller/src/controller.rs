@@ -1,0 +1,431 @@
+//! The controller's task logic, without transport: the reference, the control law, the
+//! feedforward memory and the iteration bookkeeping. The controller process feeds it states from
+//! shared memory; the in-process twin feeds it states from the simulator. Same code, same bits.
+
+use crate::feedback::{AttitudeLoop, LoopInput, Pid, Setpoints, SlidingMode};
+use crate::ilc::{Feedforward, Ilc};
+use rlilc_contract::config::Scenario;
+use rlilc_contract::metrics::{self, IterationMetrics, MetricDetail};
+use rlilc_contract::trajectory::ReferenceTable;
+use rlilc_contract::wire::{Command, IterationReport, Method, State, command_flags, refusal};
+
+/// Why the controller refused new gains.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum GainsRefused {
+    /// A gain is NaN or infinite.
+    #[error("a gain is NaN or infinite")]
+    NotFinite,
+    /// A gain lies outside the configured grid bounds.
+    #[error("gains outside the configured bounds K_P in [{kp_min}, {kp_max}], K_D in [{kd_min}, {kd_max}]")]
+    OutOfBounds {
+        /// Lower K_P bound.
+        kp_min: f64,
+        /// Upper K_P bound.
+        kp_max: f64,
+        /// Lower K_D bound.
+        kd_min: f64,
+        /// Upper K_D bound.
+        kd_max: f64,
+    },
+    /// The controller is not flying an ILC method.
+    #[error("the controller is not flying an ILC method")]
+    NotLearning,
+}
+
+impl GainsRefused {
+    /// The wire code of [`refusal`].
+    pub fn code(self) -> u32 {
+        match self {
+            Self::NotFinite => refusal::NOT_FINITE,
+            Self::OutOfBounds { .. } => refusal::OUT_OF_BOUNDS,
+            Self::NotLearning => refusal::NOT_LEARNING,
+        }
+    }
+}
+
+/// What the controller carries from one iteration to the next; saved after every iteration so a
+/// restarted controller resumes its learning.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearningState {
+    /// The next iteration to fly.
+    pub next_iteration: u32,
+    /// Learning gains in force.
+    pub kp: f64,
+    /// Learning gains in force.
+    pub kd: f64,
+    /// Total error of the first learning iteration (the divergence guard's yardstick), if flown.
+    pub first_error: Option<f64>,
+    /// The divergence guard tripped: feedback only from here on.
+    pub diverged: bool,
+    /// The learned feedforward.
+    pub feedforward: Feedforward,
+}
+
+/// Signals recorded during one iteration, preallocated for the whole horizon.
+#[derive(Debug, Clone)]
+struct Recording {
+    true_error: Vec<[f64; 3]>,
+    measured_error: Vec<[f64; 3]>,
+    true_velocity: Vec<[f64; 3]>,
+    ref_velocity: Vec<[f64; 3]>,
+    inputs: Vec<[f64; 4]>,
+    /// Highest sample index recorded so far, if any.
+    last: Option<usize>,
+    received: u32,
+}
+
+impl Recording {
+    fn new(horizon: usize) -> Self {
+        Self {
+            true_error: vec![[0.0; 3]; horizon + 1],
+            measured_error: vec![[0.0; 3]; horizon + 1],
+            true_velocity: vec![[0.0; 3]; horizon + 1],
+            ref_velocity: vec![[0.0; 3]; horizon + 1],
+            inputs: vec![[0.0; 4]; horizon + 1],
+            last: None,
+            received: 0,
+        }
+    }
+
+    fn clear(&mut self) {
+        self.last = None;
+        self.received = 0;
+    }
+
+    /// Copies sample `from` into every slot up to `to` (a sample lost in realtime mode is
+    /// scored as if the previous one had lasted).
+    fn hold(&mut self, from: usize, to: usize) {
+        for n in from + 1..to {
+            self.true_error[n] = self.true_error[from];
+            self.measured_error[n] = self.measured_error[from];
+            self.true_velocity[n] = self.true_velocity[from];
+            self.ref_velocity[n] = self.ref_velocity[from];
+            self.inputs[n] = self.inputs[from];
+        }
+    }
+}
+
+/// The controller.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    method: Method,
+    dt_s: f64,
+    horizon: usize,
+    reference: ReferenceTable,
+    pid: Pid,
+    smc: SlidingMode,
+    attitude: AttitudeLoop,
+    ilc: Ilc,
+    feedforward: Feedforward,
+    delay: usize,
+    delayed: Option<LoopInput>,
+    iteration: u32,
+    flying: bool,
+    complete: bool,
+    recording: Recording,
+    first_error: Option<f64>,
+    diverged: bool,
+    divergence_factor: f64,
+    pending_gains: Option<(f64, f64, bool)>,
+    bounds: [f64; 4],
+    next_seq: u64,
+    detail: MetricDetail,
+}
+
+impl Controller {
+    /// A controller for `scenario`, computing `detail` metrics at the end of each iteration.
+    pub fn new(scenario: &Scenario, detail: MetricDetail) -> Self {
+        let horizon = scenario.horizon_samples();
+        let rl = &scenario.rl;
+        Self {
+            method: scenario.run.method,
+            dt_s: scenario.timing.dt_s,
+            horizon,
+            reference: ReferenceTable::new(&scenario.trajectory, scenario.timing.dt_s, horizon),
+            pid: Pid::new(scenario),
+            smc: SlidingMode::new(scenario),
+            attitude: AttitudeLoop::new(scenario),
+            ilc: Ilc::new(scenario),
+            feedforward: Feedforward::zeros(horizon),
+            delay: scenario.pid.feedback_delay_samples as usize,
+            delayed: None,
+            iteration: 0,
+            flying: false,
+            complete: false,
+            recording: Recording::new(horizon),
+            first_error: None,
+            diverged: false,
+            divergence_factor: scenario.ilc.divergence_factor,
+            pending_gains: None,
+            bounds: [rl.kp_min, rl.kp_max, rl.kd_min, rl.kd_max],
+            next_seq: 0,
+            detail,
+        }
+    }
+
+    /// The method flown.
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    /// Index of the last sample of an iteration, N.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// The iteration being flown (or last flown).
+    pub fn iteration(&self) -> u32 {
+        self.iteration
+    }
+
+    /// True while an iteration is being recorded.
+    pub fn is_flying(&self) -> bool {
+        self.flying
+    }
+
+    /// True once the last sample of the current iteration was answered.
+    pub fn iteration_complete(&self) -> bool {
+        self.complete
+    }
+
+    /// The learning gains in force (K_P, K_D).
+    pub fn gains(&self) -> (f64, f64) {
+        self.ilc.gains()
+    }
+
+    /// True once the divergence guard tripped.
+    pub fn diverged(&self) -> bool {
+        self.diverged
+    }
+
+    /// The learned feedforward.
+    pub fn feedforward(&self) -> &Feedforward {
+        &self.feedforward
+    }
+
+    /// Starts recording iteration `iteration`: clears integrators and the delay line, applies
+    /// gains requested since the last iteration.
+    pub fn begin_iteration(&mut self, iteration: u32) {
+        if let Some((kp, kd, reset)) = self.pending_gains.take() {
+            self.ilc.set_gains(kp, kd);
+            if reset {
+                self.feedforward.clear();
+                self.first_error = None;
+                self.diverged = false;
+            }
+        }
+        self.iteration = iteration;
+        self.flying = true;
+        self.complete = false;
+        self.pid.reset();
+        self.delayed = None;
+        self.recording.clear();
+    }
+
+    /// Validates new learning gains; accepted ones apply from the next iteration, which is
+    /// returned.
+    pub fn request_gains(&mut self, kp: f64, kd: f64, reset_feedforward: bool) -> Result<u32, GainsRefused> {
+        if self.method != Method::Ilc {
+            return Err(GainsRefused::NotLearning);
+        }
+        if !(kp.is_finite() && kd.is_finite()) {
+            return Err(GainsRefused::NotFinite);
+        }
+        let [kp_min, kp_max, kd_min, kd_max] = self.bounds;
+        if !(kp_min..=kp_max).contains(&kp) || !(kd_min..=kd_max).contains(&kd) {
+            return Err(GainsRefused::OutOfBounds { kp_min, kp_max, kd_min, kd_max });
+        }
+        self.pending_gains = Some((kp, kd, reset_feedforward));
+        Ok(if self.flying { self.iteration + 1 } else { self.iteration })
+    }
+
+    /// Computes the command answering `state` and records the sample if it belongs to the
+    /// iteration being flown. `received_ns` is when the state came off the wire (0 in-process).
+    /// Allocation-free.
+    pub fn step(&mut self, state: &State, received_ns: u64) -> Command {
+        let n = state.sample as usize;
+        let in_iteration = self.flying && state.iteration == self.iteration && n <= self.horizon;
+        let r = *self.reference.at(n);
+        let mut now = LoopInput::default();
+        for i in 0..3 {
+            now.error_m[i] = r.position_m[i] - state.measured_position_m[i];
+            now.error_rate_m_s[i] = r.velocity_m_s[i] - state.measured_velocity_m_s[i];
+        }
+        now.ref_accel_m_s2 = r.accel_m_s2;
+        // One sample of delay on the position loop (the paper's e(t-1)); the first sample of an
+        // iteration has no predecessor and uses itself.
+        let mut input = if self.delay == 1 { self.delayed.unwrap_or(now) } else { now };
+        self.delayed = Some(now);
+        let [roll, pitch, _] = state.attitude_rad;
+        input.tilt_cos = (roll.cos() * pitch.cos()).max(0.5);
+
+        let feedback: Setpoints = match self.method {
+            Method::Smc => self.smc.step(&input),
+            _ => self.pid.step(&input),
+        };
+        let ff = if self.method == Method::Ilc && in_iteration && !self.diverged {
+            self.feedforward.at(n)
+        } else {
+            [0.0; 3]
+        };
+        let thrust = feedback.thrust_n + ff[0];
+        let pitch_sp = self.attitude.limit(feedback.pitch_rad + ff[1]);
+        let roll_sp = self.attitude.limit(feedback.roll_rad + ff[2]);
+        let [u2, u3, u4] =
+            self.attitude.torques(roll_sp, pitch_sp, &state.attitude_rad, &state.attitude_rate_rad_s);
+        let inputs = [thrust, u2, u3, u4];
+
+        let mut flags = 0;
+        if ff != [0.0; 3] {
+            flags |= command_flags::FEEDFORWARD_ACTIVE;
+        }
+        if self.diverged {
+            flags |= command_flags::DIVERGED;
+        }
+        if in_iteration {
+            self.record(n, state, &r.position_m, &r.velocity_m_s, &now.error_m, &inputs);
+        } else {
+            flags |= command_flags::PAST_HORIZON;
+        }
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        Command {
+            seq,
+            state_seq: state.seq,
+            state_published_ns: state.published_ns,
+            received_ns,
+            published_ns: 0,
+            iteration: state.iteration,
+            sample: state.sample,
+            inputs,
+            feedback: [feedback.thrust_n, feedback.pitch_rad, feedback.roll_rad],
+            feedforward: ff,
+            method: self.method as u32,
+            flags,
+        }
+    }
+
+    fn record(
+        &mut self,
+        n: usize,
+        state: &State,
+        p_ref: &[f64; 3],
+        v_ref: &[f64; 3],
+        measured_error: &[f64; 3],
+        inputs: &[f64; 4],
+    ) {
+        let rec = &mut self.recording;
+        if rec.last.is_some_and(|last| n <= last) {
+            return; // a duplicate: already scored
+        }
+        for i in 0..3 {
+            rec.true_error[n][i] = p_ref[i] - state.true_position_m[i];
+        }
+        rec.measured_error[n] = *measured_error;
+        rec.true_velocity[n] = state.true_velocity_m_s;
+        rec.ref_velocity[n] = *v_ref;
+        rec.inputs[n] = *inputs;
+        match rec.last {
+            Some(last) => rec.hold(last, n),
+            None if n > 0 => {
+                // The first samples were lost: score them as the first one received.
+                for k in 0..n {
+                    rec.true_error[k] = rec.true_error[n];
+                    rec.measured_error[k] = rec.measured_error[n];
+                    rec.true_velocity[k] = rec.true_velocity[n];
+                    rec.ref_velocity[k] = rec.ref_velocity[n];
+                    rec.inputs[k] = rec.inputs[n];
+                }
+            }
+            None => {}
+        }
+        rec.last = Some(n);
+        rec.received += 1;
+        if n == self.horizon {
+            self.complete = true;
+        }
+    }
+
+    /// Ends the iteration being flown: scores it, runs the divergence guard, and (ILC) learns the
+    /// next feedforward. Call once [`iteration_complete`](Self::iteration_complete) is true (or
+    /// earlier to abandon an iteration: missing samples hold the last one received).
+    pub fn end_iteration(&mut self) -> (IterationReport, IterationMetrics) {
+        let rec = &mut self.recording;
+        if let Some(last) = rec.last {
+            rec.hold(last, self.horizon + 1);
+        }
+        let m = metrics::iteration_metrics(
+            &rec.true_error,
+            &rec.true_velocity,
+            &rec.ref_velocity,
+            &rec.inputs,
+            self.dt_s,
+            self.detail,
+        );
+        let feedforward_active = self.method == Method::Ilc && !self.diverged && self.feedforward.is_active();
+        let (kp, kd) = if self.method == Method::Ilc { self.ilc.gains() } else { (0.0, 0.0) };
+        if self.method == Method::Ilc && !self.diverged {
+            let first = *self.first_error.get_or_insert(m.total_error);
+            if !m.total_error.is_finite() || m.total_error > self.divergence_factor * first {
+                // Never fly an input that is running away: back to feedback only, and say so.
+                self.diverged = true;
+                self.feedforward.clear();
+            } else {
+                self.ilc.update(&mut self.feedforward, &self.recording.measured_error);
+            }
+        }
+        self.flying = false;
+        self.complete = false;
+        let report = IterationReport {
+            iteration: self.iteration,
+            method: self.method as u32,
+            kp,
+            kd,
+            total_error_m_s: m.total_error,
+            axis_error_m_s: m.axis_error,
+            rms_m: m.rms,
+            max_error_m: m.max_error,
+            settling_time_s: m.settling_time,
+            time_above_fraction: m.time_above,
+            lag_ls_s: m.lag,
+            lag_xcorr_s: m.lag_xcorr,
+            chattering: m.chattering,
+            samples: self.recording.received,
+            diverged: self.diverged as u32,
+            feedforward_active: feedforward_active as u32,
+            end_of_run: 0,
+            wall_ns: 0,
+        };
+        (report, m)
+    }
+
+    /// What must survive a restart.
+    pub fn learning_state(&self) -> LearningState {
+        let (kp, kd) = self.ilc.gains();
+        LearningState {
+            next_iteration: if self.flying { self.iteration } else { self.iteration + 1 },
+            kp,
+            kd,
+            first_error: self.first_error,
+            diverged: self.diverged,
+            feedforward: self.feedforward.clone(),
+        }
+    }
+
+    /// Resumes from a saved learning state; refuses one of another horizon.
+    pub fn restore(&mut self, state: LearningState) -> Result<(), String> {
+        if state.feedforward.horizon() != self.horizon {
+            return Err(format!(
+                "saved feedforward has {} samples, this scenario {}",
+                state.feedforward.horizon() + 1,
+                self.horizon + 1
+            ));
+        }
+        self.ilc.set_gains(state.kp, state.kd);
+        self.first_error = state.first_error;
+        self.diverged = state.diverged;
+        self.feedforward = state.feedforward;
+        self.iteration = state.next_iteration.saturating_sub(1);
+        Ok(())
+    }
+}

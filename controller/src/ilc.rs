@@ -1,0 +1,257 @@
+//! PD-type iterative learning feedforward (`SPEC.md` section 5).
+//!
+//! Three channels, each indexed by sample number n = 0..=N: the thrust feedforward U1_ff [N] learns
+//! from e_z, the pitch feedforward theta_ff [rad] from e_x, the roll feedforward phi_ff [rad] from
+//! e_y. After iteration k, with lead lambda and ebar(n) = e_k(n + lambda) (0 past the horizon):
+//!
+//! ```text
+//! U1_ff    <- Q[ U1_ff    - (L_P ebar_z + L_D dbar_z) ]     (NED: more thrust lifts, e_z < 0 above)
+//! theta_ff <- Q[ theta_ff - (L_P ebar_x + L_D dbar_x) ]     (nose down moves toward +x)
+//! phi_ff   <- Q[ phi_ff   + (L_P ebar_y + L_D dbar_y) ]     (right roll moves toward +y)
+//! ```
+//!
+//! A flipped sign diverges in one iteration; the unit tests pin each one.
+
+use crate::qfilter::ZeroPhaseFilter;
+use rlilc_contract::config::{IlcForm, IlcMode, Scenario};
+
+/// Channel index of the thrust feedforward.
+pub const THRUST: usize = 0;
+/// Channel index of the pitch feedforward.
+pub const PITCH: usize = 1;
+/// Channel index of the roll feedforward.
+pub const ROLL: usize = 2;
+
+/// For each channel: which error axis it learns from, and the sign of the correction.
+const CHANNEL_AXIS: [usize; 3] = [2, 0, 1];
+const CHANNEL_SIGN: [f64; 3] = [-1.0, -1.0, 1.0];
+
+/// The learned feedforward: one value per channel and sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Feedforward {
+    /// `channels[c][n]`, c in [`THRUST`], [`PITCH`], [`ROLL`].
+    pub channels: [Vec<f64>; 3],
+}
+
+impl Feedforward {
+    /// All zero over `horizon + 1` samples.
+    pub fn zeros(horizon: usize) -> Self {
+        Self { channels: [vec![0.0; horizon + 1], vec![0.0; horizon + 1], vec![0.0; horizon + 1]] }
+    }
+
+    /// The three channels at sample n (zero past the horizon).
+    #[inline]
+    pub fn at(&self, n: usize) -> [f64; 3] {
+        if n < self.channels[0].len() {
+            [self.channels[0][n], self.channels[1][n], self.channels[2][n]]
+        } else {
+            [0.0; 3]
+        }
+    }
+
+    /// Sets every value to zero.
+    pub fn clear(&mut self) {
+        for c in &mut self.channels {
+            c.fill(0.0);
+        }
+    }
+
+    /// True when any value is non-zero.
+    pub fn is_active(&self) -> bool {
+        self.channels.iter().any(|c| c.iter().any(|&v| v != 0.0))
+    }
+
+    /// Index of the last sample, N.
+    pub fn horizon(&self) -> usize {
+        self.channels[0].len() - 1
+    }
+}
+
+/// The learning law, with its gains and scratch space.
+#[derive(Debug, Clone)]
+pub struct Ilc {
+    mode: IlcMode,
+    form: IlcForm,
+    lead: [usize; 3],
+    /// Per-channel scale of K_P and K_D: 1 in faithful mode, the loop's DC inverse in normalized.
+    base: [f64; 3],
+    kp: f64,
+    kd: f64,
+    dt_s: f64,
+    filter: Option<ZeroPhaseFilter>,
+    correction: Vec<f64>,
+}
+
+impl Ilc {
+    /// From the scenario's `ilc` section and the PID gains it normalizes by.
+    pub fn new(scenario: &Scenario) -> Self {
+        let ilc = &scenario.ilc;
+        let horizon = scenario.horizon_samples();
+        let base = match ilc.mode {
+            IlcMode::Faithful => [1.0; 3],
+            IlcMode::Normalized => {
+                let xy = scenario.pid.kpxy / scenario.vehicle.gravity_m_s2;
+                [scenario.vehicle.mass_kg * scenario.pid.kpz, xy, xy]
+            }
+        };
+        let filter = match ilc.mode {
+            IlcMode::Normalized if ilc.q_cutoff_hz > 0.0 => {
+                Some(ZeroPhaseFilter::new(ilc.q_cutoff_hz, 1.0 / scenario.timing.dt_s, horizon + 1))
+            }
+            _ => None,
+        };
+        Self {
+            mode: ilc.mode,
+            form: ilc.form,
+            lead: [ilc.lead_z as usize, ilc.lead_xy as usize, ilc.lead_xy as usize],
+            base,
+            kp: ilc.kp,
+            kd: ilc.kd,
+            dt_s: scenario.timing.dt_s,
+            filter,
+            correction: vec![0.0; horizon + 1],
+        }
+    }
+
+    /// The learning gains (K_P, K_D).
+    pub fn gains(&self) -> (f64, f64) {
+        (self.kp, self.kd)
+    }
+
+    /// Sets the learning gains (validated by the caller).
+    pub fn set_gains(&mut self, kp: f64, kd: f64) {
+        self.kp = kp;
+        self.kd = kd;
+    }
+
+    /// Faithful or normalized.
+    pub fn mode(&self) -> IlcMode {
+        self.mode
+    }
+
+    /// The effective (L_P, L_D) of a channel in physical units.
+    pub fn channel_gains(&self, channel: usize) -> (f64, f64) {
+        (self.kp * self.base[channel], self.kd * self.base[channel])
+    }
+
+    /// One learning step: updates `ff` from the measured errors e_k(n), n = 0..=N, of the
+    /// iteration just flown. No allocation.
+    pub fn update(&mut self, ff: &mut Feedforward, errors: &[[f64; 3]]) {
+        let horizon = ff.horizon();
+        assert_eq!(errors.len(), horizon + 1, "one error per sample of the horizon");
+        let d_scale = match self.form {
+            IlcForm::Difference => 1.0,
+            IlcForm::Derivative => 1.0 / self.dt_s,
+        };
+        for c in 0..3 {
+            let (axis, sign, lead) = (CHANNEL_AXIS[c], CHANNEL_SIGN[c], self.lead[c]);
+            let (lp, ld) = self.channel_gains(c);
+            let err = |m: usize| if m <= horizon { errors[m][axis] } else { 0.0 };
+            let channel = &mut ff.channels[c];
+            for n in 0..=horizon {
+                let ebar = err(n + lead);
+                // e(n + lead - 1); with lead 0 the "previous" sample is n - 1 (0 at n = 0).
+                let before = if n + lead >= 1 { err(n + lead - 1) } else { 0.0 };
+                let dbar = (ebar - before) * d_scale;
+                self.correction[n] = channel[n] + sign * (lp * ebar + ld * dbar);
+            }
+            if let Some(filter) = &mut self.filter {
+                filter.apply(&mut self.correction);
+            }
+            channel.copy_from_slice(&self.correction);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_abs_diff_eq;
+
+    fn scenario(mode: IlcMode) -> Scenario {
+        let mut s = Scenario::default();
+        s.trajectory.duration_s = 1.0;
+        s.ilc.mode = mode;
+        s.ilc.kp = 0.5;
+        s.ilc.kd = 0.0;
+        s
+    }
+
+    #[test]
+    fn signs_follow_ned() {
+        let s = scenario(IlcMode::Faithful);
+        let mut ilc = Ilc::new(&s);
+        let mut ff = Feedforward::zeros(s.horizon_samples());
+        // Vehicle below the reference (e_z < 0), behind it (e_x > 0), left of it (e_y > 0).
+        let errors = vec![[0.2, 0.3, -0.1]; s.horizon_samples() + 1];
+        ilc.update(&mut ff, &errors);
+        let [thrust, pitch, roll] = ff.at(10);
+        assert!(thrust > 0.0, "more thrust to climb");
+        assert!(pitch < 0.0, "nose down to move forward");
+        assert!(roll > 0.0, "roll right to move right");
+        assert_abs_diff_eq!(thrust, 0.05, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn lead_shifts_and_the_horizon_end_is_padded_with_zero() {
+        let s = scenario(IlcMode::Faithful);
+        let horizon = s.horizon_samples();
+        let mut ilc = Ilc::new(&s);
+        let mut ff = Feedforward::zeros(horizon);
+        let mut errors = vec![[0.0; 3]; horizon + 1];
+        errors[50][2] = -1.0;
+        ilc.update(&mut ff, &errors);
+        // lead 2: the error at n = 50 teaches the input at n = 48.
+        assert_abs_diff_eq!(ff.channels[THRUST][48], 0.5, epsilon = 1e-12);
+        assert_eq!(ff.channels[THRUST][50], 0.0);
+        // The last two samples have no e(n + 2): left unchanged.
+        let mut errors = vec![[0.0, 0.0, -1.0]; horizon + 1];
+        errors[horizon][2] = -1.0;
+        let mut ff = Feedforward::zeros(horizon);
+        ilc.update(&mut ff, &errors);
+        assert_eq!(ff.channels[THRUST][horizon], 0.0);
+        assert_eq!(ff.channels[THRUST][horizon - 1], 0.0);
+        assert_ne!(ff.channels[THRUST][horizon - 2], 0.0);
+    }
+
+    #[test]
+    fn derivative_form_scales_by_one_over_dt() {
+        let mut s = scenario(IlcMode::Faithful);
+        s.ilc.kp = 0.0;
+        s.ilc.kd = 0.1;
+        let horizon = s.horizon_samples();
+        let ramp: Vec<[f64; 3]> = (0..=horizon).map(|n| [0.0, 0.0, -0.001 * n as f64]).collect();
+        let mut diff_ff = Feedforward::zeros(horizon);
+        Ilc::new(&s).update(&mut diff_ff, &ramp);
+        s.ilc.form = IlcForm::Derivative;
+        let mut deriv_ff = Feedforward::zeros(horizon);
+        Ilc::new(&s).update(&mut deriv_ff, &ramp);
+        assert_abs_diff_eq!(diff_ff.channels[THRUST][10], 0.1 * 0.001, epsilon = 1e-15);
+        assert_abs_diff_eq!(deriv_ff.channels[THRUST][10], 0.1 * 0.001 / 0.01, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn normalized_gains_are_dc_inverses() {
+        let s = scenario(IlcMode::Normalized);
+        let ilc = Ilc::new(&s);
+        assert_abs_diff_eq!(ilc.channel_gains(THRUST).0, 0.5 * 1.5 * s.pid.kpz, epsilon = 1e-12);
+        assert_abs_diff_eq!(ilc.channel_gains(PITCH).0, 0.5 * s.pid.kpxy / 9.81, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn normalized_mode_filters() {
+        let mut s = scenario(IlcMode::Normalized);
+        s.trajectory.duration_s = 20.0;
+        let horizon = s.horizon_samples();
+        let mut ilc = Ilc::new(&s);
+        let mut ff = Feedforward::zeros(horizon);
+        // Alternating error: pure high frequency, removed by the Q-filter.
+        let errors: Vec<[f64; 3]> =
+            (0..=horizon).map(|n| [0.0, 0.0, if n % 2 == 0 { 0.1 } else { -0.1 }]).collect();
+        ilc.update(&mut ff, &errors);
+        // +-0.3 N alternating in, nothing out: < 1 mN in the middle, < 2 % of the input at the edges.
+        let thrust = &ff.channels[THRUST];
+        assert!(thrust[500..1500].iter().all(|v| v.abs() < 1e-3), "{:?}", &thrust[500..510]);
+        assert!(thrust.iter().all(|v| v.abs() < 6e-3), "{:?}", &thrust[..10]);
+    }
+}

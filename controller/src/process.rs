@@ -1,0 +1,351 @@
+//! The controller process: wakes on each state (never on a timer), answers it with a command,
+//! asks the plant to reset between iterations, publishes an iteration report after each one,
+//! serves gain requests, and saves its learning after every iteration.
+//!
+//! When states stop coming it holds: it says so once and polls once per period (no spinning)
+//! until they return. A plant that restarts (idle again mid-run) gets the interrupted iteration
+//! flown again.
+
+use crate::controller::Controller;
+use crate::persist;
+use anyhow::{Context, Result};
+use iceoryx2::prelude::ipc;
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs, WaitArg};
+use rlilc_contract::clock::now_ns;
+use rlilc_contract::config::Scenario;
+use rlilc_contract::metrics::MetricDetail;
+use rlilc_contract::services::{self, Endpoint, IpcContext, IpcError, Services};
+use rlilc_contract::signals;
+use rlilc_contract::wait::Waiter;
+use rlilc_contract::wire::*;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// The controller process: PID / PID+ILC / sliding mode on the plant's state samples.
+#[derive(Debug, clap::Parser)]
+#[command(name = "rlilc-controller", version, about, long_about = None)]
+pub struct ControllerArgs {
+    #[command(flatten)]
+    pub common: ProcessArgs,
+
+    /// How to wait for each state (overrides `timing.controller_wait`).
+    #[arg(long, value_enum, value_name = "STRATEGY")]
+    pub wait: Option<WaitArg>,
+
+    /// Learning state file: saved after every iteration and, if present at start, resumed from
+    /// (the feedforward survives a controller crash). Without it nothing is saved.
+    #[arg(long, value_name = "FILE")]
+    pub state_file: Option<PathBuf>,
+}
+
+/// Entry point; maps failures to exit codes.
+pub fn main(args: ControllerArgs) -> ExitCode {
+    signals::install();
+    rlilc_contract::clock::tighten_timer_slack();
+    let (mut scenario, endpoint) = match args.common.load() {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("[controller] error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    if let Some(w) = args.wait {
+        scenario.timing.controller_wait = w.into();
+        if let Err(e) = scenario.validate() {
+            eprintln!("[controller] error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    }
+    match run(&scenario, &endpoint, args.state_file.as_deref()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("[controller] error: {e:#}");
+            ExitCode::from(EXIT_FAILURE)
+        }
+    }
+}
+
+type Client = iceoryx2::port::client::Client<ipc::Service, ResetRequest, (), ResetResponse, ()>;
+type Pending = iceoryx2::pending_response::PendingResponse<ipc::Service, ResetRequest, (), ResetResponse, ()>;
+
+/// Where the controller is in the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// A reset to `iteration` is to be requested (or was, and is awaited).
+    Starting { iteration: u32 },
+    /// Flying `iteration`.
+    Flying,
+    /// The end of the run is requested.
+    Ending,
+}
+
+/// Runs the controller until the run ends or a signal arrives.
+pub fn run(scenario: &Scenario, endpoint: &Endpoint, state_file: Option<&std::path::Path>) -> Result<()> {
+    let node = endpoint.node("controller")?;
+    let services = Services::open(&node, endpoint)?;
+    let fingerprint = persist::fingerprint(&scenario.to_toml());
+    let mut controller = Controller::new(scenario, MetricDetail::Full);
+    let mut first_iteration = 0;
+    if let Some(path) = state_file
+        && let Some(saved) = persist::load(path, fingerprint)?
+    {
+        {
+            first_iteration = saved.next_iteration;
+            eprintln!(
+                "[controller] resuming from {}: iteration {first_iteration}, gains ({}, {}){}",
+                path.display(),
+                saved.kp,
+                saved.kd,
+                if saved.diverged { ", diverged (feedback only)" } else { "" }
+            );
+            controller.restore(saved).map_err(anyhow::Error::msg).context("restore learning state")?;
+        }
+    }
+    let total = scenario.run.iterations;
+    if first_iteration >= total {
+        eprintln!(
+            "[controller] all {total} iterations already flown according to the state file; nothing to do"
+        );
+        return Ok(());
+    }
+
+    let state_sub = services
+        .state
+        .subscriber_builder()
+        .buffer_size(services::SHALLOW_BUFFER)
+        .create()
+        .ipc(|| "create state subscriber".into())?;
+    let command_pub =
+        services.command.publisher_builder().create().ipc(|| "create command publisher".into())?;
+    let reset_client: Client =
+        services.reset.client_builder().create().ipc(|| "create reset client".into())?;
+    let report_pub =
+        services.iteration_report.publisher_builder().create().ipc(|| "create report publisher".into())?;
+    let gains_server = services.gains.server_builder().create().ipc(|| "create gains server".into())?;
+    let gains_pub =
+        services.current_gains.publisher_builder().create().ipc(|| "create gains publisher".into())?;
+    let wake_plant = services::notifier(&services.wake_plant)?;
+    let notify_plant = scenario.timing.plant_wait.needs_notification();
+    let waiter = Waiter::new(
+        scenario.timing.controller_wait,
+        Duration::from_micros(scenario.timing.spin_budget_us),
+        scenario.timing.period(),
+        services::listener(&services.wake_controller)?,
+    );
+    let publish_gains = |controller: &Controller, from_iteration: u32| -> Result<(), IpcError> {
+        let (kp, kd) = controller.gains();
+        gains_pub
+            .send_copy(CurrentGains { kp, kd, from_iteration, method: controller.method() as u32 })
+            .map(|_| ())
+            .ipc(|| "publish current gains".into())
+    };
+    publish_gains(&controller, first_iteration)?;
+    eprintln!(
+        "[controller] up: {} for {total} iterations, waiting with {}",
+        controller.method().name(),
+        scenario.timing.controller_wait.name()
+    );
+
+    let period = scenario.timing.period();
+    let stale_after = period * scenario.timing.stale_state_periods;
+    let mut phase = Phase::Starting { iteration: first_iteration };
+    let mut pending: Option<Pending> = None;
+    // Set once the plant accepted the reset for the iteration we are starting or flying: the
+    // sequence number its first state after that reset carries.
+    let mut reset_seq: Option<u64> = None;
+    let mut holding = false;
+    let mut last_seq = 0u64;
+    let mut iteration_started_ns = 0u64;
+
+    while !signals::stop_requested() {
+        // Gain requests are rare: poll them once per wake-up.
+        while let Some(active) = gains_server.receive().ipc(|| "receive gains request".into())? {
+            let g = *active.payload();
+            let response = match controller.request_gains(g.kp, g.kd, g.reset_feedforward != 0) {
+                Ok(from) => {
+                    eprintln!(
+                        "[controller] gains ({}, {}) accepted, apply from iteration {from}",
+                        g.kp, g.kd
+                    );
+                    GainsResponse {
+                        accepted: 1,
+                        applies_from_iteration: from,
+                        refusal: refusal::NONE,
+                        reserved: 0,
+                        kp: g.kp,
+                        kd: g.kd,
+                    }
+                }
+                Err(why) => {
+                    eprintln!("[controller] gains ({}, {}) refused: {why}", g.kp, g.kd);
+                    let (kp, kd) = controller.gains();
+                    GainsResponse {
+                        accepted: 0,
+                        applies_from_iteration: 0,
+                        refusal: why.code(),
+                        reserved: 0,
+                        kp,
+                        kd,
+                    }
+                }
+            };
+            active
+                .loan_uninit()
+                .ipc(|| "loan gains response".into())?
+                .write_payload(response)
+                .send()
+                .ipc(|| "send gains response".into())?;
+        }
+
+        if poll_reset(&mut pending, &mut reset_seq)? && phase == Phase::Ending {
+            eprintln!("[controller] run complete");
+            return Ok(());
+        }
+        if let Phase::Starting { iteration } = phase
+            && pending.is_none()
+            && reset_seq.is_none()
+            && !holding
+        {
+            {
+                pending = Some(request_reset(
+                    &reset_client,
+                    ResetRequest { next_iteration: iteration, end_of_run: 0 },
+                )?);
+                if notify_plant {
+                    wake_plant.notify().ipc(|| "notify plant".into())?;
+                }
+            }
+        }
+
+        let received = if holding {
+            // Stale: poll once per period instead of spinning or blocking on a silent peer.
+            std::thread::sleep(period);
+            state_sub.receive().ipc(|| "receive state".into())?.map(|s| *s)
+        } else {
+            waiter.wait_for(
+                stale_after,
+                || Ok(state_sub.receive().ipc(|| "receive state".into())?.map(|s| *s)),
+                |s: &State| Some(s.published_ns),
+            )?
+        };
+        let Some(state) = received else {
+            if !holding && !signals::stop_requested() && phase != Phase::Ending {
+                eprintln!(
+                    "[controller] no state for {} periods: holding (waiting for the plant)",
+                    scenario.timing.stale_state_periods
+                );
+                holding = true;
+            }
+            continue;
+        };
+        let received_ns = now_ns();
+        if holding {
+            eprintln!("[controller] states back");
+            holding = false;
+        }
+        let restarted = state.seq < last_seq;
+        last_seq = state.seq;
+        if state.flags & state_flags::IDLE != 0 {
+            // Idle states from before our reset are leftovers in the queue; one from after it
+            // (or from a plant whose sequence started over) means the plant lost our flight.
+            let lost = restarted || reset_seq.is_some_and(|first| state.seq >= first);
+            if lost && phase != Phase::Ending {
+                let iteration = controller.iteration().max(match phase {
+                    Phase::Starting { iteration } => iteration,
+                    _ => 0,
+                });
+                eprintln!("[controller] the plant restarted; flying iteration {iteration} again");
+                phase = Phase::Starting { iteration };
+                reset_seq = None;
+                pending = None;
+            }
+            continue;
+        }
+        if let Phase::Starting { iteration } = phase {
+            // The plant answers a reset before it publishes the new iteration's first state, so
+            // the answer is in by now if this state is that first one.
+            poll_reset(&mut pending, &mut reset_seq)?;
+            if state.iteration == iteration
+                && state.sample == 0
+                && reset_seq.is_some_and(|first| state.seq >= first)
+            {
+                controller.begin_iteration(iteration);
+                iteration_started_ns = received_ns;
+                phase = Phase::Flying;
+            }
+        }
+
+        let mut command = controller.step(&state, received_ns);
+        command.published_ns = now_ns();
+        command_pub.send_copy(command).ipc(|| "publish command".into())?;
+        if notify_plant {
+            wake_plant.notify().ipc(|| "notify plant".into())?;
+        }
+
+        if phase == Phase::Flying && controller.iteration_complete() {
+            let (mut report, _) = controller.end_iteration();
+            report.wall_ns = received_ns - iteration_started_ns;
+            let last = report.iteration + 1 >= total;
+            report.end_of_run = last as u32;
+            if let Some(path) = state_file {
+                persist::save(path, &controller.learning_state(), fingerprint)?;
+            }
+            report_pub.send_copy(report).ipc(|| "publish iteration report".into())?;
+            eprintln!(
+                "[controller] iteration {:>3}: total error {:>10.4} m s  rms {:.4} m  max {:.4} m  lag {:+.4} s{}",
+                report.iteration,
+                report.total_error_m_s,
+                report.rms_m,
+                report.max_error_m,
+                report.lag_ls_s,
+                if report.diverged != 0 { "  DIVERGED: feedforward dropped, feedback only" } else { "" }
+            );
+            if controller.method() == Method::Ilc {
+                publish_gains(&controller, report.iteration + 1)?;
+            }
+            reset_seq = None;
+            let request = if last {
+                phase = Phase::Ending;
+                ResetRequest { next_iteration: 0, end_of_run: 1 }
+            } else {
+                phase = Phase::Starting { iteration: report.iteration + 1 };
+                ResetRequest { next_iteration: report.iteration + 1, end_of_run: 0 }
+            };
+            pending = Some(request_reset(&reset_client, request)?);
+            if notify_plant {
+                wake_plant.notify().ipc(|| "notify plant".into())?;
+            }
+        }
+    }
+    eprintln!("[controller] stopping on {}", signals::describe());
+    Ok(())
+}
+
+/// Takes the plant's answer to the pending reset request, if it has come; true when one came.
+/// A request whose server vanished (the plant died) is dropped, so it is asked again.
+fn poll_reset(pending: &mut Option<Pending>, reset_seq: &mut Option<u64>) -> Result<bool> {
+    let Some(p) = pending else { return Ok(false) };
+    if let Some(response) = p.receive().ipc(|| "receive reset response".into())? {
+        if response.accepted == 0 {
+            anyhow::bail!("the plant refused a reset request");
+        }
+        *reset_seq = Some(response.first_state_seq);
+        *pending = None;
+        return Ok(true);
+    }
+    if !p.is_connected() {
+        *pending = None;
+        *reset_seq = None;
+    }
+    Ok(false)
+}
+
+fn request_reset(client: &Client, request: ResetRequest) -> Result<Pending, IpcError> {
+    client
+        .loan_uninit()
+        .ipc(|| "loan reset request".into())?
+        .write_payload(request)
+        .send()
+        .ipc(|| "send reset request".into())
+}

@@ -1,0 +1,444 @@
+//! The plant process: owns the clock, flies the [`Simulator`], publishes state, applies commands.
+//!
+//! - `realtime`: ticks at 100 Hz on absolute deadlines. At each tick it integrates with the newest
+//!   command it holds (zero-order hold), publishes the state, and waits for the answer with the
+//!   configured strategy, stamping its arrival. A command that misses the next tick is a deadline
+//!   miss. A plant whose commands are on time integrates exactly what lockstep integrates.
+//! - `lockstep`: publishes a state and waits for the command answering it, then integrates at
+//!   once: same physics, as fast as the CPUs allow.
+//!
+//! In both, a plant that has had no fresh command for `timing.stale_command_periods` periods
+//! flies its failsafe (level, hover thrust) at 100 Hz, flags it in every state, and gives
+//! control back when commands return. Before the first reset request the plant idles: it holds
+//! the initial state and publishes it, flagged idle, at 100 Hz.
+
+use crate::failsafe;
+use crate::sim::Simulator;
+use anyhow::Result;
+use hdrhistogram::Histogram;
+use rlilc_contract::cli::{EXIT_USAGE, ProcessArgs, WaitArg};
+use rlilc_contract::clock::{now_ns, sleep_until_ns};
+use rlilc_contract::config::{Clock, Scenario};
+use rlilc_contract::services::IpcError;
+use rlilc_contract::services::{self, Endpoint, IpcContext, Services};
+use rlilc_contract::signals;
+use rlilc_contract::wait::Waiter;
+use rlilc_contract::wire::*;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// The plant process: the simulated quadrotor and the pipeline's clock.
+#[derive(Debug, clap::Parser)]
+#[command(name = "rlilc-plant", version, about, long_about = None)]
+pub struct PlantArgs {
+    #[command(flatten)]
+    pub common: ProcessArgs,
+
+    /// How to wait for each command (overrides `timing.plant_wait`).
+    #[arg(long, value_enum, value_name = "STRATEGY")]
+    pub wait: Option<WaitArg>,
+}
+
+/// Entry point: parses nothing itself (the caller did), maps failures to exit codes.
+pub fn main(args: PlantArgs) -> ExitCode {
+    signals::install();
+    rlilc_contract::clock::tighten_timer_slack();
+    let (mut scenario, endpoint) = match args.common.load() {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("[plant] error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    if let Some(w) = args.wait {
+        scenario.timing.plant_wait = w.into();
+    }
+    match run(&scenario, &endpoint) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("[plant] error: {e:#}");
+            ExitCode::from(rlilc_contract::cli::EXIT_FAILURE)
+        }
+    }
+}
+
+/// Where the plant is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    /// Holding the initial state until the first reset request.
+    Idle,
+    /// Flying commands.
+    Flying,
+    /// Flying the failsafe: commands are stale.
+    Failsafe,
+}
+
+/// Loop-timing statistics.
+struct Timing {
+    loop_latency: Histogram<u64>,
+    plant_to_controller: Histogram<u64>,
+    controller_compute: Histogram<u64>,
+    controller_to_plant: Histogram<u64>,
+    jitter: Histogram<u64>,
+    deadline_misses: u64,
+    failsafe_entries: u64,
+}
+
+fn histogram() -> Histogram<u64> {
+    // 1 ns to 100 s at 3 significant digits; auto-resize keeps a freak sample from failing.
+    let mut h = Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid histogram bounds");
+    h.auto(true);
+    h
+}
+
+fn percentiles(h: &Histogram<u64>) -> LatencyPercentiles {
+    if h.is_empty() {
+        return LatencyPercentiles::default();
+    }
+    LatencyPercentiles {
+        count: h.len(),
+        p50: h.value_at_quantile(0.5),
+        p90: h.value_at_quantile(0.9),
+        p99: h.value_at_quantile(0.99),
+        p999: h.value_at_quantile(0.999),
+        max: h.max(),
+    }
+}
+
+impl Timing {
+    fn new() -> Self {
+        Self {
+            loop_latency: histogram(),
+            plant_to_controller: histogram(),
+            controller_compute: histogram(),
+            controller_to_plant: histogram(),
+            jitter: histogram(),
+            deadline_misses: 0,
+            failsafe_entries: 0,
+        }
+    }
+
+    /// Records the hops of a command that arrived at `received_ns`.
+    fn record(&mut self, c: &Command, received_ns: u64) {
+        let _ = self.loop_latency.record(received_ns.saturating_sub(c.state_published_ns).max(1));
+        let _ = self.plant_to_controller.record(c.received_ns.saturating_sub(c.state_published_ns).max(1));
+        let _ = self.controller_compute.record(c.published_ns.saturating_sub(c.received_ns).max(1));
+        let _ = self.controller_to_plant.record(received_ns.saturating_sub(c.published_ns).max(1));
+    }
+
+    fn stats(&self, sim: &Simulator, clock: Clock, iteration: u32, end_of_run: bool) -> LoopStats {
+        LoopStats {
+            iteration,
+            realtime: (clock == Clock::Realtime) as u32,
+            loop_latency: percentiles(&self.loop_latency),
+            plant_to_controller: percentiles(&self.plant_to_controller),
+            controller_compute: percentiles(&self.controller_compute),
+            controller_to_plant: percentiles(&self.controller_to_plant),
+            period_jitter: percentiles(&self.jitter),
+            deadline_misses: self.deadline_misses,
+            failsafe_entries: self.failsafe_entries,
+            rejected_commands: sim.rejected_count(),
+            saturation_count: sim.saturation_count(),
+            end_of_run: end_of_run as u32,
+            reserved: 0,
+        }
+    }
+}
+
+/// The plant's ports and state.
+struct Plant<'a> {
+    scenario: &'a Scenario,
+    sim: Simulator,
+    mode: Mode,
+    state: State,
+    seq: u64,
+    /// The newest valid command and whether it answers the state last published.
+    held: Option<Command>,
+    fresh: bool,
+    stale_periods: u32,
+    timing: Timing,
+    state_pub: iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, State, ()>,
+    command_sub: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, Command, ()>,
+    reset_server:
+        iceoryx2::port::server::Server<iceoryx2::prelude::ipc::Service, ResetRequest, (), ResetResponse, ()>,
+    stats_pub: iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, LoopStats, ()>,
+    wake_controller: iceoryx2::port::notifier::Notifier<iceoryx2::prelude::ipc::Service>,
+    notify_controller: bool,
+}
+
+/// What arrived while waiting for a command.
+enum Inbox {
+    /// The answer to the last state; its publish stamp [ns].
+    Command(u64),
+    /// A reset request.
+    Reset,
+}
+
+/// Runs the plant until SIGINT/SIGTERM.
+pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
+    let node = endpoint.node("plant")?;
+    let services = Services::open(&node, endpoint)?;
+    let period_ns = (scenario.timing.dt_s * 1e9).round() as u64;
+    let waiter = Waiter::new(
+        scenario.timing.plant_wait,
+        Duration::from_micros(scenario.timing.spin_budget_us),
+        scenario.timing.period(),
+        services::listener(&services.wake_plant)?,
+    );
+    let mut plant = Plant {
+        scenario,
+        sim: Simulator::new(scenario),
+        mode: Mode::Idle,
+        state: State::default(),
+        seq: 0,
+        held: None,
+        fresh: false,
+        stale_periods: 0,
+        timing: Timing::new(),
+        state_pub: services.state.publisher_builder().create().ipc(|| "create state publisher".into())?,
+        command_sub: services
+            .command
+            .subscriber_builder()
+            .buffer_size(services::SHALLOW_BUFFER)
+            .create()
+            .ipc(|| "create command subscriber".into())?,
+        reset_server: services.reset.server_builder().create().ipc(|| "create reset server".into())?,
+        stats_pub: services
+            .loop_stats
+            .publisher_builder()
+            .create()
+            .ipc(|| "create loop-stats publisher".into())?,
+        wake_controller: services::notifier(&services.wake_controller)?,
+        notify_controller: scenario.timing.controller_wait.needs_notification(),
+    };
+    eprintln!(
+        "[plant] up: {} clock, waiting with {}, services {}",
+        scenario.timing.clock.name(),
+        scenario.timing.plant_wait.name(),
+        endpoint.service_name("*")
+    );
+
+    let mut next_tick = now_ns() + period_ns;
+    plant.publish()?;
+    while !signals::stop_requested() {
+        match (plant.mode, scenario.timing.clock) {
+            (Mode::Flying, Clock::Lockstep) => {
+                let timeout = Duration::from_nanos(period_ns * scenario.timing.stale_command_periods as u64);
+                match plant.wait_for_command(&waiter, timeout)? {
+                    Some(Inbox::Command(_)) => {
+                        plant.integrate();
+                        plant.publish()?;
+                    }
+                    Some(Inbox::Reset) => {
+                        plant.serve_resets()?;
+                    }
+                    None if signals::stop_requested() => break,
+                    None => {
+                        // No answer for the stale limit: fail safe, and from now on keep time.
+                        plant.stale_periods = scenario.timing.stale_command_periods;
+                        plant.integrate();
+                        plant.publish()?;
+                        next_tick = now_ns() + period_ns;
+                    }
+                }
+            }
+            _ => {
+                // Realtime, idle or failsafe: one tick per period on absolute deadlines. Until the
+                // tick, wait for the answer to the state just published (and stamp it).
+                let remaining = next_tick.saturating_sub(now_ns());
+                if plant.mode != Mode::Idle && !plant.fresh {
+                    plant.wait_for_command(&waiter, Duration::from_nanos(remaining))?;
+                }
+                let lead_ns = scenario.timing.tick_spin_us * 1000;
+                if !sleep_until_ns(next_tick.saturating_sub(lead_ns)) && signals::stop_requested() {
+                    break;
+                }
+                if lead_ns > 0 {
+                    // Timer wake-ups on a VM are late by 100+ us, and the first send after 10 ms
+                    // asleep costs 5-10 us of cold caches: wake early, walk the send path once
+                    // (loan and return a sample), and spin to the tick (timing.tick_spin_us).
+                    plant.warm_up();
+                    while now_ns() < next_tick {
+                        std::hint::spin_loop();
+                    }
+                }
+                let woke = now_ns();
+                if scenario.timing.clock == Clock::Realtime && plant.mode != Mode::Idle {
+                    let _ = plant.timing.jitter.record(woke.abs_diff(next_tick).max(1));
+                }
+                next_tick += period_ns;
+                if woke > next_tick {
+                    // Overslept a whole period (machine suspended, debugger): re-anchor.
+                    next_tick = woke + period_ns;
+                }
+                plant.drain_commands()?;
+                if plant.serve_resets()? {
+                    continue;
+                }
+                if plant.mode != Mode::Idle {
+                    if !plant.fresh {
+                        plant.stale_periods += 1;
+                        if plant.mode == Mode::Flying && scenario.timing.clock == Clock::Realtime {
+                            plant.timing.deadline_misses += 1;
+                        }
+                    }
+                    plant.integrate();
+                }
+                plant.publish()?;
+            }
+        }
+    }
+    let stats = plant.timing.stats(&plant.sim, scenario.timing.clock, plant.sim.iteration(), false);
+    plant.stats_pub.send_copy(stats).ipc(|| "publish final loop stats".into())?;
+    eprintln!("[plant] stopping on {}", signals::describe());
+    Ok(())
+}
+
+impl Plant<'_> {
+    /// Publishes the current state and wakes the controller.
+    fn publish(&mut self) -> Result<(), IpcError> {
+        self.sim.observe(&mut self.state);
+        self.seq += 1;
+        self.state.seq = self.seq;
+        self.state.stale_periods = self.stale_periods;
+        self.state.applied_command_seq = match (&self.held, self.mode) {
+            (Some(c), Mode::Flying) => c.seq,
+            _ => NO_COMMAND,
+        };
+        self.state.flags |= match self.mode {
+            Mode::Idle => state_flags::IDLE,
+            Mode::Failsafe => state_flags::FAILSAFE,
+            Mode::Flying => 0,
+        };
+        self.fresh = false;
+        self.state.published_ns = now_ns();
+        self.state_pub.send_copy(self.state).ipc(|| "publish state".into())?;
+        if self.notify_controller {
+            self.wake_controller.notify().ipc(|| "notify controller".into())?;
+        }
+        Ok(())
+    }
+
+    /// Touches the publish path without publishing, so the send at the tick runs on warm caches.
+    fn warm_up(&mut self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        let _ = self.state_pub.update_connections();
+        drop(self.state_pub.loan_uninit());
+        let _ = self.command_sub.has_samples();
+    }
+
+    /// Takes every pending command; keeps the newest valid one; true if it answers the last state.
+    fn drain_commands(&mut self) -> Result<bool, IpcError> {
+        while let Some(sample) = self.command_sub.receive().ipc(|| "receive command".into())? {
+            let received = now_ns();
+            let c = *sample;
+            if c.state_seq == self.seq && self.mode != Mode::Idle {
+                self.timing.record(&c, received);
+                self.held = Some(c);
+                self.fresh = true;
+            } else if self.held.is_none_or(|h| c.state_seq > h.state_seq) && self.mode != Mode::Idle {
+                // A late answer to an older state: still the newest command we have.
+                self.timing.record(&c, received);
+                self.held = Some(c);
+            }
+        }
+        Ok(self.fresh)
+    }
+
+    /// Waits until the answer to the last state arrives, a reset request is pending, or timeout.
+    fn wait_for_command(&mut self, waiter: &Waiter, timeout: Duration) -> Result<Option<Inbox>, IpcError> {
+        waiter.wait_for(
+            timeout,
+            || {
+                if self.drain_commands()? {
+                    let stamp = self.held.map(|c| c.published_ns).unwrap_or(0);
+                    return Ok(Some(Inbox::Command(stamp)));
+                }
+                if self.reset_server.has_requests().ipc(|| "poll reset server".into())? {
+                    return Ok(Some(Inbox::Reset));
+                }
+                Ok(None)
+            },
+            |inbox| match inbox {
+                Inbox::Command(stamp) => Some(*stamp),
+                Inbox::Reset => None,
+            },
+        )
+    }
+
+    /// Integrates one period with the held command, or the failsafe when commands are stale.
+    fn integrate(&mut self) {
+        let limit = self.scenario.timing.stale_command_periods;
+        if self.fresh {
+            if self.mode == Mode::Failsafe {
+                eprintln!(
+                    "[plant] commands back at iteration {} sample {}: failsafe released",
+                    self.sim.iteration(),
+                    self.sim.sample()
+                );
+                self.mode = Mode::Flying;
+            }
+            self.stale_periods = 0;
+        } else if self.stale_periods >= limit && self.mode == Mode::Flying {
+            self.mode = Mode::Failsafe;
+            self.timing.failsafe_entries += 1;
+            eprintln!(
+                "[plant] FAILSAFE engaged at iteration {} sample {}: no command for {} periods \
+                 (last command answered sample {}); holding level attitude and hover thrust",
+                self.sim.iteration(),
+                self.sim.sample(),
+                self.stale_periods,
+                self.held.map(|c| c.sample as i64).unwrap_or(-1)
+            );
+        }
+        let inputs = match (self.mode, &self.held) {
+            (Mode::Failsafe, _) | (_, None) => {
+                failsafe::inputs(self.sim.params(), &self.scenario.pid, self.sim.body())
+            }
+            (_, Some(c)) => c.inputs,
+        };
+        self.sim.step(&inputs);
+    }
+
+    /// Answers pending reset requests; true if one started a new iteration or ended the run
+    /// (then the new state is already published).
+    fn serve_resets(&mut self) -> Result<bool, IpcError> {
+        let mut acted = false;
+        while let Some(active) = self.reset_server.receive().ipc(|| "receive reset request".into())? {
+            let request = *active.payload();
+            let stats = self.timing.stats(
+                &self.sim,
+                self.scenario.timing.clock,
+                self.sim.iteration(),
+                request.end_of_run != 0,
+            );
+            self.stats_pub.send_copy(stats).ipc(|| "publish loop stats".into())?;
+            if request.end_of_run != 0 {
+                self.mode = Mode::Idle;
+                eprintln!("[plant] end of run after iteration {}; idle", self.sim.iteration());
+            } else {
+                self.sim.reset(request.next_iteration);
+                if self.mode == Mode::Idle {
+                    eprintln!("[plant] flying from iteration {}", request.next_iteration);
+                }
+                self.mode = Mode::Flying;
+            }
+            self.held = None;
+            self.fresh = false;
+            self.stale_periods = 0;
+            let response =
+                ResetResponse { iteration: self.sim.iteration(), accepted: 1, first_state_seq: self.seq + 1 };
+            active
+                .loan_uninit()
+                .ipc(|| "loan reset response".into())?
+                .write_payload(response)
+                .send()
+                .ipc(|| "send reset response".into())?;
+            acted = true;
+        }
+        if acted {
+            self.publish()?;
+        }
+        Ok(acted)
+    }
+}

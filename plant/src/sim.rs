@@ -1,0 +1,276 @@
+//! The simulated vehicle: the model plus seeded disturbances, measurement noise, iteration
+//! bookkeeping and input validation. Transport-free: the plant process and the in-process twin
+//! drive the same [`Simulator`], which is why they agree bit for bit.
+
+use crate::model::{self, BodyState, Params};
+use rlilc_contract::config::{Noise, Scenario};
+use rlilc_contract::random::{self, stream};
+use rlilc_contract::trajectory;
+use rlilc_contract::wire::{NO_COMMAND, State, state_flags};
+
+/// What one step did besides integrating.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StepOutcome {
+    /// Rotors whose force was clipped.
+    pub clipped_rotors: u32,
+    /// The inputs were NaN/infinite and the previous valid inputs were applied instead.
+    pub rejected: bool,
+}
+
+/// The simulated quadrotor.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    params: Params,
+    noise: Noise,
+    seed: u64,
+    dt_s: f64,
+    initial: BodyState,
+    body: BodyState,
+    iteration: u32,
+    sample: u32,
+    last_valid_inputs: [f64; 4],
+    last_rotor_force_n: [f64; 4],
+    last_flags: u32,
+    saturation_count: u64,
+    rejected_count: u64,
+}
+
+impl Simulator {
+    /// A vehicle at rest at the start of the scenario's trajectory, iteration 0.
+    pub fn new(scenario: &Scenario) -> Self {
+        let params = Params::from_vehicle(&scenario.vehicle);
+        let initial = BodyState::at_rest(trajectory::evaluate(&scenario.trajectory, 0.0).position_m);
+        let hover = [params.mass_kg * params.gravity_m_s2, 0.0, 0.0, 0.0];
+        Self {
+            params,
+            noise: scenario.noise.clone(),
+            seed: scenario.seed,
+            dt_s: scenario.timing.dt_s,
+            initial,
+            body: initial,
+            iteration: 0,
+            sample: 0,
+            last_valid_inputs: hover,
+            last_rotor_force_n: model::mix(&hover, params.yaw_coeff_m),
+            last_flags: 0,
+            saturation_count: 0,
+            rejected_count: 0,
+        }
+    }
+
+    /// Back to the initial state (the identical-initial-condition assumption of ILC), starting
+    /// `iteration` at sample 0.
+    pub fn reset(&mut self, iteration: u32) {
+        self.body = self.initial;
+        self.iteration = iteration;
+        self.sample = 0;
+        self.last_flags = 0;
+    }
+
+    /// The physical parameters.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// Ground truth.
+    pub fn body(&self) -> &BodyState {
+        &self.body
+    }
+
+    /// Current iteration.
+    pub fn iteration(&self) -> u32 {
+        self.iteration
+    }
+
+    /// Current sample index within the iteration.
+    pub fn sample(&self) -> u32 {
+        self.sample
+    }
+
+    /// Rotor-force clip events so far.
+    pub fn saturation_count(&self) -> u64 {
+        self.saturation_count
+    }
+
+    /// Commands rejected so far.
+    pub fn rejected_count(&self) -> u64 {
+        self.rejected_count
+    }
+
+    /// Writes what the sensors see now into `state` (measurement noise drawn for this iteration
+    /// and sample). Leaves the transport fields (`seq`, `published_ns`,
+    /// `applied_command_seq`, `stale_periods`) and the plant-mode flags to the caller.
+    pub fn observe(&self, state: &mut State) {
+        let (it, n) = (self.iteration as u64, self.sample as u64);
+        let b = &self.body;
+        state.iteration = self.iteration;
+        state.sample = self.sample;
+        state.time_s = self.sample as f64 * self.dt_s;
+        for i in 0..3 {
+            let pos_noise = random::uniform_symmetric(
+                self.seed,
+                stream::POSITION + i as u64,
+                it,
+                n,
+                self.noise.position_m,
+            );
+            let vel_noise = random::uniform_symmetric(
+                self.seed,
+                stream::VELOCITY + i as u64,
+                it,
+                n,
+                self.noise.velocity_m_s,
+            );
+            state.measured_position_m[i] = b.position_m[i] + pos_noise;
+            state.measured_velocity_m_s[i] = b.velocity_m_s[i] + vel_noise;
+        }
+        state.true_position_m = b.position_m;
+        state.true_velocity_m_s = b.velocity_m_s;
+        state.attitude_rad = b.attitude_rad;
+        state.attitude_rate_rad_s = b.rate_rad_s;
+        state.rotor_force_n = self.last_rotor_force_n;
+        state.saturation_count = self.saturation_count;
+        state.flags = state_flags::GROUND_TRUTH | self.last_flags;
+        state.applied_command_seq = NO_COMMAND;
+    }
+
+    /// Integrates one period under `inputs` (U1..U4): clips rotor forces, rejects non-finite
+    /// inputs (holding the last valid ones), adds the process disturbance of this iteration and
+    /// sample, and advances the sample index.
+    pub fn step(&mut self, inputs: &[f64; 4]) -> StepOutcome {
+        let rejected = !inputs.iter().all(|x| x.is_finite());
+        if rejected {
+            self.rejected_count += 1;
+        } else {
+            self.last_valid_inputs = *inputs;
+        }
+        let mut forces = model::mix(&self.last_valid_inputs, self.params.yaw_coeff_m);
+        let clipped_rotors = model::clip_rotors(&mut forces, self.params.max_rotor_force_n);
+        self.saturation_count += clipped_rotors as u64;
+        let applied = model::unmix(&forces, self.params.yaw_coeff_m);
+        let (it, n) = (self.iteration as u64, self.sample as u64);
+        let mut w = [0.0; 3];
+        for (i, wi) in w.iter_mut().enumerate() {
+            *wi =
+                random::uniform_symmetric(self.seed, stream::ACCEL + i as u64, it, n, self.noise.accel_m_s2)
+                    + random::uniform_symmetric(
+                        self.seed,
+                        stream::REPEATING_ACCEL + i as u64,
+                        random::EVERY_ITERATION,
+                        n,
+                        self.noise.repeating_accel_m_s2,
+                    );
+        }
+        self.body = model::euler_step(&self.params, &self.body, &applied, &w, self.dt_s);
+        self.sample += 1;
+        self.last_rotor_force_n = forces;
+        self.last_flags = if clipped_rotors > 0 { state_flags::SATURATED } else { 0 }
+            | if rejected { state_flags::COMMAND_REJECTED } else { 0 };
+        StepOutcome { clipped_rotors, rejected }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_abs_diff_eq;
+
+    fn quiet() -> Scenario {
+        Scenario {
+            noise: Noise { position_m: 0.0, velocity_m_s: 0.0, accel_m_s2: 0.0, repeating_accel_m_s2: 0.0 },
+            ..Scenario::default()
+        }
+    }
+
+    fn hold(sim: &mut Simulator, u: [f64; 4], steps: usize) {
+        for _ in 0..steps {
+            sim.step(&u);
+        }
+    }
+
+    #[test]
+    fn ten_newtons_for_one_second() {
+        // SPEC section 9: from hover at rest, U1 = 10 N for 1 s: Euler gives dz = 1.5560 m down.
+        let mut sim = Simulator::new(&quiet());
+        let z0 = sim.body().position_m[2];
+        hold(&mut sim, [10.0, 0.0, 0.0, 0.0], 100);
+        assert_abs_diff_eq!(sim.body().position_m[2] - z0, 1.5560, epsilon = 5e-5);
+        // v_z = 100 dt (g - 10/m): the analytic value 3.1433 m/s, exact under Euler for velocity.
+        assert_abs_diff_eq!(sim.body().velocity_m_s[2], 3.1433, epsilon = 5e-5);
+    }
+
+    #[test]
+    fn pitch_force_for_half_a_second() {
+        // SPEC section 9: U3 = 0.01 N for 0.5 s from rest: Euler theta = 0.015795 rad. Hover
+        // thrust keeps every rotor force positive, so nothing is clipped.
+        let mut sim = Simulator::new(&quiet());
+        hold(&mut sim, [14.715, 0.0, 0.01, 0.0], 50);
+        assert_abs_diff_eq!(sim.body().attitude_rad[1], 0.015795, epsilon = 5e-7);
+        assert_eq!(sim.saturation_count(), 0);
+    }
+
+    #[test]
+    fn thrust_impulse_reaches_z_two_samples_later() {
+        // SPEC section 9: a unit impulse in U1 at n0 first changes z at n0 + 2, by -dt^2/m.
+        let run = |impulse: bool| {
+            let mut sim = Simulator::new(&quiet());
+            let mut z = Vec::new();
+            for n in 0..10 {
+                z.push(sim.body().position_m[2]);
+                let extra = if impulse && n == 3 { 1.0 } else { 0.0 };
+                sim.step(&[14.715 + extra, 0.0, 0.0, 0.0]);
+            }
+            z
+        };
+        let (base, kicked) = (run(false), run(true));
+        for n in 0..=4 {
+            assert_eq!(base[n], kicked[n], "no change before n0 + 2 (n = {n})");
+        }
+        assert_abs_diff_eq!(kicked[5] - base[5], -0.01 * 0.01 / 1.5, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn non_finite_inputs_are_rejected_and_the_last_valid_held() {
+        let mut sim = Simulator::new(&quiet());
+        sim.step(&[14.715, 0.0, 0.0, 0.0]);
+        let outcome = sim.step(&[f64::NAN, 0.0, 0.0, 0.0]);
+        assert!(outcome.rejected);
+        assert!(sim.body().position_m.iter().all(|x| x.is_finite()));
+        assert_abs_diff_eq!(sim.body().velocity_m_s[2], 0.0, epsilon = 1e-12);
+        assert_eq!(sim.rejected_count(), 1);
+        let mut st = State::default();
+        sim.observe(&mut st);
+        assert_ne!(st.flags & state_flags::COMMAND_REJECTED, 0);
+    }
+
+    #[test]
+    fn saturation_is_counted() {
+        let mut sim = Simulator::new(&quiet());
+        let outcome = sim.step(&[100.0, 0.0, 0.0, 0.0]);
+        assert_eq!(outcome.clipped_rotors, 4);
+        assert_eq!(sim.saturation_count(), 4);
+        // Clipped to 4 x C_T w_max^2 = 44.2 N.
+        assert_abs_diff_eq!(sim.body().velocity_m_s[2], 0.01 * (9.81 - 44.2 / 1.5), epsilon = 1e-9);
+    }
+
+    #[test]
+    fn same_seed_same_noise_and_reset_restores_the_start() {
+        let scenario = Scenario::default();
+        let run = |sim: &mut Simulator| {
+            let mut out = Vec::new();
+            let mut st = State::default();
+            for _ in 0..50 {
+                sim.observe(&mut st);
+                out.push(st.measured_position_m);
+                sim.step(&[14.0, 0.01, -0.01, 0.0]);
+            }
+            out
+        };
+        let mut a = Simulator::new(&scenario);
+        let first = run(&mut a);
+        a.reset(0);
+        assert_eq!(run(&mut a), first, "same iteration, same draws");
+        a.reset(1);
+        assert_ne!(run(&mut a), first, "fresh draws in another iteration");
+    }
+}

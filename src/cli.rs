@@ -1,0 +1,122 @@
+//! The `rlilc` command line: one binary for every role, so a fresh `cargo run` has everything.
+
+use crate::launch::{self, EXIT_CHILD_FAILED, EXIT_INTERRUPTED, LaunchArgs, LaunchError, Outcome};
+use clap::{Parser, Subcommand};
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use std::process::ExitCode;
+
+/// RL-ILC quadrotor pipeline over iceoryx2 shared memory.
+///
+/// Without a subcommand it runs `launch` with the built-in scenario: the paper's 60 s landing,
+/// flown by PID + iterative-learning feedforward through separate plant and controller
+/// processes, followed by a summary of error per iteration and loop latency.
+#[derive(Debug, Parser)]
+#[command(name = "rlilc", version, about, long_about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Start the pipeline's processes, supervise them, print a summary (the main job).
+    ///
+    /// Starts the plant, waits until its services are up, then the controller; forwards Ctrl-C;
+    /// when a child dies, names it and how, stops the others (the plant last, flying its failsafe
+    /// meanwhile) and exits non-zero. Resources left by killed processes are swept first, so a
+    /// launch right after a crash works.
+    ///
+    /// Exit codes: 0 the run completed; 1 the launcher itself failed; 2 bad command line or
+    /// scenario; 3 a child process failed (it is named); 130 interrupted.
+    Launch(LaunchArgs),
+    /// Print or check the effective scenario.
+    Config {
+        #[command(subcommand)]
+        action: ConfigAction,
+    },
+    /// Run the plant process (normally started by `launch`).
+    Plant(rlilc_plant::process::PlantArgs),
+    /// Run the controller process (normally started by `launch`).
+    Controller(rlilc_controller::process::ControllerArgs),
+}
+
+/// `rlilc config ...`.
+#[derive(Debug, Subcommand)]
+pub enum ConfigAction {
+    /// Print the effective scenario as TOML: every key, with the defaults filled in.
+    Show(ProcessArgs),
+    /// Validate a scenario; exit 2 naming the first bad key.
+    Check(ProcessArgs),
+}
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> ExitCode {
+    match cli.command {
+        None => run_launch(&LaunchArgs::parse_from(["launch"])),
+        Some(Command::Launch(args)) => run_launch(&args),
+        Some(Command::Config { action }) => config(action),
+        Some(Command::Plant(args)) => rlilc_plant::process::main(args),
+        Some(Command::Controller(args)) => rlilc_controller::process::main(args),
+    }
+}
+
+impl LaunchArgs {
+    fn parse_from<I: IntoIterator<Item = &'static str>>(args: I) -> Self {
+        #[derive(Parser)]
+        struct Wrapper {
+            #[command(flatten)]
+            launch: LaunchArgs,
+        }
+        Wrapper::parse_from(args).launch
+    }
+}
+
+fn config(action: ConfigAction) -> ExitCode {
+    let (args, show) = match action {
+        ConfigAction::Show(a) => (a, true),
+        ConfigAction::Check(a) => (a, false),
+    };
+    match args.scenario() {
+        Ok(scenario) => {
+            if show {
+                print!("{}", scenario.to_toml());
+            } else {
+                println!("scenario is valid");
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("rlilc: {e}");
+            ExitCode::from(EXIT_USAGE)
+        }
+    }
+}
+
+fn run_launch(args: &LaunchArgs) -> ExitCode {
+    let outcome = match launch::launch(args) {
+        Ok(o) => o,
+        Err(LaunchError::Usage(e)) => {
+            eprintln!("rlilc: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+        Err(LaunchError::Other(e)) => {
+            eprintln!("rlilc: {e:#}");
+            return ExitCode::from(EXIT_FAILURE);
+        }
+    };
+    let (summary, code) = match outcome {
+        Outcome::Completed(s) => (s, ExitCode::SUCCESS),
+        Outcome::ChildFailed(s) => (s, ExitCode::from(EXIT_CHILD_FAILED)),
+        Outcome::Interrupted(s) => (s, ExitCode::from(EXIT_INTERRUPTED)),
+    };
+    print!("{}", summary.render());
+    if let Some(path) = &args.summary_json {
+        let json = serde_json::to_string_pretty(&summary).expect("the summary serializes");
+        if let Err(e) = std::fs::write(path, json + "\n") {
+            eprintln!("rlilc: cannot write {}: {e}", path.display());
+            return ExitCode::from(EXIT_FAILURE);
+        }
+    }
+    code
+}

@@ -1,0 +1,497 @@
+//! `rlilc launch`: start the pipeline's processes, supervise them, summarise the run.
+//!
+//! Order of events: validate the scenario, refuse to share a domain with a running pipeline,
+//! sweep resources that killed processes left behind, write the effective scenario into the run
+//! directory (every child reads that file, so all run the same numbers), subscribe to the
+//! reports, then start each child and wait until its services are up before the next. While
+//! they run, any child that dies is named with how it died; the others are stopped (the plant
+//! last, after a grace period in which its failsafe holds the vehicle) and the launcher exits
+//! non-zero. When the controller finishes, the rest are stopped and the summary printed.
+
+use crate::summary::{ProcessUse, Summary};
+use crate::supervise::{Child, Exit, Program, available_cpus};
+use anyhow::{Context, Result, bail};
+use rlilc_contract::cli::{ProcessArgs, WaitArg};
+use rlilc_contract::config::Scenario;
+use rlilc_contract::services::{DEEP_BUFFER, Endpoint, IpcContext, Services};
+use rlilc_contract::signals;
+use rlilc_contract::wire::{IterationReport, LoopStats, Method};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// How often the launcher looks at its children and the reports.
+const SUPERVISION_PERIOD: Duration = Duration::from_millis(50);
+
+/// Exit code when a child process failed.
+pub const EXIT_CHILD_FAILED: u8 = 3;
+/// Exit code when interrupted by SIGINT/SIGTERM (128 + SIGINT).
+pub const EXIT_INTERRUPTED: u8 = 130;
+
+/// Options of `rlilc launch` (documented on the subcommand in [`crate::cli`]).
+#[derive(Debug, Clone, clap::Args)]
+pub struct LaunchArgs {
+    #[command(flatten)]
+    pub common: ProcessArgs,
+
+    /// Iterations of the trajectory to fly (overrides `run.iterations`).
+    #[arg(long, value_name = "N")]
+    pub iterations: Option<u32>,
+
+    /// Control law (overrides `run.method`).
+    #[arg(long, value_enum, value_name = "METHOD")]
+    pub method: Option<MethodArg>,
+
+    /// How the plant waits for commands (overrides `timing.plant_wait`).
+    #[arg(long, value_enum, value_name = "STRATEGY")]
+    pub plant_wait: Option<WaitArg>,
+
+    /// How the controller waits for states (overrides `timing.controller_wait`).
+    #[arg(long, value_enum, value_name = "STRATEGY")]
+    pub controller_wait: Option<WaitArg>,
+
+    /// Directory for this run's files (effective scenario, controller state). Default:
+    /// runs/<date>-<time>-<pid>.
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+
+    /// Also write the summary as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    pub summary_json: Option<PathBuf>,
+
+    /// Run this executable as the plant instead of the built-in simulator (a bridge to a real
+    /// vehicle). It receives the same arguments as `rlilc plant`.
+    #[arg(long, value_name = "EXE")]
+    pub plant_exe: Option<PathBuf>,
+
+    /// Pin plant and controller to different CPUs: `auto` does when the machine has two or more
+    /// (a process woken by its peer is otherwise often queued behind the peer's spin on the same
+    /// CPU: hundreds of microseconds), `off` leaves placement to the scheduler.
+    #[arg(long, value_enum, default_value_t = Pinning::Auto, value_name = "MODE")]
+    pub pin: Pinning,
+
+    /// Keep the controller's saved learning state of an earlier launch with the same --run-dir
+    /// and resume from it (default: start afresh).
+    #[arg(long)]
+    pub resume: bool,
+
+    /// Seconds to wait for each child's services to come up.
+    #[arg(long, default_value_t = 15.0, value_name = "S")]
+    pub ready_timeout: f64,
+
+    /// Seconds the plant keeps flying (its failsafe) after another child died, before it is
+    /// stopped too.
+    #[arg(long, default_value_t = 0.5, value_name = "S")]
+    pub failsafe_grace: f64,
+}
+
+/// `--pin` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Pinning {
+    /// Plant on the last CPU, controller on the one before, when there are at least two.
+    Auto,
+    /// No pinning.
+    Off,
+}
+
+/// `--method` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MethodArg {
+    /// PID feedback only.
+    Pid,
+    /// PID plus the iterative-learning feedforward.
+    Ilc,
+    /// Sliding-mode control.
+    Smc,
+}
+
+impl From<MethodArg> for Method {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Pid => Method::Pid,
+            MethodArg::Ilc => Method::Ilc,
+            MethodArg::Smc => Method::Smc,
+        }
+    }
+}
+
+/// A launch that could not start: bad input (exit 2) or anything else (exit 1).
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// Scenario or arguments invalid.
+    #[error("{0}")]
+    Usage(String),
+    /// Something else failed.
+    #[error(transparent)]
+    Other(#[from] anyhow::Error),
+}
+
+impl LaunchArgs {
+    /// The effective scenario: file or built-in, with every command-line override applied.
+    pub fn scenario(&self) -> Result<Scenario, LaunchError> {
+        let usage = |e: &dyn std::fmt::Display| LaunchError::Usage(e.to_string());
+        let mut scenario = self.common.scenario().map_err(|e| usage(&e))?;
+        if let Some(n) = self.iterations {
+            scenario.run.iterations = n;
+        }
+        if let Some(m) = self.method {
+            scenario.run.method = m.into();
+        }
+        if let Some(w) = self.plant_wait {
+            scenario.timing.plant_wait = w.into();
+        }
+        if let Some(w) = self.controller_wait {
+            scenario.timing.controller_wait = w.into();
+        }
+        scenario.validate().map_err(|e| usage(&e))?;
+        Ok(scenario)
+    }
+}
+
+/// How the run ended.
+#[derive(Debug)]
+pub enum Outcome {
+    /// Every iteration flown.
+    Completed(Summary),
+    /// A child failed.
+    ChildFailed(Summary),
+    /// Interrupted by a signal.
+    Interrupted(Summary),
+}
+
+/// Runs the whole launch.
+pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
+    let scenario = args.scenario()?;
+    let endpoint = args.common.endpoint().map_err(|e| LaunchError::Usage(e.to_string()))?;
+    if !(args.ready_timeout > 0.0 && args.failsafe_grace >= 0.0) {
+        return Err(LaunchError::Usage(
+            "--ready-timeout must be positive and --failsafe-grace not negative".into(),
+        ));
+    }
+    Ok(supervise(args, &scenario, &endpoint)?)
+}
+
+fn default_run_dir() -> PathBuf {
+    // Seconds since the epoch in UTC, formatted without a date crate.
+    let secs =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    let (y, m, d) = civil_from_days(days as i64);
+    PathBuf::from("runs").join(format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60,
+        std::process::id()
+    ))
+}
+
+/// Gregorian date of a day count since 1970-01-01 (H. Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (yoe + era * 400 + (m <= 2) as i64, m, d)
+}
+
+fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<Outcome> {
+    let started = Instant::now();
+    signals::install();
+    let live = endpoint.live_nodes()?;
+    if !live.is_empty() {
+        let who: Vec<String> = live.iter().map(|(name, pid)| format!("{name} (pid {pid})")).collect();
+        bail!(
+            "another pipeline is running in domain {:?}: {}; stop it or pass another --domain",
+            endpoint.domain,
+            who.join(", ")
+        );
+    }
+    let swept = endpoint.remove_stale_resources()?;
+    if swept > 0 {
+        eprintln!(
+            "[launch] removed resources left by {swept} dead process(es) in domain {:?}",
+            endpoint.domain
+        );
+    }
+
+    let run_dir = args.run_dir.clone().unwrap_or_else(default_run_dir);
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("create run directory {}", run_dir.display()))?;
+    let scenario_file = run_dir.join("scenario.toml");
+    std::fs::write(&scenario_file, scenario.to_toml())
+        .with_context(|| format!("write {}", scenario_file.display()))?;
+    eprintln!("[launch] run directory {}", run_dir.display());
+
+    let node = endpoint.node("launcher")?;
+    let services = Services::open(&node, endpoint)?;
+    let reports_sub = services
+        .iteration_report
+        .subscriber_builder()
+        .buffer_size(256.min(DEEP_BUFFER))
+        .create()
+        .ipc(|| "subscribe to iteration reports".into())?;
+    let stats_sub = services
+        .loop_stats
+        .subscriber_builder()
+        .buffer_size(64)
+        .create()
+        .ipc(|| "subscribe to loop stats".into())?;
+
+    let state_file = run_dir.join("controller-state.bin");
+    if !args.resume && state_file.exists() {
+        std::fs::remove_file(&state_file).with_context(|| format!("remove {}", state_file.display()))?;
+    }
+    let me = std::env::current_exe().context("locate the rlilc executable")?;
+    let child_args = args.common.to_child_args(&scenario_file);
+    let cpus = available_cpus();
+    let pin = |k: usize| (args.pin == Pinning::Auto && cpus >= 2).then(|| cpus - 1 - k);
+    let role_program = |role: &str, cpu: Option<usize>| Program {
+        exe: me.clone(),
+        args: std::iter::once(role.into()).chain(child_args.iter().cloned()).collect(),
+        cpu,
+    };
+    let plant_program = match &args.plant_exe {
+        Some(exe) => Program { exe: exe.clone(), args: child_args.clone(), cpu: pin(0) },
+        None => role_program("plant", pin(0)),
+    };
+    let mut controller_program = role_program("controller", pin(1));
+    controller_program.args.extend(["--state-file".into(), state_file.into()]);
+
+    let mut run = Supervisor {
+        args,
+        scenario,
+        started,
+        children: Vec::new(),
+        inbox: Inbox { reports_sub, stats_sub, reports: Vec::new(), last_stats: None },
+    };
+    // Plant first: it owns the clock; the controller starts flying as soon as it is up.
+    let steps: [(&'static str, &Program, ReadyCheck); 2] = [
+        ("plant", &plant_program, ReadyCheck::StatePublisher),
+        ("controller", &controller_program, ReadyCheck::CommandPublisher),
+    ];
+    for (role, program, check) in steps {
+        if let Some(outcome) = run.start(role, program, check, &services)? {
+            return Ok(outcome);
+        }
+    }
+    run.supervise()
+}
+
+/// Subscriptions of the launcher and what came through them.
+struct Inbox {
+    reports_sub: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, IterationReport, ()>,
+    stats_sub: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, LoopStats, ()>,
+    reports: Vec<IterationReport>,
+    last_stats: Option<LoopStats>,
+}
+
+impl Inbox {
+    fn drain(&mut self) -> Result<()> {
+        while let Some(r) = self.reports_sub.receive().ipc(|| "receive iteration report".into())? {
+            self.reports.push(*r);
+        }
+        while let Some(s) = self.stats_sub.receive().ipc(|| "receive loop stats".into())? {
+            self.last_stats = Some(*s);
+        }
+        Ok(())
+    }
+}
+
+/// The running launch.
+struct Supervisor<'a> {
+    args: &'a LaunchArgs,
+    scenario: &'a Scenario,
+    started: Instant,
+    children: Vec<Child>,
+    inbox: Inbox,
+}
+
+impl Supervisor<'_> {
+    /// Starts a child and waits until its services are up; `Some(outcome)` if the launch ends here.
+    fn start(
+        &mut self,
+        role: &'static str,
+        program: &Program,
+        check: ReadyCheck,
+        services: &Services,
+    ) -> Result<Option<Outcome>> {
+        let mut child = Child::spawn(role, program)?;
+        eprintln!("[launch] started {role} (pid {})", child.pid);
+        let deadline = Instant::now() + Duration::from_secs_f64(self.args.ready_timeout);
+        loop {
+            if let Some(exit) = child.poll() {
+                eprintln!("[launch] {role} {exit} before it came up");
+                self.children.push(child);
+                return self.finish(End::Failed).map(Some);
+            }
+            if check.is_ready(services) {
+                self.children.push(child);
+                return Ok(None);
+            }
+            if signals::stop_requested() {
+                self.children.push(child);
+                return self.finish(End::Interrupted).map(Some);
+            }
+            if Instant::now() > deadline {
+                eprintln!(
+                    "[launch] {role} did not bring its services up within {} s",
+                    self.args.ready_timeout
+                );
+                self.children.push(child);
+                return self.finish(End::Failed).map(Some);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Watches the children until the run ends one way or another.
+    fn supervise(&mut self) -> Result<Outcome> {
+        loop {
+            self.inbox.drain()?;
+            if signals::stop_requested() {
+                eprintln!("[launch] {}: stopping the pipeline", signals::describe());
+                return self.finish(End::Interrupted);
+            }
+            let ended = self.children.iter_mut().find_map(|c| c.poll().map(|exit| (c.role, c.pid, exit)));
+            match ended {
+                Some(("controller", _, exit)) if exit.success() => {
+                    return self.finish(End::Completed);
+                }
+                Some((role, pid, exit)) => {
+                    eprintln!("[launch] {role} (pid {pid}) {exit}; stopping the pipeline");
+                    return self.finish(End::Failed);
+                }
+                None => {}
+            }
+            // The launcher is a third process on a 2-core machine: wake rarely, so it never steals
+            // a CPU from the loop at the wrong moment.
+            std::thread::sleep(SUPERVISION_PERIOD);
+        }
+    }
+
+    /// Stops what still runs and builds the outcome.
+    fn finish(&mut self, end: End) -> Result<Outcome> {
+        let already_ended: Vec<i32> =
+            self.children.iter_mut().filter_map(|c| c.poll().map(|_| c.pid)).collect();
+        match end {
+            End::Completed => {
+                // Collect the plant's final statistics before stopping it.
+                let deadline = Instant::now() + Duration::from_secs(2);
+                while self.inbox.last_stats.is_none_or(|s| s.end_of_run == 0) && Instant::now() < deadline {
+                    self.inbox.drain()?;
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+                for child in &mut self.children {
+                    child.stop(STOP_GRACE);
+                }
+            }
+            End::Failed | End::Interrupted => {
+                if end == End::Interrupted {
+                    // A terminal's Ctrl-C reached the children already; a `kill` of the launcher
+                    // did not: forward it.
+                    for child in &mut self.children {
+                        child.signal(libc::SIGINT);
+                    }
+                }
+                // Everyone but the plant first; the plant keeps flying (its failsafe once commands
+                // stop) for the grace period, then stops too.
+                for child in self.children.iter_mut().filter(|c| c.role != "plant") {
+                    child.stop(STOP_GRACE);
+                }
+                if let Some(plant) = self.children.iter_mut().find(|c| c.role == "plant")
+                    && plant.poll().is_none()
+                {
+                    std::thread::sleep(Duration::from_secs_f64(self.args.failsafe_grace));
+                    plant.stop(STOP_GRACE);
+                }
+            }
+        }
+        self.inbox.drain()?;
+        let mut failed = end == End::Failed;
+        for child in self.children.iter().filter(|c| !already_ended.contains(&c.pid)) {
+            if let Some(exit) = child.exit
+                && !exit.success()
+                && exit != Exit::Signal(libc::SIGTERM)
+            {
+                eprintln!("[launch] {} (pid {}) {exit}", child.role, child.pid);
+                failed = true;
+            }
+        }
+        let summary = self.summary();
+        Ok(match end {
+            End::Interrupted => Outcome::Interrupted(summary),
+            _ if failed => Outcome::ChildFailed(summary),
+            _ => Outcome::Completed(summary),
+        })
+    }
+
+    fn summary(&self) -> Summary {
+        let processes = self
+            .children
+            .iter()
+            .map(|c| ProcessUse {
+                role: c.role.to_string(),
+                cpu_s: c.cpu.as_secs_f64(),
+                wall_s: c.ran.as_secs_f64(),
+                exit: c.exit.map(|e| e.to_string()).unwrap_or_else(|| "running".into()),
+            })
+            .collect();
+        let s = self.scenario;
+        Summary::new(
+            s.timing.clock.name(),
+            s.run.method.name(),
+            s.seed,
+            s.u1_bias_n(),
+            &self.inbox.reports,
+            self.inbox.last_stats.as_ref(),
+            self.started.elapsed().as_secs_f64(),
+            processes,
+        )
+    }
+}
+
+/// How a launch ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum End {
+    Completed,
+    Failed,
+    Interrupted,
+}
+
+/// How long a child gets to stop after SIGTERM before it is killed.
+const STOP_GRACE: Duration = Duration::from_secs(5);
+
+/// How the launcher knows a child is up: the ports it opens.
+#[derive(Debug, Clone, Copy)]
+enum ReadyCheck {
+    /// The plant publishes state.
+    StatePublisher,
+    /// The controller publishes commands.
+    CommandPublisher,
+}
+
+impl ReadyCheck {
+    fn is_ready(self, services: &Services) -> bool {
+        use iceoryx2::prelude::PortFactory;
+        match self {
+            ReadyCheck::StatePublisher => services.state.dynamic_config().number_of_publishers() > 0,
+            ReadyCheck::CommandPublisher => services.command.dynamic_config().number_of_publishers() > 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::civil_from_days;
+
+    #[test]
+    fn civil_dates() {
+        assert_eq!(civil_from_days(0), (1970, 1, 1));
+        assert_eq!(civil_from_days(20_799), (2026, 12, 12));
+        assert_eq!(civil_from_days(11_016), (2000, 2, 29));
+    }
+}

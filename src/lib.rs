@@ -1,0 +1,10 @@
+//! `rlilc`: the launcher and the user-facing command line of the pipeline.
+//!
+//! The control logic lives in the workspace's libraries (`rlilc-plant`, `rlilc-controller`,
+//! ...); this crate starts and supervises their processes ([`launch`]), and hosts the
+//! subcommands that analyse runs. [`cli`] is the whole command line.
+
+pub mod cli;
+pub mod launch;
+pub mod summary;
+pub mod supervise;

@@ -1,0 +1,236 @@
+//! The end-of-run summary: what the launcher prints and writes with `--summary-json`.
+
+use rlilc_contract::metrics::{self, Convergence};
+use rlilc_contract::wire::{IterationReport, LatencyPercentiles, LoopStats};
+use serde::Serialize;
+use std::fmt::Write as _;
+
+/// One iteration's metrics, as in the JSON summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct IterationRow {
+    /// Iteration index.
+    pub iteration: u32,
+    /// Total absolute error [m s].
+    pub total_error: f64,
+    /// Total error over the first iteration's.
+    pub reduction: f64,
+    /// Per-axis total error [m s].
+    pub axis_error: [f64; 3],
+    /// RMS error [m].
+    pub rms: f64,
+    /// Largest error [m].
+    pub max_error: f64,
+    /// Settling time [s].
+    pub settling_time: f64,
+    /// Least-squares feedback lag [s].
+    pub lag: f64,
+    /// Cross-correlation lag [s].
+    pub lag_xcorr: f64,
+    /// Total variation per second of U1..U4.
+    pub chattering: [f64; 4],
+    /// ILC gains in force.
+    pub kp: f64,
+    /// ILC gains in force.
+    pub kd: f64,
+    /// Divergence guard tripped.
+    pub diverged: bool,
+    /// Samples received.
+    pub samples: u32,
+    /// Wall time the iteration took in the controller process [s].
+    pub wall_s: f64,
+}
+
+/// Child resource use.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProcessUse {
+    /// Role.
+    pub role: String,
+    /// CPU seconds (user + system).
+    pub cpu_s: f64,
+    /// Wall seconds.
+    pub wall_s: f64,
+    /// How it ended.
+    pub exit: String,
+}
+
+/// The whole summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// "lockstep" or "realtime".
+    pub clock: String,
+    /// "pid", "ilc" or "smc".
+    pub method: String,
+    /// Scenario seed.
+    pub seed: u64,
+    /// Thrust bias in N (every reduction depends on it).
+    pub u1_bias_n: f64,
+    /// Per-iteration metrics.
+    pub iterations: Vec<IterationRow>,
+    /// Convergence over the iterations.
+    pub convergence: Convergence,
+    /// State published -> command received at the plant [ns].
+    pub latency_ns: LatencyPercentiles,
+    /// The loop split into hops [ns].
+    pub hops_ns: Hops,
+    /// Realtime: periods whose command missed the next tick.
+    pub deadline_misses: Option<u64>,
+    /// Realtime: |actual - scheduled| tick time [ns].
+    pub period_jitter_ns: Option<LatencyPercentiles>,
+    /// Times the plant flew its failsafe.
+    pub failsafe_entries: u64,
+    /// Commands the plant rejected (NaN/inf).
+    pub rejected_commands: u64,
+    /// Rotor clip events.
+    pub saturations: u64,
+    /// Launch to end [s].
+    pub wall_time_s: f64,
+    /// Children.
+    pub processes: Vec<ProcessUse>,
+}
+
+/// The loop split into hops.
+#[derive(Debug, Clone, Serialize)]
+pub struct Hops {
+    /// Plant -> controller.
+    pub plant_to_controller: LatencyPercentiles,
+    /// Inside the controller.
+    pub controller_compute: LatencyPercentiles,
+    /// Controller -> plant.
+    pub controller_to_plant: LatencyPercentiles,
+}
+
+impl Summary {
+    /// Builds the summary from what the launcher observed.
+    pub fn new(
+        clock: &str,
+        method: &str,
+        seed: u64,
+        u1_bias_n: f64,
+        reports: &[IterationReport],
+        stats: Option<&LoopStats>,
+        wall_time_s: f64,
+        processes: Vec<ProcessUse>,
+    ) -> Self {
+        let e0 = reports.first().map(|r| r.total_error_m_s).unwrap_or(0.0);
+        let iterations: Vec<IterationRow> = reports
+            .iter()
+            .map(|r| IterationRow {
+                iteration: r.iteration,
+                total_error: r.total_error_m_s,
+                reduction: if e0 > 0.0 { r.total_error_m_s / e0 } else { 1.0 },
+                axis_error: r.axis_error_m_s,
+                rms: r.rms_m,
+                max_error: r.max_error_m,
+                settling_time: r.settling_time_s,
+                lag: r.lag_ls_s,
+                lag_xcorr: r.lag_xcorr_s,
+                chattering: r.chattering,
+                kp: r.kp,
+                kd: r.kd,
+                diverged: r.diverged != 0,
+                samples: r.samples,
+                wall_s: r.wall_ns as f64 * 1e-9,
+            })
+            .collect();
+        let errors: Vec<f64> = reports.iter().map(|r| r.total_error_m_s).collect();
+        let s = stats.copied().unwrap_or_default();
+        let realtime = clock == "realtime";
+        Self {
+            clock: clock.to_string(),
+            method: method.to_string(),
+            seed,
+            u1_bias_n,
+            convergence: metrics::convergence(&errors),
+            iterations,
+            latency_ns: s.loop_latency,
+            hops_ns: Hops {
+                plant_to_controller: s.plant_to_controller,
+                controller_compute: s.controller_compute,
+                controller_to_plant: s.controller_to_plant,
+            },
+            deadline_misses: realtime.then_some(s.deadline_misses),
+            period_jitter_ns: realtime.then_some(s.period_jitter),
+            failsafe_entries: s.failsafe_entries,
+            rejected_commands: s.rejected_commands,
+            saturations: s.saturation_count,
+            wall_time_s,
+            processes,
+        }
+    }
+
+    /// The human-readable table.
+    pub fn render(&self) -> String {
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "\nrlilc: {} over {} clock, seed {}, thrust bias {:.3} N, {} iterations",
+            self.method,
+            self.clock,
+            self.seed,
+            self.u1_bias_n,
+            self.iterations.len()
+        );
+        let _ =
+            writeln!(out, "  iter  total error [m s]  E_k/E_0    rms [m]   max [m]  settle [s]   lag [ms]");
+        for r in &self.iterations {
+            let _ = writeln!(
+                out,
+                "  {:>4}  {:>17.4}  {:>7.4}  {:>9.4}  {:>8.4}  {:>10.2}  {:>9.2}{}",
+                r.iteration,
+                r.total_error,
+                r.reduction,
+                r.rms,
+                r.max_error,
+                r.settling_time,
+                r.lag * 1e3,
+                if r.diverged { "  diverged: feedback only" } else { "" }
+            );
+        }
+        let l = &self.latency_ns;
+        let us = |ns: u64| ns as f64 / 1e3;
+        let _ = writeln!(
+            out,
+            "  loop latency (state published -> command at plant), {} samples: p50 {:.1} us  p90 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
+            l.count,
+            us(l.p50),
+            us(l.p90),
+            us(l.p99),
+            us(l.p999),
+            us(l.max)
+        );
+        let h = &self.hops_ns;
+        let _ = writeln!(
+            out,
+            "    hops p50/p99: plant->controller {:.1}/{:.1} us, controller compute {:.1}/{:.1} us, controller->plant {:.1}/{:.1} us",
+            us(h.plant_to_controller.p50),
+            us(h.plant_to_controller.p99),
+            us(h.controller_compute.p50),
+            us(h.controller_compute.p99),
+            us(h.controller_to_plant.p50),
+            us(h.controller_to_plant.p99)
+        );
+        if let (Some(misses), Some(j)) = (self.deadline_misses, &self.period_jitter_ns) {
+            let _ = writeln!(
+                out,
+                "  realtime: {misses} deadline misses; period jitter p50 {:.1} us  p99 {:.1} us  max {:.1} us",
+                us(j.p50),
+                us(j.p99),
+                us(j.max)
+            );
+        }
+        if self.failsafe_entries + self.rejected_commands > 0 {
+            let _ = writeln!(
+                out,
+                "  plant: {} failsafe entries, {} rejected commands",
+                self.failsafe_entries, self.rejected_commands
+            );
+        }
+        let cpu: Vec<String> = self
+            .processes
+            .iter()
+            .map(|p| format!("{} {:.2} s CPU / {:.2} s", p.role, p.cpu_s, p.wall_s))
+            .collect();
+        let _ = writeln!(out, "  wall time {:.2} s; {}", self.wall_time_s, cpu.join(", "));
+        out
+    }
+}

@@ -1,0 +1,61 @@
+use crate::util::*;
+
+/// The acceptance run: three lockstep iterations of the 60 s landing through two
+/// processes, a summary with every field, >= 18000 latency samples, exit 0.
+#[test]
+fn lockstep_flies_three_iterations_through_the_processes() {
+    let sandbox = Sandbox::new("lockstep");
+    let json = sandbox.dir.join("summary.json");
+    let run = sandbox.launch(&[
+        "--clock",
+        "lockstep",
+        "--iterations",
+        "3",
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert!(run.stdout.contains("loop latency"), "{}", run.log());
+    let s = read_json(&json);
+    assert_eq!(s["clock"], "lockstep");
+    let iterations = s["iterations"].as_array().unwrap();
+    assert_eq!(iterations.len(), 3);
+    for it in iterations {
+        for key in ["total_error", "rms", "max_error", "settling_time", "lag"] {
+            assert!(it[key].as_f64().unwrap().is_finite(), "{key} in {it}");
+        }
+        assert_eq!(it["samples"], 6001);
+    }
+    // The learned feedforward cuts the error from iteration to iteration.
+    let e: Vec<f64> = iterations.iter().map(|i| i["total_error"].as_f64().unwrap()).collect();
+    assert!(e[1] < 0.2 * e[0] && e[2] < e[1], "{e:?}");
+    let latency = &s["latency_ns"];
+    assert!(latency["count"].as_u64().unwrap() >= 18_000, "{latency}");
+    for key in ["p50", "p90", "p99", "p999", "max"] {
+        assert!(latency[key].as_u64().unwrap() > 0, "{key} in {latency}");
+    }
+    assert!(latency["p50"].as_u64() <= latency["p99"].as_u64());
+}
+
+/// The same seed gives the same numbers through the processes as in-process, bit for bit.
+#[test]
+fn processes_match_the_in_process_twin_exactly() {
+    let sandbox = Sandbox::new("twin");
+    let json = sandbox.dir.join("summary.json");
+    let run = sandbox.launch(&["--iterations", "3", "--seed", "7", "--summary-json", json.to_str().unwrap()]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    let through_processes: Vec<f64> = read_json(&json)["iterations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["total_error"].as_f64().unwrap())
+        .collect();
+    let mut scenario = rlilc_contract::config::Scenario::default();
+    scenario.seed = 7;
+    let in_process: Vec<f64> = rlilc_twin::Twin::new(&scenario, rlilc_contract::metrics::MetricDetail::Basic)
+        .fly(3)
+        .iter()
+        .map(|r| r.total_error_m_s)
+        .collect();
+    assert_eq!(through_processes, in_process);
+}

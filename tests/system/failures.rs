@@ -1,0 +1,61 @@
+use crate::util::*;
+use std::time::Duration;
+
+/// SIGKILL the controller mid-flight: the plant flies its failsafe within five periods and says
+/// so, the launcher names the dead child, exits non-zero and leaves no orphan, and the next launch
+/// in the same domain succeeds.
+#[test]
+fn controller_killed_mid_flight() {
+    let sandbox = Sandbox::new("kill-controller");
+    let run_dir = sandbox.dir.join("run");
+    let running = Running::start(sandbox.command(
+        "launch",
+        &["--clock", "realtime", "--iterations", "1", "--run-dir", run_dir.to_str().unwrap()],
+    ));
+    running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(500));
+    let controller = running.child_pid("controller").expect("controller pid");
+    let plant = running.child_pid("plant").expect("plant pid");
+    kill(controller, libc::SIGKILL);
+    let run = running.wait(Duration::from_secs(60));
+    assert_eq!(run.code, Some(3), "{}", run.log());
+    assert!(
+        run.stderr.iter().any(|l| l.contains("controller") && l.contains("SIGKILL")),
+        "the launcher names the dead child and how it died:\n{}",
+        run.log()
+    );
+    let failsafe = run
+        .stderr
+        .iter()
+        .find(|l| l.contains("FAILSAFE engaged"))
+        .unwrap_or_else(|| panic!("the plant says it is in failsafe:\n{}", run.log()));
+    let number_after = |key: &str| -> i64 {
+        let rest = &failsafe[failsafe.find(key).unwrap() + key.len()..];
+        rest.split(|c: char| !c.is_ascii_digit() && c != '-').next().unwrap().parse().unwrap()
+    };
+    let (engaged, last) = (number_after("sample "), number_after("answered sample "));
+    assert!(engaged - last <= 5, "failsafe {} periods after the last command: {failsafe}", engaged - last);
+    assert!(!alive(plant), "the plant (pid {plant}) outlived the launcher");
+    assert!(!alive(controller));
+
+    let again = sandbox.launch(&["--iterations", "1"]);
+    assert_eq!(again.code, Some(0), "a launch right after the crash works:\n{}", again.log());
+}
+
+/// A launch into a domain where a pipeline already runs is refused, naming it.
+#[test]
+fn second_launch_in_a_busy_domain_is_refused() {
+    let sandbox = Sandbox::new("busy");
+    let run_dir = sandbox.dir.join("first");
+    let first = Running::start(sandbox.command(
+        "launch",
+        &["--clock", "realtime", "--iterations", "1", "--run-dir", run_dir.to_str().unwrap()],
+    ));
+    first.wait_for_line("[plant] flying", Duration::from_secs(60));
+    let second = sandbox.launch(&["--iterations", "1"]);
+    assert_eq!(second.code, Some(1), "{}", second.log());
+    assert!(second.stderr.iter().any(|l| l.contains("another pipeline is running")), "{}", second.log());
+    kill(first.pid(), libc::SIGINT);
+    let first = first.wait(Duration::from_secs(30));
+    assert_eq!(first.code, Some(130), "an interrupted launch exits 130:\n{}", first.log());
+}

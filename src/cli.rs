@@ -30,6 +30,12 @@ pub enum Command {
     /// Exit codes: 0 the run completed; 1 the launcher itself failed; 2 bad command line or
     /// scenario; 3 a child process failed (it is named); 130 interrupted.
     Launch(LaunchArgs),
+    /// The paper's comparison table (PID, SMC, ILC, RL-ILC) with measured numbers.
+    ///
+    /// Flies every method over the same seeds (common random numbers) in the in-process twin,
+    /// which runs the same code as the processes; --live flies them through the processes too and
+    /// checks the errors agree. Prints the table; --csv and --json write it.
+    Compare(crate::compare::CompareArgs),
     /// Print or check the effective scenario.
     Config {
         #[command(subcommand)]
@@ -39,6 +45,8 @@ pub enum Command {
     Plant(rlilc_plant::process::PlantArgs),
     /// Run the controller process (normally started by `launch`).
     Controller(rlilc_controller::process::ControllerArgs),
+    /// Train the Q-learning tuner of the ILC gains (started by `launch` for the main job).
+    Learner(rlilc_learner::process::LearnerArgs),
 }
 
 /// `rlilc config ...`.
@@ -56,8 +64,10 @@ pub fn run(cli: Cli) -> ExitCode {
         None => run_launch(&LaunchArgs::parse_from(["launch"])),
         Some(Command::Launch(args)) => run_launch(&args),
         Some(Command::Config { action }) => config(action),
+        Some(Command::Compare(args)) => run_compare(&args),
         Some(Command::Plant(args)) => rlilc_plant::process::main(args),
         Some(Command::Controller(args)) => rlilc_controller::process::main(args),
+        Some(Command::Learner(args)) => rlilc_learner::process::main(args),
     }
 }
 
@@ -119,4 +129,32 @@ fn run_launch(args: &LaunchArgs) -> ExitCode {
         }
     }
     code
+}
+
+fn run_compare(args: &crate::compare::CompareArgs) -> ExitCode {
+    let started = std::time::Instant::now();
+    let mut comparison = match crate::compare::compare(args) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("rlilc: {e:#}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    if args.live
+        && let Err(e) = crate::compare::check_live(&mut comparison, args)
+    {
+        eprintln!("rlilc: {e:#}");
+        return ExitCode::from(EXIT_FAILURE);
+    }
+    print!("{}", comparison.render());
+    eprintln!("[compare] {:.2} s", started.elapsed().as_secs_f64());
+    if let Err(e) = crate::compare::write_outputs(&comparison, args) {
+        eprintln!("rlilc: {e:#}");
+        return ExitCode::from(EXIT_FAILURE);
+    }
+    if comparison.live_identical.iter().any(|(_, same)| !same) {
+        eprintln!("rlilc: the processes and the twin disagree");
+        return ExitCode::from(EXIT_FAILURE);
+    }
+    ExitCode::SUCCESS
 }

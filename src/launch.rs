@@ -74,6 +74,19 @@ pub struct LaunchArgs {
     #[arg(long)]
     pub resume: bool,
 
+    /// Fly the scenario's ILC gains as they are, without training the learner first.
+    #[arg(long, conflicts_with = "gains")]
+    pub no_learner: bool,
+
+    /// Fly the gains of this learned-gains file (from an earlier `rlilc learner`), no training.
+    #[arg(long, value_name = "FILE")]
+    pub gains: Option<PathBuf>,
+
+    /// Where the learner flies its evaluations: `twin` (in-process, seconds) or `live`
+    /// (through this pipeline's plant and controller).
+    #[arg(long, value_enum, default_value_t = LearnerEnv::Twin, value_name = "ENV")]
+    pub learner_env: LearnerEnv,
+
     /// Seconds to wait for each child's services to come up.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
     pub ready_timeout: f64,
@@ -82,6 +95,15 @@ pub struct LaunchArgs {
     /// stopped too.
     #[arg(long, default_value_t = 0.5, value_name = "S")]
     pub failsafe_grace: f64,
+}
+
+/// `--learner-env` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LearnerEnv {
+    /// In-process plant model and controller.
+    Twin,
+    /// The pipeline being launched.
+    Live,
 }
 
 /// `--pin` values.
@@ -170,34 +192,6 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
     Ok(supervise(args, &scenario, &endpoint)?)
 }
 
-fn default_run_dir() -> PathBuf {
-    // Seconds since the epoch in UTC, formatted without a date crate.
-    let secs =
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    let (y, m, d) = civil_from_days(days as i64);
-    PathBuf::from("runs").join(format!(
-        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{}",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60,
-        std::process::id()
-    ))
-}
-
-/// Gregorian date of a day count since 1970-01-01 (H. Hinnant's algorithm).
-fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (yoe + era * 400 + (m <= 2) as i64, m, d)
-}
-
 fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<Outcome> {
     let started = Instant::now();
     signals::install();
@@ -218,7 +212,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         );
     }
 
-    let run_dir = args.run_dir.clone().unwrap_or_else(default_run_dir);
+    let run_dir = args.run_dir.clone().unwrap_or_else(rlilc_contract::cli::default_run_dir);
     std::fs::create_dir_all(&run_dir)
         .with_context(|| format!("create run directory {}", run_dir.display()))?;
     let scenario_file = run_dir.join("scenario.toml");
@@ -260,19 +254,38 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     };
     let mut controller_program = role_program("controller", pin(1));
     controller_program.args.extend(["--state-file".into(), state_file.into()]);
+    // The main job: an ILC run trains the learner first (unless told otherwise); the controller
+    // waits for the learned gains and flies them.
+    let learning =
+        scenario.run.method == rlilc_contract::wire::Method::Ilc && !args.no_learner && args.gains.is_none();
+    if let Some(gains) = &args.gains {
+        controller_program.args.extend(["--gains".into(), gains.into()]);
+    }
+    let mut learner_program = role_program("learner", None);
+    if learning {
+        controller_program.args.push("--await-gains".into());
+        learner_program.args.extend(["--out".into(), run_dir.clone().into(), "--deploy".into()]);
+        if args.learner_env == LearnerEnv::Live {
+            learner_program.args.extend(["--env".into(), "live".into()]);
+        }
+    }
 
     let mut run = Supervisor {
         args,
+        run_dir: run_dir.clone(),
         scenario,
         started,
         children: Vec::new(),
         inbox: Inbox { reports_sub, stats_sub, reports: Vec::new(), last_stats: None },
     };
     // Plant first: it owns the clock; the controller starts flying as soon as it is up.
-    let steps: [(&'static str, &Program, ReadyCheck); 2] = [
+    let mut steps: Vec<(&'static str, &Program, ReadyCheck)> = vec![
         ("plant", &plant_program, ReadyCheck::StatePublisher),
         ("controller", &controller_program, ReadyCheck::CommandPublisher),
     ];
+    if learning {
+        steps.push(("learner", &learner_program, ReadyCheck::Started));
+    }
     for (role, program, check) in steps {
         if let Some(outcome) = run.start(role, program, check, &services)? {
             return Ok(outcome);
@@ -304,6 +317,7 @@ impl Inbox {
 /// The running launch.
 struct Supervisor<'a> {
     args: &'a LaunchArgs,
+    run_dir: PathBuf,
     scenario: &'a Scenario,
     started: Instant,
     children: Vec<Child>,
@@ -356,7 +370,13 @@ impl Supervisor<'_> {
                 eprintln!("[launch] {}: stopping the pipeline", signals::describe());
                 return self.finish(End::Interrupted);
             }
-            let ended = self.children.iter_mut().find_map(|c| c.poll().map(|exit| (c.role, c.pid, exit)));
+            // A learner that trained and deployed its gains is done; it may end before the run.
+            let ended = self
+                .children
+                .iter_mut()
+                .filter(|c| !(c.role == "learner" && c.exit.is_some_and(Exit::success)))
+                .find_map(|c| c.poll().map(|exit| (c.role, c.pid, exit)))
+                .filter(|&(role, _, exit)| !(role == "learner" && exit.success()));
             match ended {
                 Some(("controller", _, exit)) if exit.success() => {
                     return self.finish(End::Completed);
@@ -421,7 +441,12 @@ impl Supervisor<'_> {
                 failed = true;
             }
         }
-        let summary = self.summary();
+        let mut summary = self.summary();
+        if end == End::Completed {
+            summary.baselines = crate::summary::Baselines::compute(self.scenario, &self.inbox.reports);
+            let learned = self.run_dir.join(rlilc_learner::process::LEARNED_GAINS_FILE);
+            summary.learned = rlilc_contract::gains_file::LearnedGains::read(&learned).ok();
+        }
         Ok(match end {
             End::Interrupted => Outcome::Interrupted(summary),
             _ if failed => Outcome::ChildFailed(summary),
@@ -472,6 +497,8 @@ enum ReadyCheck {
     StatePublisher,
     /// The controller publishes commands.
     CommandPublisher,
+    /// Nothing waits for it (the learner trains first).
+    Started,
 }
 
 impl ReadyCheck {
@@ -480,18 +507,7 @@ impl ReadyCheck {
         match self {
             ReadyCheck::StatePublisher => services.state.dynamic_config().number_of_publishers() > 0,
             ReadyCheck::CommandPublisher => services.command.dynamic_config().number_of_publishers() > 0,
+            ReadyCheck::Started => true,
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::civil_from_days;
-
-    #[test]
-    fn civil_dates() {
-        assert_eq!(civil_from_days(0), (1970, 1, 1));
-        assert_eq!(civil_from_days(20_799), (2026, 12, 12));
-        assert_eq!(civil_from_days(11_016), (2000, 2, 29));
     }
 }

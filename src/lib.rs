@@ -5,6 +5,7 @@
 //! subcommands that analyse runs. [`cli`] is the whole command line.
 
 pub mod cli;
+pub mod compare;
 pub mod launch;
 pub mod summary;
 pub mod supervise;

@@ -86,6 +86,54 @@ pub struct Summary {
     pub wall_time_s: f64,
     /// Children.
     pub processes: Vec<ProcessUse>,
+    /// For ILC runs: the same iterations (same seed and noise) flown in the twin by feedback
+    /// alone and by the paper's start gains, for comparison.
+    pub baselines: Option<Baselines>,
+    /// What the learner chose, when it ran.
+    pub learned: Option<rlilc_contract::gains_file::LearnedGains>,
+}
+
+/// Per-iteration total errors of reference runs in the twin [m s].
+#[derive(Debug, Clone, Serialize)]
+pub struct Baselines {
+    /// Feedback only (PID).
+    pub feedback_only: Vec<f64>,
+    /// ILC with the paper's (K_P, K_D) (`rl.start_kp`, `rl.start_kd`).
+    pub paper_gains: Vec<f64>,
+    /// The paper's K_P.
+    pub paper_kp: f64,
+    /// The paper's K_D.
+    pub paper_kd: f64,
+}
+
+impl Baselines {
+    /// Flies the reference runs for the iterations of `reports`.
+    pub fn compute(scenario: &rlilc_contract::config::Scenario, reports: &[IterationReport]) -> Option<Self> {
+        use rlilc_contract::{metrics::MetricDetail, wire::Method};
+        let first = reports.first()?.iteration;
+        if scenario.run.method != Method::Ilc {
+            return None;
+        }
+        let fly = |s: &rlilc_contract::config::Scenario| -> Vec<f64> {
+            rlilc_twin::Twin::new(s, MetricDetail::Basic)
+                .starting_at(first)
+                .fly(reports.len() as u32)
+                .iter()
+                .map(|r| r.total_error_m_s)
+                .collect()
+        };
+        let mut pid = scenario.clone();
+        pid.run.method = Method::Pid;
+        let mut paper = scenario.clone();
+        paper.ilc.kp = scenario.rl.start_kp;
+        paper.ilc.kd = scenario.rl.start_kd;
+        Some(Self {
+            feedback_only: fly(&pid),
+            paper_gains: fly(&paper),
+            paper_kp: paper.ilc.kp,
+            paper_kd: paper.ilc.kd,
+        })
+    }
 }
 
 /// The loop split into hops.
@@ -155,6 +203,8 @@ impl Summary {
             saturations: s.saturation_count,
             wall_time_s,
             processes,
+            baselines: None,
+            learned: None,
         }
     }
 
@@ -170,12 +220,32 @@ impl Summary {
             self.u1_bias_n,
             self.iterations.len()
         );
-        let _ =
-            writeln!(out, "  iter  total error [m s]  E_k/E_0    rms [m]   max [m]  settle [s]   lag [ms]");
-        for r in &self.iterations {
-            let _ = writeln!(
+        if let Some(l) = &self.learned {
+            let _ = write!(
                 out,
-                "  {:>4}  {:>17.4}  {:>7.4}  {:>9.4}  {:>8.4}  {:>10.2}  {:>9.2}{}",
+                "  learned gains ({:.2}, {:.2}), reward {:.3}, {} distinct evaluations",
+                l.kp, l.kd, l.reward, l.evaluations
+            );
+            match &l.grid_optimum {
+                Some(g) => {
+                    let _ = writeln!(
+                        out,
+                        "; grid-search optimum ({:.2}, {:.2}) scores {:.3} over {} points",
+                        g.kp, g.kd, g.reward, g.points
+                    );
+                }
+                None => out.push('\n'),
+            }
+        }
+        let _ = write!(out, "  iter  total error [m s]  E_k/E_0    rms [m]   max [m]  settle [s]   lag [ms]");
+        if let Some(b) = &self.baselines {
+            let _ = write!(out, "  | twin: PID only  ({:.1}, {:.1})", b.paper_kp, b.paper_kd);
+        }
+        out.push('\n');
+        for (k, r) in self.iterations.iter().enumerate() {
+            let _ = write!(
+                out,
+                "  {:>4}  {:>17.4}  {:>7.4}  {:>9.4}  {:>8.4}  {:>10.2}  {:>9.2}",
                 r.iteration,
                 r.total_error,
                 r.reduction,
@@ -183,8 +253,11 @@ impl Summary {
                 r.max_error,
                 r.settling_time,
                 r.lag * 1e3,
-                if r.diverged { "  diverged: feedback only" } else { "" }
             );
+            if let Some(b) = &self.baselines {
+                let _ = write!(out, "  | {:>13.4} {:>11.4}", b.feedback_only[k], b.paper_gains[k]);
+            }
+            let _ = writeln!(out, "{}", if r.diverged { "  diverged: feedback only" } else { "" });
         }
         let l = &self.latency_ns;
         let us = |ns: u64| ns as f64 / 1e3;

@@ -431,6 +431,9 @@ pub struct Rl {
     pub settling_weight: f64,
     /// Reward of a divergent evaluation; it also ends the episode.
     pub divergence_penalty: f64,
+    /// Initial value of every Q(s, a). 0 is the convention; optimistic values (e.g. 60, the
+    /// largest discounted return of the bounded reward) make the walk explore more.
+    pub initial_q: f64,
     /// Paper precision constants (alpha_p, beta_p) = (1.0, 0.5).
     pub paper_precision: [f64; 2],
     /// Paper stability constants (epsilon_s, chi) = (0.8, 0.3).
@@ -457,6 +460,7 @@ impl Default for Rl {
             precision_weight: 1.0,
             settling_weight: 0.5,
             divergence_penalty: -10.0,
+            initial_q: 0.0,
             paper_precision: [1.0, 0.5],
             paper_stability: [0.8, 0.3],
         }
@@ -518,8 +522,11 @@ pub struct Timing {
     pub clock: Clock,
     /// Sample time of plant, controller and trajectory [s]. Paper: 0.01.
     pub dt_s: f64,
-    /// The plant flies its failsafe after this many periods without a fresh command.
+    /// Realtime: the plant flies its failsafe after this many periods without a fresh command.
     pub stale_command_periods: u32,
+    /// Lockstep: the plant flies its failsafe after waiting this long for a command [s]
+    /// (generous, so a busy machine never changes the physics).
+    pub lockstep_timeout_s: f64,
     /// The controller holds after this many periods without a state.
     pub stale_state_periods: u32,
     /// How the plant waits for a command.
@@ -540,6 +547,7 @@ impl Default for Timing {
             clock: Clock::Lockstep,
             dt_s: 0.01,
             stale_command_periods: 3,
+            lockstep_timeout_s: 1.0,
             stale_state_periods: 5,
             plant_wait: WaitStrategy::Hybrid,
             controller_wait: WaitStrategy::Hybrid,
@@ -694,6 +702,7 @@ impl Scenario {
             ("rl.precision_weight", r.precision_weight),
             ("rl.settling_weight", r.settling_weight),
             ("rl.divergence_penalty", r.divergence_penalty),
+            ("rl.initial_q", r.initial_q),
         ] {
             finite(key, x)?;
         }
@@ -750,6 +759,7 @@ impl Scenario {
                 format!("must be shorter than the period ({} s)", tm.dt_s),
             ));
         }
+        positive("timing.lockstep_timeout_s", tm.lockstep_timeout_s)?;
         if tm.stale_command_periods == 0 {
             return Err(value("timing.stale_command_periods", "must be at least 1".into()));
         }

@@ -19,6 +19,7 @@
 pub mod cli;
 pub mod clock;
 pub mod config;
+pub mod gains_file;
 pub mod metrics;
 pub mod random;
 pub mod services;

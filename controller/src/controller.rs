@@ -120,6 +120,8 @@ pub struct Controller {
     delay: usize,
     delayed: Option<LoopInput>,
     iteration: u32,
+    /// An iteration has been flown (so the next one is `iteration + 1`).
+    has_flown: bool,
     flying: bool,
     complete: bool,
     recording: Recording,
@@ -150,6 +152,7 @@ impl Controller {
             delay: scenario.pid.feedback_delay_samples as usize,
             delayed: None,
             iteration: 0,
+            has_flown: false,
             flying: false,
             complete: false,
             recording: Recording::new(horizon),
@@ -161,6 +164,11 @@ impl Controller {
             next_seq: 0,
             detail,
         }
+    }
+
+    /// Which metrics `end_iteration` computes from now on.
+    pub fn set_metric_detail(&mut self, detail: MetricDetail) {
+        self.detail = detail;
     }
 
     /// The method flown.
@@ -236,7 +244,12 @@ impl Controller {
             return Err(GainsRefused::OutOfBounds { kp_min, kp_max, kd_min, kd_max });
         }
         self.pending_gains = Some((kp, kd, reset_feedforward));
-        Ok(if self.flying { self.iteration + 1 } else { self.iteration })
+        Ok(self.next_iteration())
+    }
+
+    /// The iteration that will begin next (accepted gains apply from it).
+    pub fn next_iteration(&self) -> u32 {
+        if self.flying || self.has_flown { self.iteration + 1 } else { self.iteration }
     }
 
     /// Computes the command answering `state` and records the sample if it belongs to the
@@ -375,6 +388,7 @@ impl Controller {
             }
         }
         self.flying = false;
+        self.has_flown = true;
         self.complete = false;
         let report = IterationReport {
             iteration: self.iteration,
@@ -403,7 +417,7 @@ impl Controller {
     pub fn learning_state(&self) -> LearningState {
         let (kp, kd) = self.ilc.gains();
         LearningState {
-            next_iteration: if self.flying { self.iteration } else { self.iteration + 1 },
+            next_iteration: if self.flying { self.iteration } else { self.next_iteration() },
             kp,
             kd,
             first_error: self.first_error,
@@ -426,6 +440,7 @@ impl Controller {
         self.diverged = state.diverged;
         self.feedforward = state.feedforward;
         self.iteration = state.next_iteration.saturating_sub(1);
+        self.has_flown = state.next_iteration > 0;
         Ok(())
     }
 }

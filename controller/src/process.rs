@@ -37,6 +37,15 @@ pub struct ControllerArgs {
     /// (the feedforward survives a controller crash). Without it nothing is saved.
     #[arg(long, value_name = "FILE")]
     pub state_file: Option<PathBuf>,
+
+    /// Start with the ILC gains of this learned-gains file (written by `rlilc learner`).
+    #[arg(long, value_name = "FILE")]
+    pub gains: Option<PathBuf>,
+
+    /// Do not fly until a learner sends gains; then fly `run.iterations` iterations from the
+    /// one they apply to (each accepted request extends the run that far).
+    #[arg(long)]
+    pub await_gains: bool,
 }
 
 /// Entry point; maps failures to exit codes.
@@ -57,7 +66,28 @@ pub fn main(args: ControllerArgs) -> ExitCode {
             return ExitCode::from(EXIT_USAGE);
         }
     }
-    match run(&scenario, &endpoint, args.state_file.as_deref()) {
+    if let Some(path) = &args.gains {
+        match rlilc_contract::gains_file::LearnedGains::read(path) {
+            Ok(g) if g.mode == scenario.ilc.mode => {
+                scenario.ilc.kp = g.kp;
+                scenario.ilc.kd = g.kd;
+            }
+            Ok(g) => {
+                eprintln!(
+                    "[controller] error: {} holds gains learned for {:?} ILC, the scenario flies {:?}",
+                    path.display(),
+                    g.mode,
+                    scenario.ilc.mode
+                );
+                return ExitCode::from(EXIT_USAGE);
+            }
+            Err(e) => {
+                eprintln!("[controller] error: {e}");
+                return ExitCode::from(EXIT_USAGE);
+            }
+        }
+    }
+    match run(&scenario, &endpoint, args.state_file.as_deref(), args.await_gains) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("[controller] error: {e:#}");
@@ -72,6 +102,8 @@ type Pending = iceoryx2::pending_response::PendingResponse<ipc::Service, ResetRe
 /// Where the controller is in the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
+    /// Waiting for a learner's gains before flying (`--await-gains`).
+    AwaitingGains,
     /// A reset to `iteration` is to be requested (or was, and is awaited).
     Starting { iteration: u32 },
     /// Flying `iteration`.
@@ -81,7 +113,12 @@ enum Phase {
 }
 
 /// Runs the controller until the run ends or a signal arrives.
-pub fn run(scenario: &Scenario, endpoint: &Endpoint, state_file: Option<&std::path::Path>) -> Result<()> {
+pub fn run(
+    scenario: &Scenario,
+    endpoint: &Endpoint,
+    state_file: Option<&std::path::Path>,
+    await_gains: bool,
+) -> Result<()> {
     let node = endpoint.node("controller")?;
     let services = Services::open(&node, endpoint)?;
     let fingerprint = persist::fingerprint(&scenario.to_toml());
@@ -149,7 +186,14 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, state_file: Option<&std::pa
 
     let period = scenario.timing.period();
     let stale_after = period * scenario.timing.stale_state_periods;
-    let mut phase = Phase::Starting { iteration: first_iteration };
+    // The index of the run's last iteration; unknown until gains arrive with --await-gains.
+    let mut last_iteration = (!await_gains).then(|| total - 1);
+    let mut phase = if await_gains {
+        eprintln!("[controller] waiting for gains from a learner before flying");
+        Phase::AwaitingGains
+    } else {
+        Phase::Starting { iteration: first_iteration }
+    };
     let mut pending: Option<Pending> = None;
     // Set once the plant accepted the reset for the iteration we are starting or flying: the
     // sequence number its first state after that reset carries.
@@ -168,6 +212,12 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, state_file: Option<&std::pa
                         "[controller] gains ({}, {}) accepted, apply from iteration {from}",
                         g.kp, g.kd
                     );
+                    if await_gains {
+                        last_iteration = Some(from + total - 1);
+                        if phase == Phase::AwaitingGains {
+                            phase = Phase::Starting { iteration: from };
+                        }
+                    }
                     GainsResponse {
                         accepted: 1,
                         applies_from_iteration: from,
@@ -250,7 +300,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, state_file: Option<&std::pa
             // Idle states from before our reset are leftovers in the queue; one from after it
             // (or from a plant whose sequence started over) means the plant lost our flight.
             let lost = restarted || reset_seq.is_some_and(|first| state.seq >= first);
-            if lost && phase != Phase::Ending {
+            if lost && !matches!(phase, Phase::Ending | Phase::AwaitingGains) {
                 let iteration = controller.iteration().max(match phase {
                     Phase::Starting { iteration } => iteration,
                     _ => 0,
@@ -286,7 +336,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, state_file: Option<&std::pa
         if phase == Phase::Flying && controller.iteration_complete() {
             let (mut report, _) = controller.end_iteration();
             report.wall_ns = received_ns - iteration_started_ns;
-            let last = report.iteration + 1 >= total;
+            let last = last_iteration.is_some_and(|l| report.iteration >= l);
             report.end_of_run = last as u32;
             if let Some(path) = state_file {
                 persist::save(path, &controller.learning_state(), fingerprint)?;

@@ -223,7 +223,10 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
     while !signals::stop_requested() {
         match (plant.mode, scenario.timing.clock) {
             (Mode::Flying, Clock::Lockstep) => {
-                let timeout = Duration::from_nanos(period_ns * scenario.timing.stale_command_periods as u64);
+                // Lockstep has no deadline, only a watchdog: a controller descheduled on a loaded
+                // machine must not change the physics, so the plant waits far longer than a
+                // period before it calls the commands stale.
+                let timeout = Duration::from_secs_f64(scenario.timing.lockstep_timeout_s);
                 match plant.wait_for_command(&waiter, timeout)? {
                     Some(Inbox::Command(_)) => {
                         plant.integrate();

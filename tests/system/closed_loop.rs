@@ -7,6 +7,7 @@ fn lockstep_flies_three_iterations_through_the_processes() {
     let sandbox = Sandbox::new("lockstep");
     let json = sandbox.dir.join("summary.json");
     let run = sandbox.launch(&[
+        "--no-learner",
         "--clock",
         "lockstep",
         "--iterations",
@@ -35,6 +36,7 @@ fn lockstep_flies_three_iterations_through_the_processes() {
         assert!(latency[key].as_u64().unwrap() > 0, "{key} in {latency}");
     }
     assert!(latency["p50"].as_u64() <= latency["p99"].as_u64());
+    assert_eq!(s["failsafe_entries"], 0, "lockstep never flies the failsafe while the controller lives");
 }
 
 /// The same seed gives the same numbers through the processes as in-process, bit for bit.
@@ -42,7 +44,15 @@ fn lockstep_flies_three_iterations_through_the_processes() {
 fn processes_match_the_in_process_twin_exactly() {
     let sandbox = Sandbox::new("twin");
     let json = sandbox.dir.join("summary.json");
-    let run = sandbox.launch(&["--iterations", "3", "--seed", "7", "--summary-json", json.to_str().unwrap()]);
+    let run = sandbox.launch(&[
+        "--no-learner",
+        "--iterations",
+        "3",
+        "--seed",
+        "7",
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
     assert_eq!(run.code, Some(0), "{}", run.log());
     let through_processes: Vec<f64> = read_json(&json)["iterations"]
         .as_array()

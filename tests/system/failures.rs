@@ -10,7 +10,7 @@ fn controller_killed_mid_flight() {
     let run_dir = sandbox.dir.join("run");
     let running = Running::start(sandbox.command(
         "launch",
-        &["--clock", "realtime", "--iterations", "1", "--run-dir", run_dir.to_str().unwrap()],
+        &["--no-learner", "--clock", "realtime", "--iterations", "1", "--run-dir", run_dir.to_str().unwrap()],
     ));
     running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
     std::thread::sleep(Duration::from_millis(500));
@@ -38,7 +38,7 @@ fn controller_killed_mid_flight() {
     assert!(!alive(plant), "the plant (pid {plant}) outlived the launcher");
     assert!(!alive(controller));
 
-    let again = sandbox.launch(&["--iterations", "1"]);
+    let again = sandbox.launch(&["--no-learner", "--iterations", "1"]);
     assert_eq!(again.code, Some(0), "a launch right after the crash works:\n{}", again.log());
 }
 
@@ -49,10 +49,10 @@ fn second_launch_in_a_busy_domain_is_refused() {
     let run_dir = sandbox.dir.join("first");
     let first = Running::start(sandbox.command(
         "launch",
-        &["--clock", "realtime", "--iterations", "1", "--run-dir", run_dir.to_str().unwrap()],
+        &["--no-learner", "--clock", "realtime", "--iterations", "1", "--run-dir", run_dir.to_str().unwrap()],
     ));
     first.wait_for_line("[plant] flying", Duration::from_secs(60));
-    let second = sandbox.launch(&["--iterations", "1"]);
+    let second = sandbox.launch(&["--no-learner", "--iterations", "1"]);
     assert_eq!(second.code, Some(1), "{}", second.log());
     assert!(second.stderr.iter().any(|l| l.contains("another pipeline is running")), "{}", second.log());
     kill(first.pid(), libc::SIGINT);

@@ -41,11 +41,18 @@ impl Sandbox {
 
     /// `rlilc launch` with a run directory inside the sandbox; waits for it (with a watchdog).
     pub fn launch(&self, args: &[&str]) -> Finished {
+        self.start_launch(args).wait(Duration::from_secs(180))
+    }
+
+    /// Starts `rlilc launch` with a run directory inside the sandbox (unless `args` names one).
+    pub fn start_launch(&self, args: &[&str]) -> Running {
         let run_dir = self.dir.join(format!("run{}", NEXT.fetch_add(1, Ordering::SeqCst)));
-        let mut all = vec!["--run-dir", run_dir.to_str().unwrap()];
+        let mut all = Vec::new();
+        if !args.contains(&"--run-dir") {
+            all.extend(["--run-dir", run_dir.to_str().unwrap()]);
+        }
         all.extend_from_slice(args);
-        let running = Running::start(self.command("launch", &all));
-        running.wait(Duration::from_secs(180))
+        Running::start(self.command("launch", &all))
     }
 
     /// Writes a file into the sandbox and returns its path.

@@ -73,6 +73,13 @@ impl Twin {
         self
     }
 
+    /// Starts at iteration `iteration` instead of 0: the noise of iteration k is drawn for index
+    /// k, so this reproduces iterations k.. of a run through the processes.
+    pub fn starting_at(mut self, iteration: u32) -> Self {
+        self.next_iteration = iteration;
+        self
+    }
+
     /// The controller (to set gains, read the feedforward).
     pub fn controller_mut(&mut self) -> &mut Controller {
         &mut self.controller

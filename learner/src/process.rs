@@ -1,0 +1,270 @@
+//! The learner process: trains the Q-learning tuner (in the twin by default, or live through the
+//! running pipeline), writes its results, and optionally deploys the learned gains to the
+//! running controller.
+
+use crate::env::{Environment, TwinEnv};
+use crate::live::{self, LiveEnv};
+use crate::output;
+use crate::progress::Progress;
+use crate::qlearning::Learner;
+use anyhow::{Context, Result, bail};
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::config::Scenario;
+use rlilc_contract::gains_file::{GridOptimum, LearnedGains};
+use rlilc_contract::services::{Endpoint, IpcContext, Services};
+use rlilc_contract::signals;
+use rlilc_contract::wire::LearnerProgress;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// The learner: Q-learning of the ILC gains (K_P, K_D), paper Table 2.
+///
+/// Writes into --out: learner-state.json (after every episode; --resume continues from it),
+/// q-table.csv, evaluations.csv, grid.csv (with the grid search) and learned-gains.toml, which
+/// `rlilc compare` and `rlilc controller --gains` read.
+#[derive(Debug, clap::Parser)]
+#[command(name = "rlilc-learner", version, about, long_about)]
+pub struct LearnerArgs {
+    #[command(flatten)]
+    pub common: ProcessArgs,
+
+    /// Where evaluations are flown: `twin` (in-process, parallel, fast) or `live` (through the
+    /// running controller and plant of --domain/--vehicle).
+    #[arg(long, value_enum, default_value_t = EnvArg::Twin, value_name = "ENV")]
+    pub env: EnvArg,
+
+    /// Output directory. Default: runs/<date>-<time>-<pid>.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+
+    /// Continue the training saved in --out (learner-state.json) instead of starting afresh.
+    #[arg(long)]
+    pub resume: bool,
+
+    /// When trained, send the learned gains to the running controller (it answers with the
+    /// iteration from which they apply, or refuses with a reason).
+    #[arg(long)]
+    pub deploy: bool,
+
+    /// Skip the fixed-gain grid search the learned gains are compared with.
+    #[arg(long)]
+    pub no_grid_search: bool,
+
+    /// Evaluations run at once (twin). Default: the number of CPUs.
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+
+    /// Only evaluate this pair (K_P,K_D), print the evaluation as JSON, and exit.
+    #[arg(long, value_name = "KP,KD", value_parser = parse_pair)]
+    pub evaluate: Option<(f64, f64)>,
+}
+
+/// `--env` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EnvArg {
+    /// Plant model and controller in-process.
+    Twin,
+    /// The running pipeline over iceoryx2.
+    Live,
+}
+
+fn parse_pair(s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s.split_once(',').ok_or("expected KP,KD, e.g. 1.0,0.0")?;
+    let num = |x: &str| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}"));
+    Ok((num(a)?, num(b)?))
+}
+
+/// Entry point; maps failures to exit codes.
+pub fn main(args: LearnerArgs) -> ExitCode {
+    signals::install();
+    let (scenario, endpoint) = match args.common.load() {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("[learner] error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    match run(&args, &scenario, &endpoint) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("[learner] error: {e:#}");
+            ExitCode::from(EXIT_FAILURE)
+        }
+    }
+}
+
+fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
+    let threads =
+        args.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let mut env: Box<dyn Environment> = match args.env {
+        EnvArg::Twin => Box::new(TwinEnv::new(scenario, threads)),
+        EnvArg::Live => Box::new(LiveEnv::connect(endpoint, scenario)?),
+    };
+    if let Some((kp, kd)) = args.evaluate {
+        let evaluation = env.evaluate(&[(kp, kd)])?.remove(0);
+        println!("{}", serde_json::to_string(&evaluation)?);
+        return Ok(());
+    }
+
+    let out = args.out.clone().unwrap_or_else(rlilc_contract::cli::default_run_dir);
+    std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
+    let state_path = out.join("learner-state.json");
+    let rl = &scenario.rl;
+    let mut learner = if args.resume && state_path.exists() {
+        let json =
+            std::fs::read_to_string(&state_path).with_context(|| format!("read {}", state_path.display()))?;
+        let learner = Learner::from_json(&json, rl).map_err(anyhow::Error::msg).context("resume")?;
+        eprintln!("[learner] resuming from {} at episode {}", state_path.display(), learner.episode());
+        learner
+    } else {
+        Learner::new(rl, scenario.seed)
+    };
+
+    // Progress goes on the pipeline's bus too (the recorder logs it, `rlilc report` plots it).
+    let node = endpoint.node("learner")?;
+    let services = Services::open(&node, endpoint)?;
+    let progress_pub = services
+        .learner_progress
+        .publisher_builder()
+        .create()
+        .ipc(|| "create learner-progress publisher".into())?;
+    let publish = |learner: &Learner, kp: f64, kd: f64, reward: f64, done: bool| -> Result<()> {
+        let (best_p, best_r) = learner.best().unwrap_or((learner.start(), f64::NAN));
+        let (best_kp, best_kd) = learner.grid().gains(best_p);
+        progress_pub
+            .send_copy(LearnerProgress {
+                episode: learner.episode(),
+                episodes: rl.episodes,
+                actions: learner.steps().len() as u64,
+                evaluations: learner.evaluations(),
+                kp,
+                kd,
+                reward,
+                best_reward: best_r,
+                best_kp,
+                best_kd,
+                done: done as u32,
+                reserved: 0,
+            })
+            .ipc(|| "publish learner progress".into())?;
+        Ok(())
+    };
+
+    eprintln!(
+        "[learner] {} environment: {} episodes x {} actions, {} iterations per evaluation, {} reward, grid {}x{} from ({}, {})",
+        env.name(),
+        rl.episodes,
+        rl.actions_per_episode,
+        rl.iterations_per_evaluation,
+        match rl.reward {
+            rlilc_contract::config::RewardKind::Paper => "paper",
+            rlilc_contract::config::RewardKind::Bounded => "bounded",
+        },
+        learner.grid().shape().0,
+        learner.grid().shape().1,
+        rl.start_kp,
+        rl.start_kd
+    );
+    let parallel = if args.env == EnvArg::Twin { threads } else { 1 };
+    let mut progress = Progress::new(learner.episode(), rl.episodes);
+    while !learner.done() {
+        if signals::stop_requested() {
+            bail!(
+                "stopped on {} at episode {}; resume with --resume",
+                signals::describe(),
+                learner.episode()
+            );
+        }
+        learner.run_episode(env.as_mut(), parallel)?;
+        output::write_atomic(&state_path, &learner.to_json())
+            .with_context(|| format!("save {}", state_path.display()))?;
+        let last = learner.steps().last().expect("an episode takes at least one action");
+        let (kp, kd) = learner.grid().gains(last.to);
+        publish(&learner, kp, kd, last.reward, false)?;
+        let best = learner.best().map(|(p, r)| {
+            let (kp, kd) = learner.grid().gains(p);
+            (kp, kd, r)
+        });
+        progress.update(learner.episode(), learner.evaluations(), best);
+    }
+
+    // The learned gains are the best-rewarded pair the training evaluated: the top of the
+    // paper's scatter of "high-value parameters". What the greedy policy alone recommends is
+    // reported beside them.
+    let (learned, reward) = learner.best().expect("training took at least one action");
+    let (kp, kd) = learner.grid().gains(learned);
+    let (greedy, greedy_reward) = learner.greedy_result(env.as_mut())?;
+    let (greedy_kp, greedy_kd) = learner.grid().gains(greedy);
+    let paper = learner.grid().nearest(rl.start_kp, rl.start_kd);
+    let grid_optimum = if args.no_grid_search {
+        None
+    } else {
+        eprintln!("[learner] grid search over {} points for comparison", learner.grid().len());
+        let (best, best_reward) = learner.grid_search(env.as_mut(), threads * 8)?;
+        let (gkp, gkd) = learner.grid().gains(best);
+        Some(GridOptimum { kp: gkp, kd: gkd, reward: best_reward, points: learner.grid().len() as u64 })
+    };
+    let gains = LearnedGains {
+        kp,
+        kd,
+        mode: scenario.ilc.mode,
+        reward,
+        source: "q-learning: best-rewarded pair evaluated in training".into(),
+        seed: scenario.seed,
+        evaluations: learner.evaluations(),
+        actions: learner.steps().len() as u64,
+        grid_optimum: grid_optimum.clone(),
+    };
+    write_results(&out, &learner, &gains, rl.iterations_per_evaluation)?;
+    publish(&learner, kp, kd, reward, true)?;
+
+    let paper_reward = learner.cache().get(&paper).map(|s| s.reward);
+    eprintln!(
+        "[learner] learned ({kp:.2}, {kd:.2}), reward {reward:.3}, after {} actions and {} distinct evaluations",
+        learner.steps().len(),
+        learner.evaluations()
+    );
+    eprintln!(
+        "[learner] the greedy policy alone recommends ({greedy_kp:.2}, {greedy_kd:.2}), reward {greedy_reward:.3}"
+    );
+    if let Some(r) = paper_reward {
+        eprintln!("[learner] the paper's start ({}, {}) scores {r:.3}", rl.start_kp, rl.start_kd);
+    }
+    if let Some(g) = &grid_optimum {
+        eprintln!(
+            "[learner] grid-search optimum ({:.2}, {:.2}) scores {:.3} over {} evaluations; Q-learning reached {:.0} % of it",
+            g.kp,
+            g.kd,
+            g.reward,
+            g.points,
+            100.0 * reward / g.reward
+        );
+    }
+    eprintln!("[learner] results in {}", out.display());
+
+    if args.deploy {
+        let response = live::deploy(endpoint, kp, kd)?;
+        eprintln!(
+            "[learner] deployed ({kp:.2}, {kd:.2}): the controller applies them from iteration {}",
+            response.applies_from_iteration
+        );
+    }
+    Ok(())
+}
+
+fn write_results(out: &Path, learner: &Learner, gains: &LearnedGains, iterations: u32) -> Result<()> {
+    let files = [
+        ("q-table.csv", output::q_table_csv(learner)),
+        ("evaluations.csv", output::evaluations_csv(learner, iterations)),
+        ("grid.csv", output::grid_csv(learner)),
+    ];
+    for (name, text) in files {
+        let path = out.join(name);
+        output::write_atomic(&path, &text).with_context(|| format!("write {}", path.display()))?;
+    }
+    let path = out.join(LEARNED_GAINS_FILE);
+    gains.write(&path).with_context(|| format!("write {}", path.display()))
+}
+
+/// Name of the learned-gains file in a learner's output directory.
+pub const LEARNED_GAINS_FILE: &str = "learned-gains.toml";

@@ -1,0 +1,61 @@
+//! Progress of long training on stderr: a self-updating line on a terminal, a line every few
+//! seconds otherwise (logs, CI).
+
+use std::io::{IsTerminal, Write};
+use std::time::{Duration, Instant};
+
+/// Training progress display.
+#[derive(Debug)]
+pub struct Progress {
+    started: Instant,
+    last_line: Instant,
+    total: u32,
+    first: u32,
+    terminal: bool,
+}
+
+/// Interval between plain lines when stderr is not a terminal.
+const LINE_EVERY: Duration = Duration::from_secs(5);
+
+impl Progress {
+    /// Progress over `total` episodes, starting at episode `first` (resumed runs).
+    pub fn new(first: u32, total: u32) -> Self {
+        let now = Instant::now();
+        Self { started: now, last_line: now, total, first, terminal: std::io::stderr().is_terminal() }
+    }
+
+    /// Shows the state after `done` episodes.
+    pub fn update(&mut self, done: u32, evaluations: u64, best: Option<(f64, f64, f64)>) {
+        let finished = done >= self.total;
+        if !self.terminal && !finished && self.last_line.elapsed() < LINE_EVERY {
+            return;
+        }
+        self.last_line = Instant::now();
+        let elapsed = self.started.elapsed().as_secs_f64();
+        let rate = (done - self.first) as f64 / elapsed.max(1e-9);
+        let eta = if rate > 0.0 { (self.total - done) as f64 / rate } else { f64::INFINITY };
+        let width = 24usize;
+        let filled = (done as usize * width) / self.total.max(1) as usize;
+        let bar: String = "#".repeat(filled) + &".".repeat(width - filled);
+        let best = match best {
+            Some((kp, kd, r)) => format!("best reward {r:.3} at ({kp:.2}, {kd:.2})"),
+            None => "no reward yet".into(),
+        };
+        let line = format!(
+            "[learner] episode {done}/{} [{bar}] {evaluations} evaluations, {best}, {:.0} s, ETA {}",
+            self.total,
+            elapsed,
+            if eta.is_finite() { format!("{eta:.0} s") } else { "?".into() }
+        );
+        let mut err = std::io::stderr().lock();
+        if self.terminal {
+            let _ = write!(err, "\r\x1b[2K{line}");
+            if finished {
+                let _ = writeln!(err);
+            }
+        } else {
+            let _ = writeln!(err, "{line}");
+        }
+        let _ = err.flush();
+    }
+}

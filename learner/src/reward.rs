@@ -1,0 +1,129 @@
+//! The two rewards of `SPEC.md` section 7, from the per-iteration total errors E_k and settling
+//! times tau_k of one evaluation (an ILC run from zero feedforward).
+//!
+//! Both are built on the same two ratios, with their edge cases defined once here:
+//! - error ratio E_{k+1} / E_k: 1 when both are 0 (nothing changed), 2 when E_k = 0 and E_{k+1} > 0;
+//! - settling ratio tau_{k+1} / tau_k: 1 when both are 0 (stayed settled), 2 when it went from
+//!   settled (tau_k = 0) to unsettled. A run that never settles has tau = T, a finite number.
+
+use rlilc_contract::config::{RewardKind, Rl};
+
+/// E_{k+1} / E_k with the edge cases defined.
+pub fn error_ratio(before: f64, after: f64) -> f64 {
+    ratio(before, after)
+}
+
+/// tau_{k+1} / tau_k with the edge cases defined.
+pub fn settling_ratio(before: f64, after: f64) -> f64 {
+    ratio(before, after)
+}
+
+fn ratio(before: f64, after: f64) -> f64 {
+    match (before > 0.0, after > 0.0) {
+        (true, _) => after / before,
+        (false, false) => 1.0,
+        (false, true) => 2.0,
+    }
+}
+
+/// One term of the paper's sum for a ratio `q` = new / old, with constants (c_improve, c_worsen):
+/// eta = 1 - q; lambda = c_improve sgn(eta) (1 - eta) if eta > 0, else c_worsen sgn(eta) / (1 - eta);
+/// term = lambda q. In closed form: c_improve q^2 when q < 1, 0 when q = 1, -c_worsen when q > 1.
+/// (Read literally, the paper rewards a *small* improvement more than a large one; `bounded`
+/// fixes that.)
+pub fn paper_term(q: f64, c_improve: f64, c_worsen: f64) -> f64 {
+    let eta = 1.0 - q;
+    let lambda =
+        if eta > 0.0 { c_improve * eta.signum() * (1.0 - eta) } else { c_worsen * sgn(eta) / (1.0 - eta) };
+    lambda * q
+}
+
+/// sgn with sgn(0) = 0 (`f64::signum` gives 1 for +0).
+fn sgn(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// The reward of an evaluation that did not diverge. `errors` and `settling` hold E_k and tau_k
+/// for k = 0..Iter-1.
+pub fn reward(rl: &Rl, errors: &[f64], settling: &[f64]) -> f64 {
+    assert_eq!(errors.len(), settling.len());
+    let mut total = 0.0;
+    for k in 1..errors.len() {
+        let q = error_ratio(errors[k - 1], errors[k]);
+        let s = settling_ratio(settling[k - 1], settling[k]);
+        total += match rl.reward {
+            RewardKind::Paper => {
+                paper_term(q, rl.paper_precision[0], rl.paper_precision[1])
+                    + paper_term(s, rl.paper_stability[0], rl.paper_stability[1])
+            }
+            RewardKind::Bounded => {
+                rl.precision_weight * (1.0 - q).clamp(-1.0, 1.0)
+                    + rl.settling_weight * (1.0 - s).clamp(-1.0, 1.0)
+            }
+        };
+    }
+    total
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_abs_diff_eq;
+
+    fn rl(kind: RewardKind) -> Rl {
+        Rl { reward: kind, ..Rl::default() }
+    }
+
+    #[test]
+    fn ratio_edge_cases() {
+        assert_eq!(error_ratio(2.0, 1.0), 0.5);
+        assert_eq!(error_ratio(0.0, 0.0), 1.0, "zero error stays zero: no change");
+        assert_eq!(error_ratio(0.0, 0.3), 2.0, "from zero to something: worse");
+        assert_eq!(settling_ratio(0.0, 0.0), 1.0, "settled from the start, both times");
+        assert_eq!(settling_ratio(0.0, 4.2), 2.0, "went from settled to unsettled");
+        assert_eq!(settling_ratio(60.0, 60.0), 1.0, "never settling, both times");
+    }
+
+    #[test]
+    fn no_change_is_worth_nothing() {
+        for kind in [RewardKind::Paper, RewardKind::Bounded] {
+            assert_eq!(reward(&rl(kind), &[3.0, 3.0, 3.0], &[60.0, 60.0, 60.0]), 0.0, "{kind:?}");
+            assert_eq!(reward(&rl(kind), &[0.0, 0.0], &[0.0, 0.0]), 0.0, "{kind:?}: zero error throughout");
+        }
+    }
+
+    #[test]
+    fn paper_terms_in_closed_form() {
+        assert_abs_diff_eq!(paper_term(0.5, 1.0, 0.5), 0.25, epsilon = 1e-15); // a_p q^2
+        assert_abs_diff_eq!(paper_term(0.0, 1.0, 0.5), 0.0, epsilon = 1e-15); // eta = 1: perfect
+        assert_eq!(paper_term(1.0, 1.0, 0.5), 0.0); // eta = 0
+        assert_abs_diff_eq!(paper_term(3.0, 1.0, 0.5), -0.5, epsilon = 1e-15); // -b_p
+        assert_abs_diff_eq!(paper_term(1.0001, 0.8, 0.3), -0.3, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn paper_reward_of_a_run() {
+        // E: 10 -> 5 -> 5 -> 10; tau: 60 -> 30 -> 30 -> 0 (settled from the start at the end).
+        let r = reward(&rl(RewardKind::Paper), &[10.0, 5.0, 5.0, 10.0], &[60.0, 30.0, 30.0, 0.0]);
+        let want = (1.0 * 0.25 + 0.8 * 0.25) + 0.0 + (-0.5 + 0.0);
+        assert_abs_diff_eq!(r, want, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn bounded_reward_of_a_run() {
+        let r = reward(&rl(RewardKind::Bounded), &[10.0, 1.0, 50.0], &[60.0, 60.0, 10.0]);
+        // k=1: 1*(1-0.1) + 0.5*0; k=2: 1*clip(1-50) = -1, 0.5*(1-1/6).
+        assert_abs_diff_eq!(r, 0.9 - 1.0 + 0.5 * (1.0 - 10.0 / 60.0), epsilon = 1e-12);
+        // Never settling contributes nothing; settling late to early contributes.
+        assert!(reward(&rl(RewardKind::Bounded), &[1.0, 1.0], &[60.0, 2.0]) > 0.0);
+        // Every term is bounded: at most Iter - 1 times (w_p + w_s) in magnitude.
+        let wild = reward(&rl(RewardKind::Bounded), &[1e-9, 1e9, 0.0], &[0.0, 60.0, 0.0]);
+        assert!(wild.abs() <= 2.0 * 1.5 + 1e-12);
+    }
+}

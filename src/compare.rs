@@ -1,0 +1,668 @@
+//! `rlilc compare`: the paper's Table 4 with measured numbers.
+//!
+//! Every row flies the same scenario with another control law, over the same seeds (common
+//! random numbers: seed s gives every method the same noise), in the in-process twin (the same
+//! code as the processes; `--live` flies them through the processes as well and checks that the
+//! per-iteration errors agree exactly). Columns are defined in `docs/RESULTS.md`.
+
+use anyhow::{Context, Result, bail};
+use rlilc_contract::cli::ProcessArgs;
+use rlilc_contract::config::{IlcMode, Scenario, Switching};
+use rlilc_contract::gains_file::LearnedGains;
+use rlilc_contract::metrics::{self, MetricDetail};
+use rlilc_contract::wire::{IterationReport, Method};
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Options of `rlilc compare`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CompareArgs {
+    #[command(flatten)]
+    pub common: ProcessArgs,
+
+    /// Seeds per row (seed, seed+1, ...), the same for every method.
+    #[arg(long, default_value_t = 10, value_name = "N")]
+    pub seeds: u64,
+
+    /// Iterations flown by the learning rows (PID and SMC do not learn: they fly 5).
+    #[arg(long, default_value_t = 20, value_name = "N")]
+    pub iterations: u32,
+
+    /// Noise grid for the robustness columns, as multiples of the scenario's noise amplitudes.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2.5,5", value_name = "LIST")]
+    pub noise: Vec<f64>,
+
+    /// Learned-gains file for the RL-ILC row. Default: the newest runs/*/learned-gains.toml.
+    #[arg(long, value_name = "FILE")]
+    pub gains: Option<PathBuf>,
+
+    /// Only these rows (by key: pid, smc-sign, smc-bl, ilc-faithful, ilc-paper, ilc, rl-ilc,
+    /// grid-optimum).
+    #[arg(long, value_delimiter = ',', value_name = "KEYS")]
+    pub rows: Vec<String>,
+
+    /// Also fly every row of the first seed through the real processes and check that the
+    /// per-iteration errors equal the in-process ones.
+    #[arg(long)]
+    pub live: bool,
+
+    /// Write the table as CSV here.
+    #[arg(long, value_name = "FILE")]
+    pub csv: Option<PathBuf>,
+
+    /// Write the table and every per-iteration error as JSON here.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+
+    /// Worker threads. Default: the number of CPUs.
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+}
+
+/// One method of the comparison.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Short key (`--rows`).
+    pub key: String,
+    /// Label in the table.
+    pub label: String,
+    /// The scenario it flies (noise and seed are set per job).
+    #[serde(skip)]
+    pub scenario: Scenario,
+    /// Iterations flown.
+    pub iterations: u32,
+}
+
+/// Mean and standard deviation over seeds.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Stat {
+    /// Mean.
+    pub mean: f64,
+    /// Sample standard deviation (0 for one seed).
+    pub std: f64,
+}
+
+impl Stat {
+    fn of(values: &[f64]) -> Self {
+        let n = values.len() as f64;
+        if values.is_empty() {
+            return Self { mean: f64::NAN, std: f64::NAN };
+        }
+        let mean = values.iter().sum::<f64>() / n;
+        let var = if values.len() > 1 {
+            values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
+        } else {
+            0.0
+        };
+        Self { mean, std: var.sqrt() }
+    }
+
+    fn show(&self, digits: usize) -> String {
+        format!("{:.*} ± {:.*}", digits, self.mean, digits, self.std)
+    }
+}
+
+/// A row's results at the scenario's own noise level.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Row key.
+    pub key: String,
+    /// Row label.
+    pub label: String,
+    /// Total error of the first iteration [m s].
+    pub first_error: Stat,
+    /// Total error of the last iteration [m s].
+    pub last_error: Stat,
+    /// 1 - E_last / E_PID,last (paired by seed) [fraction].
+    pub reduction_vs_pid: Stat,
+    /// Seeds whose E_k / E_0 stayed <= 1 % from some iteration on, and the median such iteration.
+    pub converged_1pct: Convergence,
+    /// The same at 0.2 %.
+    pub converged_02pct: Convergence,
+    /// Settling time of the last iteration [s].
+    pub settling_time: Stat,
+    /// Total variation per second of U1 in the last iteration [N/s].
+    pub chattering_u1: Stat,
+    /// Total variation per second of U3 (pitch) in the last iteration [N/s].
+    pub chattering_u3: Stat,
+    /// Least-squares feedback lag, first iteration [s].
+    pub lag_first: Stat,
+    /// Least-squares feedback lag, last iteration [s].
+    pub lag_last: Stat,
+    /// Velocity cross-correlation lag, first iteration [s].
+    pub lag_xcorr_first: Stat,
+    /// Velocity cross-correlation lag, last iteration [s].
+    pub lag_xcorr_last: Stat,
+    /// Seeds in which the divergence guard tripped.
+    pub diverged: u64,
+    /// Error floor (mean of the last 5 iterations) at each noise multiple [m s].
+    pub floor_by_noise: Vec<Stat>,
+}
+
+/// How many seeds reached a reduction, and when.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Convergence {
+    /// Seeds that reached it.
+    pub seeds: u64,
+    /// Out of.
+    pub of: u64,
+    /// Median iteration among those that did.
+    pub median_iteration: Option<usize>,
+}
+
+impl Convergence {
+    fn show(&self) -> String {
+        match self.median_iteration {
+            Some(k) if self.seeds == self.of => format!("{k}"),
+            Some(k) => format!("{k} ({}/{})", self.seeds, self.of),
+            None => "never".into(),
+        }
+    }
+}
+
+/// Everything `compare` measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    /// Rows flown.
+    pub rows: Vec<Row>,
+    /// Seeds used.
+    pub seeds: Vec<u64>,
+    /// Noise multiples of the robustness columns.
+    pub noise: Vec<f64>,
+    /// Results at the scenario's own noise.
+    pub summaries: Vec<Summary>,
+    /// Per-iteration total errors: `errors[row][noise][seed][k]` [m s].
+    pub errors: Vec<Vec<Vec<Vec<f64>>>>,
+    /// The learned-gains file used for the RL-ILC row.
+    pub gains_file: Option<String>,
+    /// Thrust bias of every row [N].
+    pub u1_bias_n: f64,
+    /// `--live`: for each row, whether the processes gave the same per-iteration errors.
+    pub live_identical: Vec<(String, bool)>,
+}
+
+/// The newest `runs/*/learned-gains.toml`, if any.
+fn newest_gains_file() -> Option<PathBuf> {
+    std::fs::read_dir("runs")
+        .ok()?
+        .flatten()
+        .map(|e| e.path().join(rlilc_learner::process::LEARNED_GAINS_FILE))
+        .filter_map(|p| Some((p.metadata().ok()?.modified().ok()?, p)))
+        .max()
+        .map(|(_, p)| p)
+}
+
+/// The rows of the table.
+fn rows(base: &Scenario, iterations: u32, learned: Option<&LearnedGains>) -> Vec<Row> {
+    let with = |key: &str, label: String, f: &dyn Fn(&mut Scenario), iterations: u32| {
+        let mut s = base.clone();
+        f(&mut s);
+        Row { key: key.into(), label, scenario: s, iterations }
+    };
+    let (pkp, pkd) = (base.rl.start_kp, base.rl.start_kd);
+    let mut rows = vec![
+        with("pid", "PID".into(), &|s| s.run.method = Method::Pid, 5),
+        with(
+            "smc-sign",
+            "SMC (sign)".into(),
+            &|s| {
+                s.run.method = Method::Smc;
+                s.smc.switching = Switching::Sign;
+            },
+            5,
+        ),
+        with(
+            "smc-bl",
+            "SMC (boundary layer)".into(),
+            &|s| {
+                s.run.method = Method::Smc;
+                s.smc.switching = Switching::BoundaryLayer;
+            },
+            5,
+        ),
+        with(
+            "ilc-faithful",
+            format!("ILC faithful ({pkp}, {pkd})"),
+            &|s| {
+                s.run.method = Method::Ilc;
+                s.ilc.mode = IlcMode::Faithful;
+                s.ilc.kp = pkp;
+                s.ilc.kd = pkd;
+            },
+            iterations,
+        ),
+        with(
+            "ilc-paper",
+            format!("ILC normalized ({pkp}, {pkd})"),
+            &|s| {
+                s.run.method = Method::Ilc;
+                s.ilc.mode = IlcMode::Normalized;
+                s.ilc.kp = pkp;
+                s.ilc.kd = pkd;
+            },
+            iterations,
+        ),
+        with(
+            "ilc",
+            format!("ILC normalized ({}, {})", base.ilc.kp, base.ilc.kd),
+            &|s| {
+                s.run.method = Method::Ilc;
+                s.ilc.mode = IlcMode::Normalized;
+            },
+            iterations,
+        ),
+    ];
+    if let Some(g) = learned {
+        rows.push(with(
+            "rl-ilc",
+            format!("RL-ILC ({:.2}, {:.2})", g.kp, g.kd),
+            &|s| {
+                s.run.method = Method::Ilc;
+                s.ilc.mode = g.mode;
+                s.ilc.kp = g.kp;
+                s.ilc.kd = g.kd;
+            },
+            iterations,
+        ));
+        if let Some(o) = &g.grid_optimum {
+            rows.push(with(
+                "grid-optimum",
+                format!("grid optimum ({:.2}, {:.2})", o.kp, o.kd),
+                &|s| {
+                    s.run.method = Method::Ilc;
+                    s.ilc.mode = g.mode;
+                    s.ilc.kp = o.kp;
+                    s.ilc.kd = o.kd;
+                },
+                iterations,
+            ));
+        }
+    }
+    rows
+}
+
+/// One flight series: its reports.
+fn fly(row: &Row, seed: u64, noise_multiple: f64) -> Vec<IterationReport> {
+    let mut s = row.scenario.clone();
+    s.seed = seed;
+    s.noise.position_m *= noise_multiple;
+    s.noise.velocity_m_s *= noise_multiple;
+    s.noise.accel_m_s2 *= noise_multiple;
+    s.noise.repeating_accel_m_s2 *= noise_multiple;
+    // The cross-correlation lag costs more than the rest of an iteration: only the first and
+    // last iterations, which the table shows, compute it.
+    let mut twin = rlilc_twin::Twin::new(&s, MetricDetail::Full);
+    (0..row.iterations)
+        .map(|k| {
+            let edge = k == 0 || k + 1 == row.iterations;
+            twin.controller_mut().set_metric_detail(if edge {
+                MetricDetail::Full
+            } else {
+                MetricDetail::Basic
+            });
+            twin.fly_iteration().report
+        })
+        .collect()
+}
+
+/// Runs the comparison in-process.
+pub fn compare(args: &CompareArgs) -> Result<Comparison> {
+    let base = args.common.scenario()?;
+    if args.seeds == 0 || args.iterations < 2 {
+        bail!("--seeds must be at least 1 and --iterations at least 2");
+    }
+    if args.noise.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
+        bail!("--noise multiples must be finite and not negative");
+    }
+    let gains_file = args.gains.clone().or_else(newest_gains_file);
+    let learned = match &gains_file {
+        Some(path) => Some(LearnedGains::read(path)?),
+        None => None,
+    };
+    let mut rows = rows(&base, args.iterations, learned.as_ref());
+    if !args.rows.is_empty() {
+        for key in &args.rows {
+            if !rows.iter().any(|r| &r.key == key) {
+                let known: Vec<&str> = rows.iter().map(|r| r.key.as_str()).collect();
+                bail!("no row {key:?}; rows: {}", known.join(", "));
+            }
+        }
+        rows.retain(|r| args.rows.contains(&r.key));
+    }
+    let seeds: Vec<u64> = (0..args.seeds).map(|k| base.seed + k).collect();
+    // The scenario's own noise is always measured: it is the main table's.
+    let mut noise = args.noise.clone();
+    if !noise.contains(&1.0) {
+        noise.push(1.0);
+    }
+    let main_noise = noise.iter().position(|&m| m == 1.0).expect("1.0 is in the list");
+
+    // Every (row, noise, seed) is an independent job: spread them over the threads.
+    let (n_noise, n_seeds) = (noise.len(), seeds.len());
+    let jobs: Vec<(usize, usize, usize)> = (0..rows.len())
+        .flat_map(|r| (0..n_noise).flat_map(move |n| (0..n_seeds).map(move |s| (r, n, s))))
+        .collect();
+    let threads = args.threads.unwrap_or_else(crate::supervise::available_cpus).max(1);
+    let next = AtomicUsize::new(0);
+    let mut results: Vec<Option<Vec<IterationReport>>> = vec![None; jobs.len()];
+    let chunks: Vec<Vec<(usize, Vec<IterationReport>)>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let j = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(&(r, n, s)) = jobs.get(j) else { break };
+                        done.push((j, fly(&rows[r], seeds[s], noise[n])));
+                    }
+                    done
+                })
+            })
+            .collect();
+        workers.into_iter().map(|w| w.join().expect("a comparison worker panicked")).collect()
+    });
+    for (j, reports) in chunks.into_iter().flatten() {
+        results[j] = Some(reports);
+    }
+    let mut by: Vec<Vec<Vec<Vec<IterationReport>>>> =
+        vec![vec![vec![Vec::new(); seeds.len()]; noise.len()]; rows.len()];
+    for (j, &(r, n, s)) in jobs.iter().enumerate() {
+        by[r][n][s] = results[j].take().expect("every job ran");
+    }
+
+    let pid = rows.iter().position(|r| r.key == "pid");
+    let summaries = rows
+        .iter()
+        .enumerate()
+        .map(|(r, row)| summarize(row, &by[r], pid.map(|p| &by[p][main_noise]), main_noise))
+        .collect();
+    let errors = by
+        .iter()
+        .map(|per_noise| {
+            per_noise
+                .iter()
+                .map(|per_seed| {
+                    per_seed
+                        .iter()
+                        .map(|reports| reports.iter().map(|r| r.total_error_m_s).collect())
+                        .collect()
+                })
+                .collect()
+        })
+        .collect();
+    Ok(Comparison {
+        rows,
+        seeds,
+        noise,
+        summaries,
+        errors,
+        gains_file: gains_file.map(|p| p.display().to_string()),
+        u1_bias_n: base.u1_bias_n(),
+        live_identical: Vec::new(),
+    })
+}
+
+fn summarize(
+    row: &Row,
+    per_noise: &[Vec<Vec<IterationReport>>],
+    pid: Option<&Vec<Vec<IterationReport>>>,
+    main_noise: usize,
+) -> Summary {
+    let runs = &per_noise[main_noise];
+    let last = |reports: &Vec<IterationReport>| *reports.last().expect("at least one iteration");
+    let stat = |f: &dyn Fn(&Vec<IterationReport>) -> f64| Stat::of(&runs.iter().map(f).collect::<Vec<_>>());
+    let reduction: Vec<f64> = match pid {
+        Some(pid) => runs
+            .iter()
+            .zip(pid)
+            .map(|(run, p)| 1.0 - last(run).total_error_m_s / last(p).total_error_m_s)
+            .collect(),
+        None => Vec::new(),
+    };
+    let learning = row.scenario.run.method == Method::Ilc;
+    let convergence = |eps: f64| {
+        let hits: Vec<usize> = runs
+            .iter()
+            .filter_map(|run| {
+                let e: Vec<f64> = run.iter().map(|r| r.total_error_m_s).collect();
+                let e0 = e[0];
+                metrics::convergence_iteration(&e.iter().map(|x| x / e0).collect::<Vec<_>>(), eps)
+            })
+            .collect();
+        let mut sorted = hits.clone();
+        sorted.sort_unstable();
+        Convergence {
+            seeds: if learning { hits.len() as u64 } else { 0 },
+            of: runs.len() as u64,
+            median_iteration: if learning { sorted.get(sorted.len() / 2).copied() } else { None },
+        }
+    };
+    let floor_by_noise = per_noise
+        .iter()
+        .map(|runs| {
+            let floors: Vec<f64> = runs
+                .iter()
+                .map(|run| {
+                    let tail = &run[run.len().saturating_sub(5)..];
+                    tail.iter().map(|r| r.total_error_m_s).sum::<f64>() / tail.len() as f64
+                })
+                .collect();
+            Stat::of(&floors)
+        })
+        .collect();
+    Summary {
+        key: row.key.clone(),
+        label: row.label.clone(),
+        first_error: stat(&|r| r[0].total_error_m_s),
+        last_error: stat(&|r| last(r).total_error_m_s),
+        reduction_vs_pid: Stat::of(&reduction),
+        converged_1pct: convergence(0.01),
+        converged_02pct: convergence(0.002),
+        settling_time: stat(&|r| last(r).settling_time_s),
+        chattering_u1: stat(&|r| last(r).chattering[0]),
+        chattering_u3: stat(&|r| last(r).chattering[2]),
+        lag_first: stat(&|r| r[0].lag_ls_s),
+        lag_last: stat(&|r| last(r).lag_ls_s),
+        lag_xcorr_first: stat(&|r| r[0].lag_xcorr_s),
+        lag_xcorr_last: stat(&|r| last(r).lag_xcorr_s),
+        diverged: runs.iter().filter(|run| run.iter().any(|r| r.diverged != 0)).count() as u64,
+        floor_by_noise,
+    }
+}
+
+impl Comparison {
+    /// The human-readable tables.
+    pub fn render(&self) -> String {
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "rlilc compare: {} seeds ({}..{}), thrust bias {:.3} N, baseline for reductions: PID (last iteration, same seed)",
+            self.seeds.len(),
+            self.seeds[0],
+            self.seeds[self.seeds.len() - 1],
+            self.u1_bias_n
+        );
+        let _ = writeln!(
+            out,
+            "\n{:<30} {:>16} {:>16} {:>15} {:>8} {:>8} {:>13} {:>14} {:>22} {:>22}",
+            "method",
+            "E first [m s]",
+            "E last [m s]",
+            "vs PID",
+            "K 1%",
+            "K 0.2%",
+            "settle [s]",
+            "TV(U1) [N/s]",
+            "lag first LS/xc [ms]",
+            "lag last LS/xc [ms]"
+        );
+        for s in &self.summaries {
+            let _ = writeln!(
+                out,
+                "{:<30} {:>16} {:>16} {:>15} {:>8} {:>8} {:>13} {:>14} {:>22} {:>22}{}",
+                s.label,
+                s.first_error.show(3),
+                s.last_error.show(3),
+                if s.reduction_vs_pid.mean.is_nan() {
+                    "-".into()
+                } else {
+                    format!(
+                        "{:.1} ± {:.1} %",
+                        100.0 * s.reduction_vs_pid.mean,
+                        100.0 * s.reduction_vs_pid.std
+                    )
+                },
+                s.converged_1pct.show(),
+                s.converged_02pct.show(),
+                s.settling_time.show(1),
+                s.chattering_u1.show(2),
+                format!("{:.1} / {:.1}", 1e3 * s.lag_first.mean, 1e3 * s.lag_xcorr_first.mean),
+                format!("{:.1} / {:.1}", 1e3 * s.lag_last.mean, 1e3 * s.lag_xcorr_last.mean),
+                if s.diverged > 0 {
+                    format!("  diverged in {}/{} seeds (guard: feedback only)", s.diverged, self.seeds.len())
+                } else {
+                    String::new()
+                }
+            );
+        }
+        let _ =
+            write!(out, "\nnoise robustness: error floor (mean of the last 5 iterations) [m s] at noise x");
+        for m in &self.noise {
+            let _ = write!(out, " {m}");
+        }
+        let _ = writeln!(out);
+        for s in &self.summaries {
+            let _ = write!(out, "{:<30}", s.label);
+            for f in &s.floor_by_noise {
+                let _ = write!(out, " {:>18}", f.show(3));
+            }
+            let _ = writeln!(out);
+        }
+        let _ = writeln!(
+            out,
+            "\nSMC feeds the reference acceleration forward; PID does not (SPEC section 6). Lags: LS = least squares on \
+             the error (a constant offset aliases into it), xc = velocity cross-correlation."
+        );
+        match &self.gains_file {
+            Some(f) => {
+                let _ = writeln!(out, "\nRL-ILC gains from {f}");
+            }
+            None => {
+                let _ = writeln!(
+                    out,
+                    "\nno learned gains found (run `cargo run --release` or `rlilc learner`, or pass --gains): RL-ILC row omitted"
+                );
+            }
+        }
+        for (key, same) in &self.live_identical {
+            let _ = writeln!(
+                out,
+                "live check {key}: processes {} the in-process errors for seed {}",
+                if *same { "match" } else { "DIFFER from" },
+                self.seeds[0]
+            );
+        }
+        out
+    }
+
+    /// The table as CSV (one row per method and noise multiple).
+    pub fn csv(&self) -> String {
+        let mut out = String::from(
+            "key,label,noise_multiple,seeds,first_error_mean,first_error_std,last_error_mean,last_error_std,floor_mean,floor_std,\
+             reduction_vs_pid_mean,reduction_vs_pid_std,k_1pct_median,k_1pct_seeds,k_02pct_median,k_02pct_seeds,\
+             settling_mean,chattering_u1_mean,chattering_u3_mean,lag_first_s,lag_last_s,diverged_seeds\n",
+        );
+        for (r, s) in self.summaries.iter().enumerate() {
+            for (n, m) in self.noise.iter().enumerate() {
+                let runs = &self.errors[r][n];
+                let first = Stat::of(&runs.iter().map(|e| e[0]).collect::<Vec<_>>());
+                let last = Stat::of(&runs.iter().map(|e| e[e.len() - 1]).collect::<Vec<_>>());
+                let opt = |k: Option<usize>| k.map(|k| k.to_string()).unwrap_or_default();
+                let _ = writeln!(
+                    out,
+                    "{},\"{}\",{m},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                    s.key,
+                    s.label,
+                    self.seeds.len(),
+                    first.mean,
+                    first.std,
+                    last.mean,
+                    last.std,
+                    s.floor_by_noise[n].mean,
+                    s.floor_by_noise[n].std,
+                    s.reduction_vs_pid.mean,
+                    s.reduction_vs_pid.std,
+                    opt(s.converged_1pct.median_iteration),
+                    s.converged_1pct.seeds,
+                    opt(s.converged_02pct.median_iteration),
+                    s.converged_02pct.seeds,
+                    s.settling_time.mean,
+                    s.chattering_u1.mean,
+                    s.chattering_u3.mean,
+                    s.lag_first.mean,
+                    s.lag_last.mean,
+                    s.diverged
+                );
+            }
+        }
+        out
+    }
+}
+
+/// `--live`: flies each row's first seed through `rlilc launch` and compares per-iteration
+/// errors with the in-process ones.
+pub fn check_live(comparison: &mut Comparison, args: &CompareArgs) -> Result<()> {
+    let exe = std::env::current_exe().context("locate the rlilc executable")?;
+    let dir = std::env::temp_dir().join(format!("rlilc-compare-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let main_noise = comparison.noise.iter().position(|&m| m == 1.0).expect("1.0 is in the list");
+    for (r, row) in comparison.rows.iter().enumerate() {
+        let mut scenario = row.scenario.clone();
+        scenario.seed = comparison.seeds[0];
+        scenario.run.iterations = row.iterations;
+        let scenario_file = dir.join(format!("{}.toml", row.key));
+        std::fs::write(&scenario_file, scenario.to_toml())?;
+        let summary = dir.join(format!("{}.json", row.key));
+        let status = std::process::Command::new(&exe)
+            .arg("launch")
+            .args(["--scenario".as_ref(), scenario_file.as_os_str()])
+            .args(["--no-learner", "--domain", &format!("{}cmp{}_", args.common.domain, std::process::id())])
+            .args(["--summary-json".as_ref(), summary.as_os_str()])
+            .args(["--run-dir".as_ref(), dir.join(&row.key).as_os_str()])
+            .stderr(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .status()
+            .with_context(|| format!("launch the pipeline for {}", row.key))?;
+        if !status.success() {
+            bail!("the live run of {} failed ({status})", row.key);
+        }
+        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary)?)?;
+        let live: Vec<f64> = json["iterations"]
+            .as_array()
+            .context("summary without iterations")?
+            .iter()
+            .map(|i| i["total_error"].as_f64().unwrap_or(f64::NAN))
+            .collect();
+        let same = live == comparison.errors[r][main_noise][0];
+        comparison.live_identical.push((row.key.clone(), same));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+/// Writes the optional outputs.
+pub fn write_outputs(comparison: &Comparison, args: &CompareArgs) -> Result<()> {
+    if let Some(path) = &args.csv {
+        write(path, &comparison.csv())?;
+    }
+    if let Some(path) = &args.json {
+        write(path, &(serde_json::to_string_pretty(comparison)? + "\n"))?;
+    }
+    Ok(())
+}
+
+fn write(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).with_context(|| format!("write {}", path.display()))
+}

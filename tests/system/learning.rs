@@ -1,0 +1,187 @@
+//! Learning across processes: the controller's saved feedforward, the learner's live
+//! environment, deployment, refusals, and resuming a killed learner.
+
+use crate::util::*;
+use rlilc_contract::config::Scenario;
+use rlilc_contract::metrics::MetricDetail;
+use std::time::{Duration, Instant};
+
+fn errors_of(summary: &serde_json::Value) -> Vec<f64> {
+    summary["iterations"].as_array().unwrap().iter().map(|i| i["total_error"].as_f64().unwrap()).collect()
+}
+
+/// A controller killed mid-run and started again resumes from its saved feedforward: the
+/// iterations it flies after the restart equal, bit for bit, those of an uninterrupted run.
+#[test]
+fn controller_restarted_mid_run_resumes_with_its_saved_feedforward() {
+    let sandbox = Sandbox::new("resume-controller");
+    let run_dir = sandbox.dir.join("run");
+    let run_dir = run_dir.to_str().unwrap();
+    let first = sandbox.start_launch(&["--no-learner", "--iterations", "40", "--run-dir", run_dir]);
+    first.wait_for_line("[controller] iteration   2:", Duration::from_secs(120));
+    kill(first.child_pid("controller").unwrap(), libc::SIGKILL);
+    let first = first.wait(Duration::from_secs(60));
+    assert_eq!(first.code, Some(3), "{}", first.log());
+
+    let json = sandbox.dir.join("resumed.json");
+    let resumed = sandbox.launch(&[
+        "--no-learner",
+        "--iterations",
+        "40",
+        "--run-dir",
+        run_dir,
+        "--resume",
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(resumed.code, Some(0), "{}", resumed.log());
+    assert!(resumed.stderr.iter().any(|l| l.contains("resuming from")), "{}", resumed.log());
+    let summary = read_json(&json);
+    let from = summary["iterations"][0]["iteration"].as_u64().unwrap() as usize;
+    assert!(from >= 3, "resumed at iteration {from}");
+    let uninterrupted: Vec<f64> = rlilc_twin::Twin::new(&Scenario::default(), MetricDetail::Basic)
+        .fly(40)
+        .iter()
+        .map(|r| r.total_error_m_s)
+        .collect();
+    assert_eq!(errors_of(&summary), uninterrupted[from..].to_vec());
+}
+
+/// The live environment gives the twin's numbers for the same gains, seed and iterations; gains
+/// that are NaN or out of bounds are refused with the reason and the controller keeps flying
+/// its previous gains.
+#[test]
+fn live_evaluation_matches_the_twin_and_bad_gains_are_refused() {
+    let sandbox = Sandbox::new("live");
+    let json = sandbox.dir.join("summary.json");
+    let pipeline = sandbox.start_launch(&[
+        "--no-learner",
+        "--iterations",
+        "40",
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    pipeline.wait_for_line("[controller] up", Duration::from_secs(60));
+
+    let evaluate =
+        |pair: &str| output(&mut sandbox.command("learner", &["--env", "live", "--evaluate", pair]));
+    let good = evaluate("0.8,0.1");
+    assert!(good.status.success(), "{}", String::from_utf8_lossy(&good.stderr));
+    let live: rlilc_learner::env::Evaluation = serde_json::from_slice(&good.stdout).unwrap();
+    assert_eq!(live.errors.len(), 5);
+
+    for (pair, reason) in [("NaN,0.1", "NaN"), ("5.0,0.0", "outside the configured bounds")] {
+        let bad = evaluate(pair);
+        let err = String::from_utf8_lossy(&bad.stderr);
+        assert_eq!(bad.status.code(), Some(1), "{pair}: {err}");
+        assert!(err.contains("refused") && err.contains(reason), "{pair}: {err}");
+    }
+
+    let done = pipeline.wait(Duration::from_secs(180));
+    assert_eq!(done.code, Some(0), "{}", done.log());
+    let summary = read_json(&json);
+    let flown: Vec<(u64, f64)> = summary["iterations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| (i["iteration"].as_u64().unwrap(), i["kp"].as_f64().unwrap()))
+        .collect();
+    for (k, kp) in &flown {
+        if *k >= live.first_iteration as u64 {
+            assert_eq!(
+                *kp, 0.8,
+                "iteration {k} flew K_P {kp}: refused gains must not replace the accepted ones"
+            );
+        }
+    }
+
+    let twin = rlilc_learner::env::TwinEnv::new(&Scenario::default(), 1)
+        .starting_at(live.first_iteration)
+        .evaluate_one(0.8, 0.1);
+    assert_eq!(twin, live, "twin and live give the same evaluation");
+}
+
+/// The main job with a small schedule: the learner trains in the twin, deploys, and the
+/// controller flies the learned gains through the processes.
+#[test]
+fn main_job_trains_deploys_and_flies_the_learned_gains() {
+    let sandbox = Sandbox::new("main-job");
+    let scenario = sandbox.file(
+        "small.toml",
+        "[run]\niterations = 3\n[trajectory]\nduration_s = 20.0\n\
+         [rl]\nepisodes = 4\nactions_per_episode = 10\niterations_per_evaluation = 2\n",
+    );
+    let json = sandbox.dir.join("summary.json");
+    let run =
+        sandbox.launch(&["--scenario", scenario.to_str().unwrap(), "--summary-json", json.to_str().unwrap()]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    let s = read_json(&json);
+    let learned = &s["learned"];
+    assert!(learned["kp"].is_f64(), "{}", run.log());
+    for it in s["iterations"].as_array().unwrap() {
+        assert_eq!(it["kp"], learned["kp"]);
+        assert_eq!(it["kd"], learned["kd"]);
+    }
+    assert_eq!(s["baselines"]["feedback_only"].as_array().unwrap().len(), 3);
+    assert!(run.stdout.contains("learned gains"), "{}", run.log());
+}
+
+/// A learner killed mid-training and started again with --resume ends with exactly the files
+/// of an uninterrupted training.
+#[test]
+fn learner_killed_mid_training_resumes_from_its_saved_episode() {
+    let sandbox = Sandbox::new("resume-learner");
+    let scenario =
+        sandbox.file("small.toml", "[trajectory]\nduration_s = 20.0\n[rl]\niterations_per_evaluation = 3\n");
+    let scenario = scenario.to_str().unwrap();
+    let (a, b) = (sandbox.dir.join("a"), sandbox.dir.join("b"));
+    let common = ["--scenario", scenario, "--no-grid-search", "--threads", "1"];
+    let whole = output(sandbox.command("learner", &common).args(["--out".as_ref(), a.as_os_str()]));
+    assert!(whole.status.success(), "{}", String::from_utf8_lossy(&whole.stderr));
+
+    let interrupted = Running::start({
+        let mut c = sandbox.command("learner", &common);
+        c.args(["--out".as_ref(), b.as_os_str()]);
+        c
+    });
+    let state = b.join("learner-state.json");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !state.exists() {
+        assert!(Instant::now() < deadline, "no learner state saved:\n{}", interrupted.lines().join("\n"));
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    kill(interrupted.pid(), libc::SIGKILL);
+    let _ = interrupted.wait(Duration::from_secs(30));
+    let saved: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    let episode = saved["episode"].as_u64().unwrap();
+    assert!(episode < 100, "the kill came after training ended (episode {episode}); nothing was resumed");
+
+    let resumed = output(sandbox.command("learner", &common).args([
+        "--out".as_ref(),
+        b.as_os_str(),
+        "--resume".as_ref(),
+    ]));
+    let err = String::from_utf8_lossy(&resumed.stderr);
+    assert!(resumed.status.success(), "{err}");
+    assert!(err.contains(&format!("at episode {episode}")), "{err}");
+    for file in ["evaluations.csv", "q-table.csv", "learned-gains.toml"] {
+        let (x, y) =
+            (std::fs::read_to_string(a.join(file)).unwrap(), std::fs::read_to_string(b.join(file)).unwrap());
+        assert!(x == y, "{file} differs after resuming");
+    }
+}
+
+/// `rlilc compare --live` flies the rows through the processes and finds the same errors.
+#[test]
+fn compare_live_matches_in_process() {
+    let sandbox = Sandbox::new("compare-live");
+    let out = output(&mut sandbox.command(
+        "compare",
+        &["--live", "--seeds", "1", "--iterations", "3", "--noise", "1", "--rows", "pid,smc-bl,ilc"],
+    ));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    for key in ["pid", "smc-bl", "ilc"] {
+        assert!(stdout.contains(&format!("live check {key}: processes match")), "{stdout}");
+    }
+}

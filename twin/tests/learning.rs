@@ -1,0 +1,100 @@
+//! Closed-loop behaviour of the learning feedforward, flown in the twin (`SPEC.md` sections 5, 9).
+
+use rlilc_contract::config::{IlcMode, Noise, Scenario};
+use rlilc_contract::metrics::MetricDetail;
+use rlilc_contract::wire::{IterationReport, Method};
+use rlilc_twin::Twin;
+
+fn quiet() -> Scenario {
+    let mut s = Scenario::default();
+    s.noise = Noise { position_m: 0.0, velocity_m_s: 0.0, accel_m_s2: 0.0, repeating_accel_m_s2: 0.0 };
+    s
+}
+
+fn fly(s: &Scenario, iterations: u32) -> Vec<IterationReport> {
+    Twin::new(s, MetricDetail::Basic).fly(iterations)
+}
+
+/// NED sign test: the paper's 10 N thrust bias leaves the vehicle below the reference (a z
+/// offset); one small-gain ILC step reduces the z error, the flipped sign grows it.
+#[test]
+fn one_small_ilc_step_on_a_z_offset_reduces_it_and_the_flipped_sign_grows_it() {
+    let mut s = quiet();
+    s.ilc.kp = 0.1;
+    let right = fly(&s, 2);
+    s.ilc.kp = -0.1;
+    let flipped = fly(&s, 2);
+    let z = |r: &IterationReport| r.axis_error_m_s[2];
+    assert_eq!(z(&right[0]), z(&flipped[0]), "iteration 0 is feedback only either way");
+    assert!(z(&right[1]) < 0.95 * z(&right[0]), "{} -> {}", z(&right[0]), z(&right[1]));
+    assert!(z(&flipped[1]) > 1.05 * z(&flipped[0]), "{} -> {}", z(&flipped[0]), z(&flipped[1]));
+}
+
+/// The paper's gains used literally (same (0.6, 0.9) on every channel, no Q-filter) diverge
+/// under the default PID, and the guard catches it within 5 iterations.
+#[test]
+fn faithful_paper_gains_diverge_and_the_guard_drops_the_feedforward() {
+    let mut s = Scenario::default();
+    s.ilc.mode = IlcMode::Faithful;
+    s.ilc.kp = 0.6;
+    s.ilc.kd = 0.9;
+    let reports = fly(&s, 6);
+    let tripped = reports.iter().position(|r| r.diverged != 0).expect("the guard trips");
+    assert!(tripped < 5, "guard tripped at iteration {tripped}");
+    assert!(reports[1].total_error_m_s > reports[0].total_error_m_s, "the error grows before the guard");
+    // After the guard: feedback only again, so the error is back to the first iteration's.
+    let after = reports.last().unwrap();
+    assert_eq!(after.feedforward_active, 0);
+    assert!((after.total_error_m_s / reports[0].total_error_m_s - 1.0).abs() < 0.01);
+}
+
+/// The recommended mode converges monotonically for 30 noise-free iterations.
+#[test]
+fn normalized_mode_converges_monotonically_for_30_iterations() {
+    let reports = fly(&quiet(), 30);
+    let e: Vec<f64> = reports.iter().map(|r| r.total_error_m_s).collect();
+    for k in 1..e.len() {
+        assert!(e[k] <= e[k - 1], "E grew at iteration {k}: {:?}", &e[k - 1..=k]);
+    }
+    assert!(e[29] < 0.01 * e[0], "E_29 / E_0 = {}", e[29] / e[0]);
+}
+
+/// A unit impulse in the thrust feedforward first moves z two samples later, by -dt^2/m.
+#[test]
+fn thrust_feedforward_impulse_reaches_z_two_samples_later() {
+    struct Trace(Vec<f64>);
+    impl rlilc_twin::Observer for Trace {
+        fn sample(&mut self, state: &rlilc_contract::wire::State, _: &rlilc_contract::wire::Command) {
+            self.0.push(state.true_position_m[2]);
+        }
+    }
+    // Hovering level, so the whole 1 N acts along z (tilted, it would be scaled by cos(tilt)).
+    let mut s = quiet();
+    s.run.method = Method::Ilc;
+    s.trajectory.kind = rlilc_contract::config::TrajectoryKind::Hover;
+    s.pid.u1_bias = rlilc_contract::config::ThrustBias::Hover;
+    let run = |impulse: bool| {
+        let mut twin = Twin::new(&s, MetricDetail::Basic);
+        if impulse {
+            let mut state = twin.controller().learning_state();
+            state.feedforward.channels[0][100] = 1.0;
+            twin.controller_mut().restore(state).unwrap();
+        }
+        let mut trace = Trace(Vec::new());
+        twin.fly_iteration_observed(&mut trace);
+        trace.0
+    };
+    let (base, kicked) = (run(false), run(true));
+    assert_eq!(base[..=101], kicked[..=101]);
+    assert!((kicked[102] - base[102] + 0.01 * 0.01 / 1.5).abs() < 1e-12, "{}", kicked[102] - base[102]);
+}
+
+/// Same scenario, same seed: the same numbers, bit for bit.
+#[test]
+fn twin_is_deterministic() {
+    let s = Scenario::default();
+    assert_eq!(fly(&s, 3), fly(&s, 3));
+    let mut other = s.clone();
+    other.seed = 2;
+    assert_ne!(fly(&s, 2)[1].total_error_m_s, fly(&other, 2)[1].total_error_m_s);
+}

@@ -36,6 +36,11 @@ pub enum Command {
     /// which runs the same code as the processes; --live flies them through the processes too and
     /// checks the errors agree. Prints the table; --csv and --json write it.
     Compare(crate::compare::CompareArgs),
+    /// Benchmarks that need the pipeline's code: `lag` (feedback lag vs feedforward).
+    Bench {
+        #[command(subcommand)]
+        action: BenchCommand,
+    },
     /// Print or check the effective scenario.
     Config {
         #[command(subcommand)]
@@ -47,6 +52,14 @@ pub enum Command {
     Controller(rlilc_controller::process::ControllerArgs),
     /// Train the Q-learning tuner of the ILC gains (started by `launch` for the main job).
     Learner(rlilc_learner::process::LearnerArgs),
+}
+
+/// `rlilc bench ...`.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Feedback lag and total error per iteration, PID vs PID + ILC, and under added command
+    /// delay (in-process twin).
+    Lag(crate::lag::LagArgs),
 }
 
 /// `rlilc config ...`.
@@ -65,6 +78,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Some(Command::Launch(args)) => run_launch(&args),
         Some(Command::Config { action }) => config(action),
         Some(Command::Compare(args)) => run_compare(&args),
+        Some(Command::Bench { action: BenchCommand::Lag(args) }) => run_lag(&args),
         Some(Command::Plant(args)) => rlilc_plant::process::main(args),
         Some(Command::Controller(args)) => rlilc_controller::process::main(args),
         Some(Command::Learner(args)) => rlilc_learner::process::main(args),
@@ -154,6 +168,24 @@ fn run_compare(args: &crate::compare::CompareArgs) -> ExitCode {
     }
     if comparison.live_identical.iter().any(|(_, same)| !same) {
         eprintln!("rlilc: the processes and the twin disagree");
+        return ExitCode::from(EXIT_FAILURE);
+    }
+    ExitCode::SUCCESS
+}
+
+fn run_lag(args: &crate::lag::LagArgs) -> ExitCode {
+    let runs = match crate::lag::run(args) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("rlilc: {e:#}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    print!("{}", crate::lag::render(&runs));
+    if let Some(path) = &args.csv
+        && let Err(e) = std::fs::write(path, crate::lag::csv(&runs))
+    {
+        eprintln!("rlilc: cannot write {}: {e}", path.display());
         return ExitCode::from(EXIT_FAILURE);
     }
     ExitCode::SUCCESS

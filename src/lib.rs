@@ -6,6 +6,7 @@
 
 pub mod cli;
 pub mod compare;
+pub mod lag;
 pub mod launch;
 pub mod summary;
 pub mod supervise;

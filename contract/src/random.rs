@@ -34,14 +34,27 @@ pub mod stream {
 /// Iteration index used for draws that repeat in every iteration.
 pub const EVERY_ITERATION: u64 = u64::MAX;
 
-/// Uniform draw in [-bound, bound) for (seed, stream, iteration, sample).
+/// The key of one (seed, stream, iteration): every draw of that stream in that iteration is
+/// derived from it. Compute it once per iteration; [`uniform_from_key`] then costs one mixing
+/// round per sample.
 #[inline]
-pub fn uniform_symmetric(seed: u64, stream: u64, iteration: u64, sample: u64, bound: f64) -> f64 {
+pub fn stream_key(seed: u64, stream: u64, iteration: u64) -> u64 {
+    mix64(mix64(mix64(seed ^ 0x9e37_79b9_7f4a_7c15) ^ stream) ^ iteration.rotate_left(32))
+}
+
+/// Uniform draw in [-bound, bound) for sample `sample` of the stream with key `key`.
+#[inline]
+pub fn uniform_from_key(key: u64, sample: u64, bound: f64) -> f64 {
     if bound == 0.0 {
         return 0.0;
     }
-    let key = mix64(mix64(mix64(seed ^ 0x9e37_79b9_7f4a_7c15) ^ stream) ^ iteration.rotate_left(32)) ^ sample;
-    (2.0 * unit_f64(mix64(key)) - 1.0) * bound
+    (2.0 * unit_f64(mix64(key ^ sample)) - 1.0) * bound
+}
+
+/// Uniform draw in [-bound, bound) for (seed, stream, iteration, sample).
+#[inline]
+pub fn uniform_symmetric(seed: u64, stream: u64, iteration: u64, sample: u64, bound: f64) -> f64 {
+    uniform_from_key(stream_key(seed, stream, iteration), sample, bound)
 }
 
 /// A small sequential generator (SplitMix64) for decisions such as epsilon-greedy exploration.

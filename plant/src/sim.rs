@@ -33,6 +33,9 @@ pub struct Simulator {
     last_flags: u32,
     saturation_count: u64,
     rejected_count: u64,
+    /// Stream keys of the current iteration: position, velocity, fresh and repeating
+    /// acceleration (x, y, z each), so a draw costs one mixing round.
+    keys: [u64; 12],
 }
 
 impl Simulator {
@@ -55,6 +58,7 @@ impl Simulator {
             last_flags: 0,
             saturation_count: 0,
             rejected_count: 0,
+            keys: stream_keys(scenario.seed, 0),
         }
     }
 
@@ -63,6 +67,7 @@ impl Simulator {
     pub fn reset(&mut self, iteration: u32) {
         self.body = self.initial;
         self.iteration = iteration;
+        self.keys = stream_keys(self.seed, iteration);
         self.sample = 0;
         self.last_flags = 0;
     }
@@ -101,26 +106,15 @@ impl Simulator {
     /// and sample). Leaves the transport fields (`seq`, `published_ns`,
     /// `applied_command_seq`, `stale_periods`) and the plant-mode flags to the caller.
     pub fn observe(&self, state: &mut State) {
-        let (it, n) = (self.iteration as u64, self.sample as u64);
+        let n = self.sample as u64;
         let b = &self.body;
         state.iteration = self.iteration;
         state.sample = self.sample;
         state.time_s = self.sample as f64 * self.dt_s;
         for i in 0..3 {
-            let pos_noise = random::uniform_symmetric(
-                self.seed,
-                stream::POSITION + i as u64,
-                it,
-                n,
-                self.noise.position_m,
-            );
-            let vel_noise = random::uniform_symmetric(
-                self.seed,
-                stream::VELOCITY + i as u64,
-                it,
-                n,
-                self.noise.velocity_m_s,
-            );
+            let pos_noise = random::uniform_from_key(self.keys[stream::POSITION as usize + i], n, self.noise.position_m);
+            let vel_noise =
+                random::uniform_from_key(self.keys[stream::VELOCITY as usize + i], n, self.noise.velocity_m_s);
             state.measured_position_m[i] = b.position_m[i] + pos_noise;
             state.measured_velocity_m_s[i] = b.velocity_m_s[i] + vel_noise;
         }
@@ -148,18 +142,15 @@ impl Simulator {
         let clipped_rotors = model::clip_rotors(&mut forces, self.params.max_rotor_force_n);
         self.saturation_count += clipped_rotors as u64;
         let applied = model::unmix(&forces, self.params.yaw_coeff_m);
-        let (it, n) = (self.iteration as u64, self.sample as u64);
+        let n = self.sample as u64;
         let mut w = [0.0; 3];
         for (i, wi) in w.iter_mut().enumerate() {
-            *wi =
-                random::uniform_symmetric(self.seed, stream::ACCEL + i as u64, it, n, self.noise.accel_m_s2)
-                    + random::uniform_symmetric(
-                        self.seed,
-                        stream::REPEATING_ACCEL + i as u64,
-                        random::EVERY_ITERATION,
-                        n,
-                        self.noise.repeating_accel_m_s2,
-                    );
+            *wi = random::uniform_from_key(self.keys[stream::ACCEL as usize + i], n, self.noise.accel_m_s2)
+                + random::uniform_from_key(
+                    self.keys[stream::REPEATING_ACCEL as usize + i],
+                    n,
+                    self.noise.repeating_accel_m_s2,
+                );
         }
         self.body = model::euler_step(&self.params, &self.body, &applied, &w, self.dt_s);
         self.sample += 1;
@@ -168,6 +159,16 @@ impl Simulator {
             | if rejected { state_flags::COMMAND_REJECTED } else { 0 };
         StepOutcome { clipped_rotors, rejected }
     }
+}
+
+/// The stream keys of iteration `iteration` (the repeating disturbance uses the same key in
+/// every iteration).
+fn stream_keys(seed: u64, iteration: u32) -> [u64; 12] {
+    std::array::from_fn(|k| {
+        let s = k as u64;
+        let it = if s >= stream::REPEATING_ACCEL { random::EVERY_ITERATION } else { iteration as u64 };
+        random::stream_key(seed, s, it)
+    })
 }
 
 #[cfg(test)]

@@ -4,6 +4,7 @@
 //! ...); this crate starts and supervises their processes ([`launch`]), and hosts the
 //! subcommands that analyse runs. [`cli`] is the whole command line.
 
+pub mod bench;
 pub mod cli;
 pub mod launch;
 pub mod summary;

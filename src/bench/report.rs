@@ -1,0 +1,672 @@
+//! What a `bench latency` run measured, and how it is shown: the histograms of one row, the
+//! human table, the CSV file and the issue's goals. Pure: no clocks, no processes.
+//!
+//! CSV columns, one line per measured row (times in microseconds with ns resolution):
+//!
+//! | column | meaning |
+//! |---|---|
+//! | `date_utc` | start of the run, ISO 8601 UTC |
+//! | `host`, `cpu_model`, `cpus` | the machine: host name, `/proc/cpuinfo` model, CPUs usable |
+//! | `pinned` | `driver=N peer=M` when both processes were pinned, else `no` |
+//! | `load_threads` | busy background threads (`--load`) |
+//! | `transport` | `iceoryx2`, `uds`, `udp` or `shm` (the floor) |
+//! | `pacing` | `100hz` (absolute deadlines) or `b2b` (back to back) |
+//! | `wait_driver`, `wait_peer` | how each side waited: `spin`, `event`, `hybrid`, `block`, `poll` |
+//! | `both_spin` | `1` when both sides busy-wait |
+//! | `n`, `warmup` | measured samples, and the discarded ones before them |
+//! | `period_us`, `spin_budget_us`, `tick_spin_us` | the timing settings the row ran with |
+//! | `min_us` .. `max_us` | loop latency: state published -> command received at the driver |
+//! | `out_p50_us`, `out_p99_us` | state published -> state received at the peer |
+//! | `compute_p50_us` | state received -> command published, inside the peer |
+//! | `back_p50_us`, `back_p99_us` | command published -> command received at the driver |
+//! | `deadline_misses` | 100hz: commands that arrived after the next tick |
+//! | `driver_cpu_pct`, `peer_cpu_pct` | CPU time of each side over the measured window, % of a core |
+//! | `window_s` | length of the measured window at the driver [s] |
+
+use crate::bench::plan::{Pacing, Row, Transport};
+use hdrhistogram::Histogram;
+use rlilc_contract::wire::Command;
+use std::fmt::Write as _;
+
+/// A latency histogram: 1 ns to 100 s at 3 significant digits, as the plant keeps them.
+pub fn histogram() -> Histogram<u64> {
+    let mut h = Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid histogram bounds");
+    h.auto(true);
+    h
+}
+
+/// Summary of one distribution [ns].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Percentiles {
+    /// Samples.
+    pub count: u64,
+    /// Smallest sample.
+    pub min_ns: u64,
+    /// Mean.
+    pub mean_ns: f64,
+    /// Median.
+    pub p50_ns: u64,
+    /// 90th percentile.
+    pub p90_ns: u64,
+    /// 99th percentile.
+    pub p99_ns: u64,
+    /// 99.9th percentile.
+    pub p999_ns: u64,
+    /// Largest sample.
+    pub max_ns: u64,
+}
+
+impl Percentiles {
+    /// Reads a histogram (all zero when it is empty).
+    pub fn of(h: &Histogram<u64>) -> Self {
+        if h.is_empty() {
+            return Self::default();
+        }
+        Self {
+            count: h.len(),
+            min_ns: h.min(),
+            mean_ns: h.mean(),
+            p50_ns: h.value_at_quantile(0.5),
+            p90_ns: h.value_at_quantile(0.9),
+            p99_ns: h.value_at_quantile(0.99),
+            p999_ns: h.value_at_quantile(0.999),
+            max_ns: h.max(),
+        }
+    }
+}
+
+/// The loop and its three hops, recorded from a command's stamps as the plant records them.
+#[derive(Debug)]
+pub struct Hops {
+    loop_ns: Histogram<u64>,
+    out_ns: Histogram<u64>,
+    compute_ns: Histogram<u64>,
+    back_ns: Histogram<u64>,
+}
+
+impl Default for Hops {
+    fn default() -> Self {
+        Self { loop_ns: histogram(), out_ns: histogram(), compute_ns: histogram(), back_ns: histogram() }
+    }
+}
+
+impl Hops {
+    /// Records a command that the driver received at `received_ns`. A hop of 0 ns (two stamps in
+    /// the same clock tick) is recorded as 1 ns, the histogram's floor.
+    pub fn record(&mut self, c: &Command, received_ns: u64) {
+        let hop = |later: u64, earlier: u64| later.saturating_sub(earlier).max(1);
+        let _ = self.loop_ns.record(hop(received_ns, c.state_published_ns));
+        let _ = self.out_ns.record(hop(c.received_ns, c.state_published_ns));
+        let _ = self.compute_ns.record(hop(c.published_ns, c.received_ns));
+        let _ = self.back_ns.record(hop(received_ns, c.published_ns));
+    }
+
+    /// Samples recorded.
+    pub fn len(&self) -> u64 {
+        self.loop_ns.len()
+    }
+
+    /// True before the first sample.
+    pub fn is_empty(&self) -> bool {
+        self.loop_ns.is_empty()
+    }
+}
+
+/// One measured row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RowResult {
+    /// What was measured.
+    pub row: Row,
+    /// State published -> command received at the driver.
+    pub latency: Percentiles,
+    /// State published -> received at the peer.
+    pub out: Percentiles,
+    /// State received -> command published, in the peer.
+    pub compute: Percentiles,
+    /// Command published -> received at the driver.
+    pub back: Percentiles,
+    /// 100hz: commands that arrived after the next tick.
+    pub deadline_misses: u64,
+    /// Driver thread CPU time over its measured window [ns].
+    pub driver_cpu_ns: u64,
+    /// The driver's measured window [ns].
+    pub driver_window_ns: u64,
+    /// Peer process CPU time over its measured window [ns].
+    pub peer_cpu_ns: u64,
+    /// The peer's measured window [ns].
+    pub peer_window_ns: u64,
+}
+
+impl RowResult {
+    /// Builds a row from its hops and CPU accounting.
+    pub fn new(row: Row, hops: &Hops, deadline_misses: u64, driver: (u64, u64), peer: (u64, u64)) -> Self {
+        Self {
+            row,
+            latency: Percentiles::of(&hops.loop_ns),
+            out: Percentiles::of(&hops.out_ns),
+            compute: Percentiles::of(&hops.compute_ns),
+            back: Percentiles::of(&hops.back_ns),
+            deadline_misses,
+            driver_cpu_ns: driver.0,
+            driver_window_ns: driver.1,
+            peer_cpu_ns: peer.0,
+            peer_window_ns: peer.1,
+        }
+    }
+
+    /// Driver CPU, % of one core.
+    pub fn driver_cpu_pct(&self) -> f64 {
+        pct(self.driver_cpu_ns, self.driver_window_ns)
+    }
+
+    /// Peer CPU, % of one core.
+    pub fn peer_cpu_pct(&self) -> f64 {
+        pct(self.peer_cpu_ns, self.peer_window_ns)
+    }
+}
+
+fn pct(cpu_ns: u64, window_ns: u64) -> f64 {
+    if window_ns == 0 { 0.0 } else { cpu_ns as f64 / window_ns as f64 * 100.0 }
+}
+
+/// A row that was measured, or why it could not be.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    /// Measured.
+    Measured(Box<RowResult>),
+    /// Failed with this error (the run goes on with the next row).
+    Failed(Row, String),
+}
+
+/// The conditions a run measured under, printed above the table and repeated in every CSV line.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunInfo {
+    /// ISO 8601 UTC start time.
+    pub date_utc: String,
+    /// Host name.
+    pub host: String,
+    /// CPU model.
+    pub cpu_model: String,
+    /// CPUs this process may use.
+    pub cpus: usize,
+    /// (driver CPU, peer CPU) when pinned.
+    pub pinned: Option<(usize, usize)>,
+    /// Busy background threads.
+    pub load_threads: usize,
+    /// Period of the 100hz pacing [us].
+    pub period_us: u64,
+    /// Hybrid spin budget [us].
+    pub spin_budget_us: u64,
+    /// Pre-tick wake-up and spin of the 100hz pacing [us].
+    pub tick_spin_us: u64,
+    /// Discarded samples per row.
+    pub warmup: u64,
+}
+
+/// A time in microseconds with as many decimals as a 8-character column shows usefully.
+pub fn fmt_us(ns: u64) -> String {
+    let us = ns as f64 / 1000.0;
+    if ns < 10_000 {
+        format!("{us:.2}")
+    } else if ns < 1_000_000 {
+        format!("{us:.1}")
+    } else {
+        format!("{us:.0}")
+    }
+}
+
+/// The human table, with its header (conditions) and the goals underneath.
+pub fn render(info: &RunInfo, outcomes: &[Outcome]) -> String {
+    let mut s = String::new();
+    let pin = match info.pinned {
+        Some((d, p)) => format!("driver pinned to CPU {d}, peer to CPU {p}"),
+        None => "not pinned".to_string(),
+    };
+    let load = match info.load_threads {
+        0 => "no background load".to_string(),
+        n => format!("background load: {n} busy thread(s) at normal priority"),
+    };
+    let _ =
+        writeln!(s, "rlilc bench latency: state -> command loop between two processes, {}", info.date_utc);
+    let _ = writeln!(s, "  machine: {} ({}), {} CPUs; {pin}; {load}", info.host, info.cpu_model, info.cpus);
+    let _ = writeln!(
+        s,
+        "  100hz: absolute deadlines every {} us, waking {} us early to warm up and spin to the tick \
+         (same for every transport); hybrid spin budget {} us; {} warm-up samples discarded per row",
+        info.period_us, info.tick_spin_us, info.spin_budget_us, info.warmup
+    );
+    let _ = writeln!(
+        s,
+        "  latency [us] = state published -> command received at the driver; out/back = the two hops; \
+         cpu = % of one core"
+    );
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "{:<14} {:<6} {:<14} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>5} {:>7} {:>7}",
+        "transport",
+        "pacing",
+        "wait drv/peer",
+        "n",
+        "p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "max",
+        "out p50",
+        "back p50",
+        "late",
+        "cpu drv",
+        "cpu peer"
+    );
+    let mut last_pacing = None;
+    for o in outcomes {
+        let row = match o {
+            Outcome::Measured(r) => r.row,
+            Outcome::Failed(row, _) => *row,
+        };
+        if last_pacing.is_some_and(|p| p != row.pacing) {
+            let _ = writeln!(s);
+        }
+        last_pacing = Some(row.pacing);
+        let wait = if row.waits.both_spin() { format!("{} *", row.waits) } else { row.waits.to_string() };
+        match o {
+            Outcome::Measured(r) => {
+                let l = &r.latency;
+                let late =
+                    if row.pacing == Pacing::Periodic { r.deadline_misses.to_string() } else { "-".into() };
+                let _ = writeln!(
+                    s,
+                    "{:<14} {:<6} {:<14} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>5} {:>6.1}% {:>6.1}%",
+                    row.transport.label(),
+                    row.pacing.name(),
+                    wait,
+                    l.count,
+                    fmt_us(l.p50_ns),
+                    fmt_us(l.p90_ns),
+                    fmt_us(l.p99_ns),
+                    fmt_us(l.p999_ns),
+                    fmt_us(l.max_ns),
+                    fmt_us(r.out.p50_ns),
+                    fmt_us(r.back.p50_ns),
+                    late,
+                    r.driver_cpu_pct(),
+                    r.peer_cpu_pct()
+                );
+            }
+            Outcome::Failed(_, e) => {
+                let _ = writeln!(
+                    s,
+                    "{:<14} {:<6} {:<14} FAILED: {e}",
+                    row.transport.label(),
+                    row.pacing.name(),
+                    wait
+                );
+            }
+        }
+    }
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "* both sides busy-wait: two spinning processes on {} CPUs (the pipeline's config refuses this \
+         for iceoryx2; the floor needs it)",
+        info.cpus
+    );
+    let _ = writeln!(s);
+    s.push_str(&render_goals(&goals(outcomes)));
+    s
+}
+
+/// One of the issue's goals, evaluated on a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Goal {
+    /// What is compared, with the numbers.
+    pub text: String,
+    /// The ratio measured (`None`: the rows it needs were not measured).
+    pub ratio: Option<f64>,
+    /// Whether it is met.
+    pub met: Option<bool>,
+}
+
+/// The issue's goals at 100 Hz: the best iceoryx2 pair the pipeline can run (lowest p50; both
+/// spinning is excluded since the config refuses it) against UDP loopback with blocking receive
+/// (5x lower p50, 3x lower p99) and against the floor (p50 within 3x).
+pub fn goals(outcomes: &[Outcome]) -> (Option<Row>, Vec<Goal>) {
+    let measured: Vec<&RowResult> = outcomes
+        .iter()
+        .filter_map(|o| match o {
+            Outcome::Measured(r) if r.row.pacing == Pacing::Periodic && r.latency.count > 0 => Some(&**r),
+            _ => None,
+        })
+        .collect();
+    let best = measured
+        .iter()
+        .filter(|r| r.row.transport == Transport::Iceoryx2 && !r.row.waits.both_spin())
+        .min_by_key(|r| r.latency.p50_ns);
+    let udp = measured
+        .iter()
+        .find(|r| r.row.transport == Transport::Udp && r.row.waits.to_string() == "block/block");
+    let floor = measured.iter().find(|r| r.row.transport == Transport::Shm);
+    let ratio = |a: u64, b: u64| a as f64 / b.max(1) as f64;
+    let mut out = Vec::new();
+    let missing = |what: &str| Goal {
+        text: format!("{what}: not evaluated (a row it needs was not measured)"),
+        ratio: None,
+        met: None,
+    };
+    match (best, udp) {
+        (Some(i), Some(u)) => {
+            let r50 = ratio(u.latency.p50_ns, i.latency.p50_ns);
+            let r99 = ratio(u.latency.p99_ns, i.latency.p99_ns);
+            out.push(Goal {
+                text: format!(
+                    "p50 at least 5x lower than udp loopback block/block ({} us vs {} us)",
+                    fmt_us(i.latency.p50_ns),
+                    fmt_us(u.latency.p50_ns)
+                ),
+                ratio: Some(r50),
+                met: Some(r50 >= 5.0),
+            });
+            out.push(Goal {
+                text: format!(
+                    "p99 at least 3x lower than udp loopback block/block ({} us vs {} us)",
+                    fmt_us(i.latency.p99_ns),
+                    fmt_us(u.latency.p99_ns)
+                ),
+                ratio: Some(r99),
+                met: Some(r99 >= 3.0),
+            });
+        }
+        _ => {
+            out.push(missing("p50 at least 5x lower than udp loopback"));
+            out.push(missing("p99 at least 3x lower than udp loopback"));
+        }
+    }
+    match (best, floor) {
+        (Some(i), Some(f)) => {
+            let r = ratio(i.latency.p50_ns, f.latency.p50_ns);
+            out.push(Goal {
+                text: format!(
+                    "p50 within 3x of the shm floor ({} us vs {} us)",
+                    fmt_us(i.latency.p50_ns),
+                    fmt_us(f.latency.p50_ns)
+                ),
+                ratio: Some(r),
+                met: Some(r <= 3.0),
+            });
+        }
+        _ => out.push(missing("p50 within 3x of the shm floor")),
+    }
+    (best.map(|r| r.row), out)
+}
+
+fn render_goals((best, goals): &(Option<Row>, Vec<Goal>)) -> String {
+    let mut s = String::new();
+    match best {
+        Some(row) => {
+            let _ = writeln!(
+                s,
+                "goals at 100hz for the best iceoryx2 pair the pipeline can run ({}):",
+                row.waits
+            );
+        }
+        None => {
+            let _ = writeln!(s, "goals at 100hz: no iceoryx2 row the pipeline can run was measured at 100hz");
+        }
+    }
+    for g in goals {
+        let verdict = match g.met {
+            Some(true) => "met",
+            Some(false) => "MISSED",
+            None => "-",
+        };
+        match g.ratio {
+            Some(r) => {
+                let _ = writeln!(s, "  {:<72} {:>6.1}x  {verdict}", g.text, r);
+            }
+            None => {
+                let _ = writeln!(s, "  {}", g.text);
+            }
+        }
+    }
+    s
+}
+
+/// The CSV header line (see the module docs for each column).
+pub const CSV_HEADER: &str = "date_utc,host,cpu_model,cpus,pinned,load_threads,transport,pacing,wait_driver,\
+wait_peer,both_spin,n,warmup,period_us,spin_budget_us,tick_spin_us,min_us,mean_us,p50_us,p90_us,p99_us,\
+p999_us,max_us,out_p50_us,out_p99_us,compute_p50_us,back_p50_us,back_p99_us,deadline_misses,\
+driver_cpu_pct,peer_cpu_pct,window_s";
+
+/// The CSV file: header plus one line per measured row (failed rows are left out; the table
+/// names them).
+pub fn csv(info: &RunInfo, outcomes: &[Outcome]) -> String {
+    let mut s = String::from(CSV_HEADER);
+    s.push('\n');
+    for o in outcomes {
+        if let Outcome::Measured(r) = o {
+            s.push_str(&csv_line(info, r));
+            s.push('\n');
+        }
+    }
+    s
+}
+
+/// One CSV line.
+pub fn csv_line(info: &RunInfo, r: &RowResult) -> String {
+    let us = |ns: u64| format!("{:.3}", ns as f64 / 1000.0);
+    let pinned = match info.pinned {
+        Some((d, p)) => format!("driver={d} peer={p}"),
+        None => "no".into(),
+    };
+    let l = &r.latency;
+    [
+        csv_field(&info.date_utc),
+        csv_field(&info.host),
+        csv_field(&info.cpu_model),
+        info.cpus.to_string(),
+        pinned,
+        info.load_threads.to_string(),
+        r.row.transport.name().into(),
+        r.row.pacing.name().into(),
+        r.row.waits.driver.name().into(),
+        r.row.waits.peer.name().into(),
+        (r.row.waits.both_spin() as u8).to_string(),
+        l.count.to_string(),
+        info.warmup.to_string(),
+        info.period_us.to_string(),
+        info.spin_budget_us.to_string(),
+        info.tick_spin_us.to_string(),
+        us(l.min_ns),
+        format!("{:.3}", l.mean_ns / 1000.0),
+        us(l.p50_ns),
+        us(l.p90_ns),
+        us(l.p99_ns),
+        us(l.p999_ns),
+        us(l.max_ns),
+        us(r.out.p50_ns),
+        us(r.out.p99_ns),
+        us(r.compute.p50_ns),
+        us(r.back.p50_ns),
+        us(r.back.p99_ns),
+        r.deadline_misses.to_string(),
+        format!("{:.2}", r.driver_cpu_pct()),
+        format!("{:.2}", r.peer_cpu_pct()),
+        format!("{:.3}", r.driver_window_ns as f64 / 1e9),
+    ]
+    .join(",")
+}
+
+/// Quotes a field that holds a comma, quote or line break (RFC 4180).
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::plan::{WaitMode, WaitPair};
+
+    fn row(transport: Transport, pacing: Pacing, driver: WaitMode, peer: WaitMode) -> Row {
+        Row { transport, pacing, waits: WaitPair { driver, peer } }
+    }
+
+    /// A row of 100 samples whose loop latency is `p50_ns` for 98 and `p99_ns` for two, so these
+    /// are its p50 and p99 (to the histogram's 3 significant digits).
+    fn measured(row: Row, p50_ns: u64, p99_ns: u64) -> Outcome {
+        let mut hops = Hops::default();
+        for k in 0..100u64 {
+            let total = if k >= 98 { p99_ns } else { p50_ns };
+            let c = Command {
+                state_published_ns: 1_000,
+                received_ns: 1_000 + total / 2,
+                published_ns: 1_000 + total / 2,
+                ..Command::default()
+            };
+            hops.record(&c, 1_000 + total);
+        }
+        Outcome::Measured(Box::new(RowResult::new(
+            row,
+            &hops,
+            0,
+            (5_000_000, 100_000_000),
+            (100_000_000, 100_000_000),
+        )))
+    }
+
+    fn info() -> RunInfo {
+        RunInfo {
+            date_utc: "2026-08-21T10:00:00Z".into(),
+            host: "vm".into(),
+            cpu_model: "Xeon, 2 vCPU \"test\"".into(),
+            cpus: 2,
+            pinned: Some((1, 0)),
+            load_threads: 0,
+            period_us: 10_000,
+            spin_budget_us: 300,
+            tick_spin_us: 300,
+            warmup: 100,
+        }
+    }
+
+    #[test]
+    fn microsecond_formatting() {
+        let check = |ns, s: &str| assert_eq!(fmt_us(ns), s, "{ns} ns");
+        check(0, "0.00");
+        check(1_234, "1.23");
+        check(9_999, "10.00");
+        check(10_000, "10.0");
+        check(194_050, "194.1");
+        check(20_012_500, "20012");
+    }
+
+    #[test]
+    fn hops_split_the_loop() {
+        let mut hops = Hops::default();
+        // Below 2048 ns the histogram is exact to the nanosecond.
+        let c = Command {
+            state_published_ns: 100,
+            received_ns: 1_100,
+            published_ns: 1_150,
+            ..Command::default()
+        };
+        hops.record(&c, 2_100);
+        let r = RowResult::new(
+            row(Transport::Udp, Pacing::BackToBack, WaitMode::Block, WaitMode::Block),
+            &hops,
+            0,
+            (1, 2),
+            (1, 4),
+        );
+        assert_eq!(
+            (r.latency.p50_ns, r.out.p50_ns, r.compute.p50_ns, r.back.p50_ns),
+            (2_000, 1_000, 50, 950)
+        );
+        assert_eq!((r.driver_cpu_pct(), r.peer_cpu_pct()), (50.0, 25.0));
+        assert_eq!(hops.len(), 1);
+        // Stamps in the same clock tick, or a peer clock a hair behind: 1 ns, never an underflow.
+        hops.record(&Command::default(), 0);
+        assert_eq!(Percentiles::of(&hops.loop_ns).min_ns, 1);
+    }
+
+    #[test]
+    fn goals_compare_the_best_pipeline_pair_with_udp_and_the_floor() {
+        let p = Pacing::Periodic;
+        let outcomes = vec![
+            measured(row(Transport::Iceoryx2, p, WaitMode::Hybrid, WaitMode::Spin), 4_000, 20_000),
+            measured(row(Transport::Iceoryx2, p, WaitMode::Event, WaitMode::Event), 60_000, 200_000),
+            // Both spinning is faster but not a pair the pipeline runs: not the "best".
+            measured(row(Transport::Iceoryx2, p, WaitMode::Spin, WaitMode::Spin), 1_000, 2_000),
+            measured(row(Transport::Udp, p, WaitMode::Block, WaitMode::Block), 40_000, 50_000),
+            measured(row(Transport::Udp, p, WaitMode::Poll, WaitMode::Poll), 5_000, 9_000),
+            measured(row(Transport::Shm, p, WaitMode::Spin, WaitMode::Spin), 1_000, 1_500),
+            // Back-to-back rows do not count.
+            measured(row(Transport::Iceoryx2, Pacing::BackToBack, WaitMode::Hybrid, WaitMode::Spin), 10, 20),
+        ];
+        let (best, goals) = goals(&outcomes);
+        assert_eq!(best.unwrap().waits.to_string(), "hybrid/spin");
+        for (goal, (ratio, met)) in goals.iter().zip([(10.0, true), (2.5, false), (4.0, false)]) {
+            approx::assert_relative_eq!(goal.ratio.unwrap(), ratio, max_relative = 0.01);
+            assert_eq!(goal.met, Some(met), "{}", goal.text);
+        }
+        assert!(goals[0].text.contains("4.00 us vs 40.0 us"), "{}", goals[0].text);
+    }
+
+    #[test]
+    fn goals_without_their_rows_are_not_evaluated() {
+        let outcomes = vec![measured(
+            row(Transport::Uds, Pacing::Periodic, WaitMode::Block, WaitMode::Block),
+            30_000,
+            40_000,
+        )];
+        let (best, goals) = goals(&outcomes);
+        assert!(best.is_none());
+        assert_eq!(goals.len(), 3);
+        assert!(goals.iter().all(|g| g.met.is_none() && g.text.contains("not evaluated")));
+    }
+
+    #[test]
+    fn csv_has_a_header_and_one_line_per_measured_row() {
+        let ok = row(Transport::Iceoryx2, Pacing::Periodic, WaitMode::Hybrid, WaitMode::Spin);
+        let outcomes = vec![measured(ok, 1_000, 2_000), Outcome::Failed(ok, "peer died".into())];
+        let text = csv(&info(), &outcomes);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2, "{text}");
+        let columns = CSV_HEADER.split(',').count();
+        assert_eq!(columns, 32);
+        // The quoted CPU model holds a comma: split on the unquoted ones.
+        let line = lines[1];
+        assert!(
+            line.starts_with("2026-08-21T10:00:00Z,vm,\"Xeon, 2 vCPU \"\"test\"\"\",2,driver=1 peer=0,0,"),
+            "{line}"
+        );
+        let rest = line.rsplit_once("\",").unwrap().1;
+        let fields: Vec<&str> = rest.split(',').collect();
+        assert_eq!(fields.len(), columns - 3);
+        let field = |name: &str| {
+            let i = CSV_HEADER.split(',').position(|c| c == name).unwrap();
+            fields[i - 3]
+        };
+        assert_eq!(
+            [field("transport"), field("pacing"), field("wait_driver"), field("wait_peer"), field("n")],
+            ["iceoryx2", "100hz", "hybrid", "spin", "100"]
+        );
+        assert_eq!((field("p50_us"), field("p99_us"), field("max_us")), ("1.000", "2.000", "2.000"));
+        assert_eq!(
+            (field("driver_cpu_pct"), field("peer_cpu_pct"), field("window_s")),
+            ("5.00", "100.00", "0.100")
+        );
+    }
+
+    #[test]
+    fn table_shows_every_row_and_failures() {
+        let p = Pacing::Periodic;
+        let ok = row(Transport::Shm, p, WaitMode::Spin, WaitMode::Spin);
+        let bad = row(Transport::Udp, Pacing::BackToBack, WaitMode::Poll, WaitMode::Poll);
+        let text = render(&info(), &[measured(ok, 1_000, 2_000), Outcome::Failed(bad, "peer died".into())]);
+        assert!(text.contains("shm floor      100hz  spin/spin *"), "{text}");
+        assert!(text.contains("udp loopback   b2b    poll/poll *    FAILED: peer died"), "{text}");
+        assert!(text.contains("driver pinned to CPU 1, peer to CPU 0"), "{text}");
+        assert!(text.contains("p50 within 3x of the shm floor: not evaluated"), "{text}");
+    }
+}

@@ -1,0 +1,322 @@
+//! Operating-system pieces of the harness: CPU placement and accounting, the machine's
+//! description, background load, and the peer process.
+
+use anyhow::{Context, Result, bail};
+use std::ffi::OsString;
+use std::io::{BufRead, BufReader};
+use std::os::fd::{AsRawFd, OwnedFd};
+use std::os::unix::process::CommandExt;
+use std::path::Path;
+use std::process::{Child, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// CPU time the calling thread has used (user + system) [ns]. The driver measures its own
+/// thread, so busy `--load` threads in the same process do not count as its cost.
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; the clock exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// The CPUs this process may run on (its affinity mask), in ascending order.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t is an empty set; sched_getaffinity fills it.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: valid pointer to a set of the size passed; pid 0 is this thread.
+    if unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) } != 0 {
+        return (0..crate::supervise::available_cpus()).collect();
+    }
+    // SAFETY: CPU_ISSET reads the set in bounds (CPU_SETSIZE).
+    (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) }).collect()
+}
+
+/// Restricts the calling thread to `cpus`.
+pub fn pin_current_thread(cpus: &[usize]) -> Result<()> {
+    // SAFETY: a zeroed cpu_set_t is an empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in cpus.iter().filter(|&&c| c < libc::CPU_SETSIZE as usize) {
+        // SAFETY: `c` is within the set (checked above).
+        unsafe { libc::CPU_SET(c, &mut set) };
+    }
+    // SAFETY: valid pointer to a set of the size passed; pid 0 is the calling thread.
+    if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) } != 0 {
+        return Err(std::io::Error::last_os_error()).with_context(|| format!("pin to CPUs {cpus:?}"));
+    }
+    Ok(())
+}
+
+/// The host name (empty if unknown).
+pub fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname").map(|s| s.trim().to_string()).unwrap_or_default()
+}
+
+/// The CPU model from `/proc/cpuinfo` ("unknown CPU" if it has none).
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, m)| m.split_whitespace().collect::<Vec<_>>().join(" "))
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// Now as ISO 8601 UTC (`2026-08-21T10:00:00Z`) and as a file-name stamp (`20260821-100000`).
+pub fn utc_now() -> (String, String) {
+    let secs =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    let (y, m, d) = crate::launch::civil_from_days(days as i64);
+    let (hh, mm, ss) = (rem / 3600, rem % 3600 / 60, rem % 60);
+    (
+        format!("{y:04}-{m:02}-{d:02}T{hh:02}:{mm:02}:{ss:02}Z"),
+        format!("{y:04}{m:02}{d:02}-{hh:02}{mm:02}{ss:02}"),
+    )
+}
+
+/// Busy threads that compete for the CPUs while the table is measured (`--load N`). They run at
+/// normal priority on every allowed CPU: the point is to show the tail under contention.
+#[derive(Debug)]
+pub struct Load {
+    stop: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Load {
+    /// Starts `n` busy threads allowed on `cpus`.
+    pub fn start(n: usize, cpus: &[usize]) -> Result<Self> {
+        // Threads go into `load` as they start, so an error part-way stops those already running.
+        let mut load = Self { stop: Arc::new(AtomicBool::new(false)), threads: Vec::with_capacity(n) };
+        for k in 0..n {
+            let (stop, cpus) = (load.stop.clone(), cpus.to_vec());
+            let thread = std::thread::Builder::new()
+                .name(format!("bench-load-{k}"))
+                .spawn(move || {
+                    // A thread inherits its creator's mask: widen it, whatever the driver pinned.
+                    let _ = pin_current_thread(&cpus);
+                    let mut x = 1u64;
+                    while !stop.load(Ordering::Relaxed) {
+                        for _ in 0..10_000 {
+                            x = std::hint::black_box(
+                                x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1),
+                            );
+                        }
+                    }
+                })
+                .context("start a background load thread")?;
+            load.threads.push(thread);
+        }
+        Ok(load)
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// What the peer reports when it has answered the end marker.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PeerReport {
+    /// Process CPU time over its measured window [ns].
+    pub cpu_ns: u64,
+    /// Its measured window: first measured state received -> end marker received [ns].
+    pub window_ns: u64,
+    /// States it answered.
+    pub answered: u64,
+}
+
+impl PeerReport {
+    /// The peer's last stdout line.
+    pub fn line(&self) -> String {
+        format!("report cpu_ns={} window_ns={} answered={}", self.cpu_ns, self.window_ns, self.answered)
+    }
+
+    /// Parses [`PeerReport::line`].
+    pub fn parse(line: &str) -> Option<Self> {
+        let mut fields = line.strip_prefix("report ")?.split(' ');
+        let mut next = |key: &str| fields.next()?.strip_prefix(key)?.strip_prefix('=')?.parse().ok();
+        Some(Self { cpu_ns: next("cpu_ns")?, window_ns: next("window_ns")?, answered: next("answered")? })
+    }
+}
+
+/// The line the peer prints once its ports are open.
+pub const READY_LINE: &str = "ready";
+
+/// The running peer process: its stdout lines arrive through a channel, so every wait on it has
+/// a timeout. Killed and reaped on drop if it still runs.
+#[derive(Debug)]
+pub struct Peer {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+}
+
+impl Peer {
+    /// Starts `exe args`, pinned to `cpu` if given, inheriting `fd` (whose number is in `args`).
+    /// It gets SIGTERM if the driver dies (`PR_SET_PDEATHSIG`), as the launcher's children do.
+    pub fn spawn(exe: &Path, args: &[OsString], cpu: Option<usize>, fd: Option<&OwnedFd>) -> Result<Self> {
+        let mut command = std::process::Command::new(exe);
+        command.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+        let parent = std::process::id() as i32;
+        let inherit = fd.map(|f| f.as_raw_fd());
+        // SAFETY: only async-signal-safe calls (sched_setaffinity, fcntl, prctl, getppid, kill)
+        // between fork and exec; the CPU set is a plain bit mask on the stack.
+        unsafe {
+            command.pre_exec(move || {
+                if let Some(cpu) = cpu {
+                    let mut set: libc::cpu_set_t = std::mem::zeroed();
+                    libc::CPU_SET(cpu, &mut set);
+                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+                }
+                if let Some(fd) = inherit {
+                    // Clear close-on-exec on exactly the descriptor meant for the peer.
+                    if libc::fcntl(fd, libc::F_SETFD, 0) != 0 {
+                        return Err(std::io::Error::last_os_error());
+                    }
+                }
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                if libc::getppid() != parent {
+                    libc::kill(libc::getpid(), libc::SIGTERM);
+                }
+                Ok(())
+            });
+        }
+        let mut child = command.spawn().with_context(|| format!("start the peer ({})", exe.display()))?;
+        let stdout = child.stdout.take().context("the peer's stdout")?;
+        let (tx, lines) = mpsc::channel();
+        std::thread::Builder::new()
+            .name("bench-peer-stdout".into())
+            .spawn(move || {
+                for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                    if tx.send(line).is_err() {
+                        break;
+                    }
+                }
+            })
+            .context("start the peer's stdout reader")?;
+        Ok(Self { child, lines })
+    }
+
+    /// Waits for a stdout line that `accept` takes, up to `timeout`.
+    fn wait_line<T>(
+        &mut self,
+        what: &str,
+        timeout: Duration,
+        accept: impl Fn(&str) -> Option<T>,
+    ) -> Result<T> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    if let Some(v) = accept(&line) {
+                        return Ok(v);
+                    }
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => bail!("the peer did not {what} within {timeout:?}"),
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    let status = self.child.wait().context("reap the peer")?;
+                    bail!("the peer {status} before it could {what} (its error is above)");
+                }
+            }
+        }
+    }
+
+    /// Waits until the peer's ports are open.
+    pub fn wait_ready(&mut self, timeout: Duration) -> Result<()> {
+        self.wait_line("open its ports", timeout, |l| (l == READY_LINE).then_some(()))
+    }
+
+    /// Fails if the peer has exited.
+    pub fn check_alive(&mut self) -> Result<()> {
+        if let Some(status) = self.child.try_wait().context("poll the peer")? {
+            bail!("the peer {status} (its error is above)");
+        }
+        Ok(())
+    }
+
+    /// Waits for the peer's report and its successful exit.
+    pub fn finish(mut self, timeout: Duration) -> Result<PeerReport> {
+        let report = self.wait_line("report", timeout, PeerReport::parse)?;
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().context("reap the peer")? {
+                if !status.success() {
+                    bail!("the peer {status} after its report");
+                }
+                return Ok(report);
+            }
+            if Instant::now() > deadline {
+                bail!("the peer did not exit within {timeout:?} of its report");
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+}
+
+impl Drop for Peer {
+    /// A peer still running here is abandoned (its row failed or was interrupted): SIGTERM, so
+    /// it closes its iceoryx2 node cleanly, then SIGKILL if it does not stop within a second.
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_some() {
+            return;
+        }
+        // SAFETY: kill(2) on our own unreaped child: its pid cannot have been recycled.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(1);
+        while Instant::now() < deadline {
+            if self.child.try_wait().ok().flatten().is_some() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn peer_report_round_trip() {
+        let r = PeerReport { cpu_ns: 12, window_ns: 3_400, answered: 56 };
+        assert_eq!(PeerReport::parse(&r.line()), Some(r));
+        for bad in
+            ["ready", "report cpu_ns=1", "report cpu_ns=x window_ns=1 answered=1", "report window_ns=1"]
+        {
+            assert_eq!(PeerReport::parse(bad), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn iso_dates() {
+        let (iso, stamp) = utc_now();
+        assert_eq!(iso.len(), 20, "{iso}");
+        assert!(iso.ends_with('Z') && iso.as_bytes()[10] == b'T', "{iso}");
+        assert_eq!(stamp.len(), 15, "{stamp}");
+    }
+
+    #[test]
+    fn this_thread_runs_on_an_allowed_cpu() {
+        let cpus = allowed_cpus();
+        assert!(!cpus.is_empty());
+        let before = thread_cpu_ns();
+        let mut x = 0u64;
+        for k in 0..1_000_000u64 {
+            x = std::hint::black_box(x ^ k);
+        }
+        assert!(thread_cpu_ns() > before);
+    }
+}

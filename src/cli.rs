@@ -39,6 +39,11 @@ pub enum Command {
     Plant(rlilc_plant::process::PlantArgs),
     /// Run the controller process (normally started by `launch`).
     Controller(rlilc_controller::process::ControllerArgs),
+    /// Benchmarks: `bench latency` prints the loop-latency table of every transport.
+    Bench {
+        #[command(subcommand)]
+        action: crate::bench::BenchAction,
+    },
 }
 
 /// `rlilc config ...`.
@@ -58,6 +63,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Some(Command::Config { action }) => config(action),
         Some(Command::Plant(args)) => rlilc_plant::process::main(args),
         Some(Command::Controller(args)) => rlilc_controller::process::main(args),
+        Some(Command::Bench { action }) => crate::bench::run(action),
     }
 }
 

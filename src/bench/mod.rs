@@ -1,9 +1,59 @@
 //! `rlilc bench ...`: measurements behind the project's claims.
 //!
-//! `docs/BENCHMARKS.md` explains how to read their tables.
+//! `rlilc bench latency` ([`latency`]) is the loop-latency harness: the real state/command
+//! exchange between two processes, over iceoryx2 with each waiting strategy, a Unix domain
+//! socket, UDP on loopback and a raw shared-memory floor, at 100 Hz and back to back, in one run.
+//! `docs/BENCHMARKS.md` explains how to read its table.
 
 pub mod floor;
+pub mod latency;
 pub mod link;
+pub mod peer;
 pub mod plan;
 pub mod report;
 pub mod sys;
+
+use std::process::ExitCode;
+
+/// `rlilc bench ...`.
+#[derive(Debug, clap::Subcommand)]
+pub enum BenchAction {
+    /// Loop latency of the state/command exchange between two processes, per transport.
+    ///
+    /// The driver (this process) plays the plant: it publishes the real `State` and waits for the
+    /// `Command` answering it. A peer process (this binary again) plays the controller. Every
+    /// transport carries the same messages with the same stamps: iceoryx2 through the contract's
+    /// services and waiting strategies, a Unix domain socket (SOCK_SEQPACKET) and UDP on
+    /// 127.0.0.1 with the structs' bytes, and the physical floor: one shared cache line, both
+    /// sides spinning. Each row runs at 100 Hz on absolute deadlines (as the realtime plant) and
+    /// back to back. Prints the table (p50/p90/p99/p99.9/max, CPU of each side) and the issue's
+    /// goals, and writes a CSV.
+    ///
+    /// The default table (18 rows) takes about 2.5 minutes; select rows with --transport,
+    /// --pacing, --iceoryx2-wait and --socket-wait. Exit codes: 0 every row measured; 1 a row
+    /// failed (the others are still shown); 2 bad command line; 130 interrupted.
+    Latency(latency::LatencyArgs),
+    /// The peer process of `bench latency` (started by it, one per row).
+    #[command(hide = true)]
+    LatencyPeer(peer::PeerArgs),
+}
+
+/// Runs a bench subcommand.
+pub fn run(action: BenchAction) -> ExitCode {
+    match action {
+        BenchAction::Latency(args) => latency::main(&args),
+        BenchAction::LatencyPeer(args) => peer::main(args),
+    }
+}
+
+/// The phase of a row's exchange, carried in `State::iteration` and echoed in
+/// `Command::iteration` (the harness flies no iterations, so the field is free; nothing else
+/// changes meaning).
+pub mod phase {
+    /// Probes and warm-up samples: answered, not recorded.
+    pub const WARMUP: u32 = 0;
+    /// Recorded samples.
+    pub const MEASURE: u32 = 1;
+    /// The end marker: the peer answers it, reports and exits.
+    pub const END: u32 = 2;
+}

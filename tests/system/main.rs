@@ -2,6 +2,7 @@
 
 mod util;
 
+mod bench;
 mod cli;
 mod closed_loop;
 mod failures;

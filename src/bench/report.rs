@@ -15,7 +15,7 @@
 //! | `both_spin` | `1` when both sides busy-wait |
 //! | `n`, `warmup` | measured samples, and the discarded ones before them |
 //! | `period_us`, `spin_budget_us`, `tick_spin_us` | the timing settings the row ran with |
-//! | `min_us` .. `max_us` | loop latency: state published -> command received at the driver |
+//! | `min_us`, `mean_us`, `p50_us`, `p90_us`, `p99_us`, `p999_us`, `max_us` | loop latency: state published -> command received at the driver |
 //! | `out_p50_us`, `out_p99_us` | state published -> state received at the peer |
 //! | `compute_p50_us` | state received -> command published, inside the peer |
 //! | `back_p50_us`, `back_p99_us` | command published -> command received at the driver |

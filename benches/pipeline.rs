@@ -22,7 +22,8 @@ fn launch(dir: &Path, name: &str, args: &[&str]) -> Value {
         .status()
         .expect("start rlilc");
     assert!(status.success(), "rlilc launch {args:?} failed: {status}");
-    serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary written")).expect("summary is JSON")
+    serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary written"))
+        .expect("summary is JSON")
 }
 
 fn us(v: &Value) -> f64 {
@@ -35,16 +36,23 @@ fn cpu_percent(summary: &Value, role: &str) -> f64 {
 }
 
 fn main() {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("bench-pipeline-{}", std::process::id()));
+    let dir =
+        PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("bench-pipeline-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let mut csv = String::from(
         "clock,plant_wait,controller_wait,samples,p50_us,p90_us,p99_us,p999_us,max_us,flight_ms_median,deadline_misses,jitter_p99_us,plant_cpu_pct,controller_cpu_pct\n",
     );
 
     println!("lockstep: 60 s landing through the processes, 20 iterations per row");
-    println!("  plant/controller wait   flight median [ms]   fastest [ms]   x real time   loop p50 / p99 [us]");
+    println!(
+        "  plant/controller wait   flight median [ms]   fastest [ms]   x real time   loop p50 / p99 [us]"
+    );
     for (pw, cw) in [("hybrid", "hybrid"), ("event", "event")] {
-        let s = launch(&dir, &format!("lockstep-{pw}-{cw}"), &["--iterations", "20", "--plant-wait", pw, "--controller-wait", cw]);
+        let s = launch(
+            &dir,
+            &format!("lockstep-{pw}-{cw}"),
+            &["--iterations", "20", "--plant-wait", pw, "--controller-wait", cw],
+        );
         let mut walls: Vec<f64> =
             s["iterations"].as_array().unwrap().iter().map(|i| i["wall_s"].as_f64().unwrap() * 1e3).collect();
         walls.sort_by(f64::total_cmp);
@@ -73,18 +81,34 @@ fn main() {
         );
     }
 
-    let seconds: f64 = std::env::var("RLILC_BENCH_REALTIME_S").ok().and_then(|v| v.parse().ok()).unwrap_or(20.0);
+    let seconds: f64 =
+        std::env::var("RLILC_BENCH_REALTIME_S").ok().and_then(|v| v.parse().ok()).unwrap_or(20.0);
     let scenario = dir.join("realtime.toml");
     std::fs::write(&scenario, format!("[trajectory]\nduration_s = {seconds}\n")).unwrap();
-    println!("\nrealtime at 100 Hz: {seconds} s of the landing per row; loop = state published -> command at the plant");
+    println!(
+        "\nrealtime at 100 Hz: {seconds} s of the landing per row; loop = state published -> command at the plant"
+    );
     println!(
         "  plant/controller wait   samples   p50 [us]   p90 [us]   p99 [us]  p99.9 [us]   max [us]   misses   jitter p99 [us]   CPU plant / controller"
     );
-    for (pw, cw) in [("hybrid", "spin"), ("hybrid", "hybrid"), ("event", "event"), ("spin", "event"), ("event", "spin")] {
+    for (pw, cw) in
+        [("hybrid", "spin"), ("hybrid", "hybrid"), ("event", "event"), ("spin", "event"), ("event", "spin")]
+    {
         let s = launch(
             &dir,
             &format!("realtime-{pw}-{cw}"),
-            &["--clock", "realtime", "--iterations", "1", "--scenario", scenario.to_str().unwrap(), "--plant-wait", pw, "--controller-wait", cw],
+            &[
+                "--clock",
+                "realtime",
+                "--iterations",
+                "1",
+                "--scenario",
+                scenario.to_str().unwrap(),
+                "--plant-wait",
+                pw,
+                "--controller-wait",
+                cw,
+            ],
         );
         let l = &s["latency_ns"];
         let (plant, controller) = (cpu_percent(&s, "plant"), cpu_percent(&s, "controller"));

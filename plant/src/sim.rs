@@ -112,9 +112,13 @@ impl Simulator {
         state.sample = self.sample;
         state.time_s = self.sample as f64 * self.dt_s;
         for i in 0..3 {
-            let pos_noise = random::uniform_from_key(self.keys[stream::POSITION as usize + i], n, self.noise.position_m);
-            let vel_noise =
-                random::uniform_from_key(self.keys[stream::VELOCITY as usize + i], n, self.noise.velocity_m_s);
+            let pos_noise =
+                random::uniform_from_key(self.keys[stream::POSITION as usize + i], n, self.noise.position_m);
+            let vel_noise = random::uniform_from_key(
+                self.keys[stream::VELOCITY as usize + i],
+                n,
+                self.noise.velocity_m_s,
+            );
             state.measured_position_m[i] = b.position_m[i] + pos_noise;
             state.measured_velocity_m_s[i] = b.velocity_m_s[i] + vel_noise;
         }

@@ -7,12 +7,14 @@
 
 use anyhow::{Result, bail};
 use rlilc_contract::cli::ProcessArgs;
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE};
 use rlilc_contract::config::{Scenario, TrajectoryKind};
 use rlilc_contract::metrics::MetricDetail;
 use rlilc_contract::wire::{IterationReport, Method};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::PathBuf;
+use std::process::ExitCode;
 
 /// Options of `rlilc bench lag`.
 #[derive(Debug, Clone, clap::Args)]
@@ -103,8 +105,10 @@ pub fn run(args: &LagArgs) -> Result<Vec<LagRun>> {
     let threads = crate::supervise::available_cpus();
     let chunk = jobs.len().div_ceil(threads).max(1);
     let runs = std::thread::scope(|scope| {
-        let workers: Vec<_> =
-            jobs.chunks(chunk).map(|part| scope.spawn(move || part.iter().map(fly).collect::<Vec<_>>())).collect();
+        let workers: Vec<_> = jobs
+            .chunks(chunk)
+            .map(|part| scope.spawn(move || part.iter().map(fly).collect::<Vec<_>>()))
+            .collect();
         workers.into_iter().flat_map(|w| w.join().expect("a lag worker panicked")).collect()
     });
     Ok(runs)
@@ -120,12 +124,16 @@ pub fn render(runs: &[LagRun]) -> String {
         v
     });
     for t in &trajectories {
-        let find = |m: &str, d: f64| runs.iter().find(|r| r.trajectory == *t && r.method == m && r.delay_ms == d);
+        let find =
+            |m: &str, d: f64| runs.iter().find(|r| r.trajectory == *t && r.method == m && r.delay_ms == d);
         let Some(d0) = runs.iter().filter(|r| r.trajectory == *t).map(|r| r.delay_ms).reduce(f64::min) else {
             continue;
         };
         let (Some(pid), Some(ilc)) = (find("pid", d0), find("ilc", d0)) else { continue };
-        let _ = writeln!(out, "\n{t}, added delay {d0} ms: lag (least squares / velocity cross-correlation) and total error per iteration");
+        let _ = writeln!(
+            out,
+            "\n{t}, added delay {d0} ms: lag (least squares / velocity cross-correlation) and total error per iteration"
+        );
         let _ = writeln!(out, "  iter   PID lag [ms]      PID E [m s]   ILC lag [ms]      ILC E [m s]");
         for k in 0..pid.errors.len() {
             let _ = writeln!(
@@ -140,7 +148,10 @@ pub fn render(runs: &[LagRun]) -> String {
             );
         }
         let _ = writeln!(out, "\n{t}: added command delay, last iteration");
-        let _ = writeln!(out, "  delay [ms]   PID E [m s]   PID lag xc [ms]   ILC E [m s]   ILC lag xc [ms]   ILC E / PID E");
+        let _ = writeln!(
+            out,
+            "  delay [ms]   PID E [m s]   PID lag xc [ms]   ILC E [m s]   ILC lag xc [ms]   ILC E / PID E"
+        );
         for r in runs.iter().filter(|r| r.trajectory == *t && r.method == "pid") {
             let Some(i) = find("ilc", r.delay_ms) else { continue };
             let (pe, ie) = (*r.errors.last().unwrap(), *i.errors.last().unwrap());
@@ -162,15 +173,41 @@ pub fn render(runs: &[LagRun]) -> String {
 
 /// Every run's per-iteration numbers as CSV.
 pub fn csv(runs: &[LagRun]) -> String {
-    let mut out = String::from("trajectory,method,delay_ms,iteration,total_error_m_s,lag_ls_s,lag_xcorr_s,diverged\n");
+    let mut out =
+        String::from("trajectory,method,delay_ms,iteration,total_error_m_s,lag_ls_s,lag_xcorr_s,diverged\n");
     for r in runs {
         for k in 0..r.errors.len() {
             let _ = writeln!(
                 out,
                 "{},{},{},{k},{},{},{},{}",
-                r.trajectory, r.method, r.delay_ms, r.errors[k], r.lag_ls[k], r.lag_xcorr[k], r.diverged as u8
+                r.trajectory,
+                r.method,
+                r.delay_ms,
+                r.errors[k],
+                r.lag_ls[k],
+                r.lag_xcorr[k],
+                r.diverged as u8
             );
         }
     }
     out
+}
+
+/// Entry point of `rlilc bench lag`.
+pub fn main(args: &LagArgs) -> ExitCode {
+    let runs = match run(args) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("rlilc: {e:#}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    print!("{}", render(&runs));
+    if let Some(path) = &args.csv
+        && let Err(e) = std::fs::write(path, csv(&runs))
+    {
+        eprintln!("rlilc: cannot write {}: {e}", path.display());
+        return ExitCode::from(EXIT_FAILURE);
+    }
+    ExitCode::SUCCESS
 }

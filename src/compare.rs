@@ -196,86 +196,63 @@ fn newest_gains_file() -> Option<PathBuf> {
 
 /// The rows of the table.
 fn rows(base: &Scenario, iterations: u32, learned: Option<&LearnedGains>) -> Vec<Row> {
-    let with = |key: &str, label: String, f: &dyn Fn(&mut Scenario), iterations: u32| {
+    let row = |key: &str, label: String, scenario: Scenario, iterations: u32| Row {
+        key: key.into(),
+        label,
+        scenario,
+        iterations,
+    };
+    let feedback = |method: Method, switching: Switching| {
         let mut s = base.clone();
-        f(&mut s);
-        Row { key: key.into(), label, scenario: s, iterations }
+        s.run.method = method;
+        s.smc.switching = switching;
+        s
+    };
+    let ilc = |mode: IlcMode, kp: f64, kd: f64| {
+        let mut s = base.clone();
+        s.run.method = Method::Ilc;
+        s.ilc.mode = mode;
+        s.ilc.kp = kp;
+        s.ilc.kd = kd;
+        s
     };
     let (pkp, pkd) = (base.rl.start_kp, base.rl.start_kd);
+    // Non-learning rows fly 5 iterations: enough for the noise floor, nothing to converge.
     let mut rows = vec![
-        with("pid", "PID".into(), &|s| s.run.method = Method::Pid, 5),
-        with(
-            "smc-sign",
-            "SMC (sign)".into(),
-            &|s| {
-                s.run.method = Method::Smc;
-                s.smc.switching = Switching::Sign;
-            },
-            5,
-        ),
-        with(
-            "smc-bl",
-            "SMC (boundary layer)".into(),
-            &|s| {
-                s.run.method = Method::Smc;
-                s.smc.switching = Switching::BoundaryLayer;
-            },
-            5,
-        ),
-        with(
+        row("pid", "PID".into(), feedback(Method::Pid, base.smc.switching), 5),
+        row("smc-sign", "SMC (sign)".into(), feedback(Method::Smc, Switching::Sign), 5),
+        row("smc-bl", "SMC (boundary layer)".into(), feedback(Method::Smc, Switching::BoundaryLayer), 5),
+        row(
             "ilc-faithful",
             format!("ILC faithful ({pkp}, {pkd})"),
-            &|s| {
-                s.run.method = Method::Ilc;
-                s.ilc.mode = IlcMode::Faithful;
-                s.ilc.kp = pkp;
-                s.ilc.kd = pkd;
-            },
+            ilc(IlcMode::Faithful, pkp, pkd),
             iterations,
         ),
-        with(
+        row(
             "ilc-paper",
             format!("ILC normalized ({pkp}, {pkd})"),
-            &|s| {
-                s.run.method = Method::Ilc;
-                s.ilc.mode = IlcMode::Normalized;
-                s.ilc.kp = pkp;
-                s.ilc.kd = pkd;
-            },
+            ilc(IlcMode::Normalized, pkp, pkd),
             iterations,
         ),
-        with(
+        row(
             "ilc",
             format!("ILC normalized ({}, {})", base.ilc.kp, base.ilc.kd),
-            &|s| {
-                s.run.method = Method::Ilc;
-                s.ilc.mode = IlcMode::Normalized;
-            },
+            ilc(IlcMode::Normalized, base.ilc.kp, base.ilc.kd),
             iterations,
         ),
     ];
     if let Some(g) = learned {
-        rows.push(with(
+        rows.push(row(
             "rl-ilc",
             format!("RL-ILC ({:.2}, {:.2})", g.kp, g.kd),
-            &|s| {
-                s.run.method = Method::Ilc;
-                s.ilc.mode = g.mode;
-                s.ilc.kp = g.kp;
-                s.ilc.kd = g.kd;
-            },
+            ilc(g.mode, g.kp, g.kd),
             iterations,
         ));
         if let Some(o) = &g.grid_optimum {
-            rows.push(with(
+            rows.push(row(
                 "grid-optimum",
                 format!("grid optimum ({:.2}, {:.2})", o.kp, o.kd),
-                &|s| {
-                    s.run.method = Method::Ilc;
-                    s.ilc.mode = g.mode;
-                    s.ilc.kp = o.kp;
-                    s.ilc.kd = o.kd;
-                },
+                ilc(g.mode, o.kp, o.kd),
                 iterations,
             ));
         }

@@ -79,6 +79,34 @@ pub fn available_cpus() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
 
+/// Prepares `command` so the child dies with this process (SIGTERM via `PR_SET_PDEATHSIG`, also
+/// if this process died between fork and prctl), runs on `cpu` if given, and inherits `fd`
+/// (close-on-exec cleared on exactly that descriptor) if given.
+pub fn tie_to_parent(command: &mut Command, cpu: Option<usize>, fd: Option<std::os::fd::RawFd>) {
+    let parent = std::process::id() as i32;
+    // SAFETY: only async-signal-safe calls (sched_setaffinity, fcntl, prctl, getppid, kill)
+    // between fork and exec; the CPU set is a plain bit mask on the stack.
+    unsafe {
+        command.pre_exec(move || {
+            if let Some(cpu) = cpu {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+            }
+            if let Some(fd) = fd
+                && libc::fcntl(fd, libc::F_SETFD, 0) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            if libc::getppid() != parent {
+                libc::kill(libc::getpid(), libc::SIGTERM);
+            }
+            Ok(())
+        });
+    }
+}
+
 impl Child {
     /// Starts `program`. The child gets SIGTERM if the launcher dies (`PR_SET_PDEATHSIG`), so a
     /// killed launcher leaves no orphans; it shares the launcher's terminal and process group, so
@@ -86,25 +114,7 @@ impl Child {
     pub fn spawn(role: &'static str, program: &Program) -> Result<Self> {
         let mut command = Command::new(&program.exe);
         command.args(&program.args);
-        let parent = std::process::id() as i32;
-        let cpu = program.cpu;
-        // SAFETY: only async-signal-safe calls (prctl, getppid, kill, sched_setaffinity) between
-        // fork and exec; the CPU set is a plain bit mask on the stack.
-        unsafe {
-            command.pre_exec(move || {
-                if let Some(cpu) = cpu {
-                    let mut set: libc::cpu_set_t = std::mem::zeroed();
-                    libc::CPU_SET(cpu, &mut set);
-                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-                }
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                // The parent may have died between fork and prctl.
-                if libc::getppid() != parent {
-                    libc::kill(libc::getpid(), libc::SIGTERM);
-                }
-                Ok(())
-            });
-        }
+        tie_to_parent(&mut command, program.cpu, None);
         let child =
             command.spawn().with_context(|| format!("start the {role} ({})", program.exe.display()))?;
         Ok(Self {

@@ -5,7 +5,6 @@ use anyhow::{Context, Result, bail};
 use std::ffi::OsString;
 use std::io::{BufRead, BufReader};
 use std::os::fd::{AsRawFd, OwnedFd};
-use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Child, Stdio};
 use std::sync::Arc;
@@ -167,30 +166,7 @@ impl Peer {
     pub fn spawn(exe: &Path, args: &[OsString], cpu: Option<usize>, fd: Option<&OwnedFd>) -> Result<Self> {
         let mut command = std::process::Command::new(exe);
         command.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit());
-        let parent = std::process::id() as i32;
-        let inherit = fd.map(|f| f.as_raw_fd());
-        // SAFETY: only async-signal-safe calls (sched_setaffinity, fcntl, prctl, getppid, kill)
-        // between fork and exec; the CPU set is a plain bit mask on the stack.
-        unsafe {
-            command.pre_exec(move || {
-                if let Some(cpu) = cpu {
-                    let mut set: libc::cpu_set_t = std::mem::zeroed();
-                    libc::CPU_SET(cpu, &mut set);
-                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-                }
-                if let Some(fd) = inherit {
-                    // Clear close-on-exec on exactly the descriptor meant for the peer.
-                    if libc::fcntl(fd, libc::F_SETFD, 0) != 0 {
-                        return Err(std::io::Error::last_os_error());
-                    }
-                }
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                if libc::getppid() != parent {
-                    libc::kill(libc::getpid(), libc::SIGTERM);
-                }
-                Ok(())
-            });
-        }
+        crate::supervise::tie_to_parent(&mut command, cpu, fd.map(|f| f.as_raw_fd()));
         let mut child = command.spawn().with_context(|| format!("start the peer ({})", exe.display()))?;
         let stdout = child.stdout.take().context("the peer's stdout")?;
         let (tx, lines) = mpsc::channel();

@@ -444,3 +444,34 @@ impl Controller {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gains_are_validated_and_apply_from_the_next_iteration() {
+        let mut c = Controller::new(&Scenario::default(), MetricDetail::Basic);
+        assert_eq!(c.request_gains(f64::NAN, 0.0, false), Err(GainsRefused::NotFinite));
+        assert!(matches!(c.request_gains(2.5, 0.0, false), Err(GainsRefused::OutOfBounds { .. })));
+        assert_eq!(c.gains(), (1.0, 0.0), "refused gains change nothing");
+        assert_eq!(c.request_gains(0.8, 0.1, false), Ok(0), "before any flight: from iteration 0");
+        c.begin_iteration(0);
+        assert_eq!(c.gains(), (0.8, 0.1));
+        assert_eq!(c.request_gains(0.7, 0.0, true), Ok(1), "while flying 0: from 1");
+        c.end_iteration();
+        assert_eq!(c.next_iteration(), 1);
+        assert_eq!(c.gains(), (0.8, 0.1), "pending until the next iteration begins");
+        c.begin_iteration(1);
+        assert_eq!(c.gains(), (0.7, 0.0));
+        assert!(!c.feedforward().is_active(), "reset_feedforward cleared the memory");
+    }
+
+    #[test]
+    fn methods_without_learning_refuse_gains() {
+        let mut s = Scenario::default();
+        s.run.method = Method::Pid;
+        let mut c = Controller::new(&s, MetricDetail::Basic);
+        assert_eq!(c.request_gains(1.0, 0.0, false), Err(GainsRefused::NotLearning));
+    }
+}

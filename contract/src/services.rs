@@ -174,6 +174,8 @@ pub struct Services {
     pub current_gains: PubSub<CurrentGains>,
     /// Learner -> all: training progress.
     pub learner_progress: PubSub<LearnerProgress>,
+    /// Recorder -> lockstep plant: how far the recorder has read (see [`RecorderProgress`]).
+    pub recorder_progress: PubSub<RecorderProgress>,
     /// Wakes the controller: notified after each state.
     pub wake_controller: EventService,
     /// Wakes the plant: notified after each command and reset request.
@@ -181,8 +183,15 @@ pub struct Services {
 }
 
 /// Buffer of a subscriber that must see every sample at full lockstep speed (the recorder,
-/// polling every few milliseconds): the service maximum.
+/// polling every millisecond): the service maximum. About 5 ms of a lockstep flight on a 2-core
+/// VM; a lockstep plant keeps within [`RECORDER_WINDOW`] states of the recorder, so it never
+/// overflows. 2048 keeps the state service's shared memory near 4 MB (8 subscriber slots).
 pub const DEEP_BUFFER: usize = 2048;
+
+/// How many states a lockstep plant may run ahead of the recorder's last confirmed state
+/// ([`RecorderProgress`]): three quarters of [`DEEP_BUFFER`], the rest a margin for the
+/// commands (one per state, read after the states) and the progress message in flight.
+pub const RECORDER_WINDOW: u64 = DEEP_BUFFER as u64 * 3 / 4;
 
 /// Buffer of a subscriber that only needs the newest samples (controller, monitors).
 pub const SHALLOW_BUFFER: usize = 4;
@@ -260,6 +269,7 @@ impl Services {
             gains: request_response(node, endpoint, "gains")?,
             current_gains: stream(node, endpoint, "current_gains", 1, 16)?,
             learner_progress: stream(node, endpoint, "learner_progress", 1, 256)?,
+            recorder_progress: stream(node, endpoint, "recorder_progress", 1, SHALLOW_BUFFER)?,
             wake_controller: event(node, endpoint, "wake_controller")?,
             wake_plant: event(node, endpoint, "wake_plant")?,
         })
@@ -276,6 +286,7 @@ impl Services {
             "gains",
             "current_gains",
             "learner_progress",
+            "recorder_progress",
             "wake_controller",
             "wake_plant",
         ]

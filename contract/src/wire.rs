@@ -382,5 +382,23 @@ pub struct LearnerProgress {
     pub reserved: u32,
 }
 
+/// Recorder -> lockstep plant: how far the recorder has taken the streams off the wire.
+///
+/// A lockstep plant runs as fast as the CPUs allow, faster than an observer sharing those CPUs
+/// can be relied on to poll; it reads this to stay within the recorder's queue
+/// ([`crate::services::DEEP_BUFFER`]) so nothing is lost. Realtime plants never read it: there,
+/// nothing waits for the recorder. History 1: a plant that starts later sees the newest.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("rlilc::RecorderProgress.v1")]
+pub struct RecorderProgress {
+    /// `seq` of the last state the recorder received (0: none yet).
+    pub state_seq: u64,
+    /// `seq` of the last command the recorder received (0: none yet).
+    pub command_seq: u64,
+    /// Samples the recorder holds in memory, not yet written [samples].
+    pub backlog: u64,
+}
+
 /// Sentinel for "no command" in [`State::applied_command_seq`].
 pub const NO_COMMAND: u64 = u64::MAX;

@@ -7,6 +7,10 @@
 //! - `lockstep`: publishes a state and waits for the command answering it, then integrates at
 //!   once: same physics, as fast as the CPUs allow.
 //!
+//! In lockstep the plant also keeps within [`services::RECORDER_WINDOW`] states of a running
+//! recorder ([`Pacer`]), so the recorder loses nothing at full speed; in realtime it never waits
+//! for the recorder.
+//!
 //! In both, a plant that has had no fresh command for `timing.stale_command_periods` periods
 //! flies its failsafe (level, hover thrust) at 100 Hz, flags it in every state, and gives
 //! control back when commands return. Before the first reset request the plant idles: it holds
@@ -164,6 +168,8 @@ struct Plant<'a> {
     stats_pub: iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, LoopStats, ()>,
     wake_controller: iceoryx2::port::notifier::Notifier<iceoryx2::prelude::ipc::Service>,
     notify_controller: bool,
+    /// Lockstep only: waits for a lagging recorder.
+    pacer: Option<Pacer>,
 }
 
 /// What arrived while waiting for a command.
@@ -210,6 +216,10 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
             .ipc(|| "create loop-stats publisher".into())?,
         wake_controller: services::notifier(&services.wake_controller)?,
         notify_controller: scenario.timing.controller_wait.needs_notification(),
+        pacer: match scenario.timing.clock {
+            Clock::Lockstep => Some(Pacer::new(&services, endpoint)?),
+            Clock::Realtime => None,
+        },
     };
     eprintln!(
         "[plant] up: {} clock, waiting with {}, services {}",
@@ -290,6 +300,13 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
     }
     let stats = plant.timing.stats(&plant.sim, scenario.timing.clock, plant.sim.iteration(), false);
     plant.stats_pub.send_copy(stats).ipc(|| "publish final loop stats".into())?;
+    if let Some(p) = plant.pacer.as_ref().filter(|p| p.waits > 0) {
+        eprintln!(
+            "[plant] waited for the recorder {} times, {:.1} ms in all",
+            p.waits,
+            p.waited_ns as f64 / 1e6
+        );
+    }
     eprintln!("[plant] stopping on {}", signals::describe());
     Ok(())
 }
@@ -297,6 +314,9 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
 impl Plant<'_> {
     /// Publishes the current state and wakes the controller.
     fn publish(&mut self) -> Result<(), IpcError> {
+        if let Some(pacer) = &mut self.pacer {
+            pacer.before_publish(self.seq + 1)?;
+        }
         self.sim.observe(&mut self.state);
         self.seq += 1;
         self.state.seq = self.seq;
@@ -440,5 +460,94 @@ impl Plant<'_> {
             self.publish()?;
         }
         Ok(acted)
+    }
+}
+
+/// Lockstep only: keeps the plant within [`services::RECORDER_WINDOW`] states of the recorder,
+/// whose queue ([`services::DEEP_BUFFER`]) would otherwise overflow when the recorder, sharing
+/// the CPUs with a loop that keeps them busy, is scheduled late. The hot path is one comparison
+/// per state; the recorder's progress is read about every half window; the plant waits only
+/// when the recorder really lags. A recorder that is gone (or makes no progress for
+/// [`PACE_STALL_LIMIT`]) is not waited for again; its file then shows the gap.
+struct Pacer {
+    progress: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, RecorderProgress, ()>,
+    endpoint: Endpoint,
+    /// The last state seq the recorder confirmed, once a recorder announced itself.
+    confirmed: Option<u64>,
+    /// State seq at which to read the progress again.
+    next_look: u64,
+    enabled: bool,
+    /// Times the plant waited, and for how long in all [ns] (logged at the end).
+    waits: u64,
+    waited_ns: u64,
+}
+
+/// Longest the plant waits for a recorder that makes no progress at all.
+const PACE_STALL_LIMIT: Duration = Duration::from_secs(5);
+
+impl Pacer {
+    fn new(services: &Services, endpoint: &Endpoint) -> Result<Self, IpcError> {
+        Ok(Self {
+            progress: services
+                .recorder_progress
+                .subscriber_builder()
+                .buffer_size(services::SHALLOW_BUFFER)
+                .create()
+                .ipc(|| "subscribe to recorder progress".into())?,
+            endpoint: endpoint.clone(),
+            confirmed: None,
+            next_look: 0,
+            enabled: true,
+            waits: 0,
+            waited_ns: 0,
+        })
+    }
+
+    /// Takes the newest progress message, if any came.
+    fn refresh(&mut self) -> Result<(), IpcError> {
+        while let Some(p) = self.progress.receive().ipc(|| "receive recorder progress".into())? {
+            self.confirmed = Some(p.state_seq);
+        }
+        Ok(())
+    }
+
+    /// Called before the state with `seq` is published; waits while the recorder lags too far.
+    fn before_publish(&mut self, seq: u64) -> Result<(), IpcError> {
+        if seq < self.next_look || !self.enabled {
+            return Ok(());
+        }
+        self.refresh()?;
+        let window = services::RECORDER_WINDOW;
+        let start = std::time::Instant::now();
+        let (mut seen, mut since, mut checked) = (self.confirmed, start, start);
+        while let Some(confirmed) = self.confirmed.filter(|c| seq.saturating_sub(*c) >= window) {
+            if signals::stop_requested() {
+                break;
+            }
+            if Some(confirmed) != seen {
+                (seen, since) = (Some(confirmed), std::time::Instant::now());
+            }
+            let gone = checked.elapsed() >= Duration::from_millis(50) && {
+                checked = std::time::Instant::now();
+                !self.endpoint.live_nodes()?.iter().any(|(name, _)| name == "rlilc-recorder")
+            };
+            if gone || since.elapsed() >= PACE_STALL_LIMIT {
+                eprintln!(
+                    "[plant] the recorder {} at state {confirmed}: no longer waiting for it (its file will show the gap)",
+                    if gone { "is gone" } else { "made no progress for 5 s" }
+                );
+                self.enabled = false;
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_micros(200));
+            self.refresh()?;
+        }
+        if start.elapsed() >= Duration::from_micros(200) {
+            self.waits += 1;
+            self.waited_ns += start.elapsed().as_nanos() as u64;
+        }
+        // Read again when half the window is used up: by then the recorder has usually moved on.
+        self.next_look = self.confirmed.map_or(seq + window / 2, |c| (c + window / 2).max(seq + 1));
+        Ok(())
     }
 }

@@ -1,0 +1,44 @@
+//! The recorder: every publish-subscribe service of a pipeline, losslessly, into one MCAP file
+//! per run that Foxglove and PlotJuggler open without plugins; and the tools that read it back.
+//!
+//! - [`json`]: JSON encoding of each wire message, its JSON Schema, decoding back.
+//! - [`channels`]: the channels of a recording (one per service, plus the gap log).
+//! - [`gaps`]: sequence checking; every lost sample is counted.
+//! - [`writer`]: the MCAP file (metadata, scenario, schemas, bounded LZ4 chunks, summary).
+//! - [`read`]: reading a recording back, also one whose recorder was killed.
+//!
+//! ```
+//! use rlilc_contract::wire::State;
+//! use rlilc_recorder::{read::Recording, writer::{RecordingWriter, RunInfo, WriterOptions}};
+//!
+//! let mut file = std::io::Cursor::new(Vec::new());
+//! let mut w = RecordingWriter::create(&mut file, &RunInfo::default(), WriterOptions::default()).unwrap();
+//! for seq in 1..=3 {
+//!     w.write(seq * 10_000_000, &State { seq, ..State::default() }).unwrap();
+//! }
+//! let (_, totals) = w.finish("end").unwrap();
+//! assert_eq!(totals.gaps(), 0);
+//!
+//! let rec = Recording::from_bytes(file.get_ref()).unwrap();
+//! let states = rec.decode::<State>().unwrap();
+//! assert_eq!(states.iter().map(|s| s.value.seq).collect::<Vec<_>>(), [1, 2, 3]);
+//! assert!(rec.finished);
+//! ```
+
+pub mod channels;
+pub mod gaps;
+pub mod json;
+pub mod read;
+pub mod writer;
+
+/// The iceoryx2 version every process links (the workspace pins it exactly), for the metadata.
+pub const ICEORYX2_VERSION: &str = "0.10.0";
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_iceoryx2_version_constant_matches_the_workspace_pin() {
+        let manifest = include_str!("../../Cargo.toml");
+        assert!(manifest.contains(&format!("iceoryx2 = \"={}\"", super::ICEORYX2_VERSION)));
+    }
+}

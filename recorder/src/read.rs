@@ -1,0 +1,488 @@
+//! Reading a recording back, complete or not.
+//!
+//! A recording that was finished (SIGINT, SIGTERM, end of run) ends in MCAP's summary section
+//! and footer; one whose recorder was killed ends in the middle of a chunk. [`Recording::read`]
+//! takes both: it walks the file record by record with the `mcap` crate's linear reader, keeps
+//! every record up to the first one it cannot read (the truncated tail), and says how far it got.
+
+use crate::channels::Topic;
+use crate::json::{DecodeError, Record};
+use crate::writer::{RUN_METADATA, SCENARIO_ATTACHMENT, SUMMARY_METADATA};
+use mcap::read::{ChunkReader, LinearReader, Options};
+use mcap::records::Record as McapRecord;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// A recording that cannot be read at all.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The file cannot be read.
+    #[error("read {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Not an MCAP file (no magic, no header).
+    #[error("{path} is not an MCAP file: {detail}")]
+    NotMcap {
+        /// The file.
+        path: String,
+        /// What the reader said.
+        detail: String,
+    },
+    /// A message does not match its channel's schema.
+    #[error("{topic} message {index}: {source}")]
+    Decode {
+        /// The channel.
+        topic: &'static str,
+        /// Index of the message within the channel.
+        index: usize,
+        /// What is wrong.
+        source: DecodeError,
+    },
+}
+
+/// A channel as declared in the file.
+#[derive(Debug, Clone)]
+pub struct ChannelInfo {
+    /// The topic, e.g. `/state`.
+    pub topic: String,
+    /// Schema name, e.g. `rlilc::State.v1`.
+    pub schema_name: String,
+    /// Schema encoding (`jsonschema`).
+    pub schema_encoding: String,
+    /// The schema itself.
+    pub schema: Vec<u8>,
+    /// Message encoding (`json`).
+    pub message_encoding: String,
+    /// Channel metadata.
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// One message as stored.
+#[derive(Debug, Clone)]
+pub struct RawMessage {
+    /// MCAP channel id.
+    pub channel: u16,
+    /// MCAP sequence.
+    pub sequence: u32,
+    /// When the recorder received it [ns].
+    pub log_time: u64,
+    /// When its publisher sent it [ns].
+    pub publish_time: u64,
+    /// The JSON.
+    pub data: Vec<u8>,
+}
+
+/// A decoded message with its times.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timed<T> {
+    /// When the recorder received it [ns].
+    pub log_time: u64,
+    /// When its publisher sent it [ns].
+    pub publish_time: u64,
+    /// The message.
+    pub value: T,
+}
+
+/// Everything readable in a recording.
+#[derive(Debug, Clone, Default)]
+pub struct Recording {
+    /// Channels by MCAP id.
+    pub channels: BTreeMap<u16, ChannelInfo>,
+    /// Messages in file order.
+    pub messages: Vec<RawMessage>,
+    /// Metadata records by name (later records of the same name replace earlier ones).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Attachments: name -> (media type, data).
+    pub attachments: BTreeMap<String, (String, Vec<u8>)>,
+    /// Chunks read completely.
+    pub chunks: u64,
+    /// The file ends properly (summary section, footer, magic).
+    pub finished: bool,
+    /// Why reading stopped before the end, if it did (a killed recorder leaves a partial chunk).
+    pub damage: Option<String>,
+}
+
+impl Recording {
+    /// Reads `path`.
+    pub fn read(path: &Path) -> Result<Self, ReadError> {
+        let bytes = std::fs::read(path)
+            .map_err(|source| ReadError::Io { path: path.display().to_string(), source })?;
+        Self::from_bytes(&bytes)
+            .map_err(|detail| ReadError::NotMcap { path: path.display().to_string(), detail })
+    }
+
+    /// Reads a recording held in memory; `Err` only when not even the start is MCAP.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, String> {
+        let mut rec = Recording::default();
+        let reader = LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
+            .map_err(|e| e.to_string())?;
+        let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
+        let mut header_seen = false;
+        let mut any = false;
+        let mut footer_seen = false;
+        for record in reader {
+            any = true;
+            let record = match record {
+                Ok(r) => r,
+                Err(e) if !header_seen => return Err(e.to_string()),
+                Err(e) => {
+                    rec.damage = Some(format!("stopped after {} complete chunks: {e}", rec.chunks));
+                    break;
+                }
+            };
+            match record {
+                McapRecord::Header(_) => header_seen = true,
+                McapRecord::Chunk { header, data } => {
+                    // A chunk counts only when all of it reads: its CRC covers every record.
+                    let mut inner = Vec::new();
+                    let mut failed = None;
+                    match ChunkReader::new(header, &data) {
+                        Ok(chunk) => {
+                            for r in chunk {
+                                match r {
+                                    Ok(r) => inner.push(r.into_owned()),
+                                    Err(e) => {
+                                        failed = Some(e.to_string());
+                                        break;
+                                    }
+                                }
+                            }
+                        }
+                        Err(e) => failed = Some(e.to_string()),
+                    }
+                    if let Some(e) = failed {
+                        rec.damage = Some(format!("chunk {} is damaged: {e}", rec.chunks + 1));
+                        break;
+                    }
+                    for r in inner {
+                        rec.take(r, &mut schemas);
+                    }
+                    rec.chunks += 1;
+                }
+                McapRecord::Footer(_) => footer_seen = true,
+                other => rec.take(other, &mut schemas),
+            }
+        }
+        if !any || !header_seen {
+            return Err("no MCAP header".into());
+        }
+        rec.finished = footer_seen && rec.damage.is_none();
+        Ok(rec)
+    }
+
+    fn take(&mut self, record: McapRecord<'_>, schemas: &mut BTreeMap<u16, (String, String, Vec<u8>)>) {
+        match record {
+            McapRecord::Schema { header, data } => {
+                schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
+            }
+            McapRecord::Channel(c) => {
+                let (schema_name, schema_encoding, schema) =
+                    schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                self.channels.entry(c.id).or_insert(ChannelInfo {
+                    topic: c.topic,
+                    schema_name,
+                    schema_encoding,
+                    schema,
+                    message_encoding: c.message_encoding,
+                    metadata: c.metadata,
+                });
+            }
+            McapRecord::Message { header, data } => self.messages.push(RawMessage {
+                channel: header.channel_id,
+                sequence: header.sequence,
+                log_time: header.log_time,
+                publish_time: header.publish_time,
+                data: data.into_owned(),
+            }),
+            McapRecord::Metadata(m) => {
+                self.metadata.insert(m.name, m.metadata);
+            }
+            McapRecord::Attachment { header, data, .. } => {
+                self.attachments.insert(header.name, (header.media_type, data.into_owned()));
+            }
+            _ => {}
+        }
+    }
+
+    /// The MCAP channel id of `topic`, if the file declares it.
+    pub fn channel_id(&self, topic: &str) -> Option<u16> {
+        self.channels.iter().find(|(_, c)| c.topic == topic).map(|(id, _)| *id)
+    }
+
+    /// The raw messages of `topic`, in file order.
+    pub fn raw(&self, topic: &str) -> impl Iterator<Item = &RawMessage> {
+        let id = self.channel_id(topic);
+        self.messages.iter().filter(move |m| Some(m.channel) == id)
+    }
+
+    /// Decodes every message of `T`'s channel (an empty list if the channel is absent).
+    pub fn decode<T: Record + crate::channels::Recorded>(&self) -> Result<Vec<Timed<T>>, ReadError> {
+        let topic = T::TOPIC;
+        self.raw(topic.name())
+            .enumerate()
+            .map(|(index, m)| {
+                T::from_json(&m.data)
+                    .map(|value| Timed { log_time: m.log_time, publish_time: m.publish_time, value })
+                    .map_err(|source| ReadError::Decode { topic: topic.name(), index, source })
+            })
+            .collect()
+    }
+
+    /// Number of messages on `topic`.
+    pub fn count(&self, topic: Topic) -> usize {
+        self.raw(topic.name()).count()
+    }
+
+    /// The run metadata (`rlilc`): versions, endpoint, clock.
+    pub fn run_metadata(&self) -> Option<&BTreeMap<String, String>> {
+        self.metadata.get(RUN_METADATA)
+    }
+
+    /// The recorder's final summary, present when it finished cleanly.
+    pub fn summary(&self) -> Option<&BTreeMap<String, String>> {
+        self.metadata.get(SUMMARY_METADATA)
+    }
+
+    /// The effective scenario the run flew, as TOML.
+    pub fn scenario_toml(&self) -> Option<&str> {
+        self.attachments.get(SCENARIO_ATTACHMENT).and_then(|(_, d)| std::str::from_utf8(d).ok())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::writer::{RecordingWriter, RunInfo, WriterOptions};
+    use rlilc_contract::wire::*;
+    use std::cell::RefCell;
+    use std::io::{Cursor, Seek, SeekFrom, Write};
+    use std::rc::Rc;
+
+    /// A file whose bytes the test can look at while the writer still owns it, the way another
+    /// process sees a file whose writer is killed at that moment.
+    #[derive(Clone, Default)]
+    struct SharedFile(Rc<RefCell<Cursor<Vec<u8>>>>);
+
+    impl Write for SharedFile {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.borrow_mut().write(buf)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Seek for SharedFile {
+        fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+            self.0.borrow_mut().seek(pos)
+        }
+    }
+
+    impl SharedFile {
+        fn bytes(&self) -> Vec<u8> {
+            self.0.borrow().get_ref().clone()
+        }
+    }
+
+    fn run_info() -> RunInfo {
+        let mut metadata = BTreeMap::new();
+        metadata.insert("clock".to_string(), "lockstep".to_string());
+        RunInfo { scenario_toml: "seed = 3\n".into(), metadata, started_ns: 5 }
+    }
+
+    fn state(seq: u64) -> State {
+        State {
+            seq,
+            sample: seq as u32,
+            published_ns: seq * 10_000_000,
+            time_s: seq as f64 * 0.01,
+            ..State::default()
+        }
+    }
+
+    #[test]
+    fn a_finished_recording_reads_back_with_the_mcap_crate_and_ours() {
+        let file = SharedFile::default();
+        let mut w = RecordingWriter::create(file.clone(), &run_info(), WriterOptions::default()).unwrap();
+        for seq in (1..=500).chain(503..=600) {
+            let s = state(seq);
+            w.write(s.published_ns + 1000, &s).unwrap();
+            let c = Command { seq, state_seq: seq, published_ns: s.published_ns + 500, ..Command::default() };
+            w.write(s.published_ns + 2000, &c).unwrap();
+        }
+        w.write(
+            7_000_000_000,
+            &IterationReport { iteration: 0, total_error_m_s: 54.2, ..Default::default() },
+        )
+        .unwrap();
+        let (_, totals) = w.finish("end of test").unwrap();
+        // 501 and 502 missing on both channels.
+        assert_eq!((totals.gaps(), totals.missing()), (2, 4));
+        let bytes = file.bytes();
+
+        // The mcap crate's strict reader: summary, indexes, every message.
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
+        let stats = summary.stats.as_ref().unwrap();
+        assert_eq!(stats.channel_count, Topic::ALL.len() as u32);
+        assert_eq!(stats.message_count, 598 * 2 + 1 + 2, "states, commands, one report, two gap events");
+        assert!(stats.chunk_count >= 6, "chunks span at most a second of log time: {}", stats.chunk_count);
+        let mut topics = BTreeMap::<String, usize>::new();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            assert_eq!(m.channel.message_encoding, "json");
+            let schema = m.channel.schema.as_ref().unwrap();
+            assert_eq!(schema.encoding, "jsonschema");
+            *topics.entry(m.channel.topic.clone()).or_default() += 1;
+        }
+        assert_eq!(topics["/state"], 598);
+        assert_eq!(topics["/recorder/gaps"], 2);
+
+        // Ours.
+        let rec = Recording::from_bytes(&bytes).unwrap();
+        assert!(rec.finished && rec.damage.is_none());
+        assert_eq!(rec.chunks, stats.chunk_count as u64);
+        assert_eq!(rec.scenario_toml(), Some("seed = 3\n"));
+        assert_eq!(rec.run_metadata().unwrap()["clock"], "lockstep");
+        let summary = rec.summary().unwrap();
+        assert_eq!(summary["/state.gaps"], "1");
+        assert_eq!(summary["/state.missing"], "2");
+        assert_eq!(summary["/command.missing"], "2");
+        assert_eq!(summary["ended"], "end of test");
+        let states = rec.decode::<State>().unwrap();
+        assert_eq!(states.len(), 598);
+        assert_eq!(states[10].value, state(11));
+        assert_eq!(states[10].publish_time, state(11).published_ns);
+        assert_eq!(states[10].log_time, state(11).published_ns + 1000);
+        let gaps = rec.decode::<crate::json::GapEvent>().unwrap();
+        assert_eq!(gaps.len(), 2);
+        assert_eq!(
+            (gaps[0].value.topic.as_str(), gaps[0].value.expected, gaps[0].value.received),
+            ("/state", 501, 503)
+        );
+    }
+
+    #[test]
+    fn a_killed_recorder_leaves_every_closed_chunk_readable() {
+        let file = SharedFile::default();
+        let options = WriterOptions { chunk_span_ns: 1_000_000_000, chunk_bytes: 1 << 20 };
+        let mut w = RecordingWriter::create(file.clone(), &run_info(), options).unwrap();
+        // 100 states per second of log time: a chunk closes every 100 states.
+        let mut snapshots = Vec::new();
+        for seq in 1..=1050 {
+            let s = state(seq);
+            w.write(s.published_ns, &s).unwrap();
+            snapshots.push((seq, w.totals().chunks, file.bytes()));
+        }
+        for (seq, chunks, bytes) in snapshots.iter().step_by(7).chain(snapshots.last()) {
+            let rec = Recording::from_bytes(bytes).unwrap();
+            assert!(!rec.finished);
+            assert_eq!(rec.chunks, *chunks, "after state {seq}");
+            let seqs: Vec<u64> = rec.decode::<State>().unwrap().iter().map(|s| s.value.seq).collect();
+            // Exactly the states of the closed chunks, in order, none missing.
+            assert_eq!(seqs, (1..=seqs.len() as u64).collect::<Vec<_>>(), "after state {seq}");
+            assert!(
+                seqs.len() as u64 <= *seq && *seq - (seqs.len() as u64) <= 100,
+                "after state {seq}: {}",
+                seqs.len()
+            );
+            // Metadata, scenario and channels come before any chunk.
+            assert_eq!(rec.scenario_toml(), Some("seed = 3\n"));
+            assert_eq!(rec.channels.len(), Topic::ALL.len());
+        }
+        // Cut anywhere, even mid-record: never an error, always a prefix.
+        let full = &snapshots.last().unwrap().2;
+        for cut in (0..full.len()).step_by(997) {
+            if let Ok(rec) = Recording::from_bytes(&full[..cut]) {
+                let seqs: Vec<u64> = rec.decode::<State>().unwrap().iter().map(|s| s.value.seq).collect();
+                assert_eq!(seqs, (1..=seqs.len() as u64).collect::<Vec<_>>(), "cut at {cut}");
+            }
+        }
+    }
+
+    #[test]
+    fn chunks_close_by_size_too() {
+        let file = SharedFile::default();
+        let limit = 64 << 10;
+        let options = WriterOptions { chunk_span_ns: u64::MAX, chunk_bytes: limit };
+        let mut w = RecordingWriter::create(file.clone(), &run_info(), options).unwrap();
+        for seq in 1..=2000 {
+            w.write(seq, &state(seq)).unwrap();
+        }
+        let (_, totals) = w.finish("end").unwrap();
+        let bytes = file.bytes();
+        let rec = Recording::from_bytes(&bytes).unwrap();
+        assert_eq!(rec.count(Topic::State), 2000);
+        assert_eq!(rec.chunks, totals.chunks);
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert_eq!(summary.chunk_indexes.len() as u64, totals.chunks);
+        assert!(totals.chunks > 5, "{}", totals.chunks);
+        for index in &summary.chunk_indexes {
+            // A chunk closes with the message that crosses the limit.
+            assert!(index.uncompressed_size <= limit + 2048, "{index:?}");
+        }
+    }
+
+    #[test]
+    fn not_mcap_is_an_error() {
+        assert!(Recording::from_bytes(b"hello, world").is_err());
+        assert!(Recording::from_bytes(b"").is_err());
+    }
+
+    /// Every schema is a valid JSON Schema (checked against its meta-schema) and every message
+    /// the encoder writes validates against its channel's schema.
+    #[test]
+    fn schemas_are_valid_json_schema_and_messages_match_them() {
+        let mut stats = LoopStats::default();
+        stats.loop_latency.p50 = 2000;
+        let messages: Vec<(Topic, Vec<u8>)> = {
+            let mut out = Vec::new();
+            let mut push = |t: Topic, f: &dyn Fn(&mut Vec<u8>)| {
+                let mut buf = Vec::new();
+                f(&mut buf);
+                out.push((t, buf));
+            };
+            use crate::json::Record;
+            push(Topic::State, &|b| State { applied_command_seq: NO_COMMAND, ..state(3) }.encode(b));
+            push(Topic::Command, &|b| {
+                Command { inputs: [f64::NAN, 1.0, 2.0, 3.0], ..Command::default() }.encode(b)
+            });
+            push(Topic::LoopStats, &|b| stats.encode(b));
+            push(Topic::IterationReport, &|b| IterationReport { kp: 0.6, ..Default::default() }.encode(b));
+            push(Topic::CurrentGains, &|b| {
+                CurrentGains { kp: 0.6, kd: 0.9, from_iteration: 1, method: 2 }.encode(b)
+            });
+            push(Topic::LearnerProgress, &|b| {
+                LearnerProgress { reward: -3.5, ..Default::default() }.encode(b)
+            });
+            push(Topic::Gaps, &|b| {
+                crate::json::GapEvent {
+                    topic: "/state".into(),
+                    kind: "gap".into(),
+                    expected: 1,
+                    received: 3,
+                    missing: 2,
+                }
+                .encode(b)
+            });
+            out
+        };
+        assert_eq!(messages.len(), Topic::ALL.len());
+        for (topic, bytes) in messages {
+            let schema = topic.schema();
+            jsonschema::meta::validate(&schema)
+                .unwrap_or_else(|e| panic!("{}: invalid schema: {e}", topic.name()));
+            let validator = jsonschema::validator_for(&schema).unwrap();
+            let message: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+            let errors: Vec<String> = validator.iter_errors(&message).map(|e| e.to_string()).collect();
+            assert!(errors.is_empty(), "{}: {errors:?}\n{message}", topic.name());
+            // And a message with a wrong field does not validate: the schemas say something.
+            let mut wrong = message.clone();
+            wrong.as_object_mut().unwrap().insert("unexpected".into(), 1.into());
+            assert!(!validator.is_valid(&wrong), "{}", topic.name());
+        }
+    }
+}

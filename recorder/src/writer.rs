@@ -1,0 +1,292 @@
+//! Writing a recording: one MCAP file per run.
+//!
+//! Layout: the header, the run metadata (`rlilc`: versions, domain, vehicle, clock), the
+//! effective scenario as the attachment `scenario.toml`, and a first chunk with every channel and
+//! its JSON Schema, closed at once, so all of it survives anything; then LZ4-compressed chunks of
+//! JSON messages; at a clean finish the `recorder_summary` metadata (messages, gaps, restarts per
+//! channel) and MCAP's summary section (statistics, chunk and message indexes).
+//!
+//! Chunks are closed by the writer itself, never silently by the library, so every closed chunk
+//! is also handed to the operating system at once: a chunk closes when it spans
+//! [`WriterOptions::chunk_span_ns`] of log time (one second by default) or holds
+//! [`WriterOptions::chunk_bytes`] of JSON. A recorder killed with SIGKILL therefore loses at
+//! most the open chunk; everything before it reads back.
+//!
+//! Times: `log_time` is when the recorder took the message off the wire, `publish_time` the
+//! publisher's own stamp where the message has one (state, command), both `CLOCK_MONOTONIC`
+//! nanoseconds; the metadata key `unix_minus_monotonic_ns` converts them to wall-clock time.
+
+use crate::channels::{Recorded, Topic};
+use crate::gaps::{Check, Counts, Tracker};
+use crate::json::GapEvent;
+use mcap::records::{MessageHeader, Metadata};
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+
+/// Message encoding of every channel (MCAP's well-known name).
+pub const MESSAGE_ENCODING: &str = "json";
+/// Schema encoding of every channel (MCAP's well-known name).
+pub const SCHEMA_ENCODING: &str = "jsonschema";
+/// MCAP header profile: none of the well-known ones (ros1, ros2) applies.
+pub const PROFILE: &str = "";
+/// Name of the run metadata record.
+pub const RUN_METADATA: &str = "rlilc";
+/// Name of the summary metadata record written at a clean finish.
+pub const SUMMARY_METADATA: &str = "recorder_summary";
+/// Name of the attachment holding the effective scenario.
+pub const SCENARIO_ATTACHMENT: &str = "scenario.toml";
+
+/// A recording that cannot be written.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    /// The MCAP library or the file failed.
+    #[error("write MCAP: {0}")]
+    Mcap(#[from] mcap::McapError),
+    /// The file failed.
+    #[error("write recording: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Chunking of a recording.
+#[derive(Debug, Clone, Copy)]
+pub struct WriterOptions {
+    /// Close a chunk once its messages span this much log time [ns].
+    pub chunk_span_ns: u64,
+    /// Close a chunk once it holds this much uncompressed data [bytes].
+    pub chunk_bytes: u64,
+}
+
+impl Default for WriterOptions {
+    fn default() -> Self {
+        // One second of data bounds what a SIGKILL can lose; 1 MiB bounds a chunk in lockstep,
+        // where a second holds a whole flight (LZ4 compresses our JSON about 6x at that size).
+        Self { chunk_span_ns: 1_000_000_000, chunk_bytes: 1 << 20 }
+    }
+}
+
+/// What describes a run, written before any message.
+#[derive(Debug, Clone, Default)]
+pub struct RunInfo {
+    /// The effective scenario (TOML).
+    pub scenario_toml: String,
+    /// Versions, endpoint, clock and the like (key -> value).
+    pub metadata: BTreeMap<String, String>,
+    /// When the recording started [ns, `CLOCK_MONOTONIC`].
+    pub started_ns: u64,
+}
+
+/// Per-channel counts of a finished recording.
+#[derive(Debug, Clone, Default)]
+pub struct Totals {
+    /// Counts per channel, indexed like [`Topic::ALL`].
+    pub channels: [Counts; Topic::ALL.len()],
+    /// Chunks written.
+    pub chunks: u64,
+}
+
+impl Totals {
+    /// Counts of one channel.
+    pub fn get(&self, topic: Topic) -> &Counts {
+        &self.channels[topic.index()]
+    }
+    /// Gaps over all channels.
+    pub fn gaps(&self) -> u64 {
+        self.channels.iter().map(|c| c.gaps).sum()
+    }
+    /// Samples missing over all channels.
+    pub fn missing(&self) -> u64 {
+        self.channels.iter().map(|c| c.missing).sum()
+    }
+    /// Messages over all channels except the gap log.
+    pub fn messages(&self) -> u64 {
+        Topic::ALL.into_iter().filter(|t| *t != Topic::Gaps).map(|t| self.get(t).messages).sum()
+    }
+}
+
+/// Writes one recording.
+pub struct RecordingWriter<W: Write + Seek> {
+    mcap: mcap::Writer<W>,
+    channel_ids: [u16; Topic::ALL.len()],
+    trackers: Vec<Tracker>,
+    /// Per-channel message counter, the MCAP `sequence` of channels without their own.
+    counters: [u32; Topic::ALL.len()],
+    options: WriterOptions,
+    buf: Vec<u8>,
+    /// Log time of the open chunk's first message, and its uncompressed size.
+    chunk_first_ns: Option<u64>,
+    chunk_size: u64,
+    chunks: u64,
+}
+
+impl<W: Write + Seek> std::fmt::Debug for RecordingWriter<W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RecordingWriter").field("chunks", &self.chunks).finish_non_exhaustive()
+    }
+}
+
+impl<W: Write + Seek> RecordingWriter<W> {
+    /// Starts a recording on `out`: header, run metadata, scenario, channels.
+    pub fn create(out: W, run: &RunInfo, options: WriterOptions) -> Result<Self, WriteError> {
+        let mut mcap = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Lz4))
+            .profile(PROFILE)
+            .library(format!("rlilc-recorder/{} {}", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER))
+            // Chunks are closed here, by span or size, and flushed at once (see the module doc).
+            .chunk_size(None)
+            .create(out)?;
+        mcap.write_metadata(&Metadata { name: RUN_METADATA.into(), metadata: run.metadata.clone() })?;
+        mcap.attach(&mcap::Attachment {
+            log_time: run.started_ns,
+            create_time: run.started_ns,
+            name: SCENARIO_ATTACHMENT.into(),
+            media_type: "application/toml".into(),
+            data: Cow::Borrowed(run.scenario_toml.as_bytes()),
+        })?;
+        let mut channel_ids = [0; Topic::ALL.len()];
+        for topic in Topic::ALL {
+            let schema = serde_json::to_vec(&topic.schema()).expect("a schema serializes");
+            let schema_id = mcap.add_schema(topic.schema_name(), SCHEMA_ENCODING, &schema)?;
+            let mut metadata = BTreeMap::new();
+            if let Some(service) = topic.service() {
+                metadata.insert("service".to_string(), service.to_string());
+            }
+            metadata.insert("sequence_check".to_string(), format!("{:?}", topic.rule()).to_lowercase());
+            channel_ids[topic.index()] =
+                mcap.add_channel(schema_id, topic.name(), MESSAGE_ENCODING, &metadata)?;
+        }
+        // The library puts schemas and channels in a chunk; close it, so the file so far is
+        // readable on its own, whatever happens next.
+        mcap.flush()?;
+        Ok(Self {
+            mcap,
+            channel_ids,
+            trackers: Topic::ALL.into_iter().map(|t| Tracker::new(t.rule())).collect(),
+            counters: [0; Topic::ALL.len()],
+            options,
+            buf: Vec::with_capacity(2048),
+            chunk_first_ns: None,
+            chunk_size: 0,
+            chunks: 1,
+        })
+    }
+
+    /// Records a message taken off the wire at `log_ns`. A break in the channel's sequence is
+    /// also recorded on `/recorder/gaps` and returned.
+    pub fn write<R: Recorded>(&mut self, log_ns: u64, message: &R) -> Result<Option<GapEvent>, WriteError> {
+        let topic = R::TOPIC;
+        let key = message.sequence_key();
+        let check = self.trackers[topic.index()].observe(key);
+        self.append(log_ns, message, key)?;
+        let event = match check {
+            Check::First | Check::InOrder => None,
+            Check::Gap { expected, received, missing } => {
+                Some(GapEvent { topic: topic.name().into(), kind: "gap".into(), expected, received, missing })
+            }
+            Check::Restart { expected, received } => Some(GapEvent {
+                topic: topic.name().into(),
+                kind: "restart".into(),
+                expected,
+                received,
+                missing: 0,
+            }),
+        };
+        if let Some(e) = &event {
+            self.trackers[Topic::Gaps.index()].observe(None);
+            self.append(log_ns, e, None)?;
+        }
+        Ok(event)
+    }
+
+    fn append<R: Recorded>(&mut self, log_ns: u64, message: &R, key: Option<u64>) -> Result<(), WriteError> {
+        let i = R::TOPIC.index();
+        self.counters[i] = self.counters[i].wrapping_add(1);
+        self.buf.clear();
+        message.encode(&mut self.buf);
+        let header = MessageHeader {
+            channel_id: self.channel_ids[i],
+            // MCAP's sequence is 32 bits: the low bits of the wire's own sequence where there is one.
+            sequence: key.map(|k| k as u32).unwrap_or(self.counters[i]),
+            log_time: log_ns,
+            publish_time: message.publish_ns().unwrap_or(log_ns),
+        };
+        self.mcap.write_to_known_channel(&header, &self.buf)?;
+        // Message record: opcode, length, header (22 bytes), data.
+        self.chunk_size += 9 + 22 + self.buf.len() as u64;
+        let first = *self.chunk_first_ns.get_or_insert(log_ns);
+        if self.chunk_size >= self.options.chunk_bytes
+            || log_ns.saturating_sub(first) >= self.options.chunk_span_ns
+        {
+            self.close_chunk()?;
+        }
+        Ok(())
+    }
+
+    /// Closes the open chunk if it is older than the span at `now_ns`: call it when no message
+    /// came for a while, so a quiet pipeline's last messages reach the disk too.
+    pub fn tick(&mut self, now_ns: u64) -> Result<(), WriteError> {
+        match self.chunk_first_ns {
+            Some(first) if now_ns.saturating_sub(first) >= self.options.chunk_span_ns => self.close_chunk(),
+            _ => Ok(()),
+        }
+    }
+
+    /// Closes the open chunk and hands it to the operating system.
+    pub fn close_chunk(&mut self) -> Result<(), WriteError> {
+        if self.chunk_first_ns.take().is_some() {
+            self.mcap.flush()?;
+            self.chunks += 1;
+            self.chunk_size = 0;
+        }
+        Ok(())
+    }
+
+    /// The counts so far.
+    pub fn totals(&self) -> Totals {
+        let mut totals = Totals { chunks: self.chunks, ..Totals::default() };
+        for (slot, tracker) in totals.channels.iter_mut().zip(&self.trackers) {
+            *slot = tracker.counts();
+        }
+        totals
+    }
+
+    /// Finishes the file: the last chunk, the summary metadata (`ended`: how the recording
+    /// ended, e.g. "SIGTERM"), MCAP's summary section and footer. Returns the output and the
+    /// totals.
+    pub fn finish(mut self, ended: &str) -> Result<(W, Totals), WriteError> {
+        self.close_chunk()?;
+        let totals = self.totals();
+        self.mcap.write_metadata(&Metadata {
+            name: SUMMARY_METADATA.into(),
+            metadata: summary_metadata(&totals, ended),
+        })?;
+        self.mcap.finish()?;
+        Ok((self.mcap.into_inner(), totals))
+    }
+}
+
+/// The `recorder_summary` metadata: `<topic>.messages`, `.gaps`, `.missing`, `.restarts`,
+/// `.first`, `.last` per channel, and the totals.
+pub fn summary_metadata(totals: &Totals, ended: &str) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    for topic in Topic::ALL {
+        let c = totals.get(topic);
+        let t = topic.name();
+        m.insert(format!("{t}.messages"), c.messages.to_string());
+        if topic.rule() != crate::gaps::GapRule::Unchecked {
+            m.insert(format!("{t}.gaps"), c.gaps.to_string());
+            m.insert(format!("{t}.missing"), c.missing.to_string());
+            m.insert(format!("{t}.restarts"), c.restarts.to_string());
+            if let (Some(first), Some(last)) = (c.first_key, c.last_key) {
+                m.insert(format!("{t}.first"), first.to_string());
+                m.insert(format!("{t}.last"), last.to_string());
+            }
+        }
+    }
+    m.insert("gaps".into(), totals.gaps().to_string());
+    m.insert("missing".into(), totals.missing().to_string());
+    m.insert("messages".into(), totals.messages().to_string());
+    m.insert("chunks".into(), totals.chunks.to_string());
+    m.insert("ended".into(), ended.into());
+    m
+}

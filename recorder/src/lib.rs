@@ -6,6 +6,9 @@
 //! - [`gaps`]: sequence checking; every lost sample is counted.
 //! - [`writer`]: the MCAP file (metadata, scenario, schemas, bounded LZ4 chunks, summary).
 //! - [`read`]: reading a recording back, also one whose recorder was killed.
+//! - [`report`], [`plot`]: `rlilc report`, a summary table and PNG + SVG plots.
+//! - [`export`]: `rlilc export csv`, one CSV file per channel.
+//! - [`tools`]: the `rlilc report` and `rlilc export csv` commands.
 //!
 //! ```
 //! use rlilc_contract::wire::State;
@@ -26,9 +29,13 @@
 //! ```
 
 pub mod channels;
+pub mod export;
 pub mod gaps;
 pub mod json;
+pub mod plot;
 pub mod read;
+pub mod report;
+pub mod tools;
 pub mod writer;
 
 /// The iceoryx2 version every process links (the workspace pins it exactly), for the metadata.

@@ -1,0 +1,885 @@
+//! `rlilc report RUN.mcap`: a summary table and plots (PNG and SVG) of one recording.
+//!
+//! Everything comes from the file: the scenario attachment gives the reference trajectory, the
+//! states give the flown path (ground truth, as the metrics use), the commands the feedback and
+//! feedforward parts, the iteration reports the controller's metrics, the loop stats the plant's
+//! latency figures. The table also recomputes each iteration's total error from the recorded
+//! states: equal to the controller's own figure when every state of the iteration is in the file.
+//!
+//! Plots: `position` (vs reference, per axis, chosen iterations), `tracking_error`,
+//! `error_per_iteration` (log scale), `command_contributions` (feedforward and feedback of each
+//! command channel), `latency_histogram`, `feedback_lag` (per iteration) and, when a learner
+//! published on `/learner_progress`, `learner_gains`: the evaluated gain pairs coloured by reward.
+
+use crate::channels::Topic;
+use crate::gaps::Tracker;
+use crate::plot::{self, Bar, Figure, Panel, Scale, Series, Style, color, decimate, viridis};
+use crate::read::{ReadError, Recording, Timed};
+use rlilc_contract::config::Scenario;
+use rlilc_contract::metrics;
+use rlilc_contract::trajectory::ReferenceTable;
+use rlilc_contract::wire::*;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// A report that could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The recording could not be read.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// A plot could not be saved.
+    #[error(transparent)]
+    Plot(#[from] plot::PlotError),
+    /// A file could not be written.
+    #[error("write {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The requested iterations are not in the recording.
+    #[error("iteration {0} was not flown in this recording (flown: {1})")]
+    NoSuchIteration(u32, String),
+}
+
+/// What to report.
+#[derive(Debug, Clone)]
+pub struct ReportOptions {
+    /// Iterations to plot in the per-sample plots (default: the first, second and last flown).
+    pub iterations: Option<Vec<u32>>,
+    /// Directory for the plots and `summary.txt`.
+    pub out_dir: PathBuf,
+}
+
+/// A finished report.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// The summary table (also in `summary.txt`).
+    pub text: String,
+    /// Every file written.
+    pub files: Vec<PathBuf>,
+}
+
+/// The samples of one flown iteration, indexed by sample number.
+struct Flight {
+    states: Vec<Option<State>>,
+    commands: Vec<Option<Command>>,
+}
+
+impl Flight {
+    fn complete_states(&self) -> bool {
+        self.states.iter().all(Option::is_some)
+    }
+}
+
+/// The recording's content, decoded.
+struct Data {
+    scenario: Option<Scenario>,
+    horizon: usize,
+    dt: f64,
+    flights: BTreeMap<u32, Flight>,
+    reports: Vec<IterationReport>,
+    last_stats: Option<LoopStats>,
+    learner: Vec<LearnerProgress>,
+    /// State published -> command published, per recorded command [ns].
+    answer_ns: Vec<u64>,
+}
+
+fn values<T>(v: Vec<Timed<T>>) -> Vec<T> {
+    v.into_iter().map(|t| t.value).collect()
+}
+
+impl Data {
+    fn new(rec: &Recording) -> Result<Self, ReportError> {
+        let scenario = rec.scenario_toml().and_then(|t| Scenario::from_toml(t, "recording").ok());
+        let dt = scenario.as_ref().map(|s| s.timing.dt_s).unwrap_or(0.01);
+        let states = values(rec.decode::<State>()?);
+        let commands = values(rec.decode::<Command>()?);
+        let horizon = scenario.as_ref().map(|s| s.horizon_samples()).unwrap_or_else(|| {
+            states
+                .iter()
+                .filter(|s| s.flags & state_flags::IDLE == 0)
+                .map(|s| s.sample as usize)
+                .max()
+                .unwrap_or(0)
+        });
+        let mut flights: BTreeMap<u32, Flight> = BTreeMap::new();
+        let new_flight = || Flight { states: vec![None; horizon + 1], commands: vec![None; horizon + 1] };
+        for s in states.iter().filter(|s| s.flags & state_flags::IDLE == 0 && (s.sample as usize) <= horizon)
+        {
+            // A later flight of the same iteration (a restarted plant) replaces the earlier one.
+            flights.entry(s.iteration).or_insert_with(new_flight).states[s.sample as usize] = Some(*s);
+        }
+        for c in commands
+            .iter()
+            .filter(|c| c.flags & command_flags::PAST_HORIZON == 0 && (c.sample as usize) <= horizon)
+        {
+            flights.entry(c.iteration).or_insert_with(new_flight).commands[c.sample as usize] = Some(*c);
+        }
+        Ok(Self {
+            horizon,
+            dt,
+            flights,
+            reports: values(rec.decode::<IterationReport>()?),
+            last_stats: values(rec.decode::<LoopStats>()?).last().copied(),
+            learner: values(rec.decode::<LearnerProgress>()?),
+            answer_ns: commands.iter().map(|c| c.published_ns.saturating_sub(c.state_published_ns)).collect(),
+            scenario,
+        })
+    }
+
+    fn reference(&self) -> Option<ReferenceTable> {
+        self.scenario.as_ref().map(|s| ReferenceTable::new(&s.trajectory, self.dt, self.horizon))
+    }
+
+    /// Total error of a flight recomputed from the recorded ground truth, if all of it is there.
+    fn recorded_error(&self, reference: &ReferenceTable, flight: &Flight) -> Option<f64> {
+        if !flight.complete_states() {
+            return None;
+        }
+        let errors: Vec<[f64; 3]> = flight
+            .states
+            .iter()
+            .flatten()
+            .map(|s| {
+                let p = reference.at(s.sample as usize).position_m;
+                [p[0] - s.true_position_m[0], p[1] - s.true_position_m[1], p[2] - s.true_position_m[2]]
+            })
+            .collect();
+        Some(metrics::total_error(&errors, self.dt).0)
+    }
+}
+
+/// Sequence check of what is in the file (the same rules as the recorder's).
+fn file_counts(rec: &Recording) -> Result<Vec<(Topic, crate::gaps::Counts)>, ReadError> {
+    let mut out = Vec::new();
+    for topic in Topic::ALL {
+        let mut tracker = Tracker::new(topic.rule());
+        let keys: Vec<Option<u64>> = match topic {
+            Topic::State => rec.decode::<State>()?.iter().map(|m| Some(m.value.seq)).collect(),
+            Topic::Command => rec.decode::<Command>()?.iter().map(|m| Some(m.value.seq)).collect(),
+            Topic::LoopStats => {
+                rec.decode::<LoopStats>()?.iter().map(|m| Some(m.value.iteration.into())).collect()
+            }
+            Topic::IterationReport => {
+                rec.decode::<IterationReport>()?.iter().map(|m| Some(m.value.iteration.into())).collect()
+            }
+            _ => vec![None; rec.count(topic)],
+        };
+        for k in keys {
+            tracker.observe(k);
+        }
+        out.push((topic, tracker.counts()));
+    }
+    Ok(out)
+}
+
+fn percentile(sorted: &[u64], q: f64) -> u64 {
+    if sorted.is_empty() {
+        return 0;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
+
+/// Makes the report of `rec` (read from `source`, named in the table).
+pub fn report(rec: &Recording, source: &Path, options: &ReportOptions) -> Result<Report, ReportError> {
+    let data = Data::new(rec)?;
+    let flown: Vec<u32> = data.flights.keys().copied().collect();
+    let chosen = match &options.iterations {
+        Some(list) => {
+            for k in list {
+                if !data.flights.contains_key(k) {
+                    let flown = flown.iter().map(u32::to_string).collect::<Vec<_>>().join(", ");
+                    return Err(ReportError::NoSuchIteration(
+                        *k,
+                        if flown.is_empty() { "none".into() } else { flown },
+                    ));
+                }
+            }
+            list.clone()
+        }
+        None => {
+            let mut c: Vec<u32> =
+                [flown.first(), flown.get(1), flown.last()].into_iter().flatten().copied().collect();
+            c.dedup();
+            c
+        }
+    };
+    std::fs::create_dir_all(&options.out_dir)
+        .map_err(|source| ReportError::Io { path: options.out_dir.display().to_string(), source })?;
+
+    let text = summary_text(rec, source, &data)?;
+    let mut files = Vec::new();
+    let summary_path = options.out_dir.join("summary.txt");
+    std::fs::write(&summary_path, &text)
+        .map_err(|source| ReportError::Io { path: summary_path.display().to_string(), source })?;
+    files.push(summary_path);
+
+    let mut figures = Vec::new();
+    if let Some(reference) = data.reference() {
+        figures.push(("position", position_figure(&data, &reference, &chosen)));
+        figures.push(("tracking_error", error_figure(&data, &reference, &chosen)));
+    }
+    figures.push(("error_per_iteration", error_per_iteration_figure(&data)));
+    figures.push(("command_contributions", contributions_figure(&data, &chosen)));
+    figures.push(("latency_histogram", latency_figure(&data)));
+    figures.push(("feedback_lag", lag_figure(&data)));
+    if !data.learner.is_empty() {
+        figures.push(("learner_gains", learner_figure(&data.learner)));
+    }
+    for (name, figure) in figures {
+        files.extend(plot::save(&figure, &options.out_dir.join(name))?);
+    }
+    Ok(Report { text, files })
+}
+
+fn summary_text(rec: &Recording, source: &Path, data: &Data) -> Result<String, ReportError> {
+    let mut out = String::new();
+    let meta = rec.run_metadata().cloned().unwrap_or_default();
+    let get = |k: &str| meta.get(k).cloned().unwrap_or_else(|| "?".into());
+    let _ = writeln!(out, "rlilc report: {}", source.display());
+    let _ = writeln!(
+        out,
+        "  run: {} over {} clock, seed {}, {} iterations planned; rlilc {}, contract {}, iceoryx2 {}",
+        get("method"),
+        get("clock"),
+        get("seed"),
+        get("iterations"),
+        get("rlilc_version"),
+        get("contract_version"),
+        get("iceoryx2_version")
+    );
+    match (&rec.damage, rec.finished) {
+        (None, true) => {
+            let ended = rec.summary().and_then(|s| s.get("ended")).map(String::as_str).unwrap_or("?");
+            let _ = writeln!(out, "  file: complete ({} chunks; recording ended by {ended})", rec.chunks);
+        }
+        (Some(why), _) => {
+            let _ =
+                writeln!(out, "  file: INCOMPLETE (recorder killed?): {why}; everything before is reported");
+        }
+        (None, false) => {
+            let _ =
+                writeln!(out, "  file: INCOMPLETE: no summary section; {} complete chunks read", rec.chunks);
+        }
+    }
+    let _ = writeln!(
+        out,
+        "  {:<20} {:>9} {:>6} {:>9} {:>9}",
+        "channel", "messages", "gaps", "missing", "restarts"
+    );
+    let recorder = rec.summary();
+    for (topic, c) in file_counts(rec)? {
+        let checked = topic.rule() != crate::gaps::GapRule::Unchecked;
+        let col = |v: u64| if checked { v.to_string() } else { "-".into() };
+        let _ = writeln!(
+            out,
+            "  {:<20} {:>9} {:>6} {:>9} {:>9}",
+            topic.name(),
+            c.messages,
+            col(c.gaps),
+            col(c.missing),
+            col(c.restarts)
+        );
+    }
+    if let Some(s) = recorder {
+        let _ = writeln!(
+            out,
+            "  the recorder counted {} gaps ({} samples missing) while recording",
+            s.get("gaps").map(String::as_str).unwrap_or("?"),
+            s.get("missing").map(String::as_str).unwrap_or("?")
+        );
+    }
+    if let Some(s) = &data.scenario {
+        let _ = writeln!(out, "  thrust bias {:.3} N (every E_k/E_0 depends on it)", s.u1_bias_n());
+    }
+
+    let reference = data.reference();
+    let _ = writeln!(
+        out,
+        "  iter  total error [m s]  E_k/E_0  recorded E_k    rms [m]   max [m]  settle [s]   lag [ms]"
+    );
+    let e0 = data.reports.first().map(|r| r.total_error_m_s).unwrap_or(0.0);
+    for r in &data.reports {
+        let recorded = reference
+            .as_ref()
+            .zip(data.flights.get(&r.iteration))
+            .and_then(|(reference, f)| data.recorded_error(reference, f));
+        let recorded = match recorded {
+            Some(e) if e == r.total_error_m_s => "  = reported".to_string(),
+            Some(e) => format!("{e:>12.4}"),
+            None => "   (partial)".to_string(),
+        };
+        let _ = writeln!(
+            out,
+            "  {:>4}  {:>17.4}  {:>7.4}  {recorded}  {:>9.4}  {:>8.4}  {:>10.2}  {:>9.2}{}",
+            r.iteration,
+            r.total_error_m_s,
+            if e0 > 0.0 { r.total_error_m_s / e0 } else { 1.0 },
+            r.rms_m,
+            r.max_error_m,
+            r.settling_time_s,
+            r.lag_ls_s * 1e3,
+            if r.diverged != 0 { "  diverged: feedback only" } else { "" }
+        );
+    }
+    if data.reports.is_empty() {
+        let _ = writeln!(out, "     (no iteration reports recorded)");
+    }
+    if let Some(s) = &data.last_stats {
+        let l = &s.loop_latency;
+        let _ = writeln!(
+            out,
+            "  loop latency at the plant (last loop stats, {} samples): p50 {:.1} us  p90 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
+            l.count,
+            us(l.p50),
+            us(l.p90),
+            us(l.p99),
+            us(l.p999),
+            us(l.max)
+        );
+        if s.realtime != 0 {
+            let j = &s.period_jitter;
+            let _ = writeln!(
+                out,
+                "  realtime: {} deadline misses; period jitter p50 {:.1} us  p99 {:.1} us  max {:.1} us",
+                s.deadline_misses,
+                us(j.p50),
+                us(j.p99),
+                us(j.max)
+            );
+        }
+    }
+    let mut answer = data.answer_ns.clone();
+    answer.sort_unstable();
+    if !answer.is_empty() {
+        let _ = writeln!(
+            out,
+            "  state published -> command published, {} recorded commands: p50 {:.1} us  p99 {:.1} us  max {:.1} us",
+            answer.len(),
+            us(percentile(&answer, 0.5)),
+            us(percentile(&answer, 0.99)),
+            us(*answer.last().unwrap_or(&0))
+        );
+    }
+    if let Some(best) = data.learner.iter().max_by(|a, b| a.best_reward.total_cmp(&b.best_reward)) {
+        let _ = writeln!(
+            out,
+            "  learner: {} evaluations recorded; best reward {:.4} at K_P {:.3}, K_D {:.3}",
+            data.learner.len(),
+            best.best_reward,
+            best.best_kp,
+            best.best_kd
+        );
+    }
+    Ok(out)
+}
+
+fn time_axis(data: &Data, flight: &Flight, value: impl Fn(&State) -> f64) -> Vec<(f64, f64)> {
+    let points: Vec<(f64, f64)> =
+        flight.states.iter().flatten().map(|s| (s.sample as f64 * data.dt, value(s))).collect();
+    decimate(&points, 1500)
+}
+
+const AXIS_NAMES: [&str; 3] = ["x (north)", "y (east)", "z (down)"];
+
+fn position_figure(data: &Data, reference: &ReferenceTable, chosen: &[u32]) -> Figure {
+    let panels = (0..3)
+        .map(|axis| {
+            let mut series = vec![Series::new(
+                "reference",
+                (0, 0, 0),
+                Style::Dashed,
+                decimate(
+                    &reference
+                        .points()
+                        .iter()
+                        .enumerate()
+                        .map(|(n, p)| (n as f64 * data.dt, p.position_m[axis]))
+                        .collect::<Vec<_>>(),
+                    1500,
+                ),
+            )];
+            for (i, k) in chosen.iter().enumerate() {
+                let flight = &data.flights[k];
+                series.push(Series::new(
+                    format!("iteration {k}"),
+                    color(i),
+                    Style::Line,
+                    time_axis(data, flight, |s| s.true_position_m[axis]),
+                ));
+            }
+            Panel {
+                title: format!("{} position vs reference", AXIS_NAMES[axis]),
+                x_label: "t [s]".into(),
+                y_label: format!("{} [m]", &AXIS_NAMES[axis][..1]),
+                series,
+                legend: axis == 0,
+                ..Panel::default()
+            }
+        })
+        .collect();
+    Figure {
+        title: "Position vs reference (ground truth, NED: z down)".into(),
+        panels,
+        columns: 1,
+        size: (1100, 1000),
+    }
+}
+
+fn error_figure(data: &Data, reference: &ReferenceTable, chosen: &[u32]) -> Figure {
+    let panels = (0..3)
+        .map(|axis| Panel {
+            title: format!("{} tracking error", AXIS_NAMES[axis]),
+            x_label: "t [s]".into(),
+            y_label: format!("e_{} [m]", &AXIS_NAMES[axis][..1]),
+            series: chosen
+                .iter()
+                .enumerate()
+                .map(|(i, k)| {
+                    Series::new(
+                        format!("iteration {k}"),
+                        color(i),
+                        Style::Line,
+                        time_axis(data, &data.flights[k], |s| {
+                            reference.at(s.sample as usize).position_m[axis] - s.true_position_m[axis]
+                        }),
+                    )
+                })
+                .collect(),
+            legend: axis == 0,
+            ..Panel::default()
+        })
+        .collect();
+    Figure {
+        title: "Tracking error e = p_d - p (ground truth)".into(),
+        panels,
+        columns: 1,
+        size: (1100, 1000),
+    }
+}
+
+fn error_per_iteration_figure(data: &Data) -> Figure {
+    let k = |r: &IterationReport| r.iteration as f64;
+    let mut series = vec![Series::new(
+        "total",
+        color(0),
+        Style::Line,
+        data.reports.iter().map(|r| (k(r), r.total_error_m_s)).collect(),
+    )];
+    series.push(Series::new("", color(0), Style::Points, series[0].points.clone()));
+    for axis in 0..3 {
+        series.push(Series::new(
+            AXIS_NAMES[axis],
+            color(axis + 1),
+            Style::Dashed,
+            data.reports.iter().map(|r| (k(r), r.axis_error_m_s[axis])).collect(),
+        ));
+    }
+    let notes =
+        if data.reports.is_empty() { vec!["no iteration reports in the recording".into()] } else { vec![] };
+    Figure {
+        title: "Error per iteration".into(),
+        panels: vec![Panel {
+            title: "total absolute error E_k = sum |e| dt (log scale)".into(),
+            x_label: "iteration k".into(),
+            y_label: "E_k [m s]".into(),
+            y_scale: Scale::Log,
+            series,
+            legend: true,
+            notes,
+            ..Panel::default()
+        }],
+        columns: 1,
+        size: (1000, 600),
+    }
+}
+
+fn contributions_figure(data: &Data, chosen: &[u32]) -> Figure {
+    const CHANNELS: [(&str, &str); 3] = [
+        ("U1 thrust", "U1 [N]"),
+        ("pitch set-point theta_d", "theta_d [rad]"),
+        ("roll set-point phi_d", "phi_d [rad]"),
+    ];
+    let panels = CHANNELS
+        .iter()
+        .enumerate()
+        .map(|(ch, (title, unit))| {
+            let mut series = Vec::new();
+            for (i, k) in chosen.iter().enumerate() {
+                let flight = &data.flights[k];
+                let pick = |f: fn(&Command) -> [f64; 3]| -> Vec<(f64, f64)> {
+                    let points: Vec<(f64, f64)> = flight
+                        .commands
+                        .iter()
+                        .flatten()
+                        .map(|c| (c.sample as f64 * data.dt, f(c)[ch]))
+                        .collect();
+                    decimate(&points, 1500)
+                };
+                series.push(Series::new(
+                    format!("feedforward, iteration {k}"),
+                    color(i),
+                    Style::Line,
+                    pick(|c| c.feedforward),
+                ));
+                series.push(Series::new(
+                    format!("feedback, iteration {k}"),
+                    color(i),
+                    Style::Dashed,
+                    pick(|c| c.feedback),
+                ));
+            }
+            Panel {
+                title: format!("{title}: feedforward (solid) and feedback (dashed)"),
+                x_label: "t [s]".into(),
+                y_label: unit.to_string(),
+                series,
+                legend: ch == 0,
+                ..Panel::default()
+            }
+        })
+        .collect();
+    Figure {
+        title: "What each part contributes to the command".into(),
+        panels,
+        columns: 1,
+        size: (1100, 1000),
+    }
+}
+
+/// Log-spaced histogram bins of `values` [us]: `(x0, x1, count)`.
+fn log_histogram(values_us: &[f64], bins: usize) -> Vec<Bar> {
+    let positive: Vec<f64> = values_us.iter().copied().filter(|v| *v > 0.0 && v.is_finite()).collect();
+    let (Some(lo), Some(hi)) = (
+        positive.iter().copied().min_by(|a, b| a.total_cmp(b)),
+        positive.iter().copied().max_by(|a, b| a.total_cmp(b)),
+    ) else {
+        return Vec::new();
+    };
+    let (l0, l1) = (lo.log10(), (hi * 1.000_001).log10().max(lo.log10() + 1e-3));
+    let width = (l1 - l0) / bins as f64;
+    let mut counts = vec![0u64; bins];
+    for v in positive {
+        counts[(((v.log10() - l0) / width) as usize).min(bins - 1)] += 1;
+    }
+    counts
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| **c > 0)
+        .map(|(i, c)| Bar {
+            x0: 10f64.powf(l0 + i as f64 * width),
+            x1: 10f64.powf(l0 + (i + 1) as f64 * width),
+            top: *c as f64,
+        })
+        .collect()
+}
+
+fn latency_figure(data: &Data) -> Figure {
+    let values: Vec<f64> = data.answer_ns.iter().map(|&ns| us(ns)).collect();
+    let mut notes = vec![format!("{} commands; bars: state published -> command published", values.len())];
+    if let Some(s) = &data.last_stats {
+        let l = &s.loop_latency;
+        notes.push(format!(
+            "loop latency at the plant (its histogram, {} samples): p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+            l.count,
+            us(l.p50),
+            us(l.p99),
+            us(l.p999),
+            us(l.max)
+        ));
+    }
+    Figure {
+        title: "Loop latency".into(),
+        panels: vec![Panel {
+            title: "state published (plant) -> command published (controller), per command".into(),
+            x_label: "latency [us] (log scale)".into(),
+            y_label: "commands (log scale)".into(),
+            x_scale: Scale::Log,
+            y_scale: Scale::Log,
+            bars: log_histogram(&values, 60),
+            notes,
+            ..Panel::default()
+        }],
+        columns: 1,
+        size: (1000, 600),
+    }
+}
+
+fn lag_figure(data: &Data) -> Figure {
+    let k = |r: &IterationReport| r.iteration as f64;
+    let ls: Vec<(f64, f64)> = data.reports.iter().map(|r| (k(r), r.lag_ls_s * 1e3)).collect();
+    let xc: Vec<(f64, f64)> = data.reports.iter().map(|r| (k(r), r.lag_xcorr_s * 1e3)).collect();
+    Figure {
+        title: "Feedback lag per iteration".into(),
+        panels: vec![Panel {
+            title: "time the vehicle trails the reference (positive: lags)".into(),
+            x_label: "iteration k".into(),
+            y_label: "lag [ms]".into(),
+            series: vec![
+                Series::new("least squares", color(0), Style::Line, ls.clone()),
+                Series::new("", color(0), Style::Points, ls),
+                Series::new("velocity cross-correlation", color(1), Style::Dashed, xc.clone()),
+                Series::new("", color(1), Style::Points, xc),
+            ],
+            legend: true,
+            ..Panel::default()
+        }],
+        columns: 1,
+        size: (1000, 600),
+    }
+}
+
+/// The paper's view of the tuner: every evaluated gain pair, coloured by its reward.
+fn learner_figure(progress: &[LearnerProgress]) -> Figure {
+    let rewards: Vec<f64> = progress.iter().map(|p| p.reward).filter(|r| r.is_finite()).collect();
+    let lo = rewards.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if lo <= hi { (lo, hi) } else { (0.0, 1.0) };
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    let points: Vec<(f64, f64)> = progress.iter().map(|p| (p.kp, p.kd)).collect();
+    let colors = progress.iter().map(|p| viridis((p.reward - lo) / span)).collect();
+    let mut series =
+        vec![Series { point_colors: Some(colors), ..Series::new("", color(0), Style::Points, points) }];
+    if let Some(best) = progress.iter().max_by(|a, b| a.best_reward.total_cmp(&b.best_reward)) {
+        series.push(Series::new(
+            format!("best: ({:.2}, {:.2}), reward {:.3}", best.best_kp, best.best_kd, best.best_reward),
+            (214, 39, 40),
+            Style::Points,
+            vec![(best.best_kp, best.best_kd)],
+        ));
+    }
+    Figure {
+        title: "Learner: evaluated ILC gain pairs".into(),
+        panels: vec![Panel {
+            title: format!("{} evaluations, coloured by reward", progress.len()),
+            x_label: "K_P".into(),
+            y_label: "K_D".into(),
+            series,
+            legend: true,
+            color_bar: Some(("reward".into(), lo, hi)),
+            ..Panel::default()
+        }],
+        columns: 1,
+        size: (900, 750),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::writer::{RecordingWriter, RunInfo, WriterOptions};
+
+    /// A recording made here, not by the pipeline: two short flights, their reports, loop stats,
+    /// and (optionally) a learner's progress. Returns its bytes and the scenario.
+    fn synthetic(learner_evaluations: usize) -> (Vec<u8>, Scenario) {
+        let mut scenario = Scenario::default();
+        scenario.trajectory.duration_s = 2.0;
+        let horizon = scenario.horizon_samples();
+        let reference = ReferenceTable::new(&scenario.trajectory, scenario.timing.dt_s, horizon);
+        let mut meta = BTreeMap::new();
+        meta.insert("clock".to_string(), "lockstep".to_string());
+        let run = RunInfo { scenario_toml: scenario.to_toml(), metadata: meta, started_ns: 1 };
+        let mut file = std::io::Cursor::new(Vec::new());
+        let mut w = RecordingWriter::create(&mut file, &run, WriterOptions::default()).unwrap();
+        let (mut seq, mut t) = (0u64, 1_000_000u64);
+        for k in 0..2u32 {
+            let mut errors = Vec::new();
+            for n in 0..=horizon {
+                seq += 1;
+                t += 10_000;
+                let p = reference.at(n).position_m;
+                let off = 0.1 / (k as f64 + 1.0) * (n as f64 * 0.05).sin();
+                let s = State {
+                    seq,
+                    iteration: k,
+                    sample: n as u32,
+                    published_ns: t,
+                    time_s: n as f64 * 0.01,
+                    true_position_m: [p[0] + off, p[1] - off, p[2] + 2.0 * off],
+                    flags: state_flags::GROUND_TRUTH,
+                    ..State::default()
+                };
+                let q = s.true_position_m;
+                errors.push([p[0] - q[0], p[1] - q[1], p[2] - q[2]]);
+                w.write(t, &s).unwrap();
+                let c = Command {
+                    seq,
+                    state_seq: seq,
+                    state_published_ns: t,
+                    received_ns: t + 1_000,
+                    published_ns: t + 1_200 + (n as u64 % 7) * 300,
+                    iteration: k,
+                    sample: n as u32,
+                    feedback: [9.0 + off, off, -off],
+                    feedforward: [k as f64, 0.01 * k as f64, 0.0],
+                    method: 2,
+                    ..Command::default()
+                };
+                w.write(t + 2_000, &c).unwrap();
+            }
+            let (total, axis) = metrics::total_error(&errors, scenario.timing.dt_s);
+            let report = IterationReport {
+                iteration: k,
+                total_error_m_s: total,
+                axis_error_m_s: axis,
+                lag_ls_s: 0.1 / (k as f64 + 1.0),
+                samples: horizon as u32 + 1,
+                ..IterationReport::default()
+            };
+            w.write(t + 3_000, &report).unwrap();
+            let mut stats = LoopStats { iteration: k, ..LoopStats::default() };
+            stats.loop_latency = LatencyPercentiles {
+                count: 2 * (horizon as u64 + 1),
+                p50: 2_000,
+                p90: 2_500,
+                p99: 4_000,
+                p999: 9_000,
+                max: 20_000,
+            };
+            w.write(t + 4_000, &stats).unwrap();
+        }
+        for i in 0..learner_evaluations {
+            let (kp, kd) = (0.3 + 0.05 * (i % 6) as f64, 0.5 + 0.05 * (i / 6) as f64);
+            let reward = -((kp - 0.5).powi(2) + (kd - 0.6).powi(2));
+            let p = LearnerProgress {
+                actions: i as u64 + 1,
+                evaluations: i as u64 + 1,
+                kp,
+                kd,
+                reward,
+                best_reward: 0.0,
+                best_kp: 0.5,
+                best_kd: 0.6,
+                ..LearnerProgress::default()
+            };
+            w.write(t + 10_000 + i as u64, &p).unwrap();
+        }
+        w.finish("end").unwrap();
+        (file.into_inner(), scenario)
+    }
+
+    fn out_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("rlilc-report-test-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    fn names(files: &[PathBuf]) -> Vec<String> {
+        files.iter().map(|f| f.file_name().unwrap().to_string_lossy().into_owned()).collect()
+    }
+
+    #[test]
+    fn a_learner_channel_adds_the_gain_scatter() {
+        let (bytes, _) = synthetic(30);
+        let rec = Recording::from_bytes(&bytes).unwrap();
+        let dir = out_dir("learner");
+        let r = report(
+            &rec,
+            Path::new("synthetic.mcap"),
+            &ReportOptions { iterations: None, out_dir: dir.clone() },
+        )
+        .unwrap();
+        let files = names(&r.files);
+        for stem in [
+            "position",
+            "tracking_error",
+            "error_per_iteration",
+            "command_contributions",
+            "latency_histogram",
+            "feedback_lag",
+            "learner_gains",
+        ] {
+            for ext in ["png", "svg"] {
+                let name = format!("{stem}.{ext}");
+                assert!(files.contains(&name), "{name} in {files:?}");
+                assert!(std::fs::metadata(dir.join(&name)).unwrap().len() > 1000, "{name}");
+            }
+        }
+        assert!(files.contains(&"summary.txt".to_string()));
+        assert!(
+            r.text.contains("learner: 30 evaluations recorded; best reward 0.0000 at K_P 0.500, K_D 0.600"),
+            "{}",
+            r.text
+        );
+        let svg = std::fs::read_to_string(dir.join("learner_gains.svg")).unwrap();
+        assert!(svg.contains("30 evaluations, coloured by reward") && svg.contains("reward"));
+        // Both iterations recomputed from the recorded states equal the reports.
+        assert_eq!(r.text.matches("= reported").count(), 2, "{}", r.text);
+        assert!(r.text.contains("file: complete"), "{}", r.text);
+        assert!(r.text.contains("p50 2.0 us"), "{}", r.text);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn without_a_learner_there_is_no_scatter() {
+        let (bytes, _) = synthetic(0);
+        let rec = Recording::from_bytes(&bytes).unwrap();
+        let dir = out_dir("no-learner");
+        let r = report(
+            &rec,
+            Path::new("x.mcap"),
+            &ReportOptions { iterations: Some(vec![1]), out_dir: dir.clone() },
+        )
+        .unwrap();
+        assert!(!names(&r.files).iter().any(|f| f.starts_with("learner_gains")));
+        assert!(!r.text.contains("learner:"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn an_iteration_not_flown_is_refused() {
+        let (bytes, _) = synthetic(0);
+        let rec = Recording::from_bytes(&bytes).unwrap();
+        let options = ReportOptions { iterations: Some(vec![0, 7]), out_dir: out_dir("refused") };
+        match report(&rec, Path::new("x.mcap"), &options) {
+            Err(ReportError::NoSuchIteration(7, flown)) => assert_eq!(flown, "0, 1"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_truncated_recording_is_reported_as_incomplete_with_what_it_holds() {
+        let (bytes, _) = synthetic(0);
+        // Cut into the summary section and the last chunks.
+        let rec = Recording::from_bytes(&bytes[..bytes.len() * 2 / 3]).unwrap();
+        assert!(!rec.finished);
+        let dir = out_dir("truncated");
+        let r = report(&rec, Path::new("x.mcap"), &ReportOptions { iterations: None, out_dir: dir.clone() })
+            .unwrap();
+        assert!(r.text.contains("INCOMPLETE"), "{}", r.text);
+        assert!(
+            r.text.contains("= reported") || r.text.contains("(no iteration reports recorded)"),
+            "{}",
+            r.text
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn percentiles_of_sorted_values() {
+        let v: Vec<u64> = (1..=100).collect();
+        assert_eq!(percentile(&v, 0.5), 51);
+        assert_eq!(percentile(&v, 0.99), 99);
+        assert_eq!(percentile(&v, 1.0), 100);
+        assert_eq!(percentile(&[], 0.5), 0);
+    }
+
+    #[test]
+    fn log_histogram_covers_every_value() {
+        let values = [1.0, 1.5, 2.0, 10.0, 100.0, 1000.0, 0.0, f64::NAN];
+        let bars = log_histogram(&values, 12);
+        assert_eq!(bars.iter().map(|b| b.top).sum::<f64>(), 6.0);
+        assert!(bars.first().unwrap().x0 <= 1.0 && bars.last().unwrap().x1 >= 1000.0);
+        assert!(bars.windows(2).all(|w| w[0].x1 <= w[1].x0 + 1e-9));
+        assert!(log_histogram(&[0.0], 10).is_empty());
+        assert_eq!(log_histogram(&[5.0, 5.0], 10).iter().map(|b| b.top).sum::<f64>(), 2.0);
+    }
+}

@@ -9,6 +9,7 @@
 //! - [`report`], [`plot`]: `rlilc report`, a summary table and PNG + SVG plots.
 //! - [`export`]: `rlilc export csv`, one CSV file per channel.
 //! - [`tools`]: the `rlilc report` and `rlilc export csv` commands.
+//! - [`process`]: the recorder process (the only module that touches iceoryx2 ports).
 //!
 //! ```
 //! use rlilc_contract::wire::State;
@@ -33,6 +34,7 @@ pub mod export;
 pub mod gaps;
 pub mod json;
 pub mod plot;
+pub mod process;
 pub mod read;
 pub mod report;
 pub mod tools;

@@ -1,0 +1,464 @@
+//! The recorder process: subscribes to every publish-subscribe service of a pipeline and writes
+//! them into one MCAP file. It only subscribes to the pipeline's data; the one thing it publishes
+//! is its own progress ([`RecorderProgress`]), which only a lockstep plant reads, to pace itself.
+//!
+//! Two threads, so that taking samples off the wire never waits for the file:
+//!
+//! - the **receiver** (main thread) wakes every `--poll-ms`, copies every queued sample out of
+//!   shared memory, hands the batch over, and publishes how far it got. It does little (a copy
+//!   per sample) and never spins: between polls it sleeps.
+//! - the **writer** encodes JSON, compresses and writes. It is lazy on purpose: it writes when
+//!   its oldest sample is [`MAX_DELAY`] old, when it holds [`HIGH_WATER`] samples (then down to
+//!   half of that), and at the end. A lockstep flight keeps both cores busy and produces samples
+//!   faster than JSON can be encoded; the writer then waits for the flight to pause instead of
+//!   taking CPU from it (a 10-iteration flight fits), and catches up afterwards.
+//!
+//! Nothing blocks a publisher: the services overwrite a full queue's oldest sample (safe
+//! overflow), and the writer counts every such loss from the sequence numbers. In realtime the
+//! queues ([`DEEP_BUFFER`] states: 20 s) cannot fill between polls. In lockstep the plant keeps
+//! within [`rlilc_contract::services::RECORDER_WINDOW`] states of the recorder's progress, so a
+//! recorder scheduled late makes the loop wait instead of losing samples. Should the writer fall
+//! [`MAX_BACKLOG`] samples behind, the receiver pauses (and with it a lockstep plant) until the
+//! writer has caught up a little: memory stays bounded.
+//!
+//! SIGINT/SIGTERM: the receiver polls until the plant and controller have left (at most
+//! [`STOP_LINGER`]), then the writer drains its backlog and finishes the file (summary
+//! metadata, MCAP summary and indexes). SIGKILL: every chunk already closed is on disk and reads
+//! back; what is lost is the open chunk (at most a second of data) and what the writer had not
+//! written yet (at most [`MAX_DELAY`] in realtime).
+
+use crate::writer::{RecordingWriter, RunInfo, Totals, WriteError, WriterOptions};
+use anyhow::{Context, Result};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::ipc;
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::clock::now_ns;
+use rlilc_contract::config::{Clock, Scenario};
+use rlilc_contract::services::{self, DEEP_BUFFER, Endpoint, IpcContext, IpcError, PubSub, Services};
+use rlilc_contract::signals;
+use rlilc_contract::wire::*;
+use std::collections::{BTreeMap, VecDeque};
+use std::fmt::Debug;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::time::Duration;
+
+/// The writer writes once its oldest sample is this old: bounds what a SIGKILL loses in
+/// realtime, and lets a short lockstep flight finish before the writer takes any CPU.
+pub const MAX_DELAY: Duration = Duration::from_millis(500);
+
+/// The writer writes once it holds this many samples (about 20 lockstep iterations, 80 MB),
+/// down to half of it.
+pub const HIGH_WATER: usize = 1 << 18;
+
+/// Samples the writer may fall behind before the receiver pauses (about 230 MB); it resumes
+/// [`RESUME_MARGIN`] samples lower.
+pub const MAX_BACKLOG: usize = 3 * HIGH_WATER;
+
+/// See [`MAX_BACKLOG`]: about 60 ms of writing.
+pub const RESUME_MARGIN: usize = 1 << 14;
+
+/// Receiver poll period in lockstep [ms]: a lockstep flight fills [`DEEP_BUFFER`] in about 5 ms,
+/// and the plant waits for a recorder [`rlilc_contract::services::RECORDER_WINDOW`] states
+/// behind, so polling every millisecond rarely makes it wait.
+pub const LOCKSTEP_POLL_MS: f64 = 1.0;
+
+/// Receiver poll period in realtime [ms]: two samples per channel per wake-up, few enough
+/// wake-ups that they rarely coincide with a tick; the queues would last 20 s.
+pub const REALTIME_POLL_MS: f64 = 20.0;
+
+/// Longest the recorder goes on recording after a stop request while the pipeline still
+/// publishes (see [`run`]).
+pub const STOP_LINGER: Duration = Duration::from_secs(2);
+
+/// The recorder process: every service of a pipeline into one MCAP file.
+#[derive(Debug, clap::Parser)]
+#[command(name = "rlilc-recorder", version, about, long_about = None)]
+pub struct RecorderArgs {
+    #[command(flatten)]
+    pub common: ProcessArgs,
+
+    /// MCAP file to write. An existing file is never overwritten (exit 2).
+    #[arg(long, short, default_value = "run.mcap", value_name = "FILE")]
+    pub output: PathBuf,
+
+    /// How often to take samples off the wire [ms]. Default: 1 in lockstep, 20 in realtime.
+    #[arg(long, value_name = "MS")]
+    pub poll_ms: Option<f64>,
+}
+
+/// Entry point: maps failures to exit codes.
+pub fn main(args: RecorderArgs) -> ExitCode {
+    signals::install();
+    let (scenario, endpoint) = match args.common.load() {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("[recorder] error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    let poll_ms = args.poll_ms.unwrap_or(match scenario.timing.clock {
+        Clock::Lockstep => LOCKSTEP_POLL_MS,
+        Clock::Realtime => REALTIME_POLL_MS,
+    });
+    if !(poll_ms > 0.0 && poll_ms <= 1000.0) {
+        eprintln!("[recorder] error: --poll-ms must be in (0, 1000], got {poll_ms}");
+        return ExitCode::from(EXIT_USAGE);
+    }
+    if args.output.exists() {
+        eprintln!("[recorder] error: {} exists; a recording is never overwritten", args.output.display());
+        return ExitCode::from(EXIT_USAGE);
+    }
+    let poll = Duration::from_secs_f64(poll_ms / 1000.0);
+    match run(&scenario, &endpoint, &args.output, poll) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("[recorder] error: {e:#}");
+            ExitCode::from(EXIT_FAILURE)
+        }
+    }
+}
+
+/// One sample taken off the wire.
+#[derive(Debug, Clone, Copy)]
+enum Item {
+    State(State),
+    Command(Command),
+    LoopStats(LoopStats),
+    IterationReport(IterationReport),
+    CurrentGains(CurrentGains),
+    LearnerProgress(LearnerProgress),
+}
+
+/// A sample and when the receiver took it [ns, `CLOCK_MONOTONIC`].
+#[derive(Debug, Clone, Copy)]
+struct Received {
+    log_ns: u64,
+    item: Item,
+}
+
+type Sub<T> = Subscriber<ipc::Service, T, ()>;
+
+fn subscribe<T: Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
+    service: &PubSub<T>,
+    buffer: usize,
+    name: &str,
+) -> Result<Sub<T>, IpcError> {
+    service.subscriber_builder().buffer_size(buffer).create().ipc(|| format!("subscribe to {name}"))
+}
+
+/// The receiver's ports: one subscriber per recorded service, and the progress publisher.
+struct Inbox {
+    loop_stats: Sub<LoopStats>,
+    iteration_report: Sub<IterationReport>,
+    current_gains: Sub<CurrentGains>,
+    learner_progress: Sub<LearnerProgress>,
+    command: Sub<Command>,
+    state: Sub<State>,
+    progress: Publisher<ipc::Service, RecorderProgress, ()>,
+    /// The last state and command seq taken off the wire.
+    last_state: u64,
+    last_command: u64,
+}
+
+impl Inbox {
+    fn open(services: &Services) -> Result<Self, IpcError> {
+        let progress = services
+            .recorder_progress
+            .publisher_builder()
+            .create()
+            .ipc(|| "create progress publisher".into())?;
+        // "Nothing received yet": a plant that subscribes later gets it as history and knows a
+        // recorder is there before its first state.
+        progress.send_copy(RecorderProgress::default()).ipc(|| "publish recorder progress".into())?;
+        // The buffers are each service's maximum. The state subscriber comes last: the launcher
+        // takes its appearance as "the recorder is up", so every other port exists by then.
+        Ok(Self {
+            loop_stats: subscribe(&services.loop_stats, 64, "loop stats")?,
+            iteration_report: subscribe(&services.iteration_report, 256, "iteration reports")?,
+            current_gains: subscribe(&services.current_gains, 16, "current gains")?,
+            learner_progress: subscribe(&services.learner_progress, 256, "learner progress")?,
+            command: subscribe(&services.command, DEEP_BUFFER, "commands")?,
+            state: subscribe(&services.state, DEEP_BUFFER, "states")?,
+            progress,
+            last_state: 0,
+            last_command: 0,
+        })
+    }
+
+    /// Takes every queued sample, appending to `batch`; then says how far it got.
+    fn drain(&mut self, batch: &mut Vec<Received>, backlog: usize) -> Result<(), IpcError> {
+        fn take<T: Debug + Copy + iceoryx2::prelude::ZeroCopySend>(
+            sub: &Sub<T>,
+            batch: &mut Vec<Received>,
+            wrap: fn(T) -> Item,
+            what: &str,
+        ) -> Result<(), IpcError> {
+            // One receive time per poll and channel: a lockstep poll takes hundreds of samples
+            // that all arrived within the last millisecond anyway.
+            let log_ns = now_ns();
+            while let Some(sample) = sub.receive().ipc(|| format!("receive {what}"))? {
+                batch.push(Received { log_ns, item: wrap(*sample) });
+            }
+            Ok(())
+        }
+        let before = batch.len();
+        // The fast streams first, so their queues are emptied soonest.
+        take(&self.state, batch, Item::State, "state")?;
+        take(&self.command, batch, Item::Command, "command")?;
+        take(&self.loop_stats, batch, Item::LoopStats, "loop stats")?;
+        take(&self.iteration_report, batch, Item::IterationReport, "iteration report")?;
+        take(&self.current_gains, batch, Item::CurrentGains, "current gains")?;
+        take(&self.learner_progress, batch, Item::LearnerProgress, "learner progress")?;
+        let (mut state, mut command) = (None, None);
+        for r in &batch[before..] {
+            match r.item {
+                Item::State(s) => state = Some(s.seq),
+                Item::Command(c) => command = Some(c.seq),
+                _ => {}
+            }
+        }
+        if state.is_some() || command.is_some() {
+            self.last_state = state.unwrap_or(self.last_state);
+            self.last_command = command.unwrap_or(self.last_command);
+            let progress = RecorderProgress {
+                state_seq: self.last_state,
+                command_seq: self.last_command,
+                backlog: (backlog + batch.len() - before) as u64,
+            };
+            self.progress.send_copy(progress).ipc(|| "publish recorder progress".into())?;
+        } else {
+            // Hands the history to a plant that subscribed since.
+            self.progress.update_connections().ipc(|| "update progress connections".into())?;
+        }
+        Ok(())
+    }
+}
+
+/// True while the plant or the controller still has its publisher (a process that exits
+/// removes its ports; one killed is swept by the next node created in the domain).
+fn publishers_alive(services: &Services) -> bool {
+    use iceoryx2::prelude::PortFactory;
+    services.state.dynamic_config().number_of_publishers() > 0
+        || services.command.dynamic_config().number_of_publishers() > 0
+}
+
+/// What the run metadata says.
+fn run_info(scenario: &Scenario, endpoint: &Endpoint) -> RunInfo {
+    let started_ns = now_ns();
+    let unix_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i128)
+        .unwrap_or(0);
+    let m: BTreeMap<String, String> = [
+        ("rlilc_version", env!("CARGO_PKG_VERSION").to_string()),
+        ("contract_version", services::CONTRACT_VERSION.to_string()),
+        ("iceoryx2_version", crate::ICEORYX2_VERSION.to_string()),
+        ("mcap_version", mcap::VERSION.to_string()),
+        ("domain", endpoint.domain.clone()),
+        ("vehicle", endpoint.vehicle.clone()),
+        ("services", endpoint.service_name("*")),
+        ("clock", scenario.timing.clock.name().to_string()),
+        ("method", scenario.run.method.name().to_string()),
+        ("seed", scenario.seed.to_string()),
+        ("iterations", scenario.run.iterations.to_string()),
+        ("dt_s", scenario.timing.dt_s.to_string()),
+        ("started_monotonic_ns", started_ns.to_string()),
+        ("unix_minus_monotonic_ns", (unix_ns - started_ns as i128).to_string()),
+        ("log_time", "recorder receive time, CLOCK_MONOTONIC ns".to_string()),
+        ("publish_time", "publisher stamp (state, command) or receive time, CLOCK_MONOTONIC ns".to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    RunInfo { scenario_toml: scenario.to_toml(), metadata: m, started_ns }
+}
+
+/// What the writer thread reports at the end.
+struct WriterEnd {
+    totals: Totals,
+    max_backlog: usize,
+}
+
+/// The writer thread: see the module doc for when it writes.
+fn write_loop(
+    mut writer: RecordingWriter<BufWriter<std::fs::File>>,
+    batches: mpsc::Receiver<Vec<Received>>,
+    backlog: Arc<AtomicUsize>,
+) -> Result<WriterEnd, WriteError> {
+    let mut pending: VecDeque<Vec<Received>> = VecDeque::new();
+    let mut held = 0usize;
+    let mut max_backlog = 0;
+    let mut reported = 0u64;
+    let mut closed = false;
+    while !(closed && pending.is_empty()) {
+        let oldest_ns = pending.front().and_then(|b| b.first()).map(|r| r.log_ns);
+        let wait = match oldest_ns {
+            Some(t) => Duration::from_nanos((t + MAX_DELAY.as_nanos() as u64).saturating_sub(now_ns())),
+            None => Duration::from_millis(100),
+        };
+        if !closed {
+            match batches.recv_timeout(wait.max(Duration::from_millis(1))) {
+                Ok(b) => {
+                    held += b.len();
+                    pending.push_back(b);
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => closed = true,
+            }
+            while let Ok(b) = batches.try_recv() {
+                held += b.len();
+                pending.push_back(b);
+            }
+        }
+        max_backlog = max_backlog.max(held);
+        let old = pending
+            .front()
+            .and_then(|b| b.first())
+            .is_some_and(|r| now_ns().saturating_sub(r.log_ns) >= MAX_DELAY.as_nanos() as u64);
+        let target = if closed || old {
+            0
+        } else if held >= HIGH_WATER {
+            HIGH_WATER / 2
+        } else {
+            usize::MAX
+        };
+        while held > target
+            && let Some(batch) = pending.pop_front()
+        {
+            for r in &batch {
+                let event = match r.item {
+                    Item::State(m) => writer.write(r.log_ns, &m)?,
+                    Item::Command(m) => writer.write(r.log_ns, &m)?,
+                    Item::LoopStats(m) => writer.write(r.log_ns, &m)?,
+                    Item::IterationReport(m) => writer.write(r.log_ns, &m)?,
+                    Item::CurrentGains(m) => writer.write(r.log_ns, &m)?,
+                    Item::LearnerProgress(m) => writer.write(r.log_ns, &m)?,
+                };
+                if let Some(e) = event {
+                    // Every break is in the file; the log names the first few.
+                    reported += 1;
+                    if reported <= 5 {
+                        eprintln!(
+                            "[recorder] {} on {}: expected {}, got {} ({} missing)",
+                            e.kind, e.topic, e.expected, e.received, e.missing
+                        );
+                    } else if reported == 6 {
+                        eprintln!("[recorder] more breaks follow; all are recorded on /recorder/gaps");
+                    }
+                }
+            }
+            held -= batch.len();
+            backlog.fetch_sub(batch.len(), Ordering::Relaxed);
+        }
+        writer.tick(now_ns())?;
+    }
+    let ended = if signals::stop_requested() { signals::describe() } else { "receiver stopped" };
+    let (mut out, totals) = writer.finish(ended)?;
+    out.flush()?;
+    Ok(WriterEnd { totals, max_backlog })
+}
+
+/// Records until SIGINT/SIGTERM.
+pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Duration) -> Result<()> {
+    let node = endpoint.node("recorder")?;
+    let services = Services::open(&node, endpoint)?;
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(output)
+        .with_context(|| format!("create {}", output.display()))?;
+    let writer = RecordingWriter::create(
+        BufWriter::with_capacity(1 << 18, file),
+        &run_info(scenario, endpoint),
+        WriterOptions::default(),
+    )
+    .with_context(|| format!("start {}", output.display()))?;
+    let mut inbox = Inbox::open(&services)?;
+
+    let (tx, rx) = mpsc::channel::<Vec<Received>>();
+    let backlog = Arc::new(AtomicUsize::new(0));
+    let writer_backlog = backlog.clone();
+    let writer_thread = std::thread::Builder::new()
+        .name("recorder-writer".into())
+        .spawn(move || write_loop(writer, rx, writer_backlog))
+        .context("start the writer thread")?;
+    eprintln!(
+        "[recorder] up: recording {} into {}, polling every {:.1} ms",
+        endpoint.service_name("*"),
+        output.display(),
+        poll.as_secs_f64() * 1e3
+    );
+
+    let mut capacity = 256;
+    let mut paused = false;
+    let mut warned = false;
+    let mut stop_since: Option<std::time::Instant> = None;
+    let received = loop {
+        // A stop request ends the recording once the pipeline's publishers are gone (the
+        // launcher stops the recorder last, so at once), or after STOP_LINGER: a Ctrl-C at the
+        // terminal reaches every process at the same moment, and the plant's last failsafe
+        // states and final loop stats are still worth having. Whether they are gone is read
+        // before the poll, so what they sent before leaving is in this last poll.
+        let stop = signals::stop_requested();
+        if stop && stop_since.is_none() {
+            stop_since = Some(std::time::Instant::now());
+        }
+        let lingered = stop_since.is_some_and(|t| t.elapsed() >= STOP_LINGER);
+        let last_poll = stop && (lingered || !publishers_alive(&services));
+        let held = backlog.load(Ordering::Relaxed);
+        // Hysteresis: once paused, resume only when the writer has made some room.
+        paused = if paused { held + RESUME_MARGIN >= MAX_BACKLOG } else { held >= MAX_BACKLOG };
+        if !paused {
+            let mut batch = Vec::with_capacity(capacity);
+            if let Err(e) = inbox.drain(&mut batch, held) {
+                break Err(anyhow::Error::from(e));
+            }
+            if !batch.is_empty() {
+                capacity = capacity.max(batch.len());
+                backlog.fetch_add(batch.len(), Ordering::Relaxed);
+                if tx.send(batch).is_err() {
+                    // The writer ended early: its error is reported below.
+                    break Ok(());
+                }
+            }
+        } else if !warned {
+            warned = true;
+            eprintln!(
+                "[recorder] the writer is {MAX_BACKLOG} samples behind: pausing until it catches up \
+                 (a lockstep plant waits; elsewhere losses are counted as gaps)"
+            );
+        }
+        if last_poll {
+            break Ok(());
+        }
+        std::thread::sleep(poll);
+    };
+    drop(tx);
+    let end = writer_thread.join().map_err(|_| anyhow::anyhow!("the writer thread panicked"))?;
+    let end = end.with_context(|| format!("write {}", output.display()))?;
+    received?;
+    let t = &end.totals;
+    let count = |topic| t.get(topic).messages;
+    use crate::channels::Topic;
+    eprintln!(
+        "[recorder] wrote {}: {} messages ({} states, {} commands, {} iteration reports), {} chunks; \
+         {} gaps ({} samples missing); writer backlog peaked at {} samples",
+        output.display(),
+        t.messages(),
+        count(Topic::State),
+        count(Topic::Command),
+        count(Topic::IterationReport),
+        t.chunks,
+        t.gaps(),
+        t.missing(),
+        end.max_backlog
+    );
+    Ok(())
+}

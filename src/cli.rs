@@ -22,10 +22,12 @@ pub struct Cli {
 pub enum Command {
     /// Start the pipeline's processes, supervise them, print a summary (the main job).
     ///
-    /// Starts the plant, waits until its services are up, then the controller; forwards Ctrl-C;
-    /// when a child dies, names it and how, stops the others (the plant last, flying its failsafe
-    /// meanwhile) and exits non-zero. Resources left by killed processes are swept first, so a
-    /// launch right after a crash works.
+    /// Starts the recorder (unless --no-recorder: it writes run.mcap into the run directory), then
+    /// the plant, waits until its services are up, then the controller; forwards Ctrl-C; when a
+    /// child dies, names it and how, stops the others (the plant after the controller, flying
+    /// its failsafe meanwhile, and the recorder last, so it records everything) and exits
+    /// non-zero. A recorder that dies does not stop the flight. Resources left by killed
+    /// processes are swept first, so a launch right after a crash works.
     ///
     /// Exit codes: 0 the run completed; 1 the launcher itself failed; 2 bad command line or
     /// scenario; 3 a child process failed (it is named); 130 interrupted.
@@ -39,6 +41,28 @@ pub enum Command {
     Plant(rlilc_plant::process::PlantArgs),
     /// Run the controller process (normally started by `launch`).
     Controller(rlilc_controller::process::ControllerArgs),
+    /// Run the recorder process (normally started by `launch`): every service into one MCAP file.
+    Recorder(rlilc_recorder::process::RecorderArgs),
+    /// Summarise a recording: a table, and plots as PNG and SVG.
+    ///
+    /// Plots: position vs reference and tracking error (chosen iterations), error per iteration
+    /// (log scale), feedforward and feedback parts of each command, loop-latency histogram,
+    /// feedback lag per iteration, and the learner's gain pairs coloured by reward when the
+    /// recording has learner progress. Exit codes: 0 done; 1 an output could not be written;
+    /// 2 the recording cannot be read or an iteration asked for was not flown.
+    Report(rlilc_recorder::tools::ReportArgs),
+    /// Convert a recording for other tools.
+    Export {
+        #[command(subcommand)]
+        format: ExportFormat,
+    },
+}
+
+/// `rlilc export ...`.
+#[derive(Debug, Subcommand)]
+pub enum ExportFormat {
+    /// One CSV file per channel, for pandas and MATLAB (columns: docs/RECORDINGS.md).
+    Csv(rlilc_recorder::tools::ExportCsvArgs),
 }
 
 /// `rlilc config ...`.
@@ -58,6 +82,11 @@ pub fn run(cli: Cli) -> ExitCode {
         Some(Command::Config { action }) => config(action),
         Some(Command::Plant(args)) => rlilc_plant::process::main(args),
         Some(Command::Controller(args)) => rlilc_controller::process::main(args),
+        Some(Command::Recorder(args)) => rlilc_recorder::process::main(args),
+        Some(Command::Report(args)) => rlilc_recorder::tools::report_main(args),
+        Some(Command::Export { format: ExportFormat::Csv(args) }) => {
+            rlilc_recorder::tools::export_csv_main(args)
+        }
     }
 }
 

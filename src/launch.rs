@@ -82,6 +82,11 @@ pub struct LaunchArgs {
     /// stopped too.
     #[arg(long, default_value_t = 0.5, value_name = "S")]
     pub failsafe_grace: f64,
+
+    /// Do not record the run (by default the recorder writes every service into run.mcap in the
+    /// run directory; `rlilc report` and `rlilc export csv` read it).
+    #[arg(long)]
+    pub no_recorder: bool,
 }
 
 /// `--pin` values.
@@ -260,6 +265,13 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     };
     let mut controller_program = role_program("controller", pin(1));
     controller_program.args.extend(["--state-file".into(), state_file.into()]);
+    // The recorder is not pinned: it sleeps between polls and takes whichever CPU is free.
+    let recording = (!args.no_recorder).then(|| unused_path(&run_dir, "run", "mcap"));
+    let recorder_program = recording.as_ref().map(|path| {
+        let mut p = role_program("recorder", None);
+        p.args.extend(["--output".into(), path.into()]);
+        p
+    });
 
     let mut run = Supervisor {
         args,
@@ -267,12 +279,17 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         started,
         children: Vec::new(),
         inbox: Inbox { reports_sub, stats_sub, reports: Vec::new(), last_stats: None },
+        recording,
+        recorder_lost: false,
     };
-    // Plant first: it owns the clock; the controller starts flying as soon as it is up.
-    let steps: [(&'static str, &Program, ReadyCheck); 2] = [
-        ("plant", &plant_program, ReadyCheck::StatePublisher),
-        ("controller", &controller_program, ReadyCheck::CommandPublisher),
-    ];
+    // The recorder first, so it records from the first sample; then the plant: it owns the
+    // clock; the controller starts flying as soon as it is up.
+    let mut steps: Vec<(&'static str, &Program, ReadyCheck)> = Vec::new();
+    if let Some(recorder) = &recorder_program {
+        steps.push(("recorder", recorder, ReadyCheck::StateSubscriber));
+    }
+    steps.push(("plant", &plant_program, ReadyCheck::StatePublisher));
+    steps.push(("controller", &controller_program, ReadyCheck::CommandPublisher));
     for (role, program, check) in steps {
         if let Some(outcome) = run.start(role, program, check, &services)? {
             return Ok(outcome);
@@ -308,6 +325,10 @@ struct Supervisor<'a> {
     started: Instant,
     children: Vec<Child>,
     inbox: Inbox,
+    /// The recorder's file, when recording.
+    recording: Option<PathBuf>,
+    /// The recorder died before the end: the recording is incomplete.
+    recorder_lost: bool,
 }
 
 impl Supervisor<'_> {
@@ -356,10 +377,23 @@ impl Supervisor<'_> {
                 eprintln!("[launch] {}: stopping the pipeline", signals::describe());
                 return self.finish(End::Interrupted);
             }
-            let ended = self.children.iter_mut().find_map(|c| c.poll().map(|exit| (c.role, c.pid, exit)));
+            let lost = self.recorder_lost;
+            let ended = self
+                .children
+                .iter_mut()
+                .filter(|c| !(lost && c.role == "recorder"))
+                .find_map(|c| c.poll().map(|exit| (c.role, c.pid, exit)));
             match ended {
                 Some(("controller", _, exit)) if exit.success() => {
                     return self.finish(End::Completed);
+                }
+                Some(("recorder", pid, exit)) => {
+                    // An observer died: the flight goes on; the launch reports it at the end.
+                    eprintln!(
+                        "[launch] recorder (pid {pid}) {exit}; the flight goes on, unrecorded from here \
+                         (what it wrote reads back: rlilc report)"
+                    );
+                    self.recorder_lost = true;
                 }
                 Some((role, pid, exit)) => {
                     eprintln!("[launch] {role} (pid {pid}) {exit}; stopping the pipeline");
@@ -385,7 +419,7 @@ impl Supervisor<'_> {
                     self.inbox.drain()?;
                     std::thread::sleep(Duration::from_millis(2));
                 }
-                for child in &mut self.children {
+                for child in self.children.iter_mut().filter(|c| c.role != "recorder") {
                     child.stop(STOP_GRACE);
                 }
             }
@@ -399,7 +433,7 @@ impl Supervisor<'_> {
                 }
                 // Everyone but the plant first; the plant keeps flying (its failsafe once commands
                 // stop) for the grace period, then stops too.
-                for child in self.children.iter_mut().filter(|c| c.role != "plant") {
+                for child in self.children.iter_mut().filter(|c| c.role != "plant" && c.role != "recorder") {
                     child.stop(STOP_GRACE);
                 }
                 if let Some(plant) = self.children.iter_mut().find(|c| c.role == "plant")
@@ -410,8 +444,13 @@ impl Supervisor<'_> {
                 }
             }
         }
+        // The recorder last, once everything it records has stopped publishing; it may still be
+        // writing out a backlog (lockstep runs faster than JSON encoding).
+        if let Some(recorder) = self.children.iter_mut().find(|c| c.role == "recorder") {
+            recorder.stop(RECORDER_STOP_GRACE);
+        }
         self.inbox.drain()?;
-        let mut failed = end == End::Failed;
+        let mut failed = end == End::Failed || self.recorder_lost;
         for child in self.children.iter().filter(|c| !already_ended.contains(&c.pid)) {
             if let Some(exit) = child.exit
                 && !exit.success()
@@ -441,7 +480,7 @@ impl Supervisor<'_> {
             })
             .collect();
         let s = self.scenario;
-        Summary::new(
+        let mut summary = Summary::new(
             s.timing.clock.name(),
             s.run.method.name(),
             s.seed,
@@ -450,7 +489,9 @@ impl Supervisor<'_> {
             self.inbox.last_stats.as_ref(),
             self.started.elapsed().as_secs_f64(),
             processes,
-        )
+        );
+        summary.recording = self.recording.as_ref().map(|p| p.display().to_string());
+        summary
     }
 }
 
@@ -465,6 +506,19 @@ enum End {
 /// How long a child gets to stop after SIGTERM before it is killed.
 const STOP_GRACE: Duration = Duration::from_secs(5);
 
+/// How long the recorder gets: it finishes writing its backlog first (a few seconds after a long
+/// lockstep run).
+const RECORDER_STOP_GRACE: Duration = Duration::from_secs(60);
+
+/// `dir/stem.ext`, or `dir/stem-2.ext`, ... if taken: a recording is never overwritten (a
+/// resumed launch reuses its run directory).
+fn unused_path(dir: &std::path::Path, stem: &str, ext: &str) -> PathBuf {
+    std::iter::once(dir.join(format!("{stem}.{ext}")))
+        .chain((2..).map(|n| dir.join(format!("{stem}-{n}.{ext}"))))
+        .find(|p| !p.exists())
+        .expect("an unbounded sequence has an unused name")
+}
+
 /// How the launcher knows a child is up: the ports it opens.
 #[derive(Debug, Clone, Copy)]
 enum ReadyCheck {
@@ -472,6 +526,8 @@ enum ReadyCheck {
     StatePublisher,
     /// The controller publishes commands.
     CommandPublisher,
+    /// The recorder subscribes to states (its last port).
+    StateSubscriber,
 }
 
 impl ReadyCheck {
@@ -480,13 +536,25 @@ impl ReadyCheck {
         match self {
             ReadyCheck::StatePublisher => services.state.dynamic_config().number_of_publishers() > 0,
             ReadyCheck::CommandPublisher => services.command.dynamic_config().number_of_publishers() > 0,
+            ReadyCheck::StateSubscriber => services.state.dynamic_config().number_of_subscribers() > 0,
         }
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::civil_from_days;
+    use super::{civil_from_days, unused_path};
+
+    #[test]
+    fn recordings_get_unused_names() {
+        let dir = std::env::temp_dir().join(format!("rlilc-unused-path-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(unused_path(&dir, "run", "mcap"), dir.join("run.mcap"));
+        std::fs::write(dir.join("run.mcap"), "").unwrap();
+        std::fs::write(dir.join("run-2.mcap"), "").unwrap();
+        assert_eq!(unused_path(&dir, "run", "mcap"), dir.join("run-3.mcap"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn civil_dates() {

@@ -86,6 +86,8 @@ pub struct Summary {
     pub wall_time_s: f64,
     /// Children.
     pub processes: Vec<ProcessUse>,
+    /// The run's MCAP recording, when the recorder ran.
+    pub recording: Option<String>,
 }
 
 /// The loop split into hops.
@@ -155,6 +157,7 @@ impl Summary {
             saturations: s.saturation_count,
             wall_time_s,
             processes,
+            recording: None,
         }
     }
 
@@ -231,6 +234,9 @@ impl Summary {
             .map(|p| format!("{} {:.2} s CPU / {:.2} s", p.role, p.cpu_s, p.wall_s))
             .collect();
         let _ = writeln!(out, "  wall time {:.2} s; {}", self.wall_time_s, cpu.join(", "));
+        if let Some(path) = &self.recording {
+            let _ = writeln!(out, "  recording: {path} (rlilc report {path})");
+        }
         out
     }
 }

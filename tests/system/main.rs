@@ -5,3 +5,4 @@ mod util;
 mod cli;
 mod closed_loop;
 mod failures;
+mod recorder;

@@ -1,0 +1,318 @@
+//! The recorder through the launcher: nothing lost at full lockstep speed, a finished file on a
+//! stop request, every complete chunk readable after SIGKILL, and the report and export tools
+//! on what the main command writes.
+
+use crate::util::*;
+use rlilc_contract::config::Scenario;
+use rlilc_contract::metrics;
+use rlilc_contract::trajectory::ReferenceTable;
+use rlilc_contract::wire::*;
+use rlilc_recorder::channels::Topic;
+use rlilc_recorder::read::Recording;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// `rlilc <subcommand> <args>` in the sandbox's directory (the tools take no domain).
+fn tool(sandbox: &Sandbox, subcommand: &str, args: &[&str]) -> std::process::Command {
+    let mut c = std::process::Command::new(rlilc());
+    c.arg(subcommand).args(args).current_dir(&sandbox.dir);
+    c
+}
+
+/// The recording a launch wrote, named in its JSON summary.
+fn recording_of(summary_json: &Path) -> PathBuf {
+    let s = read_json(summary_json);
+    PathBuf::from(s["recording"].as_str().unwrap_or_else(|| panic!("no recording in {s}")))
+}
+
+fn state_seqs(rec: &Recording) -> Vec<u64> {
+    rec.decode::<State>().unwrap().iter().map(|s| s.value.seq).collect()
+}
+
+fn assert_consecutive(seqs: &[u64], what: &str) {
+    let first = seqs.first().copied().unwrap_or(1);
+    for (i, s) in seqs.iter().enumerate() {
+        assert_eq!(*s, first + i as u64, "{what}: sample {i} has seq {s}, expected {}", first + i as u64);
+    }
+}
+
+/// The acceptance run: ten lockstep iterations (60,010 flight states) at full speed
+/// with the recorder; the file holds every state and every command, in order, with zero gaps,
+/// and the states reproduce each iteration's error exactly as the controller computed it.
+#[test]
+fn ten_lockstep_iterations_are_recorded_without_a_gap() {
+    let sandbox = Sandbox::new("record-lockstep");
+    let json = sandbox.dir.join("summary.json");
+    let run = sandbox.launch(&[
+        "--clock",
+        "lockstep",
+        "--iterations",
+        "10",
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    let path = recording_of(&json);
+    assert!(run.stdout.contains(&format!("recording: {}", path.display())), "{}", run.log());
+    assert!(
+        run.stderr
+            .iter()
+            .any(|l| l.contains("[recorder] wrote") && l.contains(" 0 gaps (0 samples missing)")),
+        "{}",
+        run.log()
+    );
+
+    let bytes = std::fs::read(&path).unwrap();
+    // The mcap crate's own reader: the summary section and every message.
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a finished file has a summary");
+    let stats = summary.stats.unwrap();
+    let mut streamed = 0;
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        assert_eq!(message.unwrap().channel.message_encoding, "json");
+        streamed += 1;
+    }
+    assert_eq!(streamed as u64, stats.message_count);
+
+    let rec = Recording::from_bytes(&bytes).unwrap();
+    assert!(rec.finished, "{:?}", rec.damage);
+    assert_eq!(rec.messages.len() as u64, stats.message_count);
+    let recorder = rec.summary().expect("the recorder's summary");
+    assert_eq!((recorder["gaps"].as_str(), recorder["missing"].as_str()), ("0", "0"), "{recorder:?}");
+    assert_eq!(rec.count(Topic::Gaps), 0);
+
+    // Every state from the plant's first, in order.
+    let states = rec.decode::<State>().unwrap();
+    let seqs: Vec<u64> = states.iter().map(|s| s.value.seq).collect();
+    assert_eq!(seqs.first(), Some(&1), "the recorder starts before the plant");
+    assert_consecutive(&seqs, "states");
+    let flying: Vec<&State> =
+        states.iter().map(|s| &s.value).filter(|s| s.flags & state_flags::IDLE == 0).collect();
+    assert!(flying.len() >= 60_010, "{} flight states", flying.len());
+    for k in 0..10 {
+        let samples: BTreeSet<u32> = flying.iter().filter(|s| s.iteration == k).map(|s| s.sample).collect();
+        assert!((0..=6000).all(|n| samples.contains(&n)), "iteration {k} misses samples");
+    }
+
+    // Every command, in order, and each flight state answered exactly once.
+    let commands = rec.decode::<Command>().unwrap();
+    let cseqs: Vec<u64> = commands.iter().map(|c| c.value.seq).collect();
+    assert_consecutive(&cseqs, "commands");
+    let answered: Vec<u64> = commands.iter().map(|c| c.value.state_seq).collect();
+    let flying_seqs: Vec<u64> = flying.iter().map(|s| s.seq).collect();
+    assert_eq!(answered, flying_seqs, "one command per flight state");
+
+    // The recorded ground truth gives each iteration's total error bit for bit.
+    let scenario = Scenario::from_toml(rec.scenario_toml().unwrap(), "recording").unwrap();
+    let horizon = scenario.horizon_samples();
+    let reference = ReferenceTable::new(&scenario.trajectory, scenario.timing.dt_s, horizon);
+    let reports = rec.decode::<IterationReport>().unwrap();
+    assert_eq!(reports.len(), 10);
+    for r in &reports {
+        let errors: Vec<[f64; 3]> = flying
+            .iter()
+            .filter(|s| s.iteration == r.value.iteration && s.sample as usize <= horizon)
+            .map(|s| {
+                let p = reference.at(s.sample as usize).position_m;
+                std::array::from_fn(|i| p[i] - s.true_position_m[i])
+            })
+            .collect();
+        let (total, _) = metrics::total_error(&errors, scenario.timing.dt_s);
+        assert_eq!(total, r.value.total_error_m_s, "iteration {}", r.value.iteration);
+    }
+    let last_stats = rec.decode::<LoopStats>().unwrap().last().unwrap().value;
+    assert!(last_stats.loop_latency.count >= 60_010, "{last_stats:?}");
+}
+
+/// SIGKILL the recorder mid-flight: the flight goes on, the launcher names the dead recorder and
+/// exits non-zero, and every chunk closed before the kill reads back, states in order, from the
+/// plant's first.
+#[test]
+fn a_recorder_killed_mid_run_leaves_every_complete_chunk_readable() {
+    let sandbox = Sandbox::new("record-kill");
+    let scenario = sandbox.file("short.toml", "[trajectory]\nduration_s = 4.0\n");
+    let run_dir = sandbox.dir.join("run");
+    let running = Running::start(sandbox.command(
+        "launch",
+        &[
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--iterations",
+            "2",
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+        ],
+    ));
+    running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
+    let path = run_dir.join("run.mcap");
+    // Wait until a few chunks of flight data are on disk (each holds at most a second).
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let before = loop {
+        let rec = Recording::from_bytes(&std::fs::read(&path).unwrap_or_default()).ok();
+        if let Some(rec) = rec.filter(|r| r.chunks >= 3 && r.count(Topic::State) >= 150) {
+            break rec;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no chunks in {}:\n{}",
+            path.display(),
+            running.lines().join("\n")
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let recorder = running.child_pid("recorder").expect("recorder pid");
+    kill(recorder, libc::SIGKILL);
+    let run = running.wait(Duration::from_secs(120));
+    assert_eq!(run.code, Some(3), "a failed child is reported:\n{}", run.log());
+    assert!(
+        run.stderr
+            .iter()
+            .any(|l| l.contains("recorder") && l.contains("SIGKILL") && l.contains("flight goes on")),
+        "{}",
+        run.log()
+    );
+    assert!(
+        run.stderr.iter().any(|l| l.contains("[controller] run complete")),
+        "the flight went on:\n{}",
+        run.log()
+    );
+    assert!(!alive(recorder));
+
+    let bytes = std::fs::read(&path).unwrap();
+    let rec = Recording::from_bytes(&bytes).unwrap();
+    assert!(!rec.finished, "a killed recorder cannot have finished the file");
+    assert!(rec.chunks >= before.chunks, "{} chunks after the kill, {} before", rec.chunks, before.chunks);
+    let seqs = state_seqs(&rec);
+    assert!(seqs.len() >= state_seqs(&before).len());
+    assert_eq!(seqs.first(), Some(&1));
+    assert_consecutive(&seqs, "states");
+    assert_consecutive(
+        &rec.decode::<Command>().unwrap().iter().map(|c| c.value.seq).collect::<Vec<_>>(),
+        "commands",
+    );
+    assert_eq!(rec.scenario_toml().map(|t| t.contains("duration_s = 4.0")), Some(true));
+    assert!(rec.run_metadata().is_some_and(|m| m["clock"] == "realtime"));
+
+    // The mcap crate reads the same messages, stopping where the file ends.
+    let recovered = mcap::io::MessageReader::new_with_options(
+        std::io::Cursor::new(&bytes),
+        mcap::sans_io::LinearReaderOptions::default().with_skip_end_magic(true),
+    )
+    .map_while(Result::ok)
+    .count();
+    assert_eq!(recovered, rec.messages.len());
+
+    // The report reads what there is and says the file is incomplete.
+    let out = output(&mut tool(&sandbox, "report", &[path.to_str().unwrap()]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("INCOMPLETE"));
+}
+
+/// Ctrl-C (SIGINT to the launcher) mid-flight: the recording is finished properly, with the
+/// recorder's summary and the plant's last loop statistics.
+#[test]
+fn an_interrupted_launch_leaves_a_finished_recording() {
+    let sandbox = Sandbox::new("record-interrupt");
+    let run_dir = sandbox.dir.join("run");
+    let running = Running::start(sandbox.command(
+        "launch",
+        &["--clock", "realtime", "--iterations", "1", "--run-dir", run_dir.to_str().unwrap()],
+    ));
+    running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(1500));
+    kill(running.pid(), libc::SIGINT);
+    let run = running.wait(Duration::from_secs(60));
+    assert_eq!(run.code, Some(130), "{}", run.log());
+    let rec = Recording::read(&run_dir.join("run.mcap")).unwrap();
+    assert!(rec.finished, "{:?}\n{}", rec.damage, run.log());
+    let summary = rec.summary().expect("summary metadata");
+    assert_eq!(summary["gaps"], "0", "{summary:?}");
+    assert!(summary["ended"] == "SIGINT" || summary["ended"] == "SIGTERM", "{summary:?}");
+    assert_consecutive(&state_seqs(&rec), "states");
+    // The plant publishes its statistics when it stops, after the recorder was told to stop.
+    let stats = rec.decode::<LoopStats>().unwrap();
+    assert!(stats.len() >= 2, "{stats:?}");
+}
+
+/// `rlilc report` and `rlilc export csv` on the main command's output: plots as PNG and SVG,
+/// one CSV per channel with a row per message.
+#[test]
+fn report_and_export_read_what_the_launcher_records() {
+    let sandbox = Sandbox::new("record-report");
+    let json = sandbox.dir.join("summary.json");
+    let run = sandbox.launch(&["--iterations", "2", "--summary-json", json.to_str().unwrap()]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    let path = recording_of(&json);
+    let out_dir = sandbox.dir.join("report");
+    let out =
+        output(&mut tool(&sandbox, "report", &[path.to_str().unwrap(), "--out", out_dir.to_str().unwrap()]));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("file: complete"), "{stdout}");
+    assert_eq!(stdout.matches("= reported").count(), 2, "{stdout}");
+    for stem in [
+        "position",
+        "tracking_error",
+        "error_per_iteration",
+        "command_contributions",
+        "latency_histogram",
+        "feedback_lag",
+    ] {
+        for ext in ["png", "svg"] {
+            let file = out_dir.join(format!("{stem}.{ext}"));
+            assert!(std::fs::metadata(&file).map(|m| m.len() > 1000).unwrap_or(false), "{}", file.display());
+        }
+    }
+    assert!(!out_dir.join("learner_gains.png").exists(), "no learner ran");
+
+    let csv_dir = sandbox.dir.join("csv");
+    let out = output(&mut tool(
+        &sandbox,
+        "export",
+        &["csv", path.to_str().unwrap(), "--out", csv_dir.to_str().unwrap()],
+    ));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rec = Recording::read(&path).unwrap();
+    for topic in Topic::ALL {
+        let file = csv_dir.join(rlilc_recorder::export::file_name(topic.name()));
+        let text = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        assert_eq!(&header[..2], ["log_time_ns", "publish_time_ns"]);
+        assert_eq!(lines.clone().count(), rec.count(topic), "{}", file.display());
+        assert!(lines.all(|l| l.split(',').count() == header.len()), "{}", file.display());
+    }
+    let states = std::fs::read_to_string(csv_dir.join("state.csv")).unwrap();
+    assert!(
+        states.lines().next().unwrap().contains(",true_position_m_0,true_position_m_1,true_position_m_2,")
+    );
+}
+
+/// `--no-recorder` flies without one; a recorder refuses to overwrite an existing file.
+#[test]
+fn no_recorder_and_no_overwrite() {
+    let sandbox = Sandbox::new("record-none");
+    let json = sandbox.dir.join("summary.json");
+    let run =
+        sandbox.launch(&["--iterations", "1", "--no-recorder", "--summary-json", json.to_str().unwrap()]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert!(read_json(&json)["recording"].is_null());
+    assert!(!run.stderr.iter().any(|l| l.contains("[recorder]")), "{}", run.log());
+
+    let existing = sandbox.file("taken.mcap", "not a recording");
+    let out = output(&mut sandbox.command("recorder", &["--output", existing.to_str().unwrap()]));
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("never overwritten"));
+    assert_eq!(std::fs::read_to_string(&existing).unwrap(), "not a recording");
+
+    let out = output(&mut tool(&sandbox, "report", &[existing.to_str().unwrap()]));
+    assert_eq!(out.status.code(), Some(2), "a file that is not MCAP is bad input");
+
+    let out = output(std::process::Command::new(env!("CARGO_BIN_EXE_rlilc-recorder")).arg("--help"));
+    let help = String::from_utf8_lossy(&out.stdout);
+    for option in ["--output", "--poll-ms", "--scenario", "--domain"] {
+        assert!(help.contains(option), "rlilc-recorder --help lacks {option}:\n{help}");
+    }
+}

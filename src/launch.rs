@@ -3,10 +3,12 @@
 //! Order of events: validate the scenario, refuse to share a domain with a running pipeline,
 //! sweep resources that killed processes left behind, write the effective scenario into the run
 //! directory (every child reads that file, so all run the same numbers), subscribe to the
-//! reports, then start each child and wait until its services are up before the next. While
-//! they run, any child that dies is named with how it died; the others are stopped (the plant
-//! last, after a grace period in which its failsafe holds the vehicle) and the launcher exits
-//! non-zero. When the controller finishes, the rest are stopped and the summary printed.
+//! reports, then start each child (the recorder first, unless `--no-recorder`) and wait until
+//! its services are up before the next. While they run, any child that dies is named with how it
+//! died; the others are stopped (the plant after a grace period in which its failsafe holds the
+//! vehicle, the recorder last) and the launcher exits non-zero; a recorder that dies is reported
+//! and the flight goes on. When the controller finishes, the rest are stopped and the summary
+//! printed.
 
 use crate::summary::{ProcessUse, Summary};
 use crate::supervise::{Child, Exit, Program, available_cpus};

@@ -3,10 +3,12 @@
 //! Order of events: validate the scenario, refuse to share a domain with a running pipeline,
 //! sweep resources that killed processes left behind, write the effective scenario into the run
 //! directory (every child reads that file, so all run the same numbers), subscribe to the
-//! reports, then start each child and wait until its services are up before the next. While
-//! they run, any child that dies is named with how it died; the others are stopped (the plant
-//! last, after a grace period in which its failsafe holds the vehicle) and the launcher exits
-//! non-zero. When the controller finishes, the rest are stopped and the summary printed.
+//! reports, then start each child (the recorder first, unless `--no-recorder`) and wait until
+//! its services are up before the next. While they run, any child that dies is named with how it
+//! died; the others are stopped (the plant after a grace period in which its failsafe holds the
+//! vehicle, the recorder last) and the launcher exits non-zero; a recorder that dies is reported
+//! and the flight goes on. When the controller finishes, the rest are stopped and the summary
+//! printed.
 
 use crate::summary::{ProcessUse, Summary};
 use crate::supervise::{Child, Exit, Program, available_cpus};
@@ -95,6 +97,11 @@ pub struct LaunchArgs {
     /// stopped too.
     #[arg(long, default_value_t = 0.5, value_name = "S")]
     pub failsafe_grace: f64,
+
+    /// Do not record the run (by default the recorder writes every service into run.mcap in the
+    /// run directory; `rlilc report` and `rlilc export csv` read it).
+    #[arg(long)]
+    pub no_recorder: bool,
 }
 
 /// `--learner-env` values.
@@ -269,6 +276,13 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             learner_program.args.extend(["--env".into(), "live".into()]);
         }
     }
+    // The recorder is not pinned: it sleeps between polls and takes whichever CPU is free.
+    let recording = (!args.no_recorder).then(|| unused_path(&run_dir, "run", "mcap"));
+    let recorder_program = recording.as_ref().map(|path| {
+        let mut p = role_program("recorder", None);
+        p.args.extend(["--output".into(), path.into()]);
+        p
+    });
 
     let mut run = Supervisor {
         args,
@@ -277,12 +291,17 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         started,
         children: Vec::new(),
         inbox: Inbox { reports_sub, stats_sub, reports: Vec::new(), last_stats: None },
+        recording,
+        recorder_lost: false,
     };
-    // Plant first: it owns the clock; the controller starts flying as soon as it is up.
-    let mut steps: Vec<(&'static str, &Program, ReadyCheck)> = vec![
-        ("plant", &plant_program, ReadyCheck::StatePublisher),
-        ("controller", &controller_program, ReadyCheck::CommandPublisher),
-    ];
+    // The recorder first, so it records from the first sample; then the plant: it owns the
+    // clock; the controller starts flying as soon as it is up; the learner trains last.
+    let mut steps: Vec<(&'static str, &Program, ReadyCheck)> = Vec::new();
+    if let Some(recorder) = &recorder_program {
+        steps.push(("recorder", recorder, ReadyCheck::StateSubscriber));
+    }
+    steps.push(("plant", &plant_program, ReadyCheck::StatePublisher));
+    steps.push(("controller", &controller_program, ReadyCheck::CommandPublisher));
     if learning {
         steps.push(("learner", &learner_program, ReadyCheck::Started));
     }
@@ -322,6 +341,10 @@ struct Supervisor<'a> {
     started: Instant,
     children: Vec<Child>,
     inbox: Inbox,
+    /// The recorder's file, when recording.
+    recording: Option<PathBuf>,
+    /// The recorder died before the end: the recording is incomplete.
+    recorder_lost: bool,
 }
 
 impl Supervisor<'_> {
@@ -370,16 +393,27 @@ impl Supervisor<'_> {
                 eprintln!("[launch] {}: stopping the pipeline", signals::describe());
                 return self.finish(End::Interrupted);
             }
-            // A learner that trained and deployed its gains is done; it may end before the run.
+            // A learner that trained and deployed its gains is done; it may end before the run. A
+            // recorder already reported lost does not end it either.
+            let lost = self.recorder_lost;
             let ended = self
                 .children
                 .iter_mut()
+                .filter(|c| !(lost && c.role == "recorder"))
                 .filter(|c| !(c.role == "learner" && c.exit.is_some_and(Exit::success)))
                 .find_map(|c| c.poll().map(|exit| (c.role, c.pid, exit)))
                 .filter(|&(role, _, exit)| !(role == "learner" && exit.success()));
             match ended {
                 Some(("controller", _, exit)) if exit.success() => {
                     return self.finish(End::Completed);
+                }
+                Some(("recorder", pid, exit)) => {
+                    // An observer died: the flight goes on; the launch reports it at the end.
+                    eprintln!(
+                        "[launch] recorder (pid {pid}) {exit}; the flight goes on, unrecorded from here \
+                         (what it wrote reads back: rlilc report)"
+                    );
+                    self.recorder_lost = true;
                 }
                 Some((role, pid, exit)) => {
                     eprintln!("[launch] {role} (pid {pid}) {exit}; stopping the pipeline");
@@ -405,7 +439,7 @@ impl Supervisor<'_> {
                     self.inbox.drain()?;
                     std::thread::sleep(Duration::from_millis(2));
                 }
-                for child in &mut self.children {
+                for child in self.children.iter_mut().filter(|c| c.role != "recorder") {
                     child.stop(STOP_GRACE);
                 }
             }
@@ -419,7 +453,7 @@ impl Supervisor<'_> {
                 }
                 // Everyone but the plant first; the plant keeps flying (its failsafe once commands
                 // stop) for the grace period, then stops too.
-                for child in self.children.iter_mut().filter(|c| c.role != "plant") {
+                for child in self.children.iter_mut().filter(|c| c.role != "plant" && c.role != "recorder") {
                     child.stop(STOP_GRACE);
                 }
                 if let Some(plant) = self.children.iter_mut().find(|c| c.role == "plant")
@@ -430,8 +464,13 @@ impl Supervisor<'_> {
                 }
             }
         }
+        // The recorder last, once everything it records has stopped publishing; it may still be
+        // writing out a backlog (lockstep runs faster than JSON encoding).
+        if let Some(recorder) = self.children.iter_mut().find(|c| c.role == "recorder") {
+            recorder.stop(RECORDER_STOP_GRACE);
+        }
         self.inbox.drain()?;
-        let mut failed = end == End::Failed;
+        let mut failed = end == End::Failed || self.recorder_lost;
         for child in self.children.iter().filter(|c| !already_ended.contains(&c.pid)) {
             if let Some(exit) = child.exit
                 && !exit.success()
@@ -466,7 +505,7 @@ impl Supervisor<'_> {
             })
             .collect();
         let s = self.scenario;
-        Summary::new(
+        let mut summary = Summary::new(
             s.timing.clock.name(),
             s.run.method.name(),
             s.seed,
@@ -475,7 +514,9 @@ impl Supervisor<'_> {
             self.inbox.last_stats.as_ref(),
             self.started.elapsed().as_secs_f64(),
             processes,
-        )
+        );
+        summary.recording = self.recording.as_ref().map(|p| p.display().to_string());
+        summary
     }
 }
 
@@ -490,6 +531,19 @@ enum End {
 /// How long a child gets to stop after SIGTERM before it is killed.
 const STOP_GRACE: Duration = Duration::from_secs(5);
 
+/// How long the recorder gets: it finishes writing its backlog first (a few seconds after a long
+/// lockstep run).
+const RECORDER_STOP_GRACE: Duration = Duration::from_secs(60);
+
+/// `dir/stem.ext`, or `dir/stem-2.ext`, ... if taken: a recording is never overwritten (a
+/// resumed launch reuses its run directory).
+fn unused_path(dir: &std::path::Path, stem: &str, ext: &str) -> PathBuf {
+    std::iter::once(dir.join(format!("{stem}.{ext}")))
+        .chain((2..).map(|n| dir.join(format!("{stem}-{n}.{ext}"))))
+        .find(|p| !p.exists())
+        .expect("an unbounded sequence has an unused name")
+}
+
 /// How the launcher knows a child is up: the ports it opens.
 #[derive(Debug, Clone, Copy)]
 enum ReadyCheck {
@@ -499,6 +553,8 @@ enum ReadyCheck {
     CommandPublisher,
     /// Nothing waits for it (the learner trains first).
     Started,
+    /// The recorder subscribes to states (its last port).
+    StateSubscriber,
 }
 
 impl ReadyCheck {
@@ -508,6 +564,23 @@ impl ReadyCheck {
             ReadyCheck::StatePublisher => services.state.dynamic_config().number_of_publishers() > 0,
             ReadyCheck::CommandPublisher => services.command.dynamic_config().number_of_publishers() > 0,
             ReadyCheck::Started => true,
+            ReadyCheck::StateSubscriber => services.state.dynamic_config().number_of_subscribers() > 0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::unused_path;
+
+    #[test]
+    fn recordings_get_unused_names() {
+        let dir = std::env::temp_dir().join(format!("rlilc-unused-path-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(unused_path(&dir, "run", "mcap"), dir.join("run.mcap"));
+        std::fs::write(dir.join("run.mcap"), "").unwrap();
+        std::fs::write(dir.join("run-2.mcap"), "").unwrap();
+        assert_eq!(unused_path(&dir, "run", "mcap"), dir.join("run-3.mcap"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

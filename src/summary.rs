@@ -91,6 +91,8 @@ pub struct Summary {
     pub baselines: Option<Baselines>,
     /// What the learner chose, when it ran.
     pub learned: Option<rlilc_contract::gains_file::LearnedGains>,
+    /// The run's MCAP recording, when the recorder ran.
+    pub recording: Option<String>,
 }
 
 /// Per-iteration total errors of reference runs in the twin [m s].
@@ -205,6 +207,7 @@ impl Summary {
             processes,
             baselines: None,
             learned: None,
+            recording: None,
         }
     }
 
@@ -304,6 +307,9 @@ impl Summary {
             .map(|p| format!("{} {:.2} s CPU / {:.2} s", p.role, p.cpu_s, p.wall_s))
             .collect();
         let _ = writeln!(out, "  wall time {:.2} s; {}", self.wall_time_s, cpu.join(", "));
+        if let Some(path) = &self.recording {
+            let _ = writeln!(out, "  recording: {path} (rlilc report {path})");
+        }
         out
     }
 }

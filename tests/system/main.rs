@@ -7,3 +7,4 @@ mod cli;
 mod closed_loop;
 mod failures;
 mod learning;
+mod recorder;

@@ -296,6 +296,22 @@ impl Services {
     }
 }
 
+/// Walks a publisher's send path without sending (refresh its connections, loan a sample and
+/// give it back), so the next real send runs on warm caches. After 10 ms without a send, the
+/// first one costs 5-10 us of cache misses on a small VM; a process about to send calls this
+/// while it waits.
+pub fn warm_up<T: Debug + ZeroCopySend>(
+    publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
+) {
+    use iceoryx2::port::update_connections::UpdateConnections;
+    let _ = publisher.update_connections();
+    drop(publisher.loan_uninit());
+}
+
+/// Polls of a spinning wait between two [`warm_up`]s of the publisher that answers it (about
+/// every 50-100 us: cheap, and often enough that the send path never goes cold).
+pub const WARM_UP_EVERY_POLLS: u32 = 1024;
+
 /// A listener on an event service, or an error with context.
 pub fn listener(service: &EventService) -> Result<Listener<ipc::Service>, IpcError> {
     service.listener_builder().create().ipc(|| "create event listener".into())

@@ -15,6 +15,20 @@ use iceoryx2::prelude::ipc;
 use std::cell::Cell;
 use std::time::{Duration, Instant};
 
+/// Spins until `CLOCK_MONOTONIC` reaches `deadline_ns`, calling `warm` at the start and every
+/// [`crate::services::WARM_UP_EVERY_POLLS`] turns, so the send path that runs at the deadline is
+/// warm (the realtime plant's pre-tick spin). Returns early on a stop request.
+pub fn spin_until_warm(deadline_ns: u64, mut warm: impl FnMut()) {
+    let mut turns = 0u32;
+    while crate::clock::now_ns() < deadline_ns && !crate::signals::stop_requested() {
+        if turns.is_multiple_of(crate::services::WARM_UP_EVERY_POLLS) {
+            warm();
+        }
+        turns = turns.wrapping_add(1);
+        std::hint::spin_loop();
+    }
+}
+
 /// Waits for messages on one inbox (a subscriber or server polled by the caller), woken by an
 /// event listener when the strategy sleeps.
 #[derive(Debug)]

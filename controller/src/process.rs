@@ -273,9 +273,17 @@ pub fn run(
             std::thread::sleep(period);
             state_sub.receive().ipc(|| "receive state".into())?.map(|s| *s)
         } else {
+            let mut polls = 0u32;
             waiter.wait_for(
                 stale_after,
-                || Ok(state_sub.receive().ipc(|| "receive state".into())?.map(|s| *s)),
+                || {
+                    // While spinning for the next state, keep the command's send path warm.
+                    polls = polls.wrapping_add(1);
+                    if polls.is_multiple_of(services::WARM_UP_EVERY_POLLS) {
+                        services::warm_up(&command_pub);
+                    }
+                    Ok(state_sub.receive().ipc(|| "receive state".into())?.map(|s| *s))
+                },
                 |s: &State| Some(s.published_ns),
             )?
         };

@@ -268,12 +268,10 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
                 }
                 if lead_ns > 0 {
                     // Timer wake-ups on a VM are late by 100+ us, and the first send after 10 ms
-                    // asleep costs 5-10 us of cold caches: wake early, walk the send path once
-                    // (loan and return a sample), and spin to the tick (timing.tick_spin_us).
-                    plant.warm_up();
-                    while now_ns() < next_tick {
-                        std::hint::spin_loop();
-                    }
+                    // asleep costs 5-10 us of cold caches: wake early and spin to the tick
+                    // (timing.tick_spin_us), walking the send path (loan and return a sample)
+                    // now and then so it is warm when the tick comes.
+                    rlilc_contract::wait::spin_until_warm(next_tick, || plant.warm_up());
                 }
                 let woke = now_ns();
                 if scenario.timing.clock == Clock::Realtime && plant.mode != Mode::Idle {
@@ -344,9 +342,7 @@ impl Plant<'_> {
 
     /// Touches the publish path without publishing, so the send at the tick runs on warm caches.
     fn warm_up(&mut self) {
-        use iceoryx2::port::update_connections::UpdateConnections;
-        let _ = self.state_pub.update_connections();
-        drop(self.state_pub.loan_uninit());
+        services::warm_up(&self.state_pub);
         let _ = self.command_sub.has_samples();
     }
 

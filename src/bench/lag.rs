@@ -39,6 +39,10 @@ pub struct LagArgs {
     /// Write every run's per-iteration numbers as CSV here.
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
+
+    /// Where the plot goes (STEM.png and STEM.svg).
+    #[arg(long, default_value = "runs/bench-lag", value_name = "STEM")]
+    pub plot: PathBuf,
 }
 
 /// One run: a trajectory, a method and an added delay.
@@ -203,6 +207,13 @@ pub fn main(args: &LagArgs) -> ExitCode {
         }
     };
     print!("{}", render(&runs));
+    match crate::bench::figures::save(&crate::bench::figures::lag(&runs), &args.plot) {
+        Ok([png, svg]) => println!("\nplot: {} and {}", png.display(), svg.display()),
+        Err(e) => {
+            eprintln!("rlilc: cannot write the plot: {e:#}");
+            return ExitCode::from(EXIT_FAILURE);
+        }
+    }
     if let Some(path) = &args.csv
         && let Err(e) = std::fs::write(path, csv(&runs))
     {

@@ -89,7 +89,8 @@ pub struct LatencyArgs {
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub load: usize,
 
-    /// CSV output file. Default: runs/bench-latency-<date>-<time>.csv.
+    /// CSV output file; the plot goes beside it (same name, .png and .svg). Default:
+    /// runs/bench-latency-<date>-<time>.csv.
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
 
@@ -274,6 +275,9 @@ fn run(args: &LatencyArgs, mut plan: Plan) -> Result<Vec<Outcome>> {
     std::fs::write(&path, report::csv(&info, &outcomes))
         .with_context(|| format!("write {}", path.display()))?;
     println!("\nCSV: {}", path.display());
+    let [png, svg] =
+        crate::bench::figures::save(&crate::bench::figures::latency(&outcomes), &path.with_extension(""))?;
+    println!("plot: {} and {}", png.display(), svg.display());
     Ok(outcomes)
 }
 
@@ -419,9 +423,6 @@ fn answer<L: DriverLink>(link: &mut L, seq: u64, timeout: Duration) -> Result<Op
 fn sleep_to_tick<L: DriverLink>(link: &mut L, tick_ns: u64, lead_ns: u64) {
     sleep_until_ns(tick_ns.saturating_sub(lead_ns));
     if lead_ns > 0 {
-        link.warm_up();
-        while now_ns() < tick_ns && !signals::stop_requested() {
-            std::hint::spin_loop();
-        }
+        rlilc_contract::wait::spin_until_warm(tick_ns, || link.warm_up());
     }
 }

@@ -192,10 +192,18 @@ impl IoxPeer {
 
 impl PeerLink for IoxPeer {
     fn wait_state(&mut self, timeout: Duration) -> Result<Option<(State, u64)>> {
-        let sub = &self.state_sub;
+        let (sub, publisher) = (&self.state_sub, &self.command_pub);
+        let mut polls = 0u32;
         Ok(self.waiter.wait_for(
             timeout,
-            || Ok(sub.receive().ipc(|| "receive state".into())?.map(|s| (*s, now_ns()))),
+            || {
+                // As the controller does: keep the command's send path warm while spinning.
+                polls = polls.wrapping_add(1);
+                if polls.is_multiple_of(services::WARM_UP_EVERY_POLLS) {
+                    services::warm_up(publisher);
+                }
+                Ok(sub.receive().ipc(|| "receive state".into())?.map(|s| (*s, now_ns())))
+            },
             |(s, _)| Some(s.published_ns),
         )?)
     }

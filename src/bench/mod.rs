@@ -6,6 +6,7 @@
 //! `rlilc bench lag` ([`lag`]) shows feedback lag against the learned feedforward, with and
 //! without added delay in the command path. `docs/BENCHMARKS.md` explains how to read both.
 
+pub mod figures;
 pub mod floor;
 pub mod lag;
 pub mod latency;

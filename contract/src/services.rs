@@ -268,7 +268,8 @@ impl Services {
             iteration_report: stream(node, endpoint, "iteration_report", 4, 256)?,
             gains: request_response(node, endpoint, "gains")?,
             current_gains: stream(node, endpoint, "current_gains", 1, 16)?,
-            learner_progress: stream(node, endpoint, "learner_progress", 1, 256)?,
+            // Bursts of one message per action at the end of each episode: deep, like the streams.
+            learner_progress: stream(node, endpoint, "learner_progress", 1, DEEP_BUFFER)?,
             recorder_progress: stream(node, endpoint, "recorder_progress", 1, SHALLOW_BUFFER)?,
             wake_controller: event(node, endpoint, "wake_controller")?,
             wake_plant: event(node, endpoint, "wake_plant")?,

@@ -351,7 +351,8 @@ pub struct CurrentGains {
     pub method: u32,
 }
 
-/// Learner -> everyone: training progress, published after every evaluation.
+/// Learner -> everyone: training progress, one message per action taken (its gains and reward),
+/// sent at the end of each episode, and a last one when training is done.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("rlilc::LearnerProgress.v1")]

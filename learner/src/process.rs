@@ -175,12 +175,16 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
                 learner.episode()
             );
         }
+        let before = learner.steps().len();
         learner.run_episode(env.as_mut(), parallel)?;
         output::write_atomic(&state_path, &learner.to_json())
             .with_context(|| format!("save {}", state_path.display()))?;
-        let last = learner.steps().last().expect("an episode takes at least one action");
-        let (kp, kd) = learner.grid().gains(last.to);
-        publish(&learner, kp, kd, last.reward, false)?;
+        // One progress message per action, so the recording holds every evaluated pair (the
+        // paper's scatter); sent after the episode, which keeps publishing out of its loop.
+        for step in learner.steps()[before..].to_vec() {
+            let (kp, kd) = learner.grid().gains(step.to);
+            publish(&learner, kp, kd, step.reward, false)?;
+        }
         let best = learner.best().map(|(p, r)| {
             let (kp, kd) = learner.grid().gains(p);
             (kp, kd, r)

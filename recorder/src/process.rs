@@ -191,7 +191,7 @@ impl Inbox {
             loop_stats: subscribe(&services.loop_stats, 64, "loop stats")?,
             iteration_report: subscribe(&services.iteration_report, 256, "iteration reports")?,
             current_gains: subscribe(&services.current_gains, 16, "current gains")?,
-            learner_progress: subscribe(&services.learner_progress, 256, "learner progress")?,
+            learner_progress: subscribe(&services.learner_progress, DEEP_BUFFER, "learner progress")?,
             command: subscribe(&services.command, DEEP_BUFFER, "commands")?,
             state: subscribe(&services.state, DEEP_BUFFER, "states")?,
             progress,

@@ -181,7 +181,7 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
             .with_context(|| format!("save {}", state_path.display()))?;
         // One progress message per action, so the recording holds every evaluated pair (the
         // paper's scatter); sent after the episode, which keeps publishing out of its loop.
-        for step in learner.steps()[before..].to_vec() {
+        for step in &learner.steps()[before..] {
             let (kp, kd) = learner.grid().gains(step.to);
             publish(&learner, kp, kd, step.reward, false)?;
         }

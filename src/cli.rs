@@ -7,9 +7,11 @@ use std::process::ExitCode;
 
 /// RL-ILC quadrotor pipeline over iceoryx2 shared memory.
 ///
-/// Without a subcommand it runs `launch` with the built-in scenario: the paper's 60 s landing,
-/// flown by PID + iterative-learning feedforward through separate plant and controller
-/// processes, followed by a summary of error per iteration and loop latency.
+/// Without a subcommand it runs `launch` with the built-in scenario, the main job: the learner
+/// tunes the ILC gains by Q-learning in the in-process twin and deploys them; the controller
+/// flies the paper's 60 s landing with PID + iterative-learning feedforward through separate
+/// recorder, plant and controller processes; a summary shows the error per iteration (next to
+/// feedback only and the paper's gains) and the loop latency.
 #[derive(Debug, Parser)]
 #[command(name = "rlilc", version, about, long_about)]
 pub struct Cli {
@@ -23,7 +25,9 @@ pub enum Command {
     /// Start the pipeline's processes, supervise them, print a summary (the main job).
     ///
     /// Starts the recorder (unless --no-recorder: it writes run.mcap into the run directory), then
-    /// the plant, waits until its services are up, then the controller; forwards Ctrl-C; when a
+    /// the plant, waits until its services are up, then the controller, then (for ILC, unless
+    /// --no-learner or --gains) the learner, which trains and deploys the gains the controller
+    /// waits for; forwards Ctrl-C; when a
     /// child dies, names it and how, stops the others (the plant after the controller, flying
     /// its failsafe meanwhile, and the recorder last, so it records everything) and exits
     /// non-zero. A recorder that dies does not stop the flight. Resources left by killed

@@ -71,3 +71,25 @@ fn config_show_prints_a_scenario_that_parses_back() {
     let check = rlilc_with(&["config", "check", "--scenario", file.to_str().unwrap()]);
     assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));
 }
+
+/// ARCHITECTURE.md's code map names crates by folder (`plant/`): each must exist, and every
+/// workspace member must be in the map, so the map cannot drift from the tree.
+#[test]
+fn architecture_map_matches_the_workspace() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let map = std::fs::read_to_string(root.join("ARCHITECTURE.md")).unwrap();
+    let named: Vec<&str> = map
+        .lines()
+        .filter_map(|l| l.strip_prefix("- `")?.split_once("/`").map(|(dir, _)| dir))
+        .filter(|d| !d.contains(' '))
+        .collect();
+    for dir in &named {
+        assert!(root.join(dir).is_dir(), "ARCHITECTURE.md names {dir}/, which does not exist");
+    }
+    let manifest = std::fs::read_to_string(root.join("Cargo.toml")).unwrap();
+    let members = manifest.lines().find(|l| l.starts_with("members")).unwrap();
+    for member in members.split('"').skip(1).step_by(2) {
+        assert!(named.contains(&member), "workspace member {member} is missing from ARCHITECTURE.md");
+        assert!(root.join(member).join("Cargo.toml").is_file());
+    }
+}

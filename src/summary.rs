@@ -266,13 +266,9 @@ impl Summary {
         let us = |ns: u64| ns as f64 / 1e3;
         let _ = writeln!(
             out,
-            "  loop latency (state published -> command at plant), {} samples: p50 {:.1} us  p90 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
+            "  loop latency (state published -> command at plant), {} samples: {}",
             l.count,
-            us(l.p50),
-            us(l.p90),
-            us(l.p99),
-            us(l.p999),
-            us(l.max)
+            l.summary_us()
         );
         let h = &self.hops_ns;
         let _ = writeln!(

@@ -197,6 +197,21 @@ pub struct LatencyPercentiles {
     pub max: u64,
 }
 
+impl LatencyPercentiles {
+    /// "p50 1.8 us  p90 2.1 us  p99 6.2 us  p99.9 251.6 us  max 8118.3 us", for summaries.
+    pub fn summary_us(&self) -> String {
+        let us = |ns: u64| ns as f64 / 1e3;
+        format!(
+            "p50 {:.1} us  p90 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
+            us(self.p50),
+            us(self.p90),
+            us(self.p99),
+            us(self.p999),
+            us(self.max)
+        )
+    }
+}
+
 /// Plant -> everyone: loop-timing statistics since the plant started, published at every
 /// iteration boundary and at the end of the run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]

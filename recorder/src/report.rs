@@ -337,13 +337,9 @@ fn summary_text(rec: &Recording, source: &Path, data: &Data) -> Result<String, R
         let l = &s.loop_latency;
         let _ = writeln!(
             out,
-            "  loop latency at the plant (last loop stats, {} samples): p50 {:.1} us  p90 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
+            "  loop latency at the plant (last loop stats, {} samples): {}",
             l.count,
-            us(l.p50),
-            us(l.p90),
-            us(l.p99),
-            us(l.p999),
-            us(l.max)
+            l.summary_us()
         );
         if s.realtime != 0 {
             let j = &s.period_jitter;

@@ -180,12 +180,3 @@ impl Child {
         }
     }
 }
-
-/// Stops every child still running, in the given order, then reaps them all.
-pub fn stop_all(children: &mut [Child], grace: Duration) {
-    for child in children.iter_mut() {
-        if child.poll().is_none() {
-            child.stop(grace);
-        }
-    }
-}

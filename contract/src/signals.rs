@@ -39,11 +39,6 @@ pub fn received() -> Option<i32> {
     }
 }
 
-/// Requests a stop from inside the process (as if a signal had arrived).
-pub fn request_stop() {
-    RECEIVED.store(libc::SIGTERM, Ordering::SeqCst);
-}
-
 /// "SIGINT", "SIGTERM" or "request" (an in-process stop), for log lines.
 pub fn describe() -> &'static str {
     match received() {

@@ -418,3 +418,26 @@ pub struct RecorderProgress {
 
 /// Sentinel for "no command" in [`State::applied_command_seq`].
 pub const NO_COMMAND: u64 = u64::MAX;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn method_codes_round_trip_and_unknown_codes_are_refused() {
+        for m in [Method::Pid, Method::Ilc, Method::Smc, Method::Hold] {
+            assert_eq!(Method::from_code(m as u32), Some(m));
+        }
+        assert_eq!(Method::from_code(0), None);
+        assert_eq!(Method::from_code(99), None);
+    }
+
+    /// The sizes every peer (a Python bridge, a replay tool) must agree on; a change here needs
+    /// a new `.vN` in the type name.
+    #[test]
+    fn layouts_are_pinned() {
+        assert_eq!(std::mem::size_of::<State>(), 232);
+        assert_eq!(std::mem::size_of::<Command>(), 136);
+        assert_eq!(std::mem::align_of::<State>(), 8);
+    }
+}

@@ -186,11 +186,6 @@ impl Controller {
         self.iteration
     }
 
-    /// True while an iteration is being recorded.
-    pub fn is_flying(&self) -> bool {
-        self.flying
-    }
-
     /// True once the last sample of the current iteration was answered.
     pub fn iteration_complete(&self) -> bool {
         self.complete

@@ -3,6 +3,7 @@
 use crate::launch::{self, EXIT_CHILD_FAILED, EXIT_INTERRUPTED, LaunchArgs, LaunchError, Outcome};
 use clap::{Parser, Subcommand};
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::log_line;
 use std::process::ExitCode;
 
 /// RL-ILC quadrotor pipeline over iceoryx2 shared memory.
@@ -137,7 +138,7 @@ fn config(action: ConfigAction) -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("rlilc: {e}");
+            log_line!("rlilc: {e}");
             ExitCode::from(EXIT_USAGE)
         }
     }
@@ -147,11 +148,11 @@ fn run_launch(args: &LaunchArgs) -> ExitCode {
     let outcome = match launch::launch(args) {
         Ok(o) => o,
         Err(LaunchError::Usage(e)) => {
-            eprintln!("rlilc: {e}");
+            log_line!("rlilc: {e}");
             return ExitCode::from(EXIT_USAGE);
         }
         Err(LaunchError::Other(e)) => {
-            eprintln!("rlilc: {e:#}");
+            log_line!("rlilc: {e:#}");
             return ExitCode::from(EXIT_FAILURE);
         }
     };
@@ -164,7 +165,7 @@ fn run_launch(args: &LaunchArgs) -> ExitCode {
     if let Some(path) = &args.summary_json {
         let json = serde_json::to_string_pretty(&summary).expect("the summary serializes");
         if let Err(e) = std::fs::write(path, json + "\n") {
-            eprintln!("rlilc: cannot write {}: {e}", path.display());
+            log_line!("rlilc: cannot write {}: {e}", path.display());
             return ExitCode::from(EXIT_FAILURE);
         }
     }
@@ -176,24 +177,24 @@ fn run_compare(args: &crate::compare::CompareArgs) -> ExitCode {
     let mut comparison = match crate::compare::compare(args) {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("rlilc: {e:#}");
+            log_line!("rlilc: {e:#}");
             return ExitCode::from(EXIT_USAGE);
         }
     };
     if args.live
         && let Err(e) = crate::compare::check_live(&mut comparison, args)
     {
-        eprintln!("rlilc: {e:#}");
+        log_line!("rlilc: {e:#}");
         return ExitCode::from(EXIT_FAILURE);
     }
     print!("{}", comparison.render());
-    eprintln!("[compare] {:.2} s", started.elapsed().as_secs_f64());
+    log_line!("[compare] {:.2} s", started.elapsed().as_secs_f64());
     if let Err(e) = crate::compare::write_outputs(&comparison, args) {
-        eprintln!("rlilc: {e:#}");
+        log_line!("rlilc: {e:#}");
         return ExitCode::from(EXIT_FAILURE);
     }
     if comparison.live_identical.iter().any(|(_, same)| !same) {
-        eprintln!("rlilc: the processes and the twin disagree");
+        log_line!("rlilc: the processes and the twin disagree");
         return ExitCode::from(EXIT_FAILURE);
     }
     ExitCode::SUCCESS

@@ -15,6 +15,7 @@ use crate::supervise::{Child, Exit, Program, available_cpus};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{ProcessArgs, WaitArg};
 use rlilc_contract::config::Scenario;
+use rlilc_contract::log_line;
 use rlilc_contract::services::{DEEP_BUFFER, Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wire::{IterationReport, LoopStats, Method};
@@ -213,7 +214,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     }
     let swept = endpoint.remove_stale_resources()?;
     if swept > 0 {
-        eprintln!(
+        log_line!(
             "[launch] removed resources left by {swept} dead process(es) in domain {:?}",
             endpoint.domain
         );
@@ -225,7 +226,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     let scenario_file = run_dir.join("scenario.toml");
     std::fs::write(&scenario_file, scenario.to_toml())
         .with_context(|| format!("write {}", scenario_file.display()))?;
-    eprintln!("[launch] run directory {}", run_dir.display());
+    log_line!("[launch] run directory {}", run_dir.display());
 
     let node = endpoint.node("launcher")?;
     let services = Services::open(&node, endpoint)?;
@@ -357,11 +358,11 @@ impl Supervisor<'_> {
         services: &Services,
     ) -> Result<Option<Outcome>> {
         let mut child = Child::spawn(role, program)?;
-        eprintln!("[launch] started {role} (pid {})", child.pid);
+        log_line!("[launch] started {role} (pid {})", child.pid);
         let deadline = Instant::now() + Duration::from_secs_f64(self.args.ready_timeout);
         loop {
             if let Some(exit) = child.poll() {
-                eprintln!("[launch] {role} {exit} before it came up");
+                log_line!("[launch] {role} {exit} before it came up");
                 self.children.push(child);
                 return self.finish(End::Failed).map(Some);
             }
@@ -374,7 +375,7 @@ impl Supervisor<'_> {
                 return self.finish(End::Interrupted).map(Some);
             }
             if Instant::now() > deadline {
-                eprintln!(
+                log_line!(
                     "[launch] {role} did not bring its services up within {} s",
                     self.args.ready_timeout
                 );
@@ -390,7 +391,7 @@ impl Supervisor<'_> {
         loop {
             self.inbox.drain()?;
             if signals::stop_requested() {
-                eprintln!("[launch] {}: stopping the pipeline", signals::describe());
+                log_line!("[launch] {}: stopping the pipeline", signals::describe());
                 return self.finish(End::Interrupted);
             }
             // A learner that trained and deployed its gains is done; it may end before the run. A
@@ -409,14 +410,14 @@ impl Supervisor<'_> {
                 }
                 Some(("recorder", pid, exit)) => {
                     // An observer died: the flight goes on; the launch reports it at the end.
-                    eprintln!(
+                    log_line!(
                         "[launch] recorder (pid {pid}) {exit}; the flight goes on, unrecorded from here \
                          (what it wrote reads back: rlilc report)"
                     );
                     self.recorder_lost = true;
                 }
                 Some((role, pid, exit)) => {
-                    eprintln!("[launch] {role} (pid {pid}) {exit}; stopping the pipeline");
+                    log_line!("[launch] {role} (pid {pid}) {exit}; stopping the pipeline");
                     return self.finish(End::Failed);
                 }
                 None => {}
@@ -476,7 +477,7 @@ impl Supervisor<'_> {
                 && !exit.success()
                 && exit != Exit::Signal(libc::SIGTERM)
             {
-                eprintln!("[launch] {} (pid {}) {exit}", child.role, child.pid);
+                log_line!("[launch] {} (pid {}) {exit}", child.role, child.pid);
                 failed = true;
             }
         }

@@ -2,6 +2,7 @@
 //! and describe how they ended.
 
 use anyhow::{Context, Result};
+use rlilc_contract::log_line;
 use std::ffi::OsString;
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
@@ -170,7 +171,7 @@ impl Child {
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        eprintln!("[launch] {} (pid {}) did not stop within {grace:?}; killing it", self.role, self.pid);
+        log_line!("[launch] {} (pid {}) did not stop within {grace:?}; killing it", self.role, self.pid);
         self.signal(libc::SIGKILL);
         loop {
             if let Some(exit) = self.poll() {

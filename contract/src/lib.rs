@@ -6,6 +6,7 @@
 //! - [`trajectory`], [`metrics`]: the reference and how tracking is scored, for everyone alike.
 //! - [`random`]: counter-based seeded noise, identical in every process.
 //! - [`clock`], [`signals`], [`wait`]: time stamps, clean stops, waiting strategies.
+//! - [`log`]: status lines on the stderr the launcher's children share, never interleaved.
 //!
 //! ```
 //! use rlilc_contract::{config::Scenario, trajectory};
@@ -20,6 +21,7 @@ pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod gains_file;
+pub mod log;
 pub mod metrics;
 pub mod random;
 pub mod services;

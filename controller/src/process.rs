@@ -13,6 +13,7 @@ use iceoryx2::prelude::ipc;
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs, WaitArg};
 use rlilc_contract::clock::now_ns;
 use rlilc_contract::config::Scenario;
+use rlilc_contract::log_line;
 use rlilc_contract::metrics::MetricDetail;
 use rlilc_contract::services::{self, Endpoint, IpcContext, IpcError, Services};
 use rlilc_contract::signals;
@@ -55,14 +56,14 @@ pub fn main(args: ControllerArgs) -> ExitCode {
     let (mut scenario, endpoint) = match args.common.load() {
         Ok(v) => v,
         Err(e) => {
-            eprintln!("[controller] error: {e}");
+            log_line!("[controller] error: {e}");
             return ExitCode::from(EXIT_USAGE);
         }
     };
     if let Some(w) = args.wait {
         scenario.timing.controller_wait = w.into();
         if let Err(e) = scenario.validate() {
-            eprintln!("[controller] error: {e}");
+            log_line!("[controller] error: {e}");
             return ExitCode::from(EXIT_USAGE);
         }
     }
@@ -73,7 +74,7 @@ pub fn main(args: ControllerArgs) -> ExitCode {
                 scenario.ilc.kd = g.kd;
             }
             Ok(g) => {
-                eprintln!(
+                log_line!(
                     "[controller] error: {} holds gains learned for {:?} ILC, the scenario flies {:?}",
                     path.display(),
                     g.mode,
@@ -82,7 +83,7 @@ pub fn main(args: ControllerArgs) -> ExitCode {
                 return ExitCode::from(EXIT_USAGE);
             }
             Err(e) => {
-                eprintln!("[controller] error: {e}");
+                log_line!("[controller] error: {e}");
                 return ExitCode::from(EXIT_USAGE);
             }
         }
@@ -90,7 +91,7 @@ pub fn main(args: ControllerArgs) -> ExitCode {
     match run(&scenario, &endpoint, args.state_file.as_deref(), args.await_gains) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("[controller] error: {e:#}");
+            log_line!("[controller] error: {e:#}");
             ExitCode::from(EXIT_FAILURE)
         }
     }
@@ -129,7 +130,7 @@ pub fn run(
     {
         {
             first_iteration = saved.next_iteration;
-            eprintln!(
+            log_line!(
                 "[controller] resuming from {}: iteration {first_iteration}, gains ({}, {}){}",
                 path.display(),
                 saved.kp,
@@ -141,7 +142,7 @@ pub fn run(
     }
     let total = scenario.run.iterations;
     if first_iteration >= total {
-        eprintln!(
+        log_line!(
             "[controller] all {total} iterations already flown according to the state file; nothing to do"
         );
         return Ok(());
@@ -178,7 +179,7 @@ pub fn run(
             .ipc(|| "publish current gains".into())
     };
     publish_gains(&controller, first_iteration)?;
-    eprintln!(
+    log_line!(
         "[controller] up: {} for {total} iterations, waiting with {}",
         controller.method().name(),
         scenario.timing.controller_wait.name()
@@ -189,7 +190,7 @@ pub fn run(
     // The index of the run's last iteration; unknown until gains arrive with --await-gains.
     let mut last_iteration = (!await_gains).then(|| total - 1);
     let mut phase = if await_gains {
-        eprintln!("[controller] waiting for gains from a learner before flying");
+        log_line!("[controller] waiting for gains from a learner before flying");
         Phase::AwaitingGains
     } else {
         Phase::Starting { iteration: first_iteration }
@@ -208,9 +209,10 @@ pub fn run(
             let g = *active.payload();
             let response = match controller.request_gains(g.kp, g.kd, g.reset_feedforward != 0) {
                 Ok(from) => {
-                    eprintln!(
+                    log_line!(
                         "[controller] gains ({}, {}) accepted, apply from iteration {from}",
-                        g.kp, g.kd
+                        g.kp,
+                        g.kd
                     );
                     if await_gains {
                         last_iteration = Some(from + total - 1);
@@ -228,7 +230,7 @@ pub fn run(
                     }
                 }
                 Err(why) => {
-                    eprintln!("[controller] gains ({}, {}) refused: {why}", g.kp, g.kd);
+                    log_line!("[controller] gains ({}, {}) refused: {why}", g.kp, g.kd);
                     let (kp, kd) = controller.gains();
                     GainsResponse {
                         accepted: 0,
@@ -249,7 +251,7 @@ pub fn run(
         }
 
         if poll_reset(&mut pending, &mut reset_seq)? && phase == Phase::Ending {
-            eprintln!("[controller] run complete");
+            log_line!("[controller] run complete");
             return Ok(());
         }
         if let Phase::Starting { iteration } = phase
@@ -289,7 +291,7 @@ pub fn run(
         };
         let Some(state) = received else {
             if !holding && !signals::stop_requested() && phase != Phase::Ending {
-                eprintln!(
+                log_line!(
                     "[controller] no state for {} periods: holding (waiting for the plant)",
                     scenario.timing.stale_state_periods
                 );
@@ -299,7 +301,7 @@ pub fn run(
         };
         let received_ns = now_ns();
         if holding {
-            eprintln!("[controller] states back");
+            log_line!("[controller] states back");
             holding = false;
         }
         let restarted = state.seq < last_seq;
@@ -313,7 +315,7 @@ pub fn run(
                     Phase::Starting { iteration } => iteration,
                     _ => 0,
                 });
-                eprintln!("[controller] the plant restarted; flying iteration {iteration} again");
+                log_line!("[controller] the plant restarted; flying iteration {iteration} again");
                 phase = Phase::Starting { iteration };
                 reset_seq = None;
                 pending = None;
@@ -350,7 +352,7 @@ pub fn run(
                 persist::save(path, &controller.learning_state(), fingerprint)?;
             }
             report_pub.send_copy(report).ipc(|| "publish iteration report".into())?;
-            eprintln!(
+            log_line!(
                 "[controller] iteration {:>3}: total error {:>10.4} m s  rms {:.4} m  max {:.4} m  lag {:+.4} s{}",
                 report.iteration,
                 report.total_error_m_s,
@@ -376,7 +378,7 @@ pub fn run(
             }
         }
     }
-    eprintln!("[controller] stopping on {}", signals::describe());
+    log_line!("[controller] stopping on {}", signals::describe());
     Ok(())
 }
 

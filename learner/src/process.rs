@@ -11,6 +11,7 @@ use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::config::Scenario;
 use rlilc_contract::gains_file::{GridOptimum, LearnedGains};
+use rlilc_contract::log_line;
 use rlilc_contract::services::{Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wire::LearnerProgress;
@@ -80,14 +81,14 @@ pub fn main(args: LearnerArgs) -> ExitCode {
     let (scenario, endpoint) = match args.common.load() {
         Ok(v) => v,
         Err(e) => {
-            eprintln!("[learner] error: {e}");
+            log_line!("[learner] error: {e}");
             return ExitCode::from(EXIT_USAGE);
         }
     };
     match run(&args, &scenario, &endpoint) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("[learner] error: {e:#}");
+            log_line!("[learner] error: {e:#}");
             ExitCode::from(EXIT_FAILURE)
         }
     }
@@ -114,7 +115,7 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
         let json =
             std::fs::read_to_string(&state_path).with_context(|| format!("read {}", state_path.display()))?;
         let learner = Learner::from_json(&json, rl).map_err(anyhow::Error::msg).context("resume")?;
-        eprintln!("[learner] resuming from {} at episode {}", state_path.display(), learner.episode());
+        log_line!("[learner] resuming from {} at episode {}", state_path.display(), learner.episode());
         learner
     } else {
         Learner::new(rl, scenario.seed)
@@ -150,7 +151,7 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
         Ok(())
     };
 
-    eprintln!(
+    log_line!(
         "[learner] {} environment: {} episodes x {} actions, {} iterations per evaluation, {} reward, grid {}x{} from ({}, {})",
         env.name(),
         rl.episodes,
@@ -203,7 +204,7 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
     let grid_optimum = if args.no_grid_search {
         None
     } else {
-        eprintln!("[learner] grid search over {} points for comparison", learner.grid().len());
+        log_line!("[learner] grid search over {} points for comparison", learner.grid().len());
         let (best, best_reward) = learner.grid_search(env.as_mut(), threads * 8)?;
         let (gkp, gkd) = learner.grid().gains(best);
         Some(GridOptimum { kp: gkp, kd: gkd, reward: best_reward, points: learner.grid().len() as u64 })
@@ -223,19 +224,19 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
     publish(&learner, kp, kd, reward, true)?;
 
     let paper_reward = learner.cache().get(&paper).map(|s| s.reward);
-    eprintln!(
+    log_line!(
         "[learner] learned ({kp:.2}, {kd:.2}), reward {reward:.3}, after {} actions and {} distinct evaluations",
         learner.steps().len(),
         learner.evaluations()
     );
-    eprintln!(
+    log_line!(
         "[learner] the greedy policy alone recommends ({greedy_kp:.2}, {greedy_kd:.2}), reward {greedy_reward:.3}"
     );
     if let Some(r) = paper_reward {
-        eprintln!("[learner] the paper's start ({}, {}) scores {r:.3}", rl.start_kp, rl.start_kd);
+        log_line!("[learner] the paper's start ({}, {}) scores {r:.3}", rl.start_kp, rl.start_kd);
     }
     if let Some(g) = &grid_optimum {
-        eprintln!(
+        log_line!(
             "[learner] grid-search optimum ({:.2}, {:.2}) scores {:.3} over {} evaluations; Q-learning reached {:.0} % of it",
             g.kp,
             g.kd,
@@ -244,11 +245,11 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
             100.0 * reward / g.reward
         );
     }
-    eprintln!("[learner] results in {}", out.display());
+    log_line!("[learner] results in {}", out.display());
 
     if args.deploy {
         let response = live::deploy(endpoint, kp, kd)?;
-        eprintln!(
+        log_line!(
             "[learner] deployed ({kp:.2}, {kd:.2}): the controller applies them from iteration {}",
             response.applies_from_iteration
         );

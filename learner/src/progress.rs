@@ -1,6 +1,7 @@
 //! Progress of long training on stderr: a self-updating line on a terminal, a line every few
 //! seconds otherwise (logs, CI).
 
+use rlilc_contract::log_line;
 use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
 
@@ -47,15 +48,14 @@ impl Progress {
             elapsed,
             if eta.is_finite() { format!("{eta:.0} s") } else { "?".into() }
         );
-        let mut err = std::io::stderr().lock();
         if self.terminal {
-            let _ = write!(err, "\r\x1b[2K{line}");
-            if finished {
-                let _ = writeln!(err);
-            }
+            // Redraw in place; one write, so a sibling's line cannot split the escape sequence.
+            let newline = if finished { "\n" } else { "" };
+            let mut err = std::io::stderr().lock();
+            let _ = err.write_all(format!("\r\x1b[2K{line}{newline}").as_bytes());
+            let _ = err.flush();
         } else {
-            let _ = writeln!(err, "{line}");
+            log_line!("{line}");
         }
-        let _ = err.flush();
     }
 }

@@ -23,6 +23,7 @@ use hdrhistogram::Histogram;
 use rlilc_contract::cli::{EXIT_USAGE, ProcessArgs, WaitArg};
 use rlilc_contract::clock::{now_ns, sleep_until_ns};
 use rlilc_contract::config::{Clock, Scenario};
+use rlilc_contract::log_line;
 use rlilc_contract::services::IpcError;
 use rlilc_contract::services::{self, Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
@@ -50,7 +51,7 @@ pub fn main(args: PlantArgs) -> ExitCode {
     let (mut scenario, endpoint) = match args.common.load() {
         Ok(v) => v,
         Err(e) => {
-            eprintln!("[plant] error: {e}");
+            log_line!("[plant] error: {e}");
             return ExitCode::from(EXIT_USAGE);
         }
     };
@@ -60,7 +61,7 @@ pub fn main(args: PlantArgs) -> ExitCode {
     match run(&scenario, &endpoint) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("[plant] error: {e:#}");
+            log_line!("[plant] error: {e:#}");
             ExitCode::from(rlilc_contract::cli::EXIT_FAILURE)
         }
     }
@@ -221,7 +222,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
             Clock::Realtime => None,
         },
     };
-    eprintln!(
+    log_line!(
         "[plant] up: {} clock, waiting with {}, services {}",
         scenario.timing.clock.name(),
         scenario.timing.plant_wait.name(),
@@ -302,13 +303,13 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
     let stats = plant.timing.stats(&plant.sim, scenario.timing.clock, plant.sim.iteration(), false);
     plant.stats_pub.send_copy(stats).ipc(|| "publish final loop stats".into())?;
     if let Some(p) = plant.pacer.as_ref().filter(|p| p.waits > 0) {
-        eprintln!(
+        log_line!(
             "[plant] waited for the recorder {} times, {:.1} ms in all",
             p.waits,
             p.waited_ns as f64 / 1e6
         );
     }
-    eprintln!("[plant] stopping on {}", signals::describe());
+    log_line!("[plant] stopping on {}", signals::describe());
     Ok(())
 }
 
@@ -390,7 +391,7 @@ impl Plant<'_> {
         let limit = self.scenario.timing.stale_command_periods;
         if self.fresh {
             if self.mode == Mode::Failsafe {
-                eprintln!(
+                log_line!(
                     "[plant] commands back at iteration {} sample {}: failsafe released",
                     self.sim.iteration(),
                     self.sim.sample()
@@ -401,7 +402,7 @@ impl Plant<'_> {
         } else if self.stale_periods >= limit && self.mode == Mode::Flying {
             self.mode = Mode::Failsafe;
             self.timing.failsafe_entries += 1;
-            eprintln!(
+            log_line!(
                 "[plant] FAILSAFE engaged at iteration {} sample {}: no command for {} periods \
                  (last command answered sample {}); holding level attitude and hover thrust",
                 self.sim.iteration(),
@@ -434,11 +435,11 @@ impl Plant<'_> {
             self.stats_pub.send_copy(stats).ipc(|| "publish loop stats".into())?;
             if request.end_of_run != 0 {
                 self.mode = Mode::Idle;
-                eprintln!("[plant] end of run after iteration {}; idle", self.sim.iteration());
+                log_line!("[plant] end of run after iteration {}; idle", self.sim.iteration());
             } else {
                 self.sim.reset(request.next_iteration);
                 if self.mode == Mode::Idle {
-                    eprintln!("[plant] flying from iteration {}", request.next_iteration);
+                    log_line!("[plant] flying from iteration {}", request.next_iteration);
                 }
                 self.mode = Mode::Flying;
             }
@@ -531,7 +532,7 @@ impl Pacer {
                 !self.endpoint.live_nodes()?.iter().any(|(name, _)| name == "rlilc-recorder")
             };
             if gone || since.elapsed() >= PACE_STALL_LIMIT {
-                eprintln!(
+                log_line!(
                     "[plant] the recorder {} at state {confirmed}: no longer waiting for it (its file will show the gap)",
                     if gone { "is gone" } else { "made no progress for 5 s" }
                 );

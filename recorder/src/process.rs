@@ -36,6 +36,7 @@ use iceoryx2::prelude::ipc;
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::clock::now_ns;
 use rlilc_contract::config::{Clock, Scenario};
+use rlilc_contract::log_line;
 use rlilc_contract::services::{self, DEEP_BUFFER, Endpoint, IpcContext, IpcError, PubSub, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wire::*;
@@ -107,7 +108,7 @@ pub fn main(args: RecorderArgs) -> ExitCode {
     let (scenario, endpoint) = match args.common.load() {
         Ok(v) => v,
         Err(e) => {
-            eprintln!("[recorder] error: {e}");
+            log_line!("[recorder] error: {e}");
             return ExitCode::from(EXIT_USAGE);
         }
     };
@@ -116,18 +117,18 @@ pub fn main(args: RecorderArgs) -> ExitCode {
         Clock::Realtime => REALTIME_POLL_MS,
     });
     if !(poll_ms > 0.0 && poll_ms <= 1000.0) {
-        eprintln!("[recorder] error: --poll-ms must be in (0, 1000], got {poll_ms}");
+        log_line!("[recorder] error: --poll-ms must be in (0, 1000], got {poll_ms}");
         return ExitCode::from(EXIT_USAGE);
     }
     if args.output.exists() {
-        eprintln!("[recorder] error: {} exists; a recording is never overwritten", args.output.display());
+        log_line!("[recorder] error: {} exists; a recording is never overwritten", args.output.display());
         return ExitCode::from(EXIT_USAGE);
     }
     let poll = Duration::from_secs_f64(poll_ms / 1000.0);
     match run(&scenario, &endpoint, &args.output, poll) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("[recorder] error: {e:#}");
+            log_line!("[recorder] error: {e:#}");
             ExitCode::from(EXIT_FAILURE)
         }
     }
@@ -353,12 +354,16 @@ fn write_loop(
                     // Every break is in the file; the log names the first few.
                     reported += 1;
                     if reported <= 5 {
-                        eprintln!(
+                        log_line!(
                             "[recorder] {} on {}: expected {}, got {} ({} missing)",
-                            e.kind, e.topic, e.expected, e.received, e.missing
+                            e.kind,
+                            e.topic,
+                            e.expected,
+                            e.received,
+                            e.missing
                         );
                     } else if reported == 6 {
-                        eprintln!("[recorder] more breaks follow; all are recorded on /recorder/gaps");
+                        log_line!("[recorder] more breaks follow; all are recorded on /recorder/gaps");
                     }
                 }
             }
@@ -397,7 +402,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
         .name("recorder-writer".into())
         .spawn(move || write_loop(writer, rx, writer_backlog))
         .context("start the writer thread")?;
-    eprintln!(
+    log_line!(
         "[recorder] up: recording {} into {}, polling every {:.1} ms",
         endpoint.service_name("*"),
         output.display(),
@@ -438,7 +443,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
             }
         } else if !warned {
             warned = true;
-            eprintln!(
+            log_line!(
                 "[recorder] the writer is {MAX_BACKLOG} samples behind: pausing until it catches up \
                  (a lockstep plant waits; elsewhere losses are counted as gaps)"
             );
@@ -455,7 +460,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
     let t = &end.totals;
     let count = |topic| t.get(topic).messages;
     use crate::channels::Topic;
-    eprintln!(
+    log_line!(
         "[recorder] wrote {}: {} messages ({} states, {} commands, {} iteration reports), {} chunks; \
          {} gaps ({} samples missing); writer backlog peaked at {} samples",
         output.display(),

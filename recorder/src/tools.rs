@@ -7,6 +7,7 @@ use crate::export;
 use crate::read::{ReadError, Recording};
 use crate::report::{self, ReportError, ReportOptions};
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE};
+use rlilc_contract::log_line;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -47,7 +48,7 @@ fn beside(recording: &Path, suffix: &str) -> PathBuf {
 
 fn read(path: &Path, tool: &str) -> Result<Recording, ExitCode> {
     Recording::read(path).map_err(|e: ReadError| {
-        eprintln!("rlilc {tool}: {e}");
+        log_line!("rlilc {tool}: {e}");
         ExitCode::from(EXIT_USAGE)
     })
 }
@@ -67,15 +68,15 @@ pub fn report_main(args: ReportArgs) -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e @ ReportError::NoSuchIteration(..)) => {
-            eprintln!("rlilc report: {e}");
+            log_line!("rlilc report: {e}");
             ExitCode::from(EXIT_USAGE)
         }
         Err(e @ ReportError::Read(_)) => {
-            eprintln!("rlilc report: {e}");
+            log_line!("rlilc report: {e}");
             ExitCode::from(EXIT_USAGE)
         }
         Err(e) => {
-            eprintln!("rlilc report: {e}");
+            log_line!("rlilc report: {e}");
             ExitCode::from(EXIT_FAILURE)
         }
     }
@@ -88,7 +89,7 @@ pub fn export_csv_main(args: ExportCsvArgs) -> ExitCode {
         Err(code) => return code,
     };
     if let Some(why) = &recording.damage {
-        eprintln!(
+        log_line!(
             "rlilc export: {} is incomplete ({why}); exporting what it holds",
             args.recording.display()
         );
@@ -103,11 +104,11 @@ pub fn export_csv_main(args: ExportCsvArgs) -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e @ export::ExportError::Content { .. }) => {
-            eprintln!("rlilc export: {e}");
+            log_line!("rlilc export: {e}");
             ExitCode::from(EXIT_USAGE)
         }
         Err(e) => {
-            eprintln!("rlilc export: {e}");
+            log_line!("rlilc export: {e}");
             ExitCode::from(EXIT_FAILURE)
         }
     }

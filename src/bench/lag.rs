@@ -9,6 +9,7 @@ use anyhow::{Result, bail};
 use rlilc_contract::cli::ProcessArgs;
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE};
 use rlilc_contract::config::{Scenario, TrajectoryKind};
+use rlilc_contract::log_line;
 use rlilc_contract::metrics::MetricDetail;
 use rlilc_contract::wire::{IterationReport, Method};
 use serde::Serialize;
@@ -202,7 +203,7 @@ pub fn main(args: &LagArgs) -> ExitCode {
     let runs = match run(args) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("rlilc: {e:#}");
+            log_line!("rlilc: {e:#}");
             return ExitCode::from(EXIT_USAGE);
         }
     };
@@ -210,14 +211,14 @@ pub fn main(args: &LagArgs) -> ExitCode {
     match crate::bench::figures::save(&crate::bench::figures::lag(&runs), &args.plot) {
         Ok([png, svg]) => println!("\nplot: {} and {}", png.display(), svg.display()),
         Err(e) => {
-            eprintln!("rlilc: cannot write the plot: {e:#}");
+            log_line!("rlilc: cannot write the plot: {e:#}");
             return ExitCode::from(EXIT_FAILURE);
         }
     }
     if let Some(path) = &args.csv
         && let Err(e) = std::fs::write(path, csv(&runs))
     {
-        eprintln!("rlilc: cannot write {}: {e}", path.display());
+        log_line!("rlilc: cannot write {}: {e}", path.display());
         return ExitCode::from(EXIT_FAILURE);
     }
     ExitCode::SUCCESS

@@ -27,6 +27,7 @@ use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE};
 use rlilc_contract::clock::{self, now_ns, sleep_until_ns};
 use rlilc_contract::config::Timing;
+use rlilc_contract::log_line;
 use rlilc_contract::services::Endpoint;
 use rlilc_contract::signals;
 use rlilc_contract::wire::{Command, State};
@@ -180,7 +181,7 @@ pub fn main(args: &LatencyArgs) -> ExitCode {
     let plan = match Plan::new(args) {
         Ok(p) => p,
         Err(e) => {
-            eprintln!("rlilc: {e}");
+            log_line!("rlilc: {e}");
             return ExitCode::from(EXIT_USAGE);
         }
     };
@@ -188,7 +189,7 @@ pub fn main(args: &LatencyArgs) -> ExitCode {
     clock::tighten_timer_slack();
     match run(args, plan) {
         Ok(outcomes) if signals::stop_requested() => {
-            eprintln!("[bench] interrupted after {} row(s)", outcomes.len());
+            log_line!("[bench] interrupted after {} row(s)", outcomes.len());
             ExitCode::from(EXIT_INTERRUPTED)
         }
         Ok(outcomes) if outcomes.iter().any(|o| matches!(o, Outcome::Failed(..))) => {
@@ -196,7 +197,7 @@ pub fn main(args: &LatencyArgs) -> ExitCode {
         }
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("rlilc: {e:#}");
+            log_line!("rlilc: {e:#}");
             ExitCode::from(EXIT_FAILURE)
         }
     }
@@ -243,7 +244,7 @@ fn run(args: &LatencyArgs, mut plan: Plan) -> Result<Vec<Outcome>> {
     let periodic_rows = plan.rows.iter().filter(|r| r.pacing == Pacing::Periodic).count() as u64;
     let periodic_s =
         periodic_rows * (args.warmup + args.samples) as u64 * plan.settings.period_ns / 1_000_000_000;
-    eprintln!(
+    log_line!(
         "[bench] {} rows ({periodic_rows} at 100hz: about {periodic_s} s, plus the back-to-back rows); \
          the table follows on stdout",
         plan.rows.len()
@@ -254,12 +255,12 @@ fn run(args: &LatencyArgs, mut plan: Plan) -> Result<Vec<Outcome>> {
         if signals::stop_requested() {
             break;
         }
-        eprintln!("[bench] {}/{}: {row}", k + 1, plan.rows.len());
+        log_line!("[bench] {}/{}: {row}", k + 1, plan.rows.len());
         match measure_row(*row, &plan.settings) {
             Ok(r) => outcomes.push(Outcome::Measured(Box::new(r))),
             Err(_) if signals::stop_requested() => break,
             Err(e) => {
-                eprintln!("[bench] {row} failed: {e:#}");
+                log_line!("[bench] {row} failed: {e:#}");
                 outcomes.push(Outcome::Failed(*row, format!("{e:#}")));
             }
         }

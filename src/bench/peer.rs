@@ -14,6 +14,7 @@ use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::EXIT_FAILURE;
 use rlilc_contract::clock::{self, now_ns, process_cpu_ns};
 use rlilc_contract::config::WaitStrategy;
+use rlilc_contract::log_line;
 use rlilc_contract::services::Endpoint;
 use rlilc_contract::signals;
 use rlilc_contract::wire::Command;
@@ -62,7 +63,7 @@ pub fn main(args: PeerArgs) -> ExitCode {
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("[bench-peer] error: {e:#}");
+            log_line!("[bench-peer] error: {e:#}");
             ExitCode::from(EXIT_FAILURE)
         }
     }

@@ -78,8 +78,10 @@ pub struct Ilc {
     kp: f64,
     kd: f64,
     dt_s: f64,
-    filter: Option<ZeroPhaseFilter>,
-    correction: Vec<f64>,
+    /// The Q-filter, all three channels in one pass.
+    filter: Option<ZeroPhaseFilter<3>>,
+    /// `correction[n][c]`: the channels' updated feedforward before the Q-filter.
+    correction: Vec<[f64; 3]>,
 }
 
 impl Ilc {
@@ -109,7 +111,7 @@ impl Ilc {
             kd: ilc.kd,
             dt_s: scenario.timing.dt_s,
             filter,
-            correction: vec![0.0; horizon + 1],
+            correction: vec![[0.0; 3]; horizon + 1],
         }
     }
 
@@ -143,22 +145,25 @@ impl Ilc {
             IlcForm::Difference => 1.0,
             IlcForm::Derivative => 1.0 / self.dt_s,
         };
-        for c in 0..3 {
-            let (axis, sign, lead) = (CHANNEL_AXIS[c], CHANNEL_SIGN[c], self.lead[c]);
-            let (lp, ld) = self.channel_gains(c);
-            let err = |m: usize| if m <= horizon { errors[m][axis] } else { 0.0 };
-            let channel = &mut ff.channels[c];
-            for n in 0..=horizon {
-                let ebar = err(n + lead);
+        let gains: [(f64, f64); 3] = std::array::from_fn(|c| self.channel_gains(c));
+        let err = |m: usize, axis: usize| if m <= horizon { errors[m][axis] } else { 0.0 };
+        for (n, corrected) in self.correction.iter_mut().enumerate() {
+            for c in 0..3 {
+                let (axis, lead, (lp, ld)) = (CHANNEL_AXIS[c], self.lead[c], gains[c]);
+                let ebar = err(n + lead, axis);
                 // e(n + lead - 1); with lead 0 the "previous" sample is n - 1 (0 at n = 0).
-                let before = if n + lead >= 1 { err(n + lead - 1) } else { 0.0 };
+                let before = if n + lead >= 1 { err(n + lead - 1, axis) } else { 0.0 };
                 let dbar = (ebar - before) * d_scale;
-                self.correction[n] = channel[n] + sign * (lp * ebar + ld * dbar);
+                corrected[c] = ff.channels[c][n] + CHANNEL_SIGN[c] * (lp * ebar + ld * dbar);
             }
-            if let Some(filter) = &mut self.filter {
-                filter.apply(&mut self.correction);
+        }
+        if let Some(filter) = &mut self.filter {
+            filter.apply_lanes(&mut self.correction);
+        }
+        for (c, channel) in ff.channels.iter_mut().enumerate() {
+            for (v, corrected) in channel.iter_mut().zip(&self.correction) {
+                *v = corrected[c];
             }
-            channel.copy_from_slice(&self.correction);
         }
     }
 }

@@ -30,16 +30,30 @@ impl Biquad {
         [self.b[1] - self.a[0] * dc + z2, z2]
     }
 
-    /// Filters `x` in place, forward, from state `z`.
-    fn run(&self, x: &mut [f64], mut z: [f64; 2]) {
+    /// Filters `LANES` independent signals in place, forward (`backward`: last sample first),
+    /// each from `x[first] * steady_state()`. The lanes' recursions interleave, so their
+    /// multiply-add chains overlap instead of each waiting on its own previous sample; per lane
+    /// the arithmetic is the same as filtering it alone.
+    fn run<const LANES: usize>(&self, x: &mut [[f64; LANES]], backward: bool) {
         let [b0, b1, b2] = self.b;
         let [a1, a2] = self.a;
-        for v in x.iter_mut() {
-            let input = *v;
-            let y = b0 * input + z[0];
-            z[0] = b1 * input - a1 * y + z[1];
-            z[1] = b2 * input - a2 * y;
-            *v = y;
+        let zi = self.steady_state();
+        let first = if backward { x[x.len() - 1] } else { x[0] };
+        let mut z0: [f64; LANES] = std::array::from_fn(|l| zi[0] * first[l]);
+        let mut z1: [f64; LANES] = std::array::from_fn(|l| zi[1] * first[l]);
+        let mut section = |v: &mut [f64; LANES]| {
+            for l in 0..LANES {
+                let input = v[l];
+                let y = b0 * input + z0[l];
+                z0[l] = b1 * input - a1 * y + z1[l];
+                z1[l] = b2 * input - a2 * y;
+                v[l] = y;
+            }
+        };
+        if backward {
+            x.iter_mut().rev().for_each(&mut section);
+        } else {
+            x.iter_mut().for_each(&mut section);
         }
     }
 
@@ -53,16 +67,17 @@ impl Biquad {
     }
 }
 
-/// Zero-phase filtering of fixed-length signals, with its scratch buffer allocated once.
+/// Zero-phase filtering of fixed-length signals, `LANES` at a time, with its scratch buffer
+/// allocated once.
 #[derive(Debug, Clone)]
-pub struct ZeroPhaseFilter {
+pub struct ZeroPhaseFilter<const LANES: usize = 1> {
     section: Biquad,
     pad: usize,
     edge: usize,
-    scratch: Vec<f64>,
+    scratch: Vec<[f64; LANES]>,
 }
 
-impl ZeroPhaseFilter {
+impl<const LANES: usize> ZeroPhaseFilter<LANES> {
     /// A filter for signals of up to `max_len` samples.
     ///
     /// The ends are extended with a constant over three cut-off periods, so the start-up
@@ -79,7 +94,7 @@ impl ZeroPhaseFilter {
             section: Biquad::butterworth_lowpass(cutoff_hz, sample_hz),
             pad,
             edge,
-            scratch: vec![0.0; max_len + 2 * pad],
+            scratch: vec![[0.0; LANES]; max_len + 2 * pad],
         }
     }
 
@@ -93,8 +108,9 @@ impl ZeroPhaseFilter {
         self.section.gain(f_hz, sample_hz).powi(2)
     }
 
-    /// Filters `x` in place (no allocation once constructed for this length).
-    pub fn apply(&mut self, x: &mut [f64]) {
+    /// Filters the `LANES` signals `x[..][lane]` in place, each on its own (no allocation once
+    /// constructed for this length).
+    pub fn apply_lanes(&mut self, x: &mut [[f64; LANES]]) {
         let n = x.len();
         if n < 2 {
             return;
@@ -104,19 +120,24 @@ impl ZeroPhaseFilter {
         assert!(len <= self.scratch.len(), "signal longer than the filter was built for");
         let ext = &mut self.scratch[..len];
         let edge = self.edge.min(n);
-        let head = x[..edge].iter().sum::<f64>() / edge as f64;
-        let tail = x[n - edge..].iter().sum::<f64>() / edge as f64;
-        ext[..pad].fill(head);
+        let mean = |part: &[[f64; LANES]]| -> [f64; LANES] {
+            std::array::from_fn(|l| part.iter().map(|v| v[l]).sum::<f64>() / edge as f64)
+        };
+        ext[..pad].fill(mean(&x[..edge]));
+        ext[pad + n..].fill(mean(&x[n - edge..]));
         ext[pad..pad + n].copy_from_slice(x);
-        ext[pad + n..].fill(tail);
-        let zi = self.section.steady_state();
-        let first = ext[0];
-        self.section.run(ext, [zi[0] * first, zi[1] * first]);
-        ext.reverse();
-        let first = ext[0];
-        self.section.run(ext, [zi[0] * first, zi[1] * first]);
-        ext.reverse();
+        self.section.run(ext, false);
+        self.section.run(ext, true);
         x.copy_from_slice(&ext[pad..pad + n]);
+    }
+}
+
+impl ZeroPhaseFilter<1> {
+    /// Filters one signal in place.
+    pub fn apply(&mut self, x: &mut [f64]) {
+        let (lanes, rest) = x.as_chunks_mut::<1>();
+        debug_assert!(rest.is_empty());
+        self.apply_lanes(lanes);
     }
 }
 
@@ -160,6 +181,23 @@ mod tests {
         // Away from the ends the slow sine is kept without delay and the fast one is gone.
         for n in 1000..5000 {
             assert_abs_diff_eq!(x[n], slow(n) * filter.gain(0.02, 100.0), epsilon = 2e-3);
+        }
+    }
+
+    #[test]
+    fn lanes_are_filtered_exactly_as_each_alone() {
+        let signals: [Vec<f64>; 3] = std::array::from_fn(|lane| {
+            (0..3001)
+                .map(|n| ((n * (lane + 1)) as f64 * 0.013).sin() + lane as f64 - 0.002 * n as f64)
+                .collect()
+        });
+        let mut together: Vec<[f64; 3]> = (0..3001).map(|n| std::array::from_fn(|l| signals[l][n])).collect();
+        ZeroPhaseFilter::<3>::new(0.2, 100.0, 3001).apply_lanes(&mut together);
+        let mut alone = ZeroPhaseFilter::new(0.2, 100.0, 3001);
+        for lane in 0..3 {
+            let mut x = signals[lane].clone();
+            alone.apply(&mut x);
+            assert!(x.iter().zip(&together).all(|(a, t)| a.to_bits() == t[lane].to_bits()), "lane {lane}");
         }
     }
 }

@@ -209,8 +209,9 @@ pub fn run(
             let g = *active.payload();
             let response = match controller.request_gains(g.kp, g.kd, g.reset_feedforward != 0) {
                 Ok(from) => {
+                    // 4 decimals: the learner's grid points carry float noise (min + 23 * 0.05).
                     log_line!(
-                        "[controller] gains ({}, {}) accepted, apply from iteration {from}",
+                        "[controller] gains ({:.4}, {:.4}) accepted, apply from iteration {from}",
                         g.kp,
                         g.kd
                     );

@@ -135,8 +135,7 @@ impl<const LANES: usize> ZeroPhaseFilter<LANES> {
 impl ZeroPhaseFilter<1> {
     /// Filters one signal in place.
     pub fn apply(&mut self, x: &mut [f64]) {
-        let (lanes, rest) = x.as_chunks_mut::<1>();
-        debug_assert!(rest.is_empty());
+        let (lanes, _) = x.as_chunks_mut::<1>(); // chunks of one: nothing is left over
         self.apply_lanes(lanes);
     }
 }

@@ -1,5 +1,6 @@
 //! Micro-benchmarks of the hot paths: plant step, controller step, ILC update, Q-filter, one
-//! 60 s flight in-process, one learner evaluation. Seeded inputs, the default scenario.
+//! 60 s flight in-process (whole, and its steps alone), one learner evaluation. Seeded inputs,
+//! the default scenario.
 //!
 //! `cargo bench --bench control`
 
@@ -83,6 +84,28 @@ fn flight(c: &mut Criterion) {
     });
 }
 
+/// The same 6001 steps without the learning update and the metrics at the end: the share of the
+/// flight that is plant + controller alone.
+fn flight_steps(c: &mut Criterion) {
+    let scenario = Scenario::default();
+    let mut sim = Simulator::new(&scenario);
+    let mut controller = Controller::new(&scenario, MetricDetail::Basic);
+    let mut state = State::default();
+    c.bench_function("60 s of plant + controller steps in-process (no ILC update, no metrics)", |b| {
+        b.iter(|| {
+            sim.reset(0);
+            controller.begin_iteration(0);
+            for _ in 0..=scenario.horizon_samples() {
+                sim.observe(&mut state);
+                state.seq += 1;
+                let command = controller.step(&state, 0);
+                sim.step(&command.inputs);
+            }
+            black_box(sim.body().position_m)
+        })
+    });
+}
+
 fn learner_evaluation(c: &mut Criterion) {
     let scenario = Scenario::default();
     let env = rlilc_learner::env::TwinEnv::new(&scenario, 1);
@@ -94,5 +117,14 @@ fn learner_evaluation(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, plant_step, controller_step, ilc_update, q_filter, flight, learner_evaluation);
+criterion_group!(
+    benches,
+    plant_step,
+    controller_step,
+    ilc_update,
+    q_filter,
+    flight,
+    flight_steps,
+    learner_evaluation
+);
 criterion_main!(benches);

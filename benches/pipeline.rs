@@ -30,6 +30,12 @@ fn us(v: &Value) -> f64 {
     v.as_u64().unwrap_or(0) as f64 / 1e3
 }
 
+/// The CSV's latency columns: count, p50, p90, p99, p99.9, max [us].
+fn latency_csv(l: &Value) -> String {
+    let [p50, p90, p99, p999, max] = ["p50", "p90", "p99", "p999", "max"].map(|k| us(&l[k]));
+    format!("{},{p50},{p90},{p99},{p999},{max}", l["count"])
+}
+
 fn cpu_percent(summary: &Value, role: &str) -> f64 {
     let p = summary["processes"].as_array().unwrap().iter().find(|p| p["role"] == role).unwrap();
     100.0 * p["cpu_s"].as_f64().unwrap() / p["wall_s"].as_f64().unwrap()
@@ -69,13 +75,8 @@ fn main() {
         );
         let _ = writeln!(
             csv,
-            "lockstep,{pw},{cw},{},{},{},{},{},{},{median},,,{:.1},{:.1}",
-            l["count"],
-            us(&l["p50"]),
-            us(&l["p90"]),
-            us(&l["p99"]),
-            us(&l["p999"]),
-            us(&l["max"]),
+            "lockstep,{pw},{cw},{},{median},,,{:.1},{:.1}",
+            latency_csv(l),
             cpu_percent(&s, "plant"),
             cpu_percent(&s, "controller")
         );
@@ -128,13 +129,8 @@ fn main() {
         );
         let _ = writeln!(
             csv,
-            "realtime,{pw},{cw},{},{},{},{},{},{},,{},{},{plant:.1},{controller:.1}",
-            l["count"],
-            us(&l["p50"]),
-            us(&l["p90"]),
-            us(&l["p99"]),
-            us(&l["p999"]),
-            us(&l["max"]),
+            "realtime,{pw},{cw},{},,{},{},{plant:.1},{controller:.1}",
+            latency_csv(l),
             s["deadline_misses"],
             us(&s["period_jitter_ns"]["p99"])
         );

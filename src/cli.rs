@@ -49,6 +49,16 @@ pub enum Command {
         #[command(subcommand)]
         action: crate::bench::BenchAction,
     },
+    /// Judge a plant against the plant contract (docs/PLANT_CONTRACT.md).
+    ///
+    /// Plays the controller: resets, hover, a step in each input (thrust, roll, pitch, yaw),
+    /// command loss, NaN and infinite commands, the end of the run; then prints one line per case
+    /// (PASS/FAIL, what the plant did, what the contract asks). Checks the plant running in
+    /// --domain for --vehicle, or starts one with --plant-exe (the simulator is
+    /// `rlilc-plant`; `bridges/python/rlilc-plant-py` is the Python plant). Every expected value
+    /// comes from the scenario: pass the one the plant flies. Exit codes: 0 every case passed;
+    /// 1 a case failed or the check could not run; 2 bad arguments.
+    PlantCheck(crate::plant_check::PlantCheckArgs),
     /// Print or check the effective scenario.
     Config {
         #[command(subcommand)]
@@ -101,6 +111,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Some(Command::Config { action }) => config(action),
         Some(Command::Compare(args)) => run_compare(&args),
         Some(Command::Plant(args)) => rlilc_plant::process::main(args),
+        Some(Command::PlantCheck(args)) => crate::plant_check::main(args),
         Some(Command::Controller(args)) => rlilc_controller::process::main(args),
         Some(Command::Learner(args)) => rlilc_learner::process::main(args),
         Some(Command::Bench { action }) => crate::bench::run(action),

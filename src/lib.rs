@@ -8,5 +8,6 @@ pub mod bench;
 pub mod cli;
 pub mod compare;
 pub mod launch;
+pub mod plant_check;
 pub mod summary;
 pub mod supervise;

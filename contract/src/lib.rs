@@ -1,6 +1,7 @@
 //! The contract every rlilc process shares.
 //!
-//! - [`wire`]: the `#[repr(C)]` shared-memory messages (state, command, reset, reports, gains).
+//! - [`wire`]: the `#[repr(C)]` shared-memory messages (state, command, reset, reports, gains);
+//!   [`layout`]: their byte layout as data, for bindings in other languages.
 //! - [`services`]: service names under one versioned prefix, one QoS per service.
 //! - [`config`]: the scenario (TOML), with the paper's values compiled in.
 //! - [`trajectory`], [`metrics`]: the reference and how tracking is scored, for everyone alike.
@@ -21,6 +22,7 @@ pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod gains_file;
+pub mod layout;
 pub mod log;
 pub mod metrics;
 pub mod random;

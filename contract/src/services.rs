@@ -196,34 +196,162 @@ pub const RECORDER_WINDOW: u64 = DEEP_BUFFER as u64 * 3 / 4;
 /// Buffer of a subscriber that only needs the newest samples (controller, monitors).
 pub const SHALLOW_BUFFER: usize = 4;
 
-/// Subscribers a stream service admits: controller, recorder, learner, launcher, two tools
-/// (`iox2 service hz`, a bridge), and a margin for a restarted process whose dead predecessor
-/// has not been swept yet.
-const MAX_SUBSCRIBERS: usize = 8;
+/// The QoS every rlilc service is opened with, beyond the per-service values in [`specs`]. A
+/// peer in another language must open its services with exactly these (iceoryx2 treats them as
+/// requirements on `open`); `rlilc contract export` writes them out for it.
+pub mod qos {
+    /// Subscribers a stream service admits: controller, recorder, learner, launcher, two tools
+    /// (`iox2 service hz`, a bridge), and a margin for a restarted process whose dead
+    /// predecessor has not been swept yet.
+    pub const MAX_SUBSCRIBERS: usize = 8;
+    /// Publishers a stream service admits: the owner, a restarted owner before the sweep, and a
+    /// tool (`iox2 service replay` or a tunnel).
+    pub const MAX_PUBLISHERS: usize = 3;
+    /// Samples a subscriber may hold at once.
+    pub const SUBSCRIBER_MAX_BORROWED_SAMPLES: usize = 2;
+    /// Nodes that may open one service.
+    pub const MAX_NODES: usize = 16;
+    /// A full subscriber queue overwrites its oldest sample: a slow observer can never block the
+    /// plant or the controller. The recorder detects such losses from sequence numbers.
+    pub const SAFE_OVERFLOW: bool = true;
+    /// Request-response: clients per service.
+    pub const MAX_CLIENTS: usize = 4;
+    /// Request-response: servers per service (the owner and a restarted owner).
+    pub const MAX_SERVERS: usize = 2;
+    /// Request-response: requests one client may have in flight.
+    pub const MAX_ACTIVE_REQUESTS_PER_CLIENT: usize = 2;
+    /// Request-response: responses buffered per request.
+    pub const MAX_RESPONSE_BUFFER_SIZE: usize = 2;
+    /// Request-response: every request expects an answer.
+    pub const FIRE_AND_FORGET: bool = false;
+    /// Events: notifiers per service.
+    pub const MAX_NOTIFIERS: usize = 8;
+    /// Events: listeners per service.
+    pub const MAX_LISTENERS: usize = 8;
+}
 
-/// Publishers a stream service admits: the owner, a restarted owner before the sweep, and a
-/// tool (`iox2 service replay` or a tunnel).
-const MAX_PUBLISHERS: usize = 3;
+/// A publish-subscribe service's own settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StreamQos {
+    /// Samples a late subscriber receives on connecting.
+    pub history: usize,
+    /// Largest queue a subscriber may ask for.
+    pub max_buffer: usize,
+}
+
+/// Plant -> all: vehicle state, 100 Hz.
+pub const STATE: (&str, StreamQos) = ("state", StreamQos { history: 1, max_buffer: DEEP_BUFFER });
+/// Controller -> plant: control inputs, one per state.
+pub const COMMAND: (&str, StreamQos) = ("command", StreamQos { history: 1, max_buffer: DEEP_BUFFER });
+/// Plant -> all: loop timing at each iteration boundary.
+pub const LOOP_STATS: (&str, StreamQos) = ("loop_stats", StreamQos { history: 4, max_buffer: 64 });
+/// Controller -> all: metrics per iteration.
+pub const ITERATION_REPORT: (&str, StreamQos) =
+    ("iteration_report", StreamQos { history: 4, max_buffer: 256 });
+/// Controller -> all: the gains in force.
+pub const CURRENT_GAINS: (&str, StreamQos) = ("current_gains", StreamQos { history: 1, max_buffer: 16 });
+/// Learner -> all: training progress. Bursts of one message per action at the end of each
+/// episode: deep, like the streams.
+pub const LEARNER_PROGRESS: (&str, StreamQos) =
+    ("learner_progress", StreamQos { history: 1, max_buffer: DEEP_BUFFER });
+/// Recorder -> lockstep plant: how far the recorder has read.
+pub const RECORDER_PROGRESS: (&str, StreamQos) =
+    ("recorder_progress", StreamQos { history: 1, max_buffer: SHALLOW_BUFFER });
+/// Controller -> plant: reset / end of run (request-response).
+pub const RESET: &str = "reset";
+/// Learner -> controller: new ILC gains (request-response).
+pub const GAINS: &str = "gains";
+/// Wakes the controller: notified after each state (event).
+pub const WAKE_CONTROLLER: &str = "wake_controller";
+/// Wakes the plant: notified after each command and reset request (event).
+pub const WAKE_PLANT: &str = "wake_plant";
+
+/// The messaging pattern of a service, with what travels on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pattern {
+    /// Publish-subscribe of one wire type.
+    PublishSubscribe {
+        /// iceoryx2 type name of the payload.
+        payload: &'static str,
+        /// History and queue depth.
+        qos: StreamQos,
+    },
+    /// Request-response.
+    RequestResponse {
+        /// iceoryx2 type name of the request.
+        request: &'static str,
+        /// iceoryx2 type name of the response.
+        response: &'static str,
+    },
+    /// An event (wake-ups, no payload).
+    Event,
+}
+
+/// One service of a vehicle, as a peer must open it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceSpec {
+    /// The last segment of the name (`rlilc/v1/<vehicle>/<name>`).
+    pub name: &'static str,
+    /// Pattern, payload types and per-service QoS.
+    pub pattern: Pattern,
+    /// Who writes it (publisher, server, notifier side) and who reads it.
+    pub from_to: &'static str,
+}
+
+/// Every service of a vehicle, with the types and settings [`Services::open`] uses.
+pub fn specs() -> Vec<ServiceSpec> {
+    use crate::layout::type_name_of as name;
+    let stream = |(service, qos): (&'static str, StreamQos), payload, from_to| ServiceSpec {
+        name: service,
+        pattern: Pattern::PublishSubscribe { payload, qos },
+        from_to,
+    };
+    let request_response = |service, request, response, from_to| ServiceSpec {
+        name: service,
+        pattern: Pattern::RequestResponse { request, response },
+        from_to,
+    };
+    let event = |service, from_to| ServiceSpec { name: service, pattern: Pattern::Event, from_to };
+    vec![
+        stream(STATE, name::<State>(), "plant -> controller, recorder, tools"),
+        stream(COMMAND, name::<Command>(), "controller -> plant, recorder"),
+        request_response(
+            RESET,
+            name::<ResetRequest>(),
+            name::<ResetResponse>(),
+            "controller (client) -> plant (server)",
+        ),
+        stream(LOOP_STATS, name::<LoopStats>(), "plant -> launcher, recorder"),
+        stream(ITERATION_REPORT, name::<IterationReport>(), "controller -> launcher, learner, recorder"),
+        request_response(
+            GAINS,
+            name::<GainsRequest>(),
+            name::<GainsResponse>(),
+            "learner (client) -> controller (server)",
+        ),
+        stream(CURRENT_GAINS, name::<CurrentGains>(), "controller -> learner, recorder"),
+        stream(LEARNER_PROGRESS, name::<LearnerProgress>(), "learner -> recorder"),
+        stream(RECORDER_PROGRESS, name::<RecorderProgress>(), "recorder -> lockstep plant"),
+        event(WAKE_CONTROLLER, "plant (notifier) -> controller (listener)"),
+        event(WAKE_PLANT, "controller (notifier) -> plant (listener)"),
+    ]
+}
 
 fn stream<T: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     endpoint: &Endpoint,
-    service: &str,
-    history: usize,
-    max_buffer: usize,
+    (service, settings): (&str, StreamQos),
 ) -> Result<PubSub<T>, IpcError> {
     let name = endpoint.service_name(service);
     node.service_builder(&name.as_str().try_into().ipc(|| format!("service name {name}"))?)
         .publish_subscribe::<T>()
-        .history_size(history)
-        .subscriber_max_buffer_size(max_buffer)
-        .subscriber_max_borrowed_samples(2)
-        .max_publishers(MAX_PUBLISHERS)
-        .max_subscribers(MAX_SUBSCRIBERS)
-        .max_nodes(16)
-        // A full subscriber queue overwrites its oldest sample: a slow observer can never block
-        // the plant or the controller. The recorder detects such losses from sequence numbers.
-        .enable_safe_overflow(true)
+        .history_size(settings.history)
+        .subscriber_max_buffer_size(settings.max_buffer)
+        .subscriber_max_borrowed_samples(qos::SUBSCRIBER_MAX_BORROWED_SAMPLES)
+        .max_publishers(qos::MAX_PUBLISHERS)
+        .max_subscribers(qos::MAX_SUBSCRIBERS)
+        .max_nodes(qos::MAX_NODES)
+        .enable_safe_overflow(qos::SAFE_OVERFLOW)
         .open_or_create()
         .ipc(|| format!("open service {name} (another rlilc version running in this domain?)"))
 }
@@ -236,12 +364,12 @@ fn request_response<Req: Debug + ZeroCopySend + 'static, Res: Debug + ZeroCopySe
     let name = endpoint.service_name(service);
     node.service_builder(&name.as_str().try_into().ipc(|| format!("service name {name}"))?)
         .request_response::<Req, Res>()
-        .max_clients(4)
-        .max_servers(2)
-        .max_nodes(16)
-        .max_active_requests_per_client(2)
-        .max_response_buffer_size(2)
-        .enable_fire_and_forget_requests(false)
+        .max_clients(qos::MAX_CLIENTS)
+        .max_servers(qos::MAX_SERVERS)
+        .max_nodes(qos::MAX_NODES)
+        .max_active_requests_per_client(qos::MAX_ACTIVE_REQUESTS_PER_CLIENT)
+        .max_response_buffer_size(qos::MAX_RESPONSE_BUFFER_SIZE)
+        .enable_fire_and_forget_requests(qos::FIRE_AND_FORGET)
         .open_or_create()
         .ipc(|| format!("open service {name} (another rlilc version running in this domain?)"))
 }
@@ -250,9 +378,9 @@ fn event(node: &Node<ipc::Service>, endpoint: &Endpoint, service: &str) -> Resul
     let name = endpoint.service_name(service);
     node.service_builder(&name.as_str().try_into().ipc(|| format!("service name {name}"))?)
         .event()
-        .max_notifiers(8)
-        .max_listeners(8)
-        .max_nodes(16)
+        .max_notifiers(qos::MAX_NOTIFIERS)
+        .max_listeners(qos::MAX_LISTENERS)
+        .max_nodes(qos::MAX_NODES)
         .open_or_create()
         .ipc(|| format!("open event service {name}"))
 }
@@ -261,39 +389,23 @@ impl Services {
     /// Opens (creating where needed) every service of `endpoint`.
     pub fn open(node: &Node<ipc::Service>, endpoint: &Endpoint) -> Result<Self, IpcError> {
         Ok(Self {
-            state: stream(node, endpoint, "state", 1, DEEP_BUFFER)?,
-            command: stream(node, endpoint, "command", 1, DEEP_BUFFER)?,
-            reset: request_response(node, endpoint, "reset")?,
-            loop_stats: stream(node, endpoint, "loop_stats", 4, 64)?,
-            iteration_report: stream(node, endpoint, "iteration_report", 4, 256)?,
-            gains: request_response(node, endpoint, "gains")?,
-            current_gains: stream(node, endpoint, "current_gains", 1, 16)?,
-            // Bursts of one message per action at the end of each episode: deep, like the streams.
-            learner_progress: stream(node, endpoint, "learner_progress", 1, DEEP_BUFFER)?,
-            recorder_progress: stream(node, endpoint, "recorder_progress", 1, SHALLOW_BUFFER)?,
-            wake_controller: event(node, endpoint, "wake_controller")?,
-            wake_plant: event(node, endpoint, "wake_plant")?,
+            state: stream(node, endpoint, STATE)?,
+            command: stream(node, endpoint, COMMAND)?,
+            reset: request_response(node, endpoint, RESET)?,
+            loop_stats: stream(node, endpoint, LOOP_STATS)?,
+            iteration_report: stream(node, endpoint, ITERATION_REPORT)?,
+            gains: request_response(node, endpoint, GAINS)?,
+            current_gains: stream(node, endpoint, CURRENT_GAINS)?,
+            learner_progress: stream(node, endpoint, LEARNER_PROGRESS)?,
+            recorder_progress: stream(node, endpoint, RECORDER_PROGRESS)?,
+            wake_controller: event(node, endpoint, WAKE_CONTROLLER)?,
+            wake_plant: event(node, endpoint, WAKE_PLANT)?,
         })
     }
 
     /// Names of the services, for tools and messages.
     pub fn names(endpoint: &Endpoint) -> Vec<String> {
-        [
-            "state",
-            "command",
-            "reset",
-            "loop_stats",
-            "iteration_report",
-            "gains",
-            "current_gains",
-            "learner_progress",
-            "recorder_progress",
-            "wake_controller",
-            "wake_plant",
-        ]
-        .iter()
-        .map(|s| endpoint.service_name(s))
-        .collect()
+        specs().iter().map(|s| endpoint.service_name(s.name)).collect()
     }
 }
 

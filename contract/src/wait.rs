@@ -42,6 +42,8 @@ pub struct Waiter {
     /// later alarm by the same amount.
     last_stamp_ns: Cell<Option<u64>>,
     periodic: Cell<bool>,
+    /// Whether the hybrid strategy may sleep to the alarm of periodic traffic at all.
+    alarm: bool,
 }
 
 impl Waiter {
@@ -60,7 +62,18 @@ impl Waiter {
             listener,
             last_stamp_ns: Cell::new(None),
             periodic: Cell::new(false),
+            alarm: true,
         }
+    }
+
+    /// For a waiter whose messages answer its own (a plant waiting for the command that answers
+    /// its state): they are never due on a schedule, so it never sleeps to an alarm. Were it to,
+    /// a late answer (its peer slept through an early state) would look periodic to it, it would
+    /// sleep through the next early answer in turn, and the two would keep each other at one
+    /// exchange per period.
+    pub fn without_alarm(mut self) -> Self {
+        self.alarm = false;
+        self
     }
 
     /// The configured strategy.
@@ -77,13 +90,15 @@ impl Waiter {
         mut poll: impl FnMut() -> Result<Option<T>, IpcError>,
         stamp: impl Fn(&T) -> Option<u64>,
     ) -> Result<Option<T>, IpcError> {
-        let start = Instant::now();
+        let (start, start_ns) = (Instant::now(), crate::clock::now_ns());
         let got = self.wait_inner(start, timeout, &mut poll)?;
         if let Some(stamp_ns) = got.as_ref().and_then(stamp) {
-            if let Some(last) = self.last_stamp_ns.get() {
-                // Periodic when messages come about one period apart (realtime), not back to back.
-                self.periodic.set(stamp_ns.saturating_sub(last) >= self.period.as_nanos() as u64 / 2);
-            }
+            // Periodic when the message was sent about a period after we began to wait for it
+            // (realtime), not right away (lockstep: an answer). Measured from our own start, not
+            // from the previous message: a waiter that slept through an early message would
+            // otherwise see its sender slowed to one per period, and both sides would keep each
+            // other at 100 Hz (a lockstep plant after a failsafe did).
+            self.periodic.set(stamp_ns.saturating_sub(start_ns) >= self.period.as_nanos() as u64 / 2);
             self.last_stamp_ns.set(Some(stamp_ns));
         }
         Ok(got)
@@ -108,6 +123,7 @@ impl Waiter {
             return Ok(Some(v));
         }
         if self.strategy == WaitStrategy::Hybrid
+            && self.alarm
             && self.periodic.get()
             && let Some(last_ns) = self.last_stamp_ns.get()
         {

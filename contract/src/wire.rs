@@ -12,32 +12,53 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Bit flags of [`State::flags`].
-pub mod state_flags {
-    /// The plant is flying its failsafe (level attitude, hover thrust) because commands went stale.
-    pub const FAILSAFE: u32 = 1 << 0;
-    /// The plant has not started a flight yet (waiting for the first reset request); it holds the
-    /// initial state and does not integrate.
-    pub const IDLE: u32 = 1 << 1;
-    /// `true_position_m`/`true_velocity_m_s` hold ground truth (a simulator). A bridge to a real
-    /// vehicle clears it and puts its best estimate there instead.
-    pub const GROUND_TRUTH: u32 = 1 << 2;
-    /// At least one rotor force was clipped to its limits in the step that produced this state.
-    pub const SATURATED: u32 = 1 << 3;
-    /// The command applied in the step that produced this state was rejected (NaN or infinite
-    /// input); the previous valid command was held instead.
-    pub const COMMAND_REJECTED: u32 = 1 << 4;
+/// Declares a module of `u32` bit flags and `ALL`, the table of (name, bit, description) that
+/// generated bindings and the contract document are written from.
+macro_rules! bit_flags {
+    ($(#[doc = $mod_doc:literal])+ pub mod $module:ident {
+        $($(#[doc = $doc:literal])+ pub const $name:ident = $bit:expr;)+
+    }) => {
+        $(#[doc = $mod_doc])+
+        pub mod $module {
+            $($(#[doc = $doc])+ pub const $name: u32 = $bit;)+
+            /// Every flag: (name, bit, description).
+            pub const ALL: &[(&str, u32, &str)] = &[$((stringify!($name), $name, concat!($($doc),+))),+];
+        }
+    };
 }
 
-/// Bit flags of [`Command::flags`].
-pub mod command_flags {
-    /// The learned feedforward contributed to this command.
-    pub const FEEDFORWARD_ACTIVE: u32 = 1 << 0;
-    /// The ILC divergence guard tripped: the feedforward was dropped, feedback only.
-    pub const DIVERGED: u32 = 1 << 1;
-    /// The sample lies past the iteration's horizon (the controller answers it, but it is not
-    /// part of the iteration's metrics).
-    pub const PAST_HORIZON: u32 = 1 << 2;
+bit_flags! {
+    /// Bit flags of [`State::flags`].
+    pub mod state_flags {
+        /// The plant is flying its failsafe (level attitude, hover thrust) because commands went
+        /// stale or were rejected.
+        pub const FAILSAFE = 1 << 0;
+        /// The plant has not started a flight yet (waiting for the first reset request), or the
+        /// run ended; it holds its state and does not integrate.
+        pub const IDLE = 1 << 1;
+        /// `true_position_m`/`true_velocity_m_s` hold ground truth (a simulator). A bridge to a
+        /// real vehicle clears it and puts its best estimate there instead.
+        pub const GROUND_TRUTH = 1 << 2;
+        /// At least one rotor force was clipped to its limits in the step that produced this
+        /// state.
+        pub const SATURATED = 1 << 3;
+        /// The command answering the previous state was rejected (NaN or infinite input): it was
+        /// not applied and counts as missing toward the failsafe.
+        pub const COMMAND_REJECTED = 1 << 4;
+    }
+}
+
+bit_flags! {
+    /// Bit flags of [`Command::flags`].
+    pub mod command_flags {
+        /// The learned feedforward contributed to this command.
+        pub const FEEDFORWARD_ACTIVE = 1 << 0;
+        /// The ILC divergence guard tripped: the feedforward was dropped, feedback only.
+        pub const DIVERGED = 1 << 1;
+        /// The sample lies past the iteration's horizon (the controller answers it, but it is not
+        /// part of the iteration's metrics).
+        pub const PAST_HORIZON = 1 << 2;
+    }
 }
 
 /// One sample of the vehicle, published by the plant once per period (100 Hz).
@@ -96,6 +117,9 @@ pub enum Method {
 }
 
 impl Method {
+    /// Every method, in code order.
+    pub const ALL: [Method; 4] = [Self::Pid, Self::Ilc, Self::Smc, Self::Hold];
+
     /// Decodes a wire code; `None` for codes this build does not know.
     pub fn from_code(code: u32) -> Option<Self> {
         Some(match code {
@@ -425,19 +449,23 @@ mod tests {
 
     #[test]
     fn method_codes_round_trip_and_unknown_codes_are_refused() {
-        for m in [Method::Pid, Method::Ilc, Method::Smc, Method::Hold] {
+        for m in Method::ALL {
             assert_eq!(Method::from_code(m as u32), Some(m));
         }
         assert_eq!(Method::from_code(0), None);
         assert_eq!(Method::from_code(99), None);
     }
 
-    /// The sizes every peer (a Python bridge, a replay tool) must agree on; a change here needs
-    /// a new `.vN` in the type name.
     #[test]
-    fn layouts_are_pinned() {
-        assert_eq!(std::mem::size_of::<State>(), 232);
-        assert_eq!(std::mem::size_of::<Command>(), 136);
-        assert_eq!(std::mem::align_of::<State>(), 8);
+    fn flag_tables_list_distinct_bits_with_text() {
+        for table in [state_flags::ALL, command_flags::ALL] {
+            let mut seen = 0u32;
+            for &(name, bit, doc) in table {
+                assert!(bit.is_power_of_two() && seen & bit == 0, "{name}");
+                assert!(doc.len() > 10, "{name} has a description");
+                seen |= bit;
+            }
+        }
+        assert_eq!(state_flags::ALL[4], ("COMMAND_REJECTED", 16, state_flags::ALL[4].2));
     }
 }

@@ -11,9 +11,10 @@
 //! recorder ([`Pacer`]), so the recorder loses nothing at full speed; in realtime it never waits
 //! for the recorder.
 //!
-//! In both, a plant that has had no fresh command for `timing.stale_command_periods` periods
-//! flies its failsafe (level, hover thrust) at 100 Hz, flags it in every state, and gives
-//! control back when commands return. Before the first reset request the plant idles: it holds
+//! In both, a plant that has had no valid command for `timing.stale_command_periods` periods
+//! (a command with a NaN or infinite input is refused and counts as missing) flies its failsafe
+//! (level, hover thrust) at 100 Hz, flags it in every state, and gives control back when valid
+//! commands return. Before the first reset request the plant idles: it holds
 //! the initial state and publishes it, flagged idle, at 100 Hz.
 
 use crate::failsafe;
@@ -42,6 +43,23 @@ pub struct PlantArgs {
     /// How to wait for each command (overrides `timing.plant_wait`).
     #[arg(long, value_enum, value_name = "STRATEGY")]
     pub wait: Option<WaitArg>,
+
+    /// Break the plant contract on purpose, so tests can show that `rlilc plant-check` catches
+    /// it. Never for flying.
+    #[arg(long, value_enum, value_name = "FAULT", hide = true)]
+    pub break_contract: Option<ContractFault>,
+}
+
+/// Deliberate contract violations (`--break-contract`), one per case `rlilc plant-check` must
+/// catch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ContractFault {
+    /// Thrust acts the wrong way: U1 above hover accelerates down.
+    FlipThrust,
+    /// Never fly the failsafe: hold the last valid command forever.
+    NoFailsafe,
+    /// Skip a sequence number every 200 states.
+    SkipSeq,
 }
 
 /// Entry point: parses nothing itself (the caller did), maps failures to exit codes.
@@ -58,7 +76,10 @@ pub fn main(args: PlantArgs) -> ExitCode {
     if let Some(w) = args.wait {
         scenario.timing.plant_wait = w.into();
     }
-    match run(&scenario, &endpoint) {
+    if let Some(fault) = args.break_contract {
+        log_line!("[plant] WARNING: breaking the plant contract on purpose ({fault:?}), for tests only");
+    }
+    match run(&scenario, &endpoint, args.break_contract) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             log_line!("[plant] error: {e:#}");
@@ -150,6 +171,17 @@ impl Timing {
     }
 }
 
+/// What came back for the state last published.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Answer {
+    /// Nothing yet.
+    None,
+    /// A valid command: applied from the next step on.
+    Valid,
+    /// A command with a NaN or infinite input: refused, and the period counts as stale.
+    Rejected,
+}
+
 /// The plant's ports and state.
 struct Plant<'a> {
     scenario: &'a Scenario,
@@ -157,9 +189,10 @@ struct Plant<'a> {
     mode: Mode,
     state: State,
     seq: u64,
-    /// The newest valid command and whether it answers the state last published.
+    /// The newest valid command (applied until a newer one comes: zero-order hold).
     held: Option<Command>,
-    fresh: bool,
+    /// What answered the state last published.
+    answer: Answer,
     stale_periods: u32,
     timing: Timing,
     state_pub: iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, State, ()>,
@@ -171,18 +204,20 @@ struct Plant<'a> {
     notify_controller: bool,
     /// Lockstep only: waits for a lagging recorder.
     pacer: Option<Pacer>,
+    /// Tests only: the contract violation to commit.
+    fault: Option<ContractFault>,
 }
 
 /// What arrived while waiting for a command.
 enum Inbox {
-    /// The answer to the last state; its publish stamp [ns].
-    Command(u64),
+    /// The answer to the last state (valid or rejected); a valid one's publish stamp [ns].
+    Answer(Option<u64>),
     /// A reset request.
     Reset,
 }
 
 /// Runs the plant until SIGINT/SIGTERM.
-pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
+pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault>) -> Result<()> {
     let node = endpoint.node("plant")?;
     let services = Services::open(&node, endpoint)?;
     let period_ns = (scenario.timing.dt_s * 1e9).round() as u64;
@@ -191,7 +226,8 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
         Duration::from_micros(scenario.timing.spin_budget_us),
         scenario.timing.period(),
         services::listener(&services.wake_plant)?,
-    );
+    )
+    .without_alarm();
     let mut plant = Plant {
         scenario,
         sim: Simulator::new(scenario),
@@ -199,7 +235,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
         state: State::default(),
         seq: 0,
         held: None,
-        fresh: false,
+        answer: Answer::None,
         stale_periods: 0,
         timing: Timing::new(),
         state_pub: services.state.publisher_builder().create().ipc(|| "create state publisher".into())?,
@@ -221,6 +257,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
             Clock::Lockstep => Some(Pacer::new(&services, endpoint)?),
             Clock::Realtime => None,
         },
+        fault,
     };
     log_line!(
         "[plant] up: {} clock, waiting with {}, services {}",
@@ -239,7 +276,11 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
                 // period before it calls the commands stale.
                 let timeout = Duration::from_secs_f64(scenario.timing.lockstep_timeout_s);
                 match plant.wait_for_command(&waiter, timeout)? {
-                    Some(Inbox::Command(_)) => {
+                    Some(Inbox::Answer(_)) => {
+                        // A rejected answer is a period without a command, as in realtime.
+                        if plant.answer == Answer::Rejected {
+                            plant.stale_periods += 1;
+                        }
                         plant.integrate();
                         plant.publish()?;
                     }
@@ -260,7 +301,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
                 // Realtime, idle or failsafe: one tick per period on absolute deadlines. Until the
                 // tick, wait for the answer to the state just published (and stamp it).
                 let remaining = next_tick.saturating_sub(now_ns());
-                if plant.mode != Mode::Idle && !plant.fresh {
+                if plant.mode != Mode::Idle && plant.answer == Answer::None {
                     plant.wait_for_command(&waiter, Duration::from_nanos(remaining))?;
                 }
                 let lead_ns = scenario.timing.tick_spin_us * 1000;
@@ -288,9 +329,14 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
                     continue;
                 }
                 if plant.mode != Mode::Idle {
-                    if !plant.fresh {
+                    // No valid answer by the tick: a stale period. A missing one is also a
+                    // deadline miss; a rejected one is counted as rejected instead.
+                    if plant.answer != Answer::Valid {
                         plant.stale_periods += 1;
-                        if plant.mode == Mode::Flying && scenario.timing.clock == Clock::Realtime {
+                        if plant.answer == Answer::None
+                            && plant.mode == Mode::Flying
+                            && scenario.timing.clock == Clock::Realtime
+                        {
                             plant.timing.deadline_misses += 1;
                         }
                     }
@@ -321,6 +367,9 @@ impl Plant<'_> {
         }
         self.sim.observe(&mut self.state);
         self.seq += 1;
+        if self.fault == Some(ContractFault::SkipSeq) && self.seq.is_multiple_of(200) {
+            self.seq += 1;
+        }
         self.state.seq = self.seq;
         self.state.stale_periods = self.stale_periods;
         self.state.applied_command_seq = match (&self.held, self.mode) {
@@ -332,7 +381,7 @@ impl Plant<'_> {
             Mode::Failsafe => state_flags::FAILSAFE,
             Mode::Flying => 0,
         };
-        self.fresh = false;
+        self.answer = Answer::None;
         self.state.published_ns = now_ns();
         self.state_pub.send_copy(self.state).ipc(|| "publish state".into())?;
         if self.notify_controller {
@@ -347,22 +396,32 @@ impl Plant<'_> {
         let _ = self.command_sub.has_samples();
     }
 
-    /// Takes every pending command; keeps the newest valid one; true if it answers the last state.
-    fn drain_commands(&mut self) -> Result<bool, IpcError> {
+    /// Takes every pending command and keeps the newest valid one (a late answer to an older
+    /// state is still the newest command we have); returns what answered the last state.
+    fn drain_commands(&mut self) -> Result<Answer, IpcError> {
         while let Some(sample) = self.command_sub.receive().ipc(|| "receive command".into())? {
             let received = now_ns();
             let c = *sample;
-            if c.state_seq == self.seq && self.mode != Mode::Idle {
-                self.timing.record(&c, received);
-                self.held = Some(c);
-                self.fresh = true;
-            } else if self.held.is_none_or(|h| c.state_seq > h.state_seq) && self.mode != Mode::Idle {
-                // A late answer to an older state: still the newest command we have.
-                self.timing.record(&c, received);
-                self.held = Some(c);
+            let answers_last = c.state_seq == self.seq;
+            if self.mode == Mode::Idle
+                || !(answers_last || self.held.is_none_or(|h| c.state_seq > h.state_seq))
+            {
+                continue;
+            }
+            if !self.sim.admit(&c.inputs) {
+                // Never held, never timed: the period it answers counts as stale.
+                if answers_last && self.answer == Answer::None {
+                    self.answer = Answer::Rejected;
+                }
+                continue;
+            }
+            self.timing.record(&c, received);
+            self.held = Some(c);
+            if answers_last {
+                self.answer = Answer::Valid;
             }
         }
-        Ok(self.fresh)
+        Ok(self.answer)
     }
 
     /// Waits until the answer to the last state arrives, a reset request is pending, or timeout.
@@ -370,9 +429,10 @@ impl Plant<'_> {
         waiter.wait_for(
             timeout,
             || {
-                if self.drain_commands()? {
-                    let stamp = self.held.map(|c| c.published_ns).unwrap_or(0);
-                    return Ok(Some(Inbox::Command(stamp)));
+                match self.drain_commands()? {
+                    Answer::None => {}
+                    Answer::Valid => return Ok(Some(Inbox::Answer(self.held.map(|c| c.published_ns)))),
+                    Answer::Rejected => return Ok(Some(Inbox::Answer(None))),
                 }
                 if self.reset_server.has_requests().ipc(|| "poll reset server".into())? {
                     return Ok(Some(Inbox::Reset));
@@ -380,7 +440,7 @@ impl Plant<'_> {
                 Ok(None)
             },
             |inbox| match inbox {
-                Inbox::Command(stamp) => Some(*stamp),
+                Inbox::Answer(stamp) => *stamp,
                 Inbox::Reset => None,
             },
         )
@@ -389,7 +449,7 @@ impl Plant<'_> {
     /// Integrates one period with the held command, or the failsafe when commands are stale.
     fn integrate(&mut self) {
         let limit = self.scenario.timing.stale_command_periods;
-        if self.fresh {
+        if self.answer == Answer::Valid {
             if self.mode == Mode::Failsafe {
                 log_line!(
                     "[plant] commands back at iteration {} sample {}: failsafe released",
@@ -399,24 +459,31 @@ impl Plant<'_> {
                 self.mode = Mode::Flying;
             }
             self.stale_periods = 0;
-        } else if self.stale_periods >= limit && self.mode == Mode::Flying {
+        } else if self.stale_periods >= limit
+            && self.mode == Mode::Flying
+            && self.fault != Some(ContractFault::NoFailsafe)
+        {
             self.mode = Mode::Failsafe;
             self.timing.failsafe_entries += 1;
             log_line!(
                 "[plant] FAILSAFE engaged at iteration {} sample {}: no command for {} periods \
-                 (last command answered sample {}); holding level attitude and hover thrust",
+                 (last valid command answered sample {}); holding level attitude and hover thrust",
                 self.sim.iteration(),
                 self.sim.sample(),
                 self.stale_periods,
                 self.held.map(|c| c.sample as i64).unwrap_or(-1)
             );
         }
-        let inputs = match (self.mode, &self.held) {
+        let mut inputs = match (self.mode, &self.held) {
             (Mode::Failsafe, _) | (_, None) => {
                 failsafe::inputs(self.sim.params(), &self.scenario.pid, self.sim.body())
             }
             (_, Some(c)) => c.inputs,
         };
+        if self.fault == Some(ContractFault::FlipThrust) {
+            let hover = self.sim.params().mass_kg * self.sim.params().gravity_m_s2;
+            inputs[0] = 2.0 * hover - inputs[0];
+        }
         self.sim.step(&inputs);
     }
 
@@ -444,7 +511,7 @@ impl Plant<'_> {
                 self.mode = Mode::Flying;
             }
             self.held = None;
-            self.fresh = false;
+            self.answer = Answer::None;
             self.stale_periods = 0;
             let response =
                 ResetResponse { iteration: self.sim.iteration(), accepted: 1, first_state_seq: self.seq + 1 };

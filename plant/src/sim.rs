@@ -31,6 +31,8 @@ pub struct Simulator {
     last_valid_inputs: [f64; 4],
     last_rotor_force_n: [f64; 4],
     last_flags: u32,
+    /// A command was refused since the last step: flag it in the next state.
+    rejection_pending: bool,
     saturation_count: u64,
     rejected_count: u64,
     /// Stream keys of the current iteration: position, velocity, fresh and repeating
@@ -56,6 +58,7 @@ impl Simulator {
             last_valid_inputs: hover,
             last_rotor_force_n: model::mix(&hover, params.yaw_coeff_m),
             last_flags: 0,
+            rejection_pending: false,
             saturation_count: 0,
             rejected_count: 0,
             keys: stream_keys(scenario.seed, 0),
@@ -70,6 +73,26 @@ impl Simulator {
         self.keys = stream_keys(self.seed, iteration);
         self.sample = 0;
         self.last_flags = 0;
+        self.rejection_pending = false;
+    }
+
+    /// Back to `iteration`'s start, but from `body` instead of the initial state: replay starts
+    /// each iteration from its recorded first state.
+    pub fn reset_to(&mut self, iteration: u32, body: BodyState) {
+        self.reset(iteration);
+        self.body = body;
+    }
+
+    /// Screens a command's inputs before they are applied: false (counted, and flagged
+    /// [`state_flags::COMMAND_REJECTED`] in the next state) for a NaN or infinite input, which
+    /// must never be integrated.
+    pub fn admit(&mut self, inputs: &[f64; 4]) -> bool {
+        let finite = inputs.iter().all(|x| x.is_finite());
+        if !finite {
+            self.rejected_count += 1;
+            self.rejection_pending = true;
+        }
+        finite
     }
 
     /// The physical parameters.
@@ -133,13 +156,11 @@ impl Simulator {
     }
 
     /// Integrates one period under `inputs` (U1..U4): clips rotor forces, rejects non-finite
-    /// inputs (holding the last valid ones), adds the process disturbance of this iteration and
-    /// sample, and advances the sample index.
+    /// inputs ([`Self::admit`]; the last valid ones are applied instead), adds the process
+    /// disturbance of this iteration and sample, and advances the sample index.
     pub fn step(&mut self, inputs: &[f64; 4]) -> StepOutcome {
-        let rejected = !inputs.iter().all(|x| x.is_finite());
-        if rejected {
-            self.rejected_count += 1;
-        } else {
+        let rejected = !self.admit(inputs);
+        if !rejected {
             self.last_valid_inputs = *inputs;
         }
         let mut forces = model::mix(&self.last_valid_inputs, self.params.yaw_coeff_m);
@@ -160,7 +181,8 @@ impl Simulator {
         self.sample += 1;
         self.last_rotor_force_n = forces;
         self.last_flags = if clipped_rotors > 0 { state_flags::SATURATED } else { 0 }
-            | if rejected { state_flags::COMMAND_REJECTED } else { 0 };
+            | if self.rejection_pending { state_flags::COMMAND_REJECTED } else { 0 };
+        self.rejection_pending = false;
         StepOutcome { clipped_rotors, rejected }
     }
 }

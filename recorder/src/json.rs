@@ -10,6 +10,7 @@
 //! finite (a NaN command the plant rejected, for instance) becomes `null`, which JSON allows and
 //! the schemas say, and decodes back to NaN.
 
+use rlilc_contract::layout::WireLayout;
 use rlilc_contract::wire::*;
 use serde_json::{Map, Value, json};
 
@@ -175,7 +176,13 @@ fn field_schema<R, F: JsonField>(_field: fn(&R) -> &F, description: &str) -> Val
 /// Declares how a struct is recorded: its description and every field with a one-line
 /// description (the unit in brackets). The list must name every field of the struct.
 macro_rules! record {
-    ($ty:ty, $name:expr, $doc:literal { $($field:ident : $desc:literal),+ $(,)? }) => {
+    // A wire type: its name and every description come from its layout in the contract.
+    ($ty:ty { $($field:ident),+ $(,)? }) => {
+        record!($ty, wire_name::<$ty>(), <$ty as WireLayout>::layout().doc, {
+            $($field: field_doc::<$ty>(stringify!($field))),+
+        });
+    };
+    ($ty:ty, $name:expr, $doc:expr, { $($field:ident : $desc:expr),+ $(,)? }) => {
         impl Record for $ty {
             fn type_name() -> &'static str {
                 $name
@@ -224,9 +231,17 @@ macro_rules! record {
 
 /// The iceoryx2 type name of a wire type.
 fn wire_name<T: iceoryx2::prelude::ZeroCopySend>() -> &'static str {
-    // SAFETY: reading the name has no preconditions; the trait's `unsafe` is the implementer's
-    // promise about the layout, which the derive in `rlilc_contract::wire` makes.
-    unsafe { <T as iceoryx2::prelude::ZeroCopySend>::type_name() }
+    rlilc_contract::layout::type_name_of::<T>()
+}
+
+/// The contract's one-line description of a wire type's field.
+fn field_doc<T: WireLayout>(field: &str) -> &'static str {
+    T::layout()
+        .fields
+        .iter()
+        .find(|f| f.name == field)
+        .map(|f| f.doc)
+        .expect("the record lists only fields of the wire type")
 }
 
 impl<T: Record> JsonField for T {
@@ -243,106 +258,94 @@ impl<T: Record> JsonField for T {
     }
 }
 
-record!(LatencyPercentiles, wire_name::<LatencyPercentiles>(), "Percentiles of one latency distribution" {
-    count: "number of samples",
-    p50: "median [ns]",
-    p90: "90th percentile [ns]",
-    p99: "99th percentile [ns]",
-    p999: "99.9th percentile [ns]",
-    max: "largest sample [ns]",
+record!(LatencyPercentiles { count, p50, p90, p99, p999, max });
+
+record!(State {
+    seq,
+    iteration,
+    sample,
+    published_ns,
+    time_s,
+    measured_position_m,
+    measured_velocity_m_s,
+    true_position_m,
+    true_velocity_m_s,
+    attitude_rad,
+    attitude_rate_rad_s,
+    rotor_force_n,
+    applied_command_seq,
+    saturation_count,
+    stale_periods,
+    flags,
 });
 
-record!(State, wire_name::<State>(), "Plant -> all: one sample of the vehicle (100 Hz); NED, z down" {
-    seq: "plant sequence number, +1 per state",
-    iteration: "iteration (trial) index",
-    sample: "sample index n within the iteration (t = n dt)",
-    published_ns: "CLOCK_MONOTONIC time the plant published this state [ns]",
-    time_s: "simulated time since the iteration started [s]",
-    measured_position_m: "measured position x, y, z (truth plus noise) [m]",
-    measured_velocity_m_s: "measured velocity [m/s]",
-    true_position_m: "ground-truth position (flag GROUND_TRUTH) [m]",
-    true_velocity_m_s: "ground-truth velocity [m/s]",
-    attitude_rad: "roll, pitch, yaw (ZYX Euler) [rad]",
-    attitude_rate_rad_s: "roll, pitch, yaw rates [rad/s]",
-    rotor_force_n: "rotor forces F1..F4 after clipping [N]",
-    applied_command_seq: "seq of the command applied in the step (18446744073709551615: none)",
-    saturation_count: "rotor-force clip events since the plant started",
-    stale_periods: "consecutive periods without a fresh command",
-    flags: "bits: 1 failsafe, 2 idle, 4 ground truth, 8 saturated, 16 command rejected",
+record!(Command {
+    seq,
+    state_seq,
+    state_published_ns,
+    received_ns,
+    published_ns,
+    iteration,
+    sample,
+    inputs,
+    feedback,
+    feedforward,
+    method,
+    flags,
 });
 
-record!(Command, wire_name::<Command>(), "Controller -> plant: the control inputs answering one state" {
-    seq: "controller sequence number, +1 per command",
-    state_seq: "seq of the answered state",
-    state_published_ns: "the answered state's publish time [ns]",
-    received_ns: "time the controller took the state off the wire [ns]",
-    published_ns: "time the controller published this command [ns]",
-    iteration: "the answered state's iteration",
-    sample: "the answered state's sample index",
-    inputs: "U1 thrust [N], U2 roll force difference [N], U3 pitch force difference [N], U4 yaw torque [N m]",
-    feedback: "feedback part of U1 [N], pitch set-point [rad], roll set-point [rad]",
-    feedforward: "feedforward part of U1 [N], pitch set-point [rad], roll set-point [rad]",
-    method: "control law: 1 pid, 2 ilc, 3 smc, 4 hold",
-    flags: "bits: 1 feedforward active, 2 diverged, 4 past horizon",
+record!(LoopStats {
+    iteration,
+    realtime,
+    loop_latency,
+    plant_to_controller,
+    controller_compute,
+    controller_to_plant,
+    period_jitter,
+    deadline_misses,
+    failsafe_entries,
+    rejected_commands,
+    saturation_count,
+    end_of_run,
+    reserved,
 });
 
-record!(LoopStats, wire_name::<LoopStats>(), "Plant -> all: loop timing since the plant started, at every iteration boundary and at the end" {
-    iteration: "iteration that just ended",
-    realtime: "1 realtime, 0 lockstep",
-    loop_latency: "state published -> command received at the plant",
-    plant_to_controller: "state published -> state received by the controller",
-    controller_compute: "state received -> command published, in the controller",
-    controller_to_plant: "command published -> command received at the plant",
-    period_jitter: "|actual - scheduled tick| (realtime)",
-    deadline_misses: "periods whose command arrived after the next tick (realtime)",
-    failsafe_entries: "times the plant entered the failsafe",
-    rejected_commands: "commands rejected as NaN or infinite",
-    saturation_count: "rotor-force clip events",
-    end_of_run: "1 for the final report of the run",
-    reserved: "padding, 0",
+record!(IterationReport {
+    iteration,
+    method,
+    kp,
+    kd,
+    total_error_m_s,
+    axis_error_m_s,
+    rms_m,
+    max_error_m,
+    settling_time_s,
+    time_above_fraction,
+    lag_ls_s,
+    lag_xcorr_s,
+    chattering,
+    samples,
+    diverged,
+    feedforward_active,
+    end_of_run,
+    wall_ns,
 });
 
-record!(IterationReport, wire_name::<IterationReport>(), "Controller -> all: the metrics of one finished iteration, from ground truth" {
-    iteration: "iteration index (0: zero feedforward)",
-    method: "control law: 1 pid, 2 ilc, 3 smc",
-    kp: "learning gain K_P in force",
-    kd: "learning gain K_D in force",
-    total_error_m_s: "sum over samples and axes of |e| dt [m s]",
-    axis_error_m_s: "per-axis total error x, y, z [m s]",
-    rms_m: "RMS of the error norm [m]",
-    max_error_m: "largest error norm [m]",
-    settling_time_s: "time after which the error norm stays below 0.05 m [s]",
-    time_above_fraction: "fraction of samples with error norm above 0.05 m",
-    lag_ls_s: "least-squares feedback lag, positive: the vehicle trails [s]",
-    lag_xcorr_s: "velocity cross-correlation lag [s]",
-    chattering: "total variation per second of U1..U4 [N/s, N/s, N/s, N m/s]",
-    samples: "samples in the iteration",
-    diverged: "1 when the divergence guard tripped",
-    feedforward_active: "1 when a learned feedforward was applied",
-    end_of_run: "1 for the last report of the run",
-    wall_ns: "wall time of the iteration in the controller [ns]",
-});
+record!(CurrentGains { kp, kd, from_iteration, method });
 
-record!(CurrentGains, wire_name::<CurrentGains>(), "Controller -> all: the ILC gains in force" {
-    kp: "K_P",
-    kd: "K_D",
-    from_iteration: "iteration from which they apply",
-    method: "control law: 1 pid, 2 ilc, 3 smc",
-});
-
-record!(LearnerProgress, wire_name::<LearnerProgress>(), "Learner -> all: training progress after every evaluation" {
-    episode: "current episode (0-based)",
-    episodes: "episodes planned",
-    actions: "actions taken so far",
-    evaluations: "distinct evaluations (ILC runs) flown",
-    kp: "K_P evaluated by the last action",
-    kd: "K_D evaluated by the last action",
-    reward: "reward of the last action",
-    best_reward: "best reward so far",
-    best_kp: "K_P of the best reward",
-    best_kd: "K_D of the best reward",
-    done: "1 when training is over",
-    reserved: "padding, 0",
+record!(LearnerProgress {
+    episode,
+    episodes,
+    actions,
+    evaluations,
+    kp,
+    kd,
+    reward,
+    best_reward,
+    best_kp,
+    best_kd,
+    done,
+    reserved,
 });
 
 /// What the recorder writes on `/recorder/gaps` whenever a channel's sequence breaks.
@@ -360,7 +363,7 @@ pub struct GapEvent {
     pub missing: u64,
 }
 
-record!(GapEvent, "rlilc::recorder::GapEvent.v1", "Recorder: a break in a channel's sequence numbers" {
+record!(GapEvent, "rlilc::recorder::GapEvent.v1", "Recorder: a break in a channel's sequence numbers", {
     topic: "topic of the channel",
     kind: "gap (samples missing) or restart (sequence went back)",
     expected: "sequence key expected next (seq, or iteration)",

@@ -107,7 +107,8 @@ impl IoxDriver {
                 timing.spin_budget,
                 timing.period,
                 services::listener(&services.wake_plant)?,
-            ),
+            )
+            .without_alarm(),
             _services: services,
             _node: node,
         })

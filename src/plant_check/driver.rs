@@ -1,0 +1,395 @@
+//! The driver of `rlilc plant-check`: plays the controller against a plant over the contract's
+//! services and records everything it sees into a [`Trace`] for [`super::judge`].
+//!
+//! The script, one iteration per test so each starts from the reset state:
+//!
+//! | iteration | segments (answers) |
+//! |---|---|
+//! | before the first reset | `Idle`: 50 states, unanswered |
+//! | 0 | `Hover` 10, `Thrust` 30 (U1 = 1.2 m g) |
+//! | 1, 2, 3 | `Hover` 10, then `Roll` / `Pitch` / `Yaw` 30 (a step in U2 / U3 / U4) |
+//! | 4 | `Hover` 10, `Kick` 10 (a roll step), `Silent` (no answers) until 50 failsafe states, `Recovery` 20 |
+//! | 5 | `Hover` 20, `NotFinite` (NaN/inf answers) until 5 failsafe states, `Recovery` 20 |
+//! | end of run | `Ended`: 20 states, unanswered |
+
+use super::judge::{PortLine, Probe, ResetRecord, Seen, Segment, Trace};
+use iceoryx2::prelude::{PortFactory, ipc};
+use rlilc_contract::clock::now_ns;
+use rlilc_contract::config::{Clock, Scenario};
+use rlilc_contract::services::{self, DEEP_BUFFER, IpcContext, IpcError, Services};
+use rlilc_contract::signals;
+use rlilc_contract::wait::Waiter;
+use rlilc_contract::wire::*;
+use std::time::{Duration, Instant};
+
+type Client = iceoryx2::port::client::Client<ipc::Service, ResetRequest, (), ResetResponse, ()>;
+
+/// Why the script stopped early.
+type Abort = String;
+
+/// The ports of a controller, and the script's bookkeeping.
+pub struct Driver<'a> {
+    scenario: &'a Scenario,
+    probe: Probe,
+    state_sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, State, ()>,
+    stats_sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, LoopStats, ()>,
+    command_pub: iceoryx2::port::publisher::Publisher<ipc::Service, Command, ()>,
+    reset_client: Client,
+    wake_plant: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    waiter: Waiter,
+    /// What was seen so far.
+    pub trace: Trace,
+    command_seq: u64,
+    /// The newest state received and not yet answered or passed over (index into the trace).
+    current: Option<usize>,
+    /// Longest wait for one state.
+    state_timeout: Duration,
+    /// Longest wait for a reset's answer.
+    reset_timeout: Duration,
+    /// Says why the plant is gone, if the check started it and it died.
+    plant_gone: &'a mut dyn FnMut() -> Option<String>,
+}
+
+/// Failsafe states the script watches after the onset (enough to see the vehicle levelled).
+const FAILSAFE_WATCH: usize = 50;
+
+impl<'a> Driver<'a> {
+    /// Counts the plant's ports (before adding its own, so the census is the plant's), then
+    /// creates the controller's ports. `Err` when another controller already commands the plant.
+    pub fn new(
+        services: &Services,
+        scenario: &'a Scenario,
+        probe: Probe,
+        reset_timeout: Duration,
+        plant_gone: &'a mut dyn FnMut() -> Option<String>,
+    ) -> Result<Self, Abort> {
+        let mut trace = Trace { ports: census(services, scenario), ..Trace::default() };
+        let commanders = services.command.dynamic_config().number_of_publishers();
+        if commanders > 0 {
+            return Err(format!(
+                "{commanders} other process(es) already publish commands to this plant (a controller?); \
+                 stop them first: the check plays the controller"
+            ));
+        }
+        let ipc = |e: IpcError| e.to_string();
+        let timing = &scenario.timing;
+        let state_timeout = match timing.clock {
+            Clock::Realtime => Duration::from_secs(1),
+            Clock::Lockstep => Duration::from_secs_f64(timing.lockstep_timeout_s + 1.0),
+        };
+        let driver = Self {
+            scenario,
+            probe,
+            state_sub: services
+                .state
+                .subscriber_builder()
+                .buffer_size(DEEP_BUFFER)
+                .create()
+                .ipc(|| "subscribe to states".into())
+                .map_err(ipc)?,
+            stats_sub: services
+                .loop_stats
+                .subscriber_builder()
+                .buffer_size(64)
+                .create()
+                .ipc(|| "subscribe to loop stats".into())
+                .map_err(ipc)?,
+            command_pub: services
+                .command
+                .publisher_builder()
+                .create()
+                .ipc(|| "create command publisher".into())
+                .map_err(ipc)?,
+            reset_client: services
+                .reset
+                .client_builder()
+                .create()
+                .ipc(|| "create reset client".into())
+                .map_err(ipc)?,
+            wake_plant: services::notifier(&services.wake_plant).map_err(ipc)?,
+            waiter: Waiter::new(
+                timing.controller_wait,
+                Duration::from_micros(timing.spin_budget_us),
+                timing.period(),
+                services::listener(&services.wake_controller).map_err(ipc)?,
+            ),
+            trace: {
+                trace.states.reserve(4096);
+                trace
+            },
+            command_seq: 0,
+            current: None,
+            state_timeout,
+            reset_timeout,
+            plant_gone,
+        };
+        Ok(driver)
+    }
+
+    /// Runs the whole script; `Err` names why it stopped early (the trace keeps what was seen).
+    pub fn run(&mut self) -> Result<(), Abort> {
+        self.observe(Segment::Idle, 50)?;
+        let tests = [Segment::Thrust, Segment::Roll, Segment::Pitch, Segment::Yaw];
+        for (iteration, test) in tests.into_iter().enumerate() {
+            self.reset(iteration as u32, false, Segment::Hover)?;
+            self.fly(Segment::Hover, 10)?;
+            self.fly(test, 30)?;
+        }
+        self.reset(4, false, Segment::Hover)?;
+        self.fly(Segment::Hover, 10)?;
+        self.fly(Segment::Kick, 10)?;
+        self.until_failsafe(Segment::Silent, FAILSAFE_WATCH)?;
+        self.fly(Segment::Recovery, 20)?;
+        self.reset(5, false, Segment::Hover)?;
+        self.fly(Segment::Hover, 20)?;
+        self.until_failsafe(Segment::NotFinite, 5)?;
+        self.fly(Segment::Recovery, 20)?;
+        self.reset(0, true, Segment::Ended)?;
+        self.observe(Segment::Ended, 20)?;
+        self.take_stats().map_err(|e| e.to_string())?;
+        Ok(())
+    }
+
+    /// Takes every queued loop-statistics message.
+    fn take_stats(&mut self) -> Result<(), IpcError> {
+        while let Some(s) = self.stats_sub.receive().ipc(|| "receive loop stats".into())? {
+            self.trace.stats.push((self.trace.states.len(), *s));
+        }
+        Ok(())
+    }
+
+    /// Waits up to `timeout` for states; records every one that came (the newest becomes
+    /// [`Self::current`], so a slow driver answers the newest state, as a controller would).
+    fn receive(&mut self, segment: Segment, timeout: Duration) -> Result<bool, Abort> {
+        if signals::stop_requested() {
+            return Err(format!("interrupted ({})", signals::describe()));
+        }
+        let Self { waiter, state_sub, .. } = self;
+        let first = waiter
+            .wait_for(
+                timeout,
+                || Ok(state_sub.receive().ipc(|| "receive state".into())?.map(|s| (*s, now_ns()))),
+                |(s, _)| Some(s.published_ns),
+            )
+            .map_err(|e| e.to_string())?;
+        let Some((state, received_ns)) = first else { return Ok(false) };
+        self.record(state, received_ns, segment);
+        while let Some(s) = self.state_sub.receive().map_err(|e| format!("receive state: {e:?}"))? {
+            self.record(*s, now_ns(), segment);
+        }
+        self.take_stats().map_err(|e| e.to_string())?;
+        Ok(true)
+    }
+
+    fn record(&mut self, state: State, received_ns: u64, segment: Segment) {
+        self.trace.states.push(Seen { state, received_ns, segment, answer: None });
+        self.current = Some(self.trace.states.len() - 1);
+    }
+
+    /// The newest unanswered state, waiting for one if there is none; `Err` when none comes.
+    fn next(&mut self, segment: Segment) -> Result<usize, Abort> {
+        if let Some(i) = self.current.take() {
+            self.trace.states[i].segment = segment;
+            return Ok(i);
+        }
+        if self.receive(segment, self.state_timeout)? {
+            return Ok(self.current.take().expect("a state was just recorded"));
+        }
+        Err(self.silence_reason(segment))
+    }
+
+    fn silence_reason(&mut self, segment: Segment) -> Abort {
+        match (self.plant_gone)() {
+            Some(why) => format!("the plant {why} (during {segment:?})"),
+            None => format!("no state for {:.1} s (during {segment:?})", self.state_timeout.as_secs_f64()),
+        }
+    }
+
+    /// Answers the state at `index` with `inputs`.
+    fn answer(&mut self, index: usize, inputs: [f64; 4]) -> Result<(), Abort> {
+        let received_ns = self.trace.states[index].received_ns;
+        let s = self.trace.states[index].state;
+        self.command_seq += 1;
+        let command = Command {
+            seq: self.command_seq,
+            state_seq: s.seq,
+            state_published_ns: s.published_ns,
+            received_ns,
+            published_ns: now_ns(),
+            iteration: s.iteration,
+            sample: s.sample,
+            inputs,
+            method: Method::Hold as u32,
+            ..Command::default()
+        };
+        self.command_pub.send_copy(command).map_err(|e| format!("publish command: {e:?}"))?;
+        if self.scenario.timing.plant_wait.needs_notification() {
+            self.wake_plant.notify().map_err(|e| format!("notify the plant: {e:?}"))?;
+        }
+        self.trace.states[index].answer = Some(command);
+        Ok(())
+    }
+
+    /// Answers `count` states with the segment's inputs.
+    fn fly(&mut self, segment: Segment, count: usize) -> Result<(), Abort> {
+        let inputs = self.probe.inputs(segment).expect("a flying segment has inputs");
+        for _ in 0..count {
+            let i = self.next(segment)?;
+            self.answer(i, inputs)?;
+        }
+        Ok(())
+    }
+
+    /// Records `count` states without answering them.
+    fn observe(&mut self, segment: Segment, count: usize) -> Result<(), Abort> {
+        for _ in 0..count {
+            self.next(segment)?;
+        }
+        Ok(())
+    }
+
+    /// Silent: answers nothing; NotFinite: answers every state with a NaN or infinite input. Goes
+    /// on until `after` states past the first FAILSAFE one, or gives up when no failsafe comes
+    /// within far more than the contract allows (the judge then reports it).
+    fn until_failsafe(&mut self, segment: Segment, after: usize) -> Result<(), Abort> {
+        let limit = self.scenario.timing.stale_command_periods as usize;
+        let give_up_states = limit + 100;
+        let give_up_at = Instant::now()
+            + match self.scenario.timing.clock {
+                Clock::Lockstep => Duration::from_secs_f64(self.scenario.timing.lockstep_timeout_s + 2.0),
+                Clock::Realtime => {
+                    Duration::from_secs_f64((give_up_states as f64) * self.scenario.timing.dt_s + 1.0)
+                }
+            };
+        let (mut seen, mut past_onset) = (0usize, None::<usize>);
+        loop {
+            let remaining = give_up_at.saturating_duration_since(Instant::now());
+            if past_onset.is_some_and(|n| n >= after) || seen >= give_up_states || remaining.is_zero() {
+                return Ok(());
+            }
+            let index = match self.current.take() {
+                Some(i) => i,
+                None if self.receive(segment, remaining.min(self.state_timeout))? => {
+                    self.current.take().expect("a state was just recorded")
+                }
+                None if (self.plant_gone)().is_some() => return Err(self.silence_reason(segment)),
+                // A lockstep plant says nothing until its timeout; keep waiting until giving up.
+                None => continue,
+            };
+            self.trace.states[index].segment = segment;
+            seen += 1;
+            if self.trace.states[index].state.flags & state_flags::FAILSAFE != 0 {
+                past_onset = Some(past_onset.map_or(0, |n| n + 1));
+            }
+            if segment == Segment::NotFinite {
+                // NaN in U1 and infinity in U3 in turn: both must be refused.
+                let inputs = if seen % 2 == 0 {
+                    [self.probe.hover_n, 0.0, f64::INFINITY, 0.0]
+                } else {
+                    self.probe.inputs(segment).expect("NotFinite has inputs")
+                };
+                self.answer(index, inputs)?;
+            }
+        }
+    }
+
+    /// Asks for a reset and waits for the answer (taking, but not answering, the states that
+    /// keep coming meanwhile), then for the new iteration's first state, which becomes the next
+    /// state to answer.
+    fn reset(&mut self, iteration: u32, end_of_run: bool, next: Segment) -> Result<(), Abort> {
+        let request = ResetRequest { next_iteration: iteration, end_of_run: end_of_run as u32 };
+        let pending = self
+            .reset_client
+            .loan_uninit()
+            .map_err(|e| format!("loan reset request: {e:?}"))?
+            .write_payload(request)
+            .send()
+            .map_err(|e| format!("send reset request: {e:?}"))?;
+        if self.scenario.timing.plant_wait.needs_notification() {
+            self.wake_plant.notify().map_err(|e| format!("notify the plant: {e:?}"))?;
+        }
+        self.current = None;
+        let from = self.trace.states.len();
+        let sent = Instant::now();
+        let response = loop {
+            if let Some(r) = pending.receive().map_err(|e| format!("receive reset answer: {e:?}"))? {
+                break Some(*r);
+            }
+            if sent.elapsed() > self.reset_timeout {
+                break None;
+            }
+            if let Some(why) = (self.plant_gone)() {
+                return Err(format!("the plant {why} (waiting for a reset answer)"));
+            }
+            self.receive(Segment::Resetting, Duration::from_millis(1))?;
+            self.current = None;
+        };
+        let wait_s = sent.elapsed().as_secs_f64();
+        self.trace.resets.push(ResetRecord { request, response, wait_s, first_state: None });
+        let Some(response) = response else {
+            return Err(format!(
+                "no answer to the reset request (iteration {iteration}{}) within {:.1} s",
+                if end_of_run { ", end of run" } else { "" },
+                self.reset_timeout.as_secs_f64()
+            ));
+        };
+        // The first state with seq >= first_state_seq starts the new iteration.
+        let deadline = Instant::now() + self.state_timeout;
+        loop {
+            let newer =
+                self.trace.states[from..].iter().position(|s| s.state.seq >= response.first_state_seq);
+            if let Some(k) = newer {
+                let first = from + k;
+                // States that came after it (a slow driver in realtime) belong to the new
+                // iteration too; the newest is answered next, as a controller would.
+                for s in &mut self.trace.states[first..] {
+                    s.segment = next;
+                }
+                self.trace.resets.last_mut().expect("just pushed").first_state = Some(first);
+                self.current = Some(self.trace.states.len() - 1);
+                return Ok(());
+            }
+            if Instant::now() > deadline {
+                return Err(self.silence_reason(next));
+            }
+            self.receive(Segment::Resetting, self.state_timeout)?;
+            self.current = None;
+        }
+    }
+}
+
+/// The plant's side of every service, as the contract asks for it.
+fn census(services: &Services, scenario: &Scenario) -> Vec<PortLine> {
+    let timing = &scenario.timing;
+    let pubsub = |name: &str,
+                  details: &iceoryx2::service::static_config::message_type_details::MessageTypeDetails,
+                  count: usize,
+                  role: &str| PortLine {
+        text: format!(
+            "{name}: {} ({} B, align {}), {count} {role}",
+            details.payload.type_name(),
+            details.payload.size(),
+            details.payload.alignment()
+        ),
+        ok: count >= 1,
+    };
+    let state = services.state.static_config().message_type_details();
+    let stats = services.loop_stats.static_config().message_type_details();
+    let command = services.command.static_config().message_type_details();
+    let mut lines = vec![
+        pubsub("state", state, services.state.dynamic_config().number_of_publishers(), "publisher"),
+        pubsub("command", command, services.command.dynamic_config().number_of_subscribers(), "subscriber"),
+        pubsub("loop_stats", stats, services.loop_stats.dynamic_config().number_of_publishers(), "publisher"),
+    ];
+    let servers = services.reset.dynamic_config().number_of_servers();
+    lines.push(PortLine { text: format!("reset: {servers} server"), ok: servers >= 1 });
+    if timing.plant_wait.needs_notification() {
+        let listeners = services.wake_plant.dynamic_config().number_of_listeners();
+        lines.push(PortLine { text: format!("wake_plant: {listeners} listener"), ok: listeners >= 1 });
+    }
+    if timing.controller_wait.needs_notification() {
+        let notifiers = services.wake_controller.dynamic_config().number_of_notifiers();
+        lines.push(PortLine { text: format!("wake_controller: {notifiers} notifier"), ok: notifiers >= 1 });
+    }
+    lines
+}

@@ -1,0 +1,409 @@
+//! `rlilc plant-check`: judges any plant (the simulator, the Python plant, a bridge to a real
+//! vehicle) against the plant contract, `docs/PLANT_CONTRACT.md`.
+//!
+//! It plays the controller ([`driver`]): resets, hover, a step in each input, command loss,
+//! NaN commands, the end of the run; and judges what it saw ([`judge`]), case by case, with the
+//! measured value next to the contract's bound. It checks a plant that is already running
+//! (`--domain`, `--vehicle`) or starts one (`--plant-exe`, with the arguments the launcher
+//! gives a plant) and then also checks that it stops cleanly.
+
+mod driver;
+pub mod judge;
+
+use anyhow::{Context, Result, bail};
+use judge::{CASE_IDS, Case, Expect, Probe, Trace, Verdict};
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::config::Scenario;
+use rlilc_contract::log_line;
+use rlilc_contract::services::{Endpoint, Services};
+use rlilc_contract::{signals, trajectory};
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// Options of `rlilc plant-check` (documented on the subcommand in [`crate::cli`]).
+#[derive(Debug, Clone, clap::Args)]
+pub struct PlantCheckArgs {
+    /// The scenario the plant flies (vehicle, clock, timing): the check derives every expected
+    /// value from it. With --plant-exe it is also handed to the plant.
+    #[command(flatten)]
+    pub common: ProcessArgs,
+
+    /// Start this executable as the plant, with the arguments the launcher gives a plant
+    /// (`--scenario FILE --domain D --vehicle V`), check it, then stop it. Without it, the check
+    /// judges the plant already running in --domain for --vehicle.
+    #[arg(long, value_name = "EXE")]
+    pub plant_exe: Option<PathBuf>,
+
+    /// One more argument for the plant started by --plant-exe (repeat for several).
+    #[arg(long = "plant-arg", value_name = "ARG", allow_hyphen_values = true, requires = "plant_exe")]
+    pub plant_args: Vec<OsString>,
+
+    /// With --plant-exe, pin the plant and the check to different CPUs, as the launcher pins plant
+    /// and controller (`auto`, when there are two or more), or leave placement to the scheduler
+    /// (`off`). A check woken on the CPU where the plant spins to its tick answers some 300 us
+    /// late.
+    #[arg(long, value_enum, default_value_t = crate::launch::Pinning::Auto, value_name = "MODE")]
+    pub pin: crate::launch::Pinning,
+
+    /// Also write the verdicts as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+
+    /// Also write every state the check saw, with its answer, as CSV to this file (to see what
+    /// a failing plant did).
+    #[arg(long, value_name = "FILE")]
+    pub trace_csv: Option<PathBuf>,
+
+    /// Relative tolerance of the thrust, roll, pitch and yaw responses (0.1 = 10 %). A model is
+    /// exact; a real vehicle's thrust calibration may need more.
+    #[arg(long, default_value_t = 0.1, value_name = "FRACTION")]
+    pub tolerance: f64,
+
+    /// How close to the trajectory's start a reset must put the vehicle, in m (and m/s, rad,
+    /// rad/s). A simulator resets exactly; a vehicle that flies back settles within some.
+    #[arg(long, default_value_t = 0.05, value_name = "M")]
+    pub reset_tolerance: f64,
+
+    /// Seconds to wait for the plant to come up and for each reset's answer (a real vehicle
+    /// flies back to the start before it answers).
+    #[arg(long, default_value_t = 15.0, value_name = "S")]
+    pub timeout: f64,
+
+    /// Do not judge this case (repeat for several); e.g. `roll` for a bridge that cannot pass
+    /// U2 to its vehicle. The table shows it as SKIP.
+    #[arg(long, value_name = "CASE", value_parser = clap::builder::PossibleValuesParser::new(CASE_IDS))]
+    pub skip: Vec<String>,
+}
+
+/// The whole verdict.
+#[derive(Debug, serde::Serialize)]
+pub struct Report {
+    /// What was checked: the executable, or "the running plant".
+    pub plant: String,
+    /// iceoryx2 domain.
+    pub domain: String,
+    /// Vehicle id.
+    pub vehicle: String,
+    /// `lockstep` or `realtime`.
+    pub clock: &'static str,
+    /// True when no case failed.
+    pub passed: bool,
+    /// Every case, in table order.
+    pub cases: Vec<Case>,
+    /// CPU the plant used while checked, as a fraction of one core (when the check started it).
+    pub plant_cpu_fraction: Option<f64>,
+    /// Wall time of the check [s].
+    pub wall_s: f64,
+}
+
+impl Report {
+    /// The table printed on stdout.
+    pub fn render(&self) -> String {
+        let mut out = format!(
+            "rlilc plant-check: {} in domain {}, vehicle {}, {} clock\n",
+            self.plant, self.domain, self.vehicle, self.clock
+        );
+        out += &format!("  {:<17} {:<6} {:<70} bound\n", "case", "result", "measured");
+        for c in &self.cases {
+            out += &format!("  {:<17} {:<6} {:<70} {}\n", c.id, c.verdict.word(), c.measured, c.bound);
+        }
+        let count = |v: Verdict| self.cases.iter().filter(|c| c.verdict == v).count();
+        out += &format!(
+            "{} of {} cases passed, {} failed, {} skipped",
+            count(Verdict::Pass),
+            self.cases.len(),
+            count(Verdict::Fail),
+            count(Verdict::Skip)
+        );
+        if let Some(cpu) = self.plant_cpu_fraction {
+            out += &format!("; the plant used {:.1} % of a core", cpu * 100.0);
+        }
+        out += &format!(" ({:.1} s)\n", self.wall_s);
+        out
+    }
+}
+
+/// Entry point: exit 0 when every case passes, 1 when one fails (or the check could not run),
+/// 2 for bad arguments.
+pub fn main(args: PlantCheckArgs) -> ExitCode {
+    signals::install();
+    rlilc_contract::clock::tighten_timer_slack();
+    let setup = args.common.load().map_err(|e| e.to_string()).and_then(|loaded| {
+        validate(&args)?;
+        Ok(loaded)
+    });
+    let (scenario, endpoint) = match setup {
+        Ok(v) => v,
+        Err(e) => {
+            log_line!("rlilc plant-check: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    let report = match check(&args, &scenario, &endpoint) {
+        Ok(r) => r,
+        Err(e) => {
+            log_line!("rlilc plant-check: {e:#}");
+            return ExitCode::from(EXIT_FAILURE);
+        }
+    };
+    print!("{}", report.render());
+    if let Some(path) = &args.json {
+        let json = serde_json::to_string_pretty(&report).expect("the report serializes");
+        if let Err(e) = std::fs::write(path, json + "\n") {
+            log_line!("rlilc plant-check: cannot write {}: {e}", path.display());
+            return ExitCode::from(EXIT_FAILURE);
+        }
+    }
+    if report.passed { ExitCode::SUCCESS } else { ExitCode::from(EXIT_FAILURE) }
+}
+
+fn validate(args: &PlantCheckArgs) -> Result<(), String> {
+    if !(args.tolerance > 0.0 && args.tolerance <= 1.0) {
+        return Err(format!("--tolerance must lie in (0, 1], got {}", args.tolerance));
+    }
+    if !(args.reset_tolerance > 0.0 && args.reset_tolerance <= 100.0) {
+        return Err(format!("--reset-tolerance must lie in (0, 100] m, got {}", args.reset_tolerance));
+    }
+    if !(args.timeout > 0.0 && args.timeout <= 3600.0) {
+        return Err(format!("--timeout must lie in (0, 3600] s, got {}", args.timeout));
+    }
+    Ok(())
+}
+
+/// What the contract promises for this scenario.
+fn expect(args: &PlantCheckArgs, scenario: &Scenario) -> Expect {
+    let v = &scenario.vehicle;
+    Expect {
+        clock: scenario.timing.clock,
+        dt_s: scenario.timing.dt_s,
+        stale_limit: scenario.timing.stale_command_periods,
+        lockstep_timeout_s: scenario.timing.lockstep_timeout_s,
+        mass_kg: v.mass_kg,
+        gravity_m_s2: v.gravity_m_s2,
+        inertia_kg_m2: [v.jxx_kg_m2, v.jyy_kg_m2, v.jzz_kg_m2],
+        arm_m: v.arm_length_m,
+        start_position_m: trajectory::evaluate(&scenario.trajectory, 0.0).position_m,
+        noise_m: [scenario.noise.position_m, scenario.noise.velocity_m_s],
+        tolerance: args.tolerance,
+        reset_tolerance: args.reset_tolerance,
+    }
+}
+
+/// A plant the check started: its process and the directory holding its scenario file.
+struct Started {
+    child: crate::supervise::Child,
+    dir: PathBuf,
+}
+
+impl Drop for Started {
+    fn drop(&mut self) {
+        if self.child.poll().is_none() {
+            self.child.stop(Duration::from_secs(5));
+        }
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// Runs the check.
+pub fn check(args: &PlantCheckArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<Report> {
+    let began = Instant::now();
+    let e = expect(args, scenario);
+    let timeout = Duration::from_secs_f64(args.timeout);
+    let node = endpoint.node("plant-check")?;
+    let mut started = match &args.plant_exe {
+        Some(exe) => Some(start_plant(args, scenario, endpoint, exe)?),
+        None => None,
+    };
+    let mut trace = Trace::default();
+    match Services::open(&node, endpoint) {
+        Err(err) => {
+            trace.ports.push(judge::PortLine { text: err.to_string(), ok: false });
+            trace.aborted = Some("the services could not be opened with the contract's types".into());
+        }
+        Ok(services) => {
+            let mut gone = || started.as_mut().and_then(|s| s.child.poll()).map(|exit| exit.to_string());
+            match wait_for_plant(&services, timeout, &mut gone) {
+                Err(why) => trace.aborted = Some(why),
+                Ok(()) => {
+                    let probe = Probe::new(&e);
+                    match driver::Driver::new(&services, scenario, probe, timeout, &mut gone) {
+                        Err(why) => bail!(why),
+                        Ok(mut d) => {
+                            let outcome = d.run();
+                            trace = std::mem::take(&mut d.trace);
+                            trace.aborted = outcome.err();
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if let Some(why) = &trace.aborted {
+        log_line!("[plant-check] stopped early: {why}");
+    }
+    if let Some(path) = &args.trace_csv {
+        std::fs::write(path, trace_csv(&trace)).with_context(|| format!("write {}", path.display()))?;
+    }
+    let mut cases = judge::judge(&trace, &e);
+    let mut plant_cpu_fraction = None;
+    if let Some(s) = started.as_mut() {
+        let (stop_case, cpu) = stop_plant(s);
+        cases.push(stop_case);
+        plant_cpu_fraction = cpu;
+    }
+    for c in cases.iter_mut().filter(|c| args.skip.iter().any(|s| s == c.id)) {
+        c.verdict = Verdict::Skip;
+    }
+    Ok(Report {
+        plant: args
+            .plant_exe
+            .as_ref()
+            .map_or_else(|| "the running plant".into(), |p| p.display().to_string()),
+        domain: endpoint.domain.clone(),
+        vehicle: endpoint.vehicle.clone(),
+        clock: scenario.timing.clock.name(),
+        passed: cases.iter().all(|c| c.verdict != Verdict::Fail),
+        cases,
+        plant_cpu_fraction,
+        wall_s: began.elapsed().as_secs_f64(),
+    })
+}
+
+/// Starts the plant under test in its own scenario directory, refusing a busy domain the way the
+/// launcher does.
+fn start_plant(
+    args: &PlantCheckArgs,
+    scenario: &Scenario,
+    endpoint: &Endpoint,
+    exe: &PathBuf,
+) -> Result<Started> {
+    let others: Vec<String> = endpoint
+        .live_nodes()?
+        .into_iter()
+        .filter(|(name, pid)| name != "rlilc-plant-check" || *pid != std::process::id())
+        .map(|(name, pid)| format!("{name} (pid {pid})"))
+        .collect();
+    if !others.is_empty() {
+        bail!(
+            "domain {:?} is busy: {}; pass another --domain to check a plant of your own",
+            endpoint.domain,
+            others.join(", ")
+        );
+    }
+    endpoint.remove_stale_resources()?;
+    let dir = std::env::temp_dir().join(format!("rlilc-plant-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("create {}", dir.display()))?;
+    let scenario_file = dir.join("scenario.toml");
+    std::fs::write(&scenario_file, scenario.to_toml())
+        .with_context(|| format!("write {}", scenario_file.display()))?;
+    let mut plant_args = args.common.to_child_args(&scenario_file);
+    plant_args.extend(args.plant_args.iter().cloned());
+    // The launcher's placement: the plant on the last CPU, its controller (here: the check) on the
+    // one before.
+    let cpus = crate::supervise::available_cpus();
+    let pinned = args.pin == crate::launch::Pinning::Auto && cpus >= 2;
+    if pinned {
+        crate::bench::sys::pin_current_thread(&[cpus - 2])?;
+    }
+    let program =
+        crate::supervise::Program { exe: exe.clone(), args: plant_args, cpu: pinned.then_some(cpus - 1) };
+    let child = crate::supervise::Child::spawn("plant", &program)?;
+    log_line!("[plant-check] started {} (pid {})", exe.display(), child.pid);
+    Ok(Started { child, dir })
+}
+
+/// Waits until something publishes states (the plant is up).
+fn wait_for_plant(
+    services: &Services,
+    timeout: Duration,
+    gone: &mut dyn FnMut() -> Option<String>,
+) -> Result<(), String> {
+    use iceoryx2::prelude::PortFactory;
+    let deadline = Instant::now() + timeout;
+    while services.state.dynamic_config().number_of_publishers() == 0 {
+        if let Some(why) = gone() {
+            return Err(format!("the plant {why} before it published states"));
+        }
+        if Instant::now() > deadline || signals::stop_requested() {
+            return Err(format!(
+                "nothing published states within {:.1} s: is a plant running?",
+                timeout.as_secs_f64()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Ok(())
+}
+
+/// Stops a plant the check started (SIGTERM) and judges how: it must exit 0 within 5 s. Also
+/// returns the CPU it used, as a fraction of a core.
+fn stop_plant(s: &mut Started) -> (Case, Option<f64>) {
+    let bound = "exits 0 within 5 s of SIGTERM".to_string();
+    let measured = match s.child.poll() {
+        Some(exit) => Err(format!("had already ended: {exit}")),
+        None => {
+            let asked = Instant::now();
+            let exit = s.child.stop(Duration::from_secs(5));
+            let took = asked.elapsed().as_secs_f64();
+            if exit.success() {
+                Ok(format!("exited 0 after {:.0} ms", took * 1e3))
+            } else {
+                Err(format!("{exit} after {took:.1} s"))
+            }
+        }
+    };
+    let cpu = (s.child.ran > Duration::ZERO).then(|| s.child.cpu.as_secs_f64() / s.child.ran.as_secs_f64());
+    let case = match measured {
+        Ok(m) => Case { id: "stop", verdict: Verdict::Pass, measured: m, bound },
+        Err(m) => Case { id: "stop", verdict: Verdict::Fail, measured: m, bound },
+    };
+    (case, cpu)
+}
+
+/// The trace as CSV: one row per state, with the segment and the answer's inputs.
+fn trace_csv(trace: &Trace) -> String {
+    let mut out = String::from(
+        "seq,iteration,sample,published_ns,received_ns,segment,flags,stale_periods,applied_command_seq,\
+         x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,roll_rad,pitch_rad,yaw_rad,roll_rate_rad_s,pitch_rate_rad_s,yaw_rate_rad_s,\
+         answer_seq,u1_n,u2_n,u3_n,u4_n_m\n",
+    );
+    for seen in &trace.states {
+        let s = &seen.state;
+        let (p, v) = if s.flags & rlilc_contract::wire::state_flags::GROUND_TRUTH != 0 {
+            (s.true_position_m, s.true_velocity_m_s)
+        } else {
+            (s.measured_position_m, s.measured_velocity_m_s)
+        };
+        let mut row = format!(
+            "{},{},{},{},{},{:?},{},{},{}",
+            s.seq,
+            s.iteration,
+            s.sample,
+            s.published_ns,
+            seen.received_ns,
+            seen.segment,
+            s.flags,
+            s.stale_periods,
+            s.applied_command_seq as i128
+                - if s.applied_command_seq == rlilc_contract::wire::NO_COMMAND {
+                    s.applied_command_seq as i128 + 1
+                } else {
+                    0
+                }
+        );
+        for x in p.iter().chain(&v).chain(&s.attitude_rad).chain(&s.attitude_rate_rad_s) {
+            row += &format!(",{x}");
+        }
+        match seen.answer {
+            Some(c) => {
+                row += &format!(",{},{},{},{},{}", c.seq, c.inputs[0], c.inputs[1], c.inputs[2], c.inputs[3])
+            }
+            None => row += ",,,,,",
+        }
+        out += &row;
+        out.push('\n');
+    }
+    out
+}

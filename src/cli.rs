@@ -59,6 +59,11 @@ pub enum Command {
     /// comes from the scenario: pass the one the plant flies. Exit codes: 0 every case passed;
     /// 1 a case failed or the check could not run; 2 bad arguments.
     PlantCheck(crate::plant_check::PlantCheckArgs),
+    /// The wire contract for peers in other languages: layouts, flags, services, QoS.
+    Contract {
+        #[command(subcommand)]
+        action: ContractAction,
+    },
     /// Print or check the effective scenario.
     Config {
         #[command(subcommand)]
@@ -94,6 +99,15 @@ pub enum ExportFormat {
     Csv(rlilc_recorder::tools::ExportCsvArgs),
 }
 
+/// `rlilc contract ...`.
+#[derive(Debug, Subcommand)]
+pub enum ContractAction {
+    /// Write the contract out, generated from the Rust definitions: `--python` (the ctypes module
+    /// of bridges/python/rlilc_wire.py), `--markdown` (the tables of docs/PLANT_CONTRACT.md) or
+    /// `--json`.
+    Export(crate::contract_export::ExportArgs),
+}
+
 /// `rlilc config ...`.
 #[derive(Debug, Subcommand)]
 pub enum ConfigAction {
@@ -109,6 +123,9 @@ pub fn run(cli: Cli) -> ExitCode {
         None => run_launch(&LaunchArgs::parse_from(["launch"])),
         Some(Command::Launch(args)) => run_launch(&args),
         Some(Command::Config { action }) => config(action),
+        Some(Command::Contract { action: ContractAction::Export(args) }) => {
+            crate::contract_export::run(&args)
+        }
         Some(Command::Compare(args)) => run_compare(&args),
         Some(Command::Plant(args)) => rlilc_plant::process::main(args),
         Some(Command::PlantCheck(args)) => crate::plant_check::main(args),

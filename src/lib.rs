@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod cli;
 pub mod compare;
+pub mod contract_export;
 pub mod launch;
 pub mod plant_check;
 pub mod summary;

@@ -238,7 +238,6 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault
         answer: Answer::None,
         stale_periods: 0,
         timing: Timing::new(),
-        state_pub: services.state.publisher_builder().create().ipc(|| "create state publisher".into())?,
         command_sub: services
             .command
             .subscriber_builder()
@@ -258,6 +257,8 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault
             Clock::Realtime => None,
         },
         fault,
+        // The state publisher last: the launcher takes it as the sign that the plant is up.
+        state_pub: services.state.publisher_builder().create().ipc(|| "create state publisher".into())?,
     };
     log_line!(
         "[plant] up: {} clock, waiting with {}, services {}",

@@ -358,6 +358,11 @@ impl<'a> Driver<'a> {
     }
 }
 
+/// True when every port the plant must open is there (the census would pass).
+pub fn plant_ports_up(services: &Services, scenario: &Scenario) -> bool {
+    census(services, scenario).iter().all(|p| p.ok)
+}
+
 /// The plant's side of every service, as the contract asks for it.
 fn census(services: &Services, scenario: &Scenario) -> Vec<PortLine> {
     let timing = &scenario.timing;

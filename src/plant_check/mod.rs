@@ -224,7 +224,7 @@ pub fn check(args: &PlantCheckArgs, scenario: &Scenario, endpoint: &Endpoint) ->
         }
         Ok(services) => {
             let mut gone = || started.as_mut().and_then(|s| s.child.poll()).map(|exit| exit.to_string());
-            match wait_for_plant(&services, timeout, &mut gone) {
+            match wait_for_plant(&services, scenario, timeout, &mut gone) {
                 Err(why) => trace.aborted = Some(why),
                 Ok(()) => {
                     let probe = Probe::new(&e);
@@ -317,6 +317,7 @@ fn start_plant(
 /// Waits until something publishes states (the plant is up).
 fn wait_for_plant(
     services: &Services,
+    scenario: &Scenario,
     timeout: Duration,
     gone: &mut dyn FnMut() -> Option<String>,
 ) -> Result<(), String> {
@@ -332,6 +333,12 @@ fn wait_for_plant(
                 timeout.as_secs_f64()
             ));
         }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // The contract asks for the state publisher last; a plant that opens its ports in another
+    // order gets a moment for the rest before the census counts them.
+    let grace = Instant::now() + Duration::from_secs(2);
+    while !driver::plant_ports_up(services, scenario) && Instant::now() < grace {
         std::thread::sleep(Duration::from_millis(5));
     }
     Ok(())

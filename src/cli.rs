@@ -85,6 +85,16 @@ pub enum Command {
     /// recording has learner progress. Exit codes: 0 done; 1 an output could not be written;
     /// 2 the recording cannot be read or an iteration asked for was not flown.
     Report(rlilc_recorder::tools::ReportArgs),
+    /// Feed a recording's commands into the simulator, open loop, and report the residual.
+    ///
+    /// Each recorded iteration is replayed from its recorded first state, sample by sample, with
+    /// the command the plant says it applied (or its failsafe); the simulated states are compared
+    /// with the recorded ones per axis (max, RMS, per iteration) into residuals.csv, summary.csv
+    /// and a plot. A recording of the simulator is reproduced exactly (the disturbance is drawn
+    /// again from its seed); on a flight recorded on hardware (`--noise off`) the residual is the
+    /// model's error. Exit codes: 0 done; 1 an output could not be written; 2 the recording or
+    /// scenario cannot be used.
+    Replay(crate::replay::ReplayArgs),
     /// Convert a recording for other tools.
     Export {
         #[command(subcommand)]
@@ -134,6 +144,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Some(Command::Bench { action }) => crate::bench::run(action),
         Some(Command::Recorder(args)) => rlilc_recorder::process::main(args),
         Some(Command::Report(args)) => rlilc_recorder::tools::report_main(args),
+        Some(Command::Replay(args)) => crate::replay::main(args),
         Some(Command::Export { format: ExportFormat::Csv(args) }) => {
             rlilc_recorder::tools::export_csv_main(args)
         }

@@ -10,5 +10,6 @@ pub mod compare;
 pub mod contract_export;
 pub mod launch;
 pub mod plant_check;
+pub mod replay;
 pub mod summary;
 pub mod supervise;

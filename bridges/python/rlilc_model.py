@@ -187,6 +187,10 @@ class Simulator:
     def reset(self, iteration: int) -> None:
         """Back to the initial state, sample 0 of `iteration`."""
         self.body = self.initial.copy()
+        # Nothing was applied to reach a reset state: it reports hover, as the first state does.
+        hover = [self.params.mass_kg * self.params.gravity_m_s2, 0.0, 0.0, 0.0]
+        self.last_valid_inputs = hover
+        self.last_rotor_force_n = mix(hover, self.params.yaw_coeff_m)
         self.iteration = iteration
         self.keys = stream_keys(self.seed, iteration)
         self.sample = 0

@@ -69,6 +69,10 @@ impl Simulator {
     /// `iteration` at sample 0.
     pub fn reset(&mut self, iteration: u32) {
         self.body = self.initial;
+        // Nothing was applied to reach a reset state: it reports hover, as the first state does.
+        let hover = [self.params.mass_kg * self.params.gravity_m_s2, 0.0, 0.0, 0.0];
+        self.last_valid_inputs = hover;
+        self.last_rotor_force_n = model::mix(&hover, self.params.yaw_coeff_m);
         self.iteration = iteration;
         self.keys = stream_keys(self.seed, iteration);
         self.sample = 0;

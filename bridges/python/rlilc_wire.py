@@ -92,7 +92,7 @@ class State(ctypes.Structure):
         ("rotor_force_n", ctypes.c_double * 4),  # rotor forces F1..F4 after clipping [N]
         ("applied_command_seq", ctypes.c_uint64),  # seq of the command applied in the step (18446744073709551615: none)
         ("saturation_count", ctypes.c_uint64),  # rotor-force clip events since the plant started
-        ("stale_periods", ctypes.c_uint32),  # consecutive periods without a fresh command
+        ("stale_periods", ctypes.c_uint32),  # consecutive periods without a valid command (missing or rejected)
         ("flags", ctypes.c_uint32),  # bits: 1 failsafe, 2 idle, 4 ground truth, 8 saturated, 16 command rejected
     ]
 

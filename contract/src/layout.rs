@@ -163,7 +163,7 @@ wire_layout!(State, "Plant -> all: one sample of the vehicle (100 Hz); NED, z do
     rotor_force_n: "rotor forces F1..F4 after clipping [N]",
     applied_command_seq: "seq of the command applied in the step (18446744073709551615: none)",
     saturation_count: "rotor-force clip events since the plant started",
-    stale_periods: "consecutive periods without a fresh command",
+    stale_periods: "consecutive periods without a valid command (missing or rejected)",
     flags: "bits: 1 failsafe, 2 idle, 4 ground truth, 8 saturated, 16 command rejected",
 });
 wire_layout!(Command, "Controller -> plant: the control inputs answering one state" {

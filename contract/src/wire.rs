@@ -95,7 +95,7 @@ pub struct State {
     pub applied_command_seq: u64,
     /// Rotor-force clip events since the plant started.
     pub saturation_count: u64,
-    /// Consecutive periods without a fresh command.
+    /// Consecutive periods without a valid command (missing or rejected).
     pub stale_periods: u32,
     /// [`state_flags`] bits.
     pub flags: u32,

@@ -37,6 +37,16 @@ fn controller_killed_mid_flight() {
     assert!(engaged - last <= 5, "failsafe {} periods after the last command: {failsafe}", engaged - last);
     assert!(!alive(plant), "the plant (pid {plant}) outlived the launcher");
     assert!(!alive(controller));
+    // The recording holds the flight and the failsafe after it; replaying its commands (and the
+    // plant's failsafe where it applied none) reproduces every realtime state exactly.
+    let replay = output(std::process::Command::new(rlilc()).args([
+        "replay",
+        run_dir.join("run.mcap").to_str().unwrap(),
+        "--out",
+        sandbox.dir.join("replay").to_str().unwrap(),
+    ]));
+    let text = String::from_utf8_lossy(&replay.stdout);
+    assert!(replay.status.success() && text.contains("bit for bit"), "{replay:?}");
 
     let again = sandbox.launch(&["--no-learner", "--iterations", "1"]);
     assert_eq!(again.code, Some(0), "a launch right after the crash works:\n{}", again.log());

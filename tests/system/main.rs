@@ -7,4 +7,5 @@ mod cli;
 mod closed_loop;
 mod failures;
 mod learning;
+mod plant_swap;
 mod recorder;

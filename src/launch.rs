@@ -61,10 +61,16 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "FILE")]
     pub summary_json: Option<PathBuf>,
 
-    /// Run this executable as the plant instead of the built-in simulator (a bridge to a real
-    /// vehicle). It receives the same arguments as `rlilc plant`.
+    /// Run this executable as the plant instead of the built-in simulator: a bridge to a real
+    /// vehicle or another simulator (bridges/python/rlilc-plant-py is the Python plant). It gets
+    /// `--scenario FILE --domain D --vehicle V` and must keep the plant contract,
+    /// docs/PLANT_CONTRACT.md; `rlilc plant-check --plant-exe EXE` judges one.
     #[arg(long, value_name = "EXE")]
     pub plant_exe: Option<PathBuf>,
+
+    /// One more argument for the plant (repeat for several), e.g. a bridge's connection.
+    #[arg(long = "plant-arg", value_name = "ARG", allow_hyphen_values = true)]
+    pub plant_args: Vec<std::ffi::OsString>,
 
     /// Pin plant and controller to different CPUs: `auto` does when the machine has two or more
     /// (a process woken by its peer is otherwise often queued behind the peer's spin on the same
@@ -256,10 +262,11 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         args: std::iter::once(role.into()).chain(child_args.iter().cloned()).collect(),
         cpu,
     };
-    let plant_program = match &args.plant_exe {
+    let mut plant_program = match &args.plant_exe {
         Some(exe) => Program { exe: exe.clone(), args: child_args.clone(), cpu: pin(0) },
         None => role_program("plant", pin(0)),
     };
+    plant_program.args.extend(args.plant_args.iter().cloned());
     let mut controller_program = role_program("controller", pin(1));
     controller_program.args.extend(["--state-file".into(), state_file.into()]);
     // The main job: an ILC run trains the learner first (unless told otherwise); the controller

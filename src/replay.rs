@@ -71,6 +71,21 @@ pub struct AxisStats {
     pub rms: [f64; 3],
 }
 
+/// Simulated minus recorded, at one sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Residual {
+    /// Sample index.
+    pub sample: u32,
+    /// Its time in the iteration [s].
+    pub time_s: f64,
+    /// Position [m].
+    pub position_m: [f64; 3],
+    /// Velocity [m/s].
+    pub velocity_m_s: [f64; 3],
+    /// Roll, pitch, yaw [rad].
+    pub attitude_rad: [f64; 3],
+}
+
 /// The replay of one recorded flight.
 #[derive(Debug, Clone)]
 pub struct FlightReplay {
@@ -87,8 +102,8 @@ pub struct FlightReplay {
     /// Every replayed state equals the recorded one bit for bit (positions, velocities, attitude,
     /// rates, rotor forces, measured values).
     pub exact: bool,
-    /// Per sample: (sample, time [s], position, velocity, attitude residuals).
-    pub residuals: Vec<(u32, f64, [f64; 3], [f64; 3], [f64; 3])>,
+    /// Per replayed sample.
+    pub residuals: Vec<Residual>,
     /// Why the replay of this flight stopped before its last recorded state, if it did.
     pub cut_short: Option<String>,
 }
@@ -191,7 +206,13 @@ pub fn replay_flight(
                 sums[q][axis] += r[q][axis] * r[q][axis];
             }
         }
-        out.residuals.push((recorded.sample, recorded.time_s, r[0], r[1], r[2]));
+        out.residuals.push(Residual {
+            sample: recorded.sample,
+            time_s: recorded.time_s,
+            position_m: r[0],
+            velocity_m_s: r[1],
+            attitude_rad: r[2],
+        });
         out.samples += 1;
     }
     let n = out.samples.max(1) as f64;
@@ -302,11 +323,12 @@ impl Replay {
         );
         let mut summary = String::from("iteration,samples,quantity,axis,max_abs,rms,exact\n");
         for f in &self.flights {
-            for (sample, t, p, v, a) in &f.residuals {
+            for r in &f.residuals {
+                let (p, v, a) = (r.position_m, r.velocity_m_s, r.attitude_rad);
                 let _ = writeln!(
                     residuals,
-                    "{},{sample},{t},{},{},{},{},{},{},{},{},{}",
-                    f.iteration, p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2]
+                    "{},{},{},{},{},{},{},{},{},{},{},{}",
+                    f.iteration, r.sample, r.time_s, p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2]
                 );
             }
             for (quantity, stats) in
@@ -346,7 +368,7 @@ impl Replay {
                     .enumerate()
                     .map(|(k, f)| {
                         let points =
-                            f.residuals.iter().map(|(_, t, p, _, _)| (*t, p[axis])).collect::<Vec<_>>();
+                            f.residuals.iter().map(|r| (r.time_s, r.position_m[axis])).collect::<Vec<_>>();
                         Series::new(
                             format!("iteration {}", f.iteration),
                             plot::color(k),
@@ -476,7 +498,7 @@ mod tests {
         let r = replay_flight(&heavier, &states, &commands);
         assert!(!r.exact);
         // Thrust above the weight: the heavier model climbs less (sim z - recorded z > 0).
-        let dz = r.residuals.last().unwrap().2[2];
+        let dz = r.residuals.last().unwrap().position_m[2];
         assert!(dz > 0.01, "dz {dz}");
         assert!(r.position.rms[2] > 0.0 && r.position.rms[2] <= r.position.max[2]);
     }

@@ -522,7 +522,8 @@ pub struct Timing {
     pub clock: Clock,
     /// Sample time of plant, controller and trajectory [s]. Paper: 0.01.
     pub dt_s: f64,
-    /// Realtime: the plant flies its failsafe after this many periods without a fresh command.
+    /// The plant flies its failsafe after this many periods without a valid command (missing, or
+    /// rejected as NaN or infinite); in lockstep also after `lockstep_timeout_s` without any.
     pub stale_command_periods: u32,
     /// Lockstep: the plant flies its failsafe after waiting this long for a command [s]
     /// (generous, so a busy machine never changes the physics).

@@ -1150,6 +1150,16 @@ mod tests {
         }
     }
 
+    /// The contract document's table names every case, so a bridge author can look each up.
+    #[test]
+    fn every_case_is_in_the_contract_document() {
+        let doc =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/PLANT_CONTRACT.md")).unwrap();
+        for id in CASE_IDS {
+            assert!(doc.contains(&format!("`{id}`")), "docs/PLANT_CONTRACT.md does not describe case {id}");
+        }
+    }
+
     #[test]
     fn probe_inputs_give_the_stated_accelerations() {
         let e = expect(Clock::Lockstep);

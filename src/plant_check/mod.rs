@@ -18,7 +18,7 @@ use rlilc_contract::log_line;
 use rlilc_contract::services::{Endpoint, Services};
 use rlilc_contract::{signals, trajectory};
 use std::ffi::OsString;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -277,7 +277,7 @@ fn start_plant(
     args: &PlantCheckArgs,
     scenario: &Scenario,
     endpoint: &Endpoint,
-    exe: &PathBuf,
+    exe: &Path,
 ) -> Result<Started> {
     let others: Vec<String> = endpoint
         .live_nodes()?
@@ -307,8 +307,11 @@ fn start_plant(
     if pinned {
         crate::bench::sys::pin_current_thread(&[cpus - 2])?;
     }
-    let program =
-        crate::supervise::Program { exe: exe.clone(), args: plant_args, cpu: pinned.then_some(cpus - 1) };
+    let program = crate::supervise::Program {
+        exe: exe.to_path_buf(),
+        args: plant_args,
+        cpu: pinned.then_some(cpus - 1),
+    };
     let child = crate::supervise::Child::spawn("plant", &program)?;
     log_line!("[plant-check] started {} (pid {})", exe.display(), child.pid);
     Ok(Started { child, dir })

@@ -27,7 +27,7 @@ fn negative_mass_is_refused_with_exit_2_naming_the_key() {
 #[test]
 fn every_binary_explains_its_options() {
     for (bin, options) in [
-        (env!("CARGO_BIN_EXE_rlilc"), &["launch", "config"][..]),
+        (env!("CARGO_BIN_EXE_rlilc"), &["launch", "config", "plant-check", "replay", "contract"][..]),
         (
             env!("CARGO_BIN_EXE_rlilc-plant"),
             &["--scenario", "--domain", "--vehicle", "--clock", "--wait"][..],
@@ -50,6 +50,8 @@ fn every_binary_explains_its_options() {
         "--plant-wait",
         "--controller-wait",
         "--plant-exe",
+        "PLANT_CONTRACT.md",
+        "--plant-arg",
         "Exit codes",
     ] {
         assert!(help.contains(o), "launch --help lacks {o}:\n{help}");

@@ -225,20 +225,9 @@ pub fn replay_flight(
 /// The simulator's part of two states is bitwise equal (not the plant's transport and mode
 /// fields: seq, stamps, applied command, stale periods, flags).
 fn same_physics(a: &State, b: &State) -> bool {
-    let bits = |s: &State| -> Vec<u64> {
-        [s.time_s]
-            .into_iter()
-            .chain(s.measured_position_m)
-            .chain(s.measured_velocity_m_s)
-            .chain(s.true_position_m)
-            .chain(s.true_velocity_m_s)
-            .chain(s.attitude_rad)
-            .chain(s.attitude_rate_rad_s)
-            .chain(s.rotor_force_n)
-            .map(f64::to_bits)
-            .collect()
-    };
-    a.iteration == b.iteration && a.sample == b.sample && bits(a) == bits(b)
+    a.iteration == b.iteration
+        && a.sample == b.sample
+        && a.floats().map(f64::to_bits).eq(b.floats().map(f64::to_bits))
 }
 
 /// The whole replay of a recording.

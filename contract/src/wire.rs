@@ -101,6 +101,22 @@ pub struct State {
     pub flags: u32,
 }
 
+impl State {
+    /// Every floating-point field, in layout order: time, measured and true position and
+    /// velocity, attitude and its rates, rotor forces.
+    pub fn floats(&self) -> impl Iterator<Item = f64> + '_ {
+        [self.time_s]
+            .into_iter()
+            .chain(self.measured_position_m)
+            .chain(self.measured_velocity_m_s)
+            .chain(self.true_position_m)
+            .chain(self.true_velocity_m_s)
+            .chain(self.attitude_rad)
+            .chain(self.attitude_rate_rad_s)
+            .chain(self.rotor_force_n)
+    }
+}
+
 /// Which control law produced a command (wire code of [`Command::method`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]

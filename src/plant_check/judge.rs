@@ -435,19 +435,6 @@ fn sequence(trace: &Trace) -> Case {
     )
 }
 
-/// Every float of a state.
-fn floats(s: &State) -> impl Iterator<Item = f64> + '_ {
-    [s.time_s]
-        .into_iter()
-        .chain(s.measured_position_m)
-        .chain(s.measured_velocity_m_s)
-        .chain(s.true_position_m)
-        .chain(s.true_velocity_m_s)
-        .chain(s.attitude_rad)
-        .chain(s.attitude_rate_rad_s)
-        .chain(s.rotor_force_n)
-}
-
 fn stamps(trace: &Trace, e: &Expect) -> Case {
     let bound = "published_ns increasing and 0-1 s old on arrival (one host's CLOCK_MONOTONIC); time_s = sample dt; \
                  sample +1 within an iteration; every number finite";
@@ -462,7 +449,7 @@ fn stamps(trace: &Trace, e: &Expect) -> Case {
         ages.push(age);
         stale += (!(0.0..=1.0).contains(&age)) as usize;
         bad_time += ((s.time_s - s.sample as f64 * e.dt_s).abs() > 1e-9 * (1.0 + s.time_s.abs())) as usize;
-        non_finite += floats(s).any(|x| !x.is_finite()) as usize;
+        non_finite += s.floats().any(|x| !x.is_finite()) as usize;
         if i > 0 {
             let prev = &trace.states[i - 1];
             backwards += (s.published_ns <= prev.state.published_ns) as usize;

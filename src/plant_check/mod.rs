@@ -386,8 +386,12 @@ fn trace_csv(trace: &Trace) -> String {
         } else {
             (s.measured_position_m, s.measured_velocity_m_s)
         };
+        let applied = match s.applied_command_seq {
+            rlilc_contract::wire::NO_COMMAND => String::new(),
+            seq => seq.to_string(),
+        };
         let mut row = format!(
-            "{},{},{},{},{},{:?},{},{},{}",
+            "{},{},{},{},{},{:?},{},{},{applied}",
             s.seq,
             s.iteration,
             s.sample,
@@ -395,13 +399,7 @@ fn trace_csv(trace: &Trace) -> String {
             seen.received_ns,
             seen.segment,
             s.flags,
-            s.stale_periods,
-            s.applied_command_seq as i128
-                - if s.applied_command_seq == rlilc_contract::wire::NO_COMMAND {
-                    s.applied_command_seq as i128 + 1
-                } else {
-                    0
-                }
+            s.stale_periods
         );
         for x in p.iter().chain(&v).chain(&s.attitude_rad).chain(&s.attitude_rate_rad_s) {
             row += &format!(",{x}");

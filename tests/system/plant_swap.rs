@@ -60,6 +60,23 @@ fn plant_check_passes_the_rust_plant_in_both_clocks() {
     }
 }
 
+/// Without --plant-exe the check judges the plant already running in the domain (every case
+/// but the stop, which only a plant the check started can be judged on).
+#[test]
+fn plant_check_judges_a_running_plant() {
+    let sandbox = Sandbox::new("check-running");
+    let plant = Running::start(sandbox.command("plant", &[]));
+    let run = Running::start(sandbox.command("plant-check", &[])).wait(Duration::from_secs(120));
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert!(
+        run.stdout.contains("the running plant") && run.stdout.contains("19 of 19 cases passed"),
+        "{}",
+        run.log()
+    );
+    kill(plant.pid(), libc::SIGTERM);
+    assert_eq!(plant.wait(Duration::from_secs(10)).code, Some(0));
+}
+
 /// The check can fail: each deliberately broken plant fails the case that names its fault.
 #[test]
 fn plant_check_fails_each_broken_plant_on_its_case() {

@@ -76,6 +76,19 @@ class Params:
         self.gravity_m_s2 = float(vehicle["gravity_m_s2"])
 
 
+IMPLAUSIBLE_FACTOR = 10.0
+"""Inputs beyond this many times the rotors' reach are refused, not clipped: no control law asks
+for that; a bug or a foreign sender does (plant/src/model.rs `plausible`)."""
+
+
+def plausible_inputs(p: "Params", u) -> bool:
+    """Every input finite and |U1| <= 4 F, |U2|, |U3| <= F, |U4| <= 2 kappa F, F ten times the
+    largest rotor force."""
+    f = IMPLAUSIBLE_FACTOR * p.max_rotor_force_n
+    reach = (4.0 * f, f, f, 2.0 * p.yaw_coeff_m * f)
+    return all(math.isfinite(x) and abs(x) <= r for x, r in zip(u, reach))
+
+
 def mix(u, kappa: float) -> list:
     """Rotor forces F1..F4 ("+" layout: front, right, back, left) from U1..U4, before clipping."""
     base, yaw = u[0] / 4.0, u[3] / (4.0 * kappa)
@@ -198,12 +211,17 @@ class Simulator:
         self.rejection_pending = False
 
     def admit(self, inputs) -> bool:
-        """False (counted, flagged in the next state) for a NaN or infinite input."""
-        finite = all(math.isfinite(x) for x in inputs)
-        if not finite:
-            self.rejected_count += 1
-            self.rejection_pending = True
-        return finite
+        """False (refused: counted, flagged in the next state) for a NaN or infinite input, or
+        one beyond IMPLAUSIBLE_FACTOR times what the rotors can produce."""
+        plausible = plausible_inputs(self.params, inputs)
+        if not plausible:
+            self.refuse()
+        return plausible
+
+    def refuse(self) -> None:
+        """Counts a refused command and flags it in the next state."""
+        self.rejected_count += 1
+        self.rejection_pending = True
 
     def observe(self, state) -> None:
         """Writes what the sensors see into a ctypes State (the transport fields are the

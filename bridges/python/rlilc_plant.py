@@ -231,6 +231,10 @@ class Plant:
         self.seq = 0
         self.held = None
         self.answer = ANSWER_NONE
+        # The publisher the last reset request introduced: the only one whose commands count.
+        self.commander = None
+        self.foreign_commands = 0
+        self.foreign_since_publish = False
         self.stale_periods = 0
         self.latency = {k: Percentiles() for k in ("loop", "p2c", "compute", "c2p")}
         self.jitter = Percentiles()
@@ -252,6 +256,9 @@ class Plant:
         s.stale_periods = self.stale_periods
         s.applied_command_seq = self.held.seq if (self.held is not None and self.mode == FLYING) else wire.NO_COMMAND
         s.flags |= {IDLE: wire.StateFlags.IDLE, FAILSAFE: wire.StateFlags.FAILSAFE, FLYING: 0}[self.mode]
+        if self.foreign_since_publish:
+            s.flags |= wire.StateFlags.FOREIGN_COMMAND
+            self.foreign_since_publish = False
         self.answer = ANSWER_NONE
         s.published_ns = now_ns()
         self.state_pub.send_copy(s)
@@ -270,6 +277,7 @@ class Plant:
             deadline_misses=self.deadline_misses,
             failsafe_entries=self.failsafe_entries,
             rejected_commands=self.sim.rejected_count,
+            foreign_commands=self.foreign_commands,
             saturation_count=self.sim.saturation_count,
             end_of_run=int(end_of_run),
         )
@@ -303,14 +311,25 @@ class Plant:
 
     def drain_commands(self) -> int:
         """Takes every pending command, keeps the newest valid one; returns what answered the
-        state last published."""
+        state last published. Only the commander's commands count: others are ignored,
+        counted and flagged, never timed."""
         while (sample := self.command_sub.receive()) is not None:
             received = now_ns()
+            sender = sample.header.publisher_id.value
             c = copy_of(sample, wire.Command)
-            answers_last = c.state_seq == self.seq
-            if self.mode == IDLE or not (answers_last or self.held is None or c.state_seq > self.held.state_seq):
+            if self.mode == IDLE:
                 continue
-            if not self.sim.admit(list(c.inputs)):
+            if sender != self.commander:
+                self.foreign_commands += 1
+                self.foreign_since_publish = True
+                continue
+            answers_last = c.state_seq == self.seq
+            if not (answers_last or self.held is None or c.state_seq > self.held.state_seq):
+                continue
+            stamps_fit = self.stamps_fit(c, received)
+            if not stamps_fit:
+                self.sim.refuse()
+            if not (stamps_fit and self.sim.admit(list(c.inputs))):
                 if answers_last and self.answer == ANSWER_NONE:
                     self.answer = ANSWER_REJECTED
                 continue
@@ -322,6 +341,15 @@ class Plant:
             if answers_last:
                 self.answer = ANSWER_VALID
         return self.answer
+
+    def stamps_fit(self, c, arrived_ns: int) -> bool:
+        """The stamps tell a possible story: an answer to a state already published (the last
+        one with its very stamp), received and sent in order, before it arrived here."""
+        return (
+            c.state_seq <= self.seq
+            and (c.state_seq != self.seq or c.state_published_ns == self.state.published_ns)
+            and c.state_published_ns <= c.received_ns <= c.published_ns <= arrived_ns
+        )
 
     def wait_for_answer(self, deadline_ns: int) -> str:
         """Until the answer to the last state or a reset request arrives, or the deadline."""
@@ -361,6 +389,7 @@ class Plant:
         acted = False
         while (active := self.reset_server.receive()) is not None:
             request = copy_of_request(active)
+            self.commander = (request.commander[0] << 64) | request.commander[1]
             self.stats_pub.send_copy(self.stats(request.end_of_run != 0))
             if request.end_of_run != 0:
                 self.mode = IDLE
@@ -373,9 +402,11 @@ class Plant:
             self.held = None
             self.answer = ANSWER_NONE
             self.stale_periods = 0
-            active.send_copy(
-                wire.ResetResponse(iteration=self.sim.iteration, accepted=1, first_state_seq=self.seq + 1)
-            )
+            state_publisher = self.state_pub.id.value
+            response = wire.ResetResponse(iteration=self.sim.iteration, accepted=1, first_state_seq=self.seq + 1)
+            response.state_publisher[0] = state_publisher >> 64
+            response.state_publisher[1] = state_publisher & model.MASK64
+            active.send_copy(response)
             active.delete()
             acted = True
         if acted:

@@ -33,7 +33,9 @@ class StateFlags:
     SATURATED = 8
     """At least one rotor force was clipped to its limits in the step that produced this state."""
     COMMAND_REJECTED = 16
-    """The command answering the previous state was rejected (NaN or infinite input): it was not applied and counts as missing toward the failsafe."""
+    """The command answering the previous state was rejected (a NaN or infinite input, an input beyond ten times what the rotors can produce, or stamps that do not fit): it was not applied and counts as missing toward the failsafe."""
+    FOREIGN_COMMAND = 32
+    """Since the previous state, a command came from a publisher other than the commander the last reset request introduced: it was ignored (never applied, never timed)."""
 
 
 class CommandFlags:
@@ -93,7 +95,7 @@ class State(ctypes.Structure):
         ("applied_command_seq", ctypes.c_uint64),  # seq of the command applied in the step (18446744073709551615: none)
         ("saturation_count", ctypes.c_uint64),  # rotor-force clip events since the plant started
         ("stale_periods", ctypes.c_uint32),  # consecutive periods without a valid command (missing or rejected)
-        ("flags", ctypes.c_uint32),  # bits: 1 failsafe, 2 idle, 4 ground truth, 8 saturated, 16 command rejected
+        ("flags", ctypes.c_uint32),  # bits: 1 failsafe, 2 idle, 4 ground truth, 8 saturated, 16 command rejected, 32 foreign command
     ]
 
     @staticmethod
@@ -132,12 +134,13 @@ class ResetRequest(ctypes.Structure):
     _fields_ = [
         ("next_iteration", ctypes.c_uint32),  # iteration the plant shall fly next (ignored when end_of_run is 1)
         ("end_of_run", ctypes.c_uint32),  # 1: the run is over; publish the final loop statistics and idle
+        ("commander", ctypes.c_uint64 * 2),  # iceoryx2 id (u128, high and low halves) of the requester's command publisher: the only one the plant obeys from now on
     ]
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "rlilc::ResetRequest.v1"
+        return "rlilc::ResetRequest.v2"
 
 
 class ResetResponse(ctypes.Structure):
@@ -147,12 +150,13 @@ class ResetResponse(ctypes.Structure):
         ("iteration", ctypes.c_uint32),  # the iteration the plant now flies
         ("accepted", ctypes.c_uint32),  # 1 when the request was carried out
         ("first_state_seq", ctypes.c_uint64),  # seq the first state of the new iteration carries
+        ("state_publisher", ctypes.c_uint64 * 2),  # iceoryx2 id (u128, high and low halves) of the plant's state publisher: the only one the controller listens to
     ]
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "rlilc::ResetResponse.v1"
+        return "rlilc::ResetResponse.v2"
 
 
 class LoopStats(ctypes.Structure):
@@ -168,7 +172,8 @@ class LoopStats(ctypes.Structure):
         ("period_jitter", LatencyPercentiles),  # |actual - scheduled tick| (realtime)
         ("deadline_misses", ctypes.c_uint64),  # periods whose command arrived after the next tick (realtime)
         ("failsafe_entries", ctypes.c_uint64),  # times the plant entered the failsafe
-        ("rejected_commands", ctypes.c_uint64),  # commands rejected as NaN or infinite
+        ("rejected_commands", ctypes.c_uint64),  # commands rejected: NaN/inf input, input beyond ten times the rotors' reach, or stamps that do not fit
+        ("foreign_commands", ctypes.c_uint64),  # commands ignored: from a publisher other than the commander of the last reset
         ("saturation_count", ctypes.c_uint64),  # rotor-force clip events
         ("end_of_run", ctypes.c_uint32),  # 1 for the final report of the run
         ("reserved", ctypes.c_uint32),  # padding, 0
@@ -177,7 +182,7 @@ class LoopStats(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "rlilc::LoopStats.v1"
+        return "rlilc::LoopStats.v2"
 
 
 class IterationReport(ctypes.Structure):
@@ -303,9 +308,9 @@ LAYOUT = {
     "LatencyPercentiles": (48, 8, {"count": 0, "p50": 8, "p90": 16, "p99": 24, "p999": 32, "max": 40}),
     "State": (232, 8, {"seq": 0, "iteration": 8, "sample": 12, "published_ns": 16, "time_s": 24, "measured_position_m": 32, "measured_velocity_m_s": 56, "true_position_m": 80, "true_velocity_m_s": 104, "attitude_rad": 128, "attitude_rate_rad_s": 152, "rotor_force_n": 176, "applied_command_seq": 208, "saturation_count": 216, "stale_periods": 224, "flags": 228}),
     "Command": (136, 8, {"seq": 0, "state_seq": 8, "state_published_ns": 16, "received_ns": 24, "published_ns": 32, "iteration": 40, "sample": 44, "inputs": 48, "feedback": 80, "feedforward": 104, "method": 128, "flags": 132}),
-    "ResetRequest": (8, 4, {"next_iteration": 0, "end_of_run": 4}),
-    "ResetResponse": (16, 8, {"iteration": 0, "accepted": 4, "first_state_seq": 8}),
-    "LoopStats": (288, 8, {"iteration": 0, "realtime": 4, "loop_latency": 8, "plant_to_controller": 56, "controller_compute": 104, "controller_to_plant": 152, "period_jitter": 200, "deadline_misses": 248, "failsafe_entries": 256, "rejected_commands": 264, "saturation_count": 272, "end_of_run": 280, "reserved": 284}),
+    "ResetRequest": (24, 8, {"next_iteration": 0, "end_of_run": 4, "commander": 8}),
+    "ResetResponse": (32, 8, {"iteration": 0, "accepted": 4, "first_state_seq": 8, "state_publisher": 16}),
+    "LoopStats": (296, 8, {"iteration": 0, "realtime": 4, "loop_latency": 8, "plant_to_controller": 56, "controller_compute": 104, "controller_to_plant": 152, "period_jitter": 200, "deadline_misses": 248, "failsafe_entries": 256, "rejected_commands": 264, "foreign_commands": 272, "saturation_count": 280, "end_of_run": 288, "reserved": 292}),
     "IterationReport": (160, 8, {"iteration": 0, "method": 4, "kp": 8, "kd": 16, "total_error_m_s": 24, "axis_error_m_s": 32, "rms_m": 56, "max_error_m": 64, "settling_time_s": 72, "time_above_fraction": 80, "lag_ls_s": 88, "lag_xcorr_s": 96, "chattering": 104, "samples": 136, "diverged": 140, "feedforward_active": 144, "end_of_run": 148, "wall_ns": 152}),
     "GainsRequest": (24, 8, {"kp": 0, "kd": 8, "reset_feedforward": 16, "reserved": 20}),
     "GainsResponse": (32, 8, {"accepted": 0, "applies_from_iteration": 4, "refusal": 8, "reserved": 12, "kp": 16, "kd": 24}),

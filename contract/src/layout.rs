@@ -99,6 +99,10 @@ impl<const N: usize> FieldType for [f64; N] {
     const KIND: FieldKind = FieldKind::F64;
     const COUNT: usize = N;
 }
+impl<const N: usize> FieldType for [u64; N] {
+    const KIND: FieldKind = FieldKind::U64;
+    const COUNT: usize = N;
+}
 impl FieldType for LatencyPercentiles {
     const KIND: FieldKind = FieldKind::Struct("LatencyPercentiles");
     const COUNT: usize = 1;
@@ -164,7 +168,7 @@ wire_layout!(State, "Plant -> all: one sample of the vehicle (100 Hz); NED, z do
     applied_command_seq: "seq of the command applied in the step (18446744073709551615: none)",
     saturation_count: "rotor-force clip events since the plant started",
     stale_periods: "consecutive periods without a valid command (missing or rejected)",
-    flags: "bits: 1 failsafe, 2 idle, 4 ground truth, 8 saturated, 16 command rejected",
+    flags: "bits: 1 failsafe, 2 idle, 4 ground truth, 8 saturated, 16 command rejected, 32 foreign command",
 });
 wire_layout!(Command, "Controller -> plant: the control inputs answering one state" {
     seq: "controller sequence number, +1 per command",
@@ -183,11 +187,13 @@ wire_layout!(Command, "Controller -> plant: the control inputs answering one sta
 wire_layout!(ResetRequest, "Controller -> plant: start another iteration from the initial state, or end the run" {
     next_iteration: "iteration the plant shall fly next (ignored when end_of_run is 1)",
     end_of_run: "1: the run is over; publish the final loop statistics and idle",
+    commander: "iceoryx2 id (u128, high and low halves) of the requester's command publisher: the only one the plant obeys from now on",
 });
 wire_layout!(ResetResponse, "Plant -> controller: answer to a reset request" {
     iteration: "the iteration the plant now flies",
     accepted: "1 when the request was carried out",
     first_state_seq: "seq the first state of the new iteration carries",
+    state_publisher: "iceoryx2 id (u128, high and low halves) of the plant's state publisher: the only one the controller listens to",
 });
 wire_layout!(LatencyPercentiles, "Percentiles of one latency distribution" {
     count: "number of samples",
@@ -207,7 +213,8 @@ wire_layout!(LoopStats, "Plant -> all: loop timing since the plant started, at e
     period_jitter: "|actual - scheduled tick| (realtime)",
     deadline_misses: "periods whose command arrived after the next tick (realtime)",
     failsafe_entries: "times the plant entered the failsafe",
-    rejected_commands: "commands rejected as NaN or infinite",
+    rejected_commands: "commands rejected: NaN/inf input, input beyond ten times the rotors' reach, or stamps that do not fit",
+    foreign_commands: "commands ignored: from a publisher other than the commander of the last reset",
     saturation_count: "rotor-force clip events",
     end_of_run: "1 for the final report of the run",
     reserved: "padding, 0",

@@ -42,9 +42,13 @@ bit_flags! {
         /// At least one rotor force was clipped to its limits in the step that produced this
         /// state.
         pub const SATURATED = 1 << 3;
-        /// The command answering the previous state was rejected (NaN or infinite input): it was
-        /// not applied and counts as missing toward the failsafe.
+        /// The command answering the previous state was rejected (a NaN or infinite input, an
+        /// input beyond ten times what the rotors can produce, or stamps that do not fit): it
+        /// was not applied and counts as missing toward the failsafe.
         pub const COMMAND_REJECTED = 1 << 4;
+        /// Since the previous state, a command came from a publisher other than the commander
+        /// the last reset request introduced: it was ignored (never applied, never timed).
+        pub const FOREIGN_COMMAND = 1 << 5;
     }
 }
 
@@ -193,22 +197,36 @@ pub struct Command {
     pub flags: u32,
 }
 
+/// An iceoryx2 port id (a `u128`) as two 64-bit halves, high first: the wire carries no `u128`
+/// (its alignment differs between languages).
+pub fn port_id_halves(id: u128) -> [u64; 2] {
+    [(id >> 64) as u64, id as u64]
+}
+
+/// The port id that [`port_id_halves`] split.
+pub fn port_id_of(halves: [u64; 2]) -> u128 {
+    (halves[0] as u128) << 64 | halves[1] as u128
+}
+
 /// Controller -> plant: end the current iteration and start another from the initial state,
 /// or end the run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("rlilc::ResetRequest.v1")]
+#[type_name("rlilc::ResetRequest.v2")]
 pub struct ResetRequest {
     /// Iteration the plant shall fly next (ignored when `end_of_run` is set).
     pub next_iteration: u32,
     /// 1: the run is over; the plant publishes its final loop statistics and idles.
     pub end_of_run: u32,
+    /// iceoryx2 id of the requester's command publisher ([`port_id_halves`]): from this request
+    /// on the plant applies commands from that publisher only.
+    pub commander: [u64; 2],
 }
 
 /// Plant -> controller: answer to a [`ResetRequest`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("rlilc::ResetResponse.v1")]
+#[type_name("rlilc::ResetResponse.v2")]
 pub struct ResetResponse {
     /// The iteration the plant now flies.
     pub iteration: u32,
@@ -216,6 +234,9 @@ pub struct ResetResponse {
     pub accepted: u32,
     /// Sequence number the plant's first state of the new iteration will carry.
     pub first_state_seq: u64,
+    /// iceoryx2 id of the plant's state publisher ([`port_id_halves`]): the controller takes
+    /// states from that publisher only.
+    pub state_publisher: [u64; 2],
 }
 
 /// Percentiles of one latency distribution [ns].
@@ -256,7 +277,7 @@ impl LatencyPercentiles {
 /// iteration boundary and at the end of the run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("rlilc::LoopStats.v1")]
+#[type_name("rlilc::LoopStats.v2")]
 pub struct LoopStats {
     /// Iteration that just ended.
     pub iteration: u32,
@@ -276,8 +297,11 @@ pub struct LoopStats {
     pub deadline_misses: u64,
     /// Times the plant entered the failsafe.
     pub failsafe_entries: u64,
-    /// Commands rejected as NaN or infinite.
+    /// Commands rejected: a NaN or infinite input, an input beyond ten times what the rotors
+    /// can produce, or stamps that do not fit.
     pub rejected_commands: u64,
+    /// Commands ignored because they came from a publisher other than the commander.
+    pub foreign_commands: u64,
     /// Rotor-force clip events.
     pub saturation_count: u64,
     /// 1 when this is the final report of the run.
@@ -470,6 +494,14 @@ mod tests {
         }
         assert_eq!(Method::from_code(0), None);
         assert_eq!(Method::from_code(99), None);
+    }
+
+    #[test]
+    fn port_ids_survive_the_split() {
+        for id in [0u128, 1, u128::MAX, 0x0123_4567_89ab_cdef_fedc_ba98_7654_3210] {
+            assert_eq!(port_id_of(port_id_halves(id)), id);
+        }
+        assert_eq!(port_id_halves(1 << 64 | 2), [1, 2]);
     }
 
     #[test]

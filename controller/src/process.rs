@@ -202,6 +202,11 @@ pub fn run(
     let mut holding = false;
     let mut last_seq = 0u64;
     let mut iteration_started_ns = 0u64;
+    // The plant's state publisher, as its last reset answer named it: states from any other
+    // publisher are ignored (a foreign process must not steer the controller).
+    let mut plant_publisher: Option<u128> = None;
+    let mut foreign_states = 0u64;
+    let commander = port_id_halves(command_pub.id().value());
 
     while !signals::stop_requested() {
         // Gain requests are rare: poll them once per wake-up.
@@ -251,7 +256,7 @@ pub fn run(
                 .ipc(|| "send gains response".into())?;
         }
 
-        if poll_reset(&mut pending, &mut reset_seq)? && phase == Phase::Ending {
+        if poll_reset(&mut pending, &mut reset_seq, &mut plant_publisher)? && phase == Phase::Ending {
             log_line!("[controller] run complete");
             return Ok(());
         }
@@ -263,7 +268,7 @@ pub fn run(
             {
                 pending = Some(request_reset(
                     &reset_client,
-                    ResetRequest { next_iteration: iteration, end_of_run: 0 },
+                    ResetRequest { next_iteration: iteration, end_of_run: 0, commander },
                 )?);
                 if notify_plant {
                     wake_plant.notify().ipc(|| "notify plant".into())?;
@@ -274,7 +279,7 @@ pub fn run(
         let received = if holding {
             // Stale: poll once per period instead of spinning or blocking on a silent peer.
             std::thread::sleep(period);
-            state_sub.receive().ipc(|| "receive state".into())?.map(|s| *s)
+            state_sub.receive().ipc(|| "receive state".into())?.map(|s| (*s, s.origin().value()))
         } else {
             let mut polls = 0u32;
             waiter.wait_for(
@@ -285,12 +290,12 @@ pub fn run(
                     if polls.is_multiple_of(services::WARM_UP_EVERY_POLLS) {
                         services::warm_up(&command_pub);
                     }
-                    Ok(state_sub.receive().ipc(|| "receive state".into())?.map(|s| *s))
+                    Ok(state_sub.receive().ipc(|| "receive state".into())?.map(|s| (*s, s.origin().value())))
                 },
-                |s: &State| Some(s.published_ns),
+                |(s, _): &(State, u128)| Some(s.published_ns),
             )?
         };
-        let Some(state) = received else {
+        let Some((state, from)) = received else {
             if !holding && !signals::stop_requested() && phase != Phase::Ending {
                 log_line!(
                     "[controller] no state for {} periods: holding (waiting for the plant)",
@@ -301,6 +306,19 @@ pub fn run(
             continue;
         };
         let received_ns = now_ns();
+        // Only the plant's own states count; while it is silent, an idle state from a new
+        // publisher may be the plant restarted (it is reset and names its new publisher then).
+        let idle = state.flags & state_flags::IDLE != 0;
+        if plant_publisher.is_some_and(|p| p != from) && !(holding && idle) {
+            foreign_states += 1;
+            if foreign_states == 1 {
+                log_line!(
+                    "[controller] ignoring states from publisher {from:x}, not the plant's ({:x})",
+                    plant_publisher.unwrap_or_default()
+                );
+            }
+            continue;
+        }
         if holding {
             log_line!("[controller] states back");
             holding = false;
@@ -326,7 +344,7 @@ pub fn run(
         if let Phase::Starting { iteration } = phase {
             // The plant answers a reset before it publishes the new iteration's first state, so
             // the answer is in by now if this state is that first one.
-            poll_reset(&mut pending, &mut reset_seq)?;
+            poll_reset(&mut pending, &mut reset_seq, &mut plant_publisher)?;
             if state.iteration == iteration
                 && state.sample == 0
                 && reset_seq.is_some_and(|first| state.seq >= first)
@@ -368,10 +386,10 @@ pub fn run(
             reset_seq = None;
             let request = if last {
                 phase = Phase::Ending;
-                ResetRequest { next_iteration: 0, end_of_run: 1 }
+                ResetRequest { next_iteration: 0, end_of_run: 1, commander }
             } else {
                 phase = Phase::Starting { iteration: report.iteration + 1 };
-                ResetRequest { next_iteration: report.iteration + 1, end_of_run: 0 }
+                ResetRequest { next_iteration: report.iteration + 1, end_of_run: 0, commander }
             };
             pending = Some(request_reset(&reset_client, request)?);
             if notify_plant {
@@ -383,15 +401,21 @@ pub fn run(
     Ok(())
 }
 
-/// Takes the plant's answer to the pending reset request, if it has come; true when one came.
-/// A request whose server vanished (the plant died) is dropped, so it is asked again.
-fn poll_reset(pending: &mut Option<Pending>, reset_seq: &mut Option<u64>) -> Result<bool> {
+/// Takes the plant's answer to the pending reset request, if it has come; true when one came
+/// (then `reset_seq` and `plant_publisher` hold what it said). A request whose server vanished
+/// (the plant died) is dropped, so it is asked again.
+fn poll_reset(
+    pending: &mut Option<Pending>,
+    reset_seq: &mut Option<u64>,
+    plant_publisher: &mut Option<u128>,
+) -> Result<bool> {
     let Some(p) = pending else { return Ok(false) };
     if let Some(response) = p.receive().ipc(|| "receive reset response".into())? {
         if response.accepted == 0 {
             anyhow::bail!("the plant refused a reset request");
         }
         *reset_seq = Some(response.first_state_seq);
+        *plant_publisher = Some(port_id_of(response.state_publisher));
         *pending = None;
         return Ok(true);
     }

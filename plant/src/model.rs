@@ -55,6 +55,20 @@ impl BodyState {
     }
 }
 
+/// How far past what the rotors can produce an input may ask before it is refused rather than
+/// clipped. A controller that saturates asks a little more than the rotors give, and clipping
+/// (counted) is the physics of that; ten times the reach is no control law's answer but a bug or
+/// a foreign sender (a 1e9 N thrust, say), and is refused like a NaN.
+pub const IMPLAUSIBLE_FACTOR: f64 = 10.0;
+
+/// True when every input is finite and within [`IMPLAUSIBLE_FACTOR`] times what the rotors can
+/// produce: |U1| <= 4 F, |U2|, |U3| <= F, |U4| <= 2 kappa F, with F the largest rotor force.
+pub fn plausible(p: &Params, u: &[f64; 4]) -> bool {
+    let f = IMPLAUSIBLE_FACTOR * p.max_rotor_force_n;
+    let reach = [4.0 * f, f, f, 2.0 * p.yaw_coeff_m * f];
+    u.iter().zip(reach).all(|(x, r)| x.is_finite() && x.abs() <= r)
+}
+
 /// Rotor forces from the control inputs U = (U1, U2, U3, U4), before clipping.
 /// "+" layout: rotor 1 front (+x), 2 right (+y), 3 back, 4 left.
 #[inline]

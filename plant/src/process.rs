@@ -108,6 +108,8 @@ struct Timing {
     jitter: Histogram<u64>,
     deadline_misses: u64,
     failsafe_entries: u64,
+    /// Commands ignored because another publisher than the commander sent them.
+    foreign_commands: u64,
 }
 
 fn histogram() -> Histogram<u64> {
@@ -141,6 +143,7 @@ impl Timing {
             jitter: histogram(),
             deadline_misses: 0,
             failsafe_entries: 0,
+            foreign_commands: 0,
         }
     }
 
@@ -164,6 +167,7 @@ impl Timing {
             deadline_misses: self.deadline_misses,
             failsafe_entries: self.failsafe_entries,
             rejected_commands: sim.rejected_count(),
+            foreign_commands: self.foreign_commands,
             saturation_count: sim.saturation_count(),
             end_of_run: end_of_run as u32,
             reserved: 0,
@@ -193,6 +197,10 @@ struct Plant<'a> {
     held: Option<Command>,
     /// What answered the state last published.
     answer: Answer,
+    /// The publisher the last reset request introduced: the only one whose commands count.
+    commander: Option<u128>,
+    /// A foreign command arrived since the last state (flagged in the next).
+    foreign_since_publish: bool,
     stale_periods: u32,
     timing: Timing,
     state_pub: iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, State, ()>,
@@ -236,6 +244,8 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault
         seq: 0,
         held: None,
         answer: Answer::None,
+        commander: None,
+        foreign_since_publish: false,
         stale_periods: 0,
         timing: Timing::new(),
         command_sub: services
@@ -381,7 +391,8 @@ impl Plant<'_> {
             Mode::Idle => state_flags::IDLE,
             Mode::Failsafe => state_flags::FAILSAFE,
             Mode::Flying => 0,
-        };
+        } | if self.foreign_since_publish { state_flags::FOREIGN_COMMAND } else { 0 };
+        self.foreign_since_publish = false;
         self.answer = Answer::None;
         self.state.published_ns = now_ns();
         self.state_pub.send_copy(self.state).ipc(|| "publish state".into())?;
@@ -398,19 +409,30 @@ impl Plant<'_> {
     }
 
     /// Takes every pending command and keeps the newest valid one (a late answer to an older
-    /// state is still the newest command we have); returns what answered the last state.
+    /// state is still the newest command we have); returns what answered the last state. Only
+    /// the commander's commands count: others are ignored, counted and flagged, never timed.
     fn drain_commands(&mut self) -> Result<Answer, IpcError> {
         while let Some(sample) = self.command_sub.receive().ipc(|| "receive command".into())? {
             let received = now_ns();
-            let c = *sample;
-            let answers_last = c.state_seq == self.seq;
-            if self.mode == Mode::Idle
-                || !(answers_last || self.held.is_none_or(|h| c.state_seq > h.state_seq))
-            {
+            let (c, from) = (*sample, sample.origin().value());
+            drop(sample);
+            if self.mode == Mode::Idle {
                 continue;
             }
-            if !self.sim.admit(&c.inputs) {
-                // Never held, never timed: the period it answers counts as stale.
+            if self.commander != Some(from) {
+                self.timing.foreign_commands += 1;
+                self.foreign_since_publish = true;
+                continue;
+            }
+            let answers_last = c.state_seq == self.seq;
+            if !(answers_last || self.held.is_none_or(|h| c.state_seq > h.state_seq)) {
+                continue;
+            }
+            // Never held, never timed: the period it answers counts as stale.
+            if !(self.stamps_fit(&c, received) && self.sim.admit(&c.inputs)) {
+                if !self.stamps_fit(&c, received) {
+                    self.sim.refuse();
+                }
                 if answers_last && self.answer == Answer::None {
                     self.answer = Answer::Rejected;
                 }
@@ -423,6 +445,17 @@ impl Plant<'_> {
             }
         }
         Ok(self.answer)
+    }
+
+    /// A command's stamps tell a possible story: it answers a state already published (the
+    /// last one with that state's very stamp), and was received and sent in order, before it
+    /// arrived here at `arrived_ns`. Stamps that do not fit would falsify the loop statistics.
+    fn stamps_fit(&self, c: &Command, arrived_ns: u64) -> bool {
+        c.state_seq <= self.seq
+            && (c.state_seq != self.seq || c.state_published_ns == self.state.published_ns)
+            && c.state_published_ns <= c.received_ns
+            && c.received_ns <= c.published_ns
+            && c.published_ns <= arrived_ns
     }
 
     /// Waits until the answer to the last state arrives, a reset request is pending, or timeout.
@@ -494,6 +527,7 @@ impl Plant<'_> {
         let mut acted = false;
         while let Some(active) = self.reset_server.receive().ipc(|| "receive reset request".into())? {
             let request = *active.payload();
+            self.commander = Some(port_id_of(request.commander));
             let stats = self.timing.stats(
                 &self.sim,
                 self.scenario.timing.clock,
@@ -514,8 +548,12 @@ impl Plant<'_> {
             self.held = None;
             self.answer = Answer::None;
             self.stale_periods = 0;
-            let response =
-                ResetResponse { iteration: self.sim.iteration(), accepted: 1, first_state_seq: self.seq + 1 };
+            let response = ResetResponse {
+                iteration: self.sim.iteration(),
+                accepted: 1,
+                first_state_seq: self.seq + 1,
+                state_publisher: port_id_halves(self.state_pub.id().value()),
+            };
             active
                 .loan_uninit()
                 .ipc(|| "loan reset response".into())?

@@ -87,16 +87,22 @@ impl Simulator {
         self.body = body;
     }
 
-    /// Screens a command's inputs before they are applied: false (counted, and flagged
-    /// [`state_flags::COMMAND_REJECTED`] in the next state) for a NaN or infinite input, which
-    /// must never be integrated.
+    /// Screens a command's inputs before they are applied: false (refused: see [`Self::refuse`])
+    /// for a NaN or infinite input, which must never be integrated, and for one beyond what the
+    /// vehicle could ever produce ([`model::plausible`]).
     pub fn admit(&mut self, inputs: &[f64; 4]) -> bool {
-        let finite = inputs.iter().all(|x| x.is_finite());
-        if !finite {
-            self.rejected_count += 1;
-            self.rejection_pending = true;
+        let plausible = model::plausible(&self.params, inputs);
+        if !plausible {
+            self.refuse();
         }
-        finite
+        plausible
+    }
+
+    /// Counts a refused command and flags [`state_flags::COMMAND_REJECTED`] in the next state
+    /// (the plant process also refuses commands whose stamps do not fit).
+    pub fn refuse(&mut self) {
+        self.rejected_count += 1;
+        self.rejection_pending = true;
     }
 
     /// The physical parameters.

@@ -305,6 +305,7 @@ record!(LoopStats {
     deadline_misses,
     failsafe_entries,
     rejected_commands,
+    foreign_commands,
     saturation_count,
     end_of_run,
     reserved,

@@ -9,7 +9,7 @@
 //! | 0 | `Hover` 10, `Thrust` 30 (U1 = 1.2 m g) |
 //! | 1, 2, 3 | `Hover` 10, then `Roll` / `Pitch` / `Yaw` 30 (a step in U2 / U3 / U4) |
 //! | 4 | `Hover` 10, `Kick` 10 (a roll step), `Silent` (no answers) until 50 failsafe states, `Recovery` 20 |
-//! | 5 | `Hover` 20, `NotFinite` (NaN/inf answers) until 5 failsafe states, `Recovery` 20 |
+//! | 5 | `Hover` 10, `Foreign` 20 (a second publisher sends U1 = 2 m g with bogus stamps before each answer), `NotFinite` (NaN/inf answers) until 5 failsafe states, `Recovery` 20 |
 //! | end of run | `Ended`: 20 states, unanswered |
 
 use super::judge::{PortLine, Probe, ResetRecord, Seen, Segment, Trace};
@@ -34,6 +34,8 @@ pub struct Driver<'a> {
     state_sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, State, ()>,
     stats_sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, LoopStats, ()>,
     command_pub: iceoryx2::port::publisher::Publisher<ipc::Service, Command, ()>,
+    /// A second command publisher: the foreign sender the plant must ignore.
+    foreign_pub: iceoryx2::port::publisher::Publisher<ipc::Service, Command, ()>,
     reset_client: Client,
     wake_plant: iceoryx2::port::notifier::Notifier<ipc::Service>,
     waiter: Waiter,
@@ -100,6 +102,12 @@ impl<'a> Driver<'a> {
                 .create()
                 .ipc(|| "create command publisher".into())
                 .map_err(ipc)?,
+            foreign_pub: services
+                .command
+                .publisher_builder()
+                .create()
+                .ipc(|| "create the foreign command publisher".into())
+                .map_err(ipc)?,
             reset_client: services
                 .reset
                 .client_builder()
@@ -141,7 +149,8 @@ impl<'a> Driver<'a> {
         self.until_failsafe(Segment::Silent, FAILSAFE_WATCH)?;
         self.fly(Segment::Recovery, 20)?;
         self.reset(5, false, Segment::Hover)?;
-        self.fly(Segment::Hover, 20)?;
+        self.fly(Segment::Hover, 10)?;
+        self.fly(Segment::Foreign, 20)?;
         self.until_failsafe(Segment::NotFinite, 5)?;
         self.fly(Segment::Recovery, 20)?;
         self.reset(0, true, Segment::Ended)?;
@@ -230,11 +239,27 @@ impl<'a> Driver<'a> {
         Ok(())
     }
 
-    /// Answers `count` states with the segment's inputs.
+    /// Answers `count` states with the segment's inputs (in `Foreign`, after a foreign
+    /// publisher's command that climbs at 1 g, with stamps that tell no possible story).
     fn fly(&mut self, segment: Segment, count: usize) -> Result<(), Abort> {
         let inputs = self.probe.inputs(segment).expect("a flying segment has inputs");
         for _ in 0..count {
             let i = self.next(segment)?;
+            if segment == Segment::Foreign {
+                let s = self.trace.states[i].state;
+                let foreign = Command {
+                    seq: s.seq,
+                    state_seq: s.seq,
+                    iteration: s.iteration,
+                    sample: s.sample,
+                    inputs: [2.0 * self.probe.hover_n, 0.0, 0.0, 0.0],
+                    ..Command::default()
+                };
+                self.foreign_pub
+                    .send_copy(foreign)
+                    .map_err(|e| format!("publish the foreign command: {e:?}"))?;
+                self.trace.foreign_sent += 1;
+            }
             self.answer(i, inputs)?;
         }
         Ok(())
@@ -297,7 +322,11 @@ impl<'a> Driver<'a> {
     /// keep coming meanwhile), then for the new iteration's first state, which becomes the next
     /// state to answer.
     fn reset(&mut self, iteration: u32, end_of_run: bool, next: Segment) -> Result<(), Abort> {
-        let request = ResetRequest { next_iteration: iteration, end_of_run: end_of_run as u32 };
+        let request = ResetRequest {
+            next_iteration: iteration,
+            end_of_run: end_of_run as u32,
+            commander: port_id_halves(self.command_pub.id().value()),
+        };
         let pending = self
             .reset_client
             .loan_uninit()

@@ -26,6 +26,8 @@ pub enum Segment {
     Yaw,
     /// A roll kick just before the commands stop, so the failsafe has something to level.
     Kick,
+    /// Hover answers, each after a foreign publisher's command to climb at 1 g.
+    Foreign,
     /// No answers at all.
     Silent,
     /// Every answer has a NaN or infinite input.
@@ -90,6 +92,8 @@ pub struct Trace {
     pub stats: Vec<(usize, LoopStats)>,
     /// Why the driver stopped early, if it did (the plant died, went silent, refused).
     pub aborted: Option<String>,
+    /// Commands the foreign publisher sent.
+    pub foreign_sent: u64,
 }
 
 /// What the contract and the scenario promise.
@@ -161,7 +165,7 @@ impl Probe {
     pub fn inputs(&self, segment: Segment) -> Option<[f64; 4]> {
         let hover = [self.hover_n, 0.0, 0.0, 0.0];
         Some(match segment {
-            Segment::Hover | Segment::Recovery => hover,
+            Segment::Hover | Segment::Recovery | Segment::Foreign => hover,
             Segment::Thrust => [self.thrust_n, 0.0, 0.0, 0.0],
             Segment::Roll | Segment::Kick => [self.hover_n, self.tilt_force_n[0], 0.0, 0.0],
             Segment::Pitch => [self.hover_n, 0.0, self.tilt_force_n[1], 0.0],
@@ -209,7 +213,7 @@ impl Verdict {
 }
 
 /// Every case id, in the order of the table.
-pub const CASE_IDS: [&str; 20] = [
+pub const CASE_IDS: [&str; 21] = [
     "services",
     "clock",
     "idle-rate",
@@ -226,6 +230,7 @@ pub const CASE_IDS: [&str; 20] = [
     "failsafe-release",
     "rejected",
     "rejected-counted",
+    "foreign-command",
     "latency",
     "ground-truth",
     "end-of-run",
@@ -262,6 +267,7 @@ pub fn judge(trace: &Trace, e: &Expect) -> Vec<Case> {
         failsafe_release(trace),
         command_loss(trace, e, Segment::NotFinite),
         rejected_counted(trace),
+        foreign_command(trace, e),
         latency(trace, e),
         ground_truth(trace, e),
         end_of_run(trace),
@@ -796,6 +802,34 @@ fn rejected_counted(trace: &Trace) -> Case {
     )
 }
 
+fn foreign_command(trace: &Trace, e: &Expect) -> Case {
+    let bound = "commands from a publisher other than the commander of the last reset ignored: the vehicle hovers \
+                 (|a_z| <= 0.1 g, not the foreign 1 g climb), FOREIGN_COMMAND on the state after each, all counted in \
+                 loop_stats.foreign_commands";
+    let run = match run_of(trace, Segment::Foreign) {
+        Ok(run) => run,
+        Err(why) => return case("foreign-command", false, format!("not judged: {why}"), bound),
+    };
+    let a_z = slope(run, e.dt_s, |s| best_estimate(s).1[2]);
+    let flagged = run[1..].iter().filter(|s| s.has(state_flags::FOREIGN_COMMAND)).count();
+    let first = trace.states.iter().position(|s| s.segment == Segment::Foreign).unwrap_or(0);
+    let last = trace.states.iter().rposition(|s| s.segment == Segment::Foreign).unwrap_or(0);
+    let before = trace.stats.iter().rev().find(|(at, _)| *at <= first).map(|(_, s)| s.foreign_commands);
+    let after = trace.stats.iter().find(|(at, _)| *at > last).map(|(_, s)| s.foreign_commands);
+    let counted = before.zip(after).map(|(b, a)| a.saturating_sub(b));
+    case(
+        "foreign-command",
+        a_z.abs() <= 0.1 * e.gravity_m_s2 && flagged == run.len() - 1 && counted == Some(trace.foreign_sent),
+        format!(
+            "a_z {a_z:+.3} m/s^2; {} sent, {} counted, {flagged} of {} states flagged",
+            trace.foreign_sent,
+            counted.map_or("?".to_string(), |c| c.to_string()),
+            run.len() - 1
+        ),
+        bound,
+    )
+}
+
 fn latency(trace: &Trace, e: &Expect) -> Case {
     let bound =
         format!("state age at the controller and loop latency p99 <= half a period ({})", ms(0.5 * e.dt_s));
@@ -1097,9 +1131,10 @@ mod tests {
     fn a_reset_must_start_where_it_said() {
         let mut trace = Trace { states: states(1, 0, 5, Segment::Hover), ..Trace::default() };
         trace.states[0].state.true_position_m = [0.0, 0.0, -120.0];
-        let response = ResetResponse { iteration: 0, accepted: 1, first_state_seq: 1 };
+        let response =
+            ResetResponse { iteration: 0, accepted: 1, first_state_seq: 1, ..ResetResponse::default() };
         trace.resets.push(ResetRecord {
-            request: ResetRequest { next_iteration: 0, end_of_run: 0 },
+            request: ResetRequest { next_iteration: 0, end_of_run: 0, ..ResetRequest::default() },
             response: Some(response),
             wait_s: 0.01,
             first_state: Some(0),

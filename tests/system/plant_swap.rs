@@ -3,10 +3,13 @@
 
 use crate::util::*;
 use rlilc_contract::services::{Endpoint, IpcContext, Services};
-use rlilc_contract::wire::{Command, LoopStats, ResetRequest, State, state_flags};
+use rlilc_contract::wire::{Command, LoopStats, ResetRequest, State, port_id_halves, state_flags};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
+
+/// Cases the check judges (with --plant-exe; without, all but `stop`).
+const CASES: usize = rlilc::plant_check::judge::CASE_IDS.len();
 
 fn rust_plant() -> &'static str {
     env!("CARGO_BIN_EXE_rlilc-plant")
@@ -56,7 +59,7 @@ fn plant_check_passes_the_rust_plant_in_both_clocks() {
         args.extend_from_slice(skip);
         let (run, verdicts) = plant_check(&sandbox, rust_plant(), &args);
         assert_eq!(run.code, Some(0), "{clock}: failed {:?}\n{}", cases_with(&verdicts, "FAIL"), run.log());
-        assert_eq!(cases_with(&verdicts, "PASS").len(), 20 - skip.len() / 2, "{}", run.log());
+        assert_eq!(cases_with(&verdicts, "PASS").len(), CASES - skip.len() / 2, "{}", run.log());
     }
 }
 
@@ -69,7 +72,8 @@ fn plant_check_judges_a_running_plant() {
     let run = Running::start(sandbox.command("plant-check", &[])).wait(Duration::from_secs(120));
     assert_eq!(run.code, Some(0), "{}", run.log());
     assert!(
-        run.stdout.contains("the running plant") && run.stdout.contains("19 of 19 cases passed"),
+        run.stdout.contains("the running plant")
+            && run.stdout.contains(&format!("{0} of {0} cases passed", CASES - 1)),
         "{}",
         run.log()
     );
@@ -161,7 +165,8 @@ fn nan_commands_in(clock: &str) {
             std::thread::sleep(Duration::from_micros(100));
         }
     };
-    let first = ask(ResetRequest { next_iteration: 0, end_of_run: 0 });
+    let commander = port_id_halves(commands.id().value());
+    let first = ask(ResetRequest { next_iteration: 0, end_of_run: 0, commander });
     let mut state = next_state();
     while state.seq < first {
         state = next_state();
@@ -171,9 +176,13 @@ fn nan_commands_in(clock: &str) {
         // NaN thrust answers the first 30 states, then valid hover commands.
         let thrust = if k < 30 { f64::NAN } else { 14.715 };
         sent += (k < 30) as u64;
+        let now = rlilc_contract::clock::now_ns();
         let c = Command {
             seq: k + 1,
             state_seq: state.seq,
+            state_published_ns: state.published_ns,
+            received_ns: now,
+            published_ns: now,
             inputs: [thrust, 0.0, 0.0, 0.0],
             ..Command::default()
         };
@@ -196,7 +205,7 @@ fn nan_commands_in(clock: &str) {
     // The third rejected answer engages the failsafe (timing.stale_command_periods = 3).
     assert_eq!(failsafe_after, Some(3), "{clock}: FAILSAFE after the contract's 3 stale periods");
     assert_eq!(flagged, sent, "{clock}: every rejected command flagged in the state after it");
-    ask(ResetRequest { next_iteration: 0, end_of_run: 1 });
+    ask(ResetRequest { next_iteration: 0, end_of_run: 1, commander });
     let mut last: Option<LoopStats> = None;
     while let Some(s) = stats.receive().unwrap() {
         last = Some(*s);
@@ -262,7 +271,7 @@ fn plant_check_passes_the_python_plant() {
         command.env("RLILC_PYTHON", &python);
         let run = Running::start(command).wait(Duration::from_secs(120));
         assert_eq!(run.code, Some(0), "{clock}:\n{}", run.log());
-        let passed = format!("{} of 20 cases passed", 20 - skip.len() / 2);
+        let passed = format!("{} of {CASES} cases passed", CASES - skip.len() / 2);
         assert!(run.stdout.contains(&passed), "{}", run.log());
     }
 }

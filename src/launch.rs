@@ -14,7 +14,7 @@ use crate::summary::{ProcessUse, Summary};
 use crate::supervise::{Child, Exit, Program, available_cpus};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{ProcessArgs, WaitArg};
-use rlilc_contract::config::Scenario;
+use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::log_line;
 use rlilc_contract::services::{DEEP_BUFFER, Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
@@ -464,10 +464,15 @@ impl Supervisor<'_> {
                 for child in self.children.iter_mut().filter(|c| c.role != "plant" && c.role != "recorder") {
                     child.stop(STOP_GRACE);
                 }
+                // A lockstep plant engages its failsafe only after waiting lockstep_timeout_s for
+                // the command that never comes: the grace starts from there.
+                let timing = &self.scenario.timing;
+                let grace = self.args.failsafe_grace
+                    + if timing.clock == Clock::Lockstep { timing.lockstep_timeout_s } else { 0.0 };
                 if let Some(plant) = self.children.iter_mut().find(|c| c.role == "plant")
                     && plant.poll().is_none()
                 {
-                    std::thread::sleep(Duration::from_secs_f64(self.args.failsafe_grace));
+                    std::thread::sleep(Duration::from_secs_f64(grace));
                     plant.stop(STOP_GRACE);
                 }
             }

@@ -239,6 +239,7 @@ class Plant:
         self.latency = {k: Percentiles() for k in ("loop", "p2c", "compute", "c2p")}
         self.jitter = Percentiles()
         self.deadline_misses = 0
+        self.missed_ticks = 0
         self.failsafe_entries = 0
         # Lockstep pacing: stay within RECORDER_WINDOW states of a running recorder.
         self.recorder_confirmed = None
@@ -275,6 +276,7 @@ class Plant:
             controller_to_plant=self.latency["c2p"].summary(),
             period_jitter=self.jitter.summary(),
             deadline_misses=self.deadline_misses,
+            missed_ticks=self.missed_ticks,
             failsafe_entries=self.failsafe_entries,
             rejected_commands=self.sim.rejected_count,
             foreign_commands=self.foreign_commands,
@@ -456,14 +458,17 @@ class Plant:
                 self.jitter.record(abs(woke - next_tick))
             next_tick += self.dt_ns
             if woke > next_tick:
-                next_tick = woke + self.dt_ns  # overslept a whole period: re-anchor
+                # Overslept a period or more: count the ticks slept through, re-anchor on now.
+                if self.clock == "realtime" and self.mode != IDLE:
+                    self.missed_ticks += (woke - next_tick) // self.dt_ns + 1
+                next_tick = woke + self.dt_ns
             self.drain_commands()
             if self.serve_resets():
                 continue
             if self.mode != IDLE:
                 if self.answer != ANSWER_VALID:
                     self.stale_periods += 1
-                    if self.answer == ANSWER_NONE and self.mode == FLYING and self.clock == "realtime":
+                    if self.answer == ANSWER_NONE and self.clock == "realtime":
                         self.deadline_misses += 1
                 self.integrate()
             self.publish()

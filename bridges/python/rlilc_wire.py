@@ -170,7 +170,8 @@ class LoopStats(ctypes.Structure):
         ("controller_compute", LatencyPercentiles),  # state received -> command published, in the controller
         ("controller_to_plant", LatencyPercentiles),  # command published -> command received at the plant
         ("period_jitter", LatencyPercentiles),  # |actual - scheduled tick| (realtime)
-        ("deadline_misses", ctypes.c_uint64),  # periods whose command arrived after the next tick (realtime)
+        ("deadline_misses", ctypes.c_uint64),  # periods, flying or in the failsafe, whose command had not arrived by the next tick (realtime)
+        ("missed_ticks", ctypes.c_uint64),  # periods the plant itself slept through: it woke a period or more late (realtime)
         ("failsafe_entries", ctypes.c_uint64),  # times the plant entered the failsafe
         ("rejected_commands", ctypes.c_uint64),  # commands rejected: NaN/inf input, input beyond ten times the rotors' reach, or stamps that do not fit
         ("foreign_commands", ctypes.c_uint64),  # commands ignored: from a publisher other than the commander of the last reset
@@ -310,7 +311,7 @@ LAYOUT = {
     "Command": (136, 8, {"seq": 0, "state_seq": 8, "state_published_ns": 16, "received_ns": 24, "published_ns": 32, "iteration": 40, "sample": 44, "inputs": 48, "feedback": 80, "feedforward": 104, "method": 128, "flags": 132}),
     "ResetRequest": (24, 8, {"next_iteration": 0, "end_of_run": 4, "commander": 8}),
     "ResetResponse": (32, 8, {"iteration": 0, "accepted": 4, "first_state_seq": 8, "state_publisher": 16}),
-    "LoopStats": (296, 8, {"iteration": 0, "realtime": 4, "loop_latency": 8, "plant_to_controller": 56, "controller_compute": 104, "controller_to_plant": 152, "period_jitter": 200, "deadline_misses": 248, "failsafe_entries": 256, "rejected_commands": 264, "foreign_commands": 272, "saturation_count": 280, "end_of_run": 288, "reserved": 292}),
+    "LoopStats": (304, 8, {"iteration": 0, "realtime": 4, "loop_latency": 8, "plant_to_controller": 56, "controller_compute": 104, "controller_to_plant": 152, "period_jitter": 200, "deadline_misses": 248, "missed_ticks": 256, "failsafe_entries": 264, "rejected_commands": 272, "foreign_commands": 280, "saturation_count": 288, "end_of_run": 296, "reserved": 300}),
     "IterationReport": (160, 8, {"iteration": 0, "method": 4, "kp": 8, "kd": 16, "total_error_m_s": 24, "axis_error_m_s": 32, "rms_m": 56, "max_error_m": 64, "settling_time_s": 72, "time_above_fraction": 80, "lag_ls_s": 88, "lag_xcorr_s": 96, "chattering": 104, "samples": 136, "diverged": 140, "feedforward_active": 144, "end_of_run": 148, "wall_ns": 152}),
     "GainsRequest": (24, 8, {"kp": 0, "kd": 8, "reset_feedforward": 16, "reserved": 20}),
     "GainsResponse": (32, 8, {"accepted": 0, "applies_from_iteration": 4, "refusal": 8, "reserved": 12, "kp": 16, "kd": 24}),

@@ -293,8 +293,12 @@ pub struct LoopStats {
     pub controller_to_plant: LatencyPercentiles,
     /// |actual tick - scheduled tick| in realtime mode (empty in lockstep) [ns].
     pub period_jitter: LatencyPercentiles,
-    /// Periods whose command arrived after the next tick (realtime mode).
+    /// Periods, flying or in the failsafe, whose command had not arrived by the next tick
+    /// (realtime mode).
     pub deadline_misses: u64,
+    /// Ticks the plant itself missed: it woke a whole period or more late (descheduled,
+    /// stopped), and the periods it slept through are counted here (realtime mode).
+    pub missed_ticks: u64,
     /// Times the plant entered the failsafe.
     pub failsafe_entries: u64,
     /// Commands rejected: a NaN or infinite input, an input beyond ten times what the rotors

@@ -107,6 +107,7 @@ struct Timing {
     controller_to_plant: Histogram<u64>,
     jitter: Histogram<u64>,
     deadline_misses: u64,
+    missed_ticks: u64,
     failsafe_entries: u64,
     /// Commands ignored because another publisher than the commander sent them.
     foreign_commands: u64,
@@ -142,6 +143,7 @@ impl Timing {
             controller_to_plant: histogram(),
             jitter: histogram(),
             deadline_misses: 0,
+            missed_ticks: 0,
             failsafe_entries: 0,
             foreign_commands: 0,
         }
@@ -165,6 +167,7 @@ impl Timing {
             controller_to_plant: percentiles(&self.controller_to_plant),
             period_jitter: percentiles(&self.jitter),
             deadline_misses: self.deadline_misses,
+            missed_ticks: self.missed_ticks,
             failsafe_entries: self.failsafe_entries,
             rejected_commands: sim.rejected_count(),
             foreign_commands: self.foreign_commands,
@@ -332,7 +335,11 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault
                 }
                 next_tick += period_ns;
                 if woke > next_tick {
-                    // Overslept a whole period (machine suspended, debugger): re-anchor.
+                    // Overslept a whole period or more (descheduled, stopped, a debugger): count
+                    // the ticks slept through and re-anchor on now.
+                    if scenario.timing.clock == Clock::Realtime && plant.mode != Mode::Idle {
+                        plant.timing.missed_ticks += (woke - next_tick) / period_ns + 1;
+                    }
                     next_tick = woke + period_ns;
                 }
                 plant.drain_commands()?;
@@ -341,13 +348,11 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault
                 }
                 if plant.mode != Mode::Idle {
                     // No valid answer by the tick: a stale period. A missing one is also a
-                    // deadline miss; a rejected one is counted as rejected instead.
+                    // deadline miss (flying or in the failsafe: the controller is late either
+                    // way); a rejected one is counted as rejected instead.
                     if plant.answer != Answer::Valid {
                         plant.stale_periods += 1;
-                        if plant.answer == Answer::None
-                            && plant.mode == Mode::Flying
-                            && scenario.timing.clock == Clock::Realtime
-                        {
+                        if plant.answer == Answer::None && scenario.timing.clock == Clock::Realtime {
                             plant.timing.deadline_misses += 1;
                         }
                     }

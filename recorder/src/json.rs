@@ -303,6 +303,7 @@ record!(LoopStats {
     controller_to_plant,
     period_jitter,
     deadline_misses,
+    missed_ticks,
     failsafe_entries,
     rejected_commands,
     foreign_commands,

@@ -69,3 +69,61 @@ fn second_launch_in_a_busy_domain_is_refused() {
     let first = first.wait(Duration::from_secs(30));
     assert_eq!(first.code, Some(130), "an interrupted launch exits 130:\n{}", first.log());
 }
+
+/// In lockstep too, a controller that dies leaves the plant flying its failsafe: it engages after
+/// `timing.lockstep_timeout_s` without a command, and the launcher's grace counts from there.
+#[test]
+fn controller_killed_in_lockstep_leaves_the_plant_in_failsafe() {
+    let sandbox = Sandbox::new("kill-controller-lockstep");
+    let running = sandbox.start_launch(&["--no-learner", "--no-recorder", "--iterations", "200"]);
+    running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(100));
+    kill(running.child_pid("controller").expect("controller pid"), libc::SIGKILL);
+    let run = running.wait(Duration::from_secs(60));
+    assert_eq!(run.code, Some(3), "{}", run.log());
+    assert!(
+        run.stderr.iter().any(|l| l.contains("FAILSAFE engaged")),
+        "the plant flies its failsafe:\n{}",
+        run.log()
+    );
+}
+
+/// Another user reaches nothing of a running pipeline: iceoryx2 keeps a domain's files owner-only
+/// (the trust model in ARCHITECTURE.md). Needs root to act as `nobody`; skipped otherwise.
+#[test]
+fn another_user_cannot_reach_the_pipeline() {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 || !std::path::Path::new("/usr/bin/setpriv").exists() {
+        eprintln!("SKIPPED: acting as another user needs root and setpriv");
+        return;
+    }
+    let sandbox = Sandbox::new("other-user");
+    let plant = Running::start(sandbox.command("plant", &[]));
+    plant.wait_for_line("[plant] up", Duration::from_secs(30));
+    let as_nobody = |program: &str, args: &[&str]| {
+        output(
+            std::process::Command::new("/usr/bin/setpriv")
+                .args(["--reuid=65534", "--regid=65534", "--clear-groups", program])
+                .args(args),
+        )
+    };
+    let check = as_nobody(rlilc(), &["plant-check", "--domain", &sandbox.domain, "--timeout", "2"]);
+    let text =
+        format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+    assert_eq!(check.status.code(), Some(1), "{text}");
+    assert!(text.contains("create iceoryx2 node"), "{text}");
+    let segments: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with(&sandbox.domain))
+        .filter(|p| p.extension().is_some_and(|x| x == "data"))
+        .collect();
+    assert!(!segments.is_empty(), "the plant's data segments are in /dev/shm");
+    for segment in segments {
+        let read = as_nobody("/bin/cat", &[segment.to_str().unwrap()]);
+        assert!(!read.status.success(), "nobody could read {}", segment.display());
+    }
+    kill(plant.pid(), libc::SIGTERM);
+    assert_eq!(plant.wait(Duration::from_secs(10)).code, Some(0), "the plant flew on, undisturbed");
+}

@@ -96,12 +96,12 @@ pub struct LaunchArgs {
     #[arg(long, value_enum, default_value_t = LearnerEnv::Twin, value_name = "ENV")]
     pub learner_env: LearnerEnv,
 
-    /// Seconds to wait for each child's services to come up.
+    /// Seconds to wait for each child's services to come up, in (0, 3600].
     #[arg(long, default_value_t = 15.0, value_name = "S")]
     pub ready_timeout: f64,
 
     /// Seconds the plant keeps flying (its failsafe) after another child died, before it is
-    /// stopped too.
+    /// stopped too; in [0, 60].
     #[arg(long, default_value_t = 0.5, value_name = "S")]
     pub failsafe_grace: f64,
 
@@ -253,6 +253,22 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     if !args.resume && state_file.exists() {
         std::fs::remove_file(&state_file).with_context(|| format!("remove {}", state_file.display()))?;
     }
+    // On --resume, what the interrupted run saved says what is left to do. A controller that
+    // had flown resumes from its state file, gains and feedforward included: its learner's work
+    // (train, deploy) is done, and deploying again would reset the feedforward and stretch the run.
+    let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
+    let resumed = if args.resume {
+        rlilc_controller::persist::load(&state_file, fingerprint).context("resume the controller")?
+    } else {
+        None
+    };
+    if let Some(saved) = resumed.as_ref().filter(|s| s.complete()) {
+        bail!(
+            "the run in {} is complete: every iteration up to {} was flown; nothing to resume (drop --resume to fly it again)",
+            run_dir.display(),
+            saved.last_iteration.unwrap_or(0)
+        );
+    }
     let me = std::env::current_exe().context("locate the rlilc executable")?;
     let child_args = args.common.to_child_args(&scenario_file);
     let cpus = available_cpus();
@@ -271,8 +287,10 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     controller_program.args.extend(["--state-file".into(), state_file.into()]);
     // The main job: an ILC run trains the learner first (unless told otherwise); the controller
     // waits for the learned gains and flies them.
-    let learning =
-        scenario.run.method == rlilc_contract::wire::Method::Ilc && !args.no_learner && args.gains.is_none();
+    let learning = scenario.run.method == rlilc_contract::wire::Method::Ilc
+        && !args.no_learner
+        && args.gains.is_none()
+        && resumed.is_none();
     if let Some(gains) = &args.gains {
         controller_program.args.extend(["--gains".into(), gains.into()]);
     }
@@ -280,6 +298,10 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     if learning {
         controller_program.args.push("--await-gains".into());
         learner_program.args.extend(["--out".into(), run_dir.clone().into(), "--deploy".into()]);
+        if args.resume {
+            // Training interrupted, or done but not yet flown: continue from learner-state.json.
+            learner_program.args.push("--resume".into());
+        }
         if args.learner_env == LearnerEnv::Live {
             learner_program.args.extend(["--env".into(), "live".into()]);
         }

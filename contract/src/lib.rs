@@ -8,6 +8,7 @@
 //! - [`random`]: counter-based seeded noise, identical in every process.
 //! - [`clock`], [`signals`], [`wait`]: time stamps, clean stops, waiting strategies.
 //! - [`log`]: status lines on the stderr the launcher's children share, never interleaved.
+//! - [`checksum`]: scenario fingerprints and file checksums for the state files.
 //!
 //! ```
 //! use rlilc_contract::{config::Scenario, trajectory};
@@ -18,6 +19,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod checksum;
 pub mod cli;
 pub mod clock;
 pub mod config;

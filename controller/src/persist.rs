@@ -1,15 +1,37 @@
 //! The controller's learning state on disk, so a crash loses no learning.
 //!
 //! A small little-endian binary file, written to a temporary name and renamed over the old one
-//! after every iteration (a crash mid-write leaves the previous file intact). It records a
-//! fingerprint of the scenario it was learned under: resuming under another scenario is refused.
+//! after every iteration (a crash mid-write leaves the previous file intact). It records the
+//! fingerprint of the scenario it was learned under (resuming under another is refused), the
+//! iteration the run ends with, and ends in a checksum of everything before it (a damaged file
+//! is refused, never flown); the values are checked too, so a file of NaNs is refused as well.
 
 use crate::controller::LearningState;
 use crate::ilc::Feedforward;
+use rlilc_contract::checksum::fnv1a64;
 use std::io::Write;
 use std::path::Path;
 
-const MAGIC: &[u8; 8] = b"RLILCFF1";
+const MAGIC: &[u8; 8] = b"RLILCFF2";
+
+/// "No end known" in the file (a run whose end the learner's gains were to set).
+const NO_END: u32 = u32::MAX;
+
+/// What a state file holds: the learning, and where the run ends.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Saved {
+    /// The learning state.
+    pub state: LearningState,
+    /// The last iteration of the run, when it is known (it is once gains were accepted).
+    pub last_iteration: Option<u32>,
+}
+
+impl Saved {
+    /// True when every iteration of the run is flown.
+    pub fn complete(&self) -> bool {
+        self.last_iteration.is_some_and(|last| self.state.next_iteration > last)
+    }
+}
 
 /// Why a state file could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -24,8 +46,8 @@ pub enum PersistError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// Not a state file, or a truncated one.
-    #[error("{path} is not an rlilc controller state file ({reason})")]
+    /// Not a state file, a truncated or damaged one, or one holding values no controller wrote.
+    #[error("{path} is not a usable rlilc controller state file ({reason}); remove it to start afresh")]
     Format {
         /// The file.
         path: String,
@@ -42,20 +64,18 @@ pub enum PersistError {
     },
 }
 
-/// FNV-1a of the scenario's TOML: a fingerprint, not a security measure.
-pub fn fingerprint(scenario_toml: &str) -> u64 {
-    scenario_toml.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
-}
-
-/// Serializes a learning state.
-pub fn encode(state: &LearningState, fingerprint: u64) -> Vec<u8> {
+/// Serializes a learning state and the run's last iteration.
+pub fn encode(saved: &Saved, fingerprint: u64) -> Vec<u8> {
+    let state = &saved.state;
     let horizon = state.feedforward.horizon();
-    let mut out = Vec::with_capacity(64 + 24 * (horizon + 1));
+    let mut out = Vec::with_capacity(80 + 24 * (horizon + 1));
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&fingerprint.to_le_bytes());
     out.extend_from_slice(&(horizon as u64).to_le_bytes());
     out.extend_from_slice(&state.next_iteration.to_le_bytes());
+    out.extend_from_slice(&saved.last_iteration.unwrap_or(NO_END).to_le_bytes());
     out.extend_from_slice(&(state.diverged as u32).to_le_bytes());
+    out.extend_from_slice(&0u32.to_le_bytes());
     out.extend_from_slice(&state.first_error.unwrap_or(f64::NAN).to_le_bytes());
     out.extend_from_slice(&state.kp.to_le_bytes());
     out.extend_from_slice(&state.kd.to_le_bytes());
@@ -64,22 +84,29 @@ pub fn encode(state: &LearningState, fingerprint: u64) -> Vec<u8> {
             out.extend_from_slice(&v.to_le_bytes());
         }
     }
+    let checksum = fnv1a64(&out);
+    out.extend_from_slice(&checksum.to_le_bytes());
     out
 }
 
-/// Parses a learning state; `path` only names the file in errors.
-pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<LearningState, PersistError> {
+/// Parses a state file's bytes; `path` only names the file in errors.
+pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<Saved, PersistError> {
     let format = |reason| PersistError::Format { path: path.to_string(), reason };
-    let mut at = 0usize;
+    if bytes.len() < 8 || &bytes[..8] != MAGIC {
+        return Err(format("not a state file of this version"));
+    }
+    let (body, sum) = bytes.split_at(bytes.len().saturating_sub(8).max(8));
+    if sum.len() != 8 || fnv1a64(body) != u64::from_le_bytes(sum.try_into().expect("8 bytes")) {
+        return Err(format("checksum mismatch: the file is damaged or cut short"));
+    }
+    let mut at = 8usize;
     let mut take = |n: usize| -> Result<&[u8], PersistError> {
-        let slice = bytes.get(at..at + n).ok_or_else(|| format("truncated"))?;
+        let slice = body.get(at..at + n).ok_or_else(|| format("truncated"))?;
         at += n;
         Ok(slice)
     };
-    if take(8)? != MAGIC {
-        return Err(format("bad magic"));
-    }
     let u64_of = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8 bytes"));
+    let u32_of = |b: &[u8]| u32::from_le_bytes(b.try_into().expect("4 bytes"));
     let f64_of = |b: &[u8]| f64::from_le_bytes(b.try_into().expect("8 bytes"));
     if u64_of(take(8)?) != fingerprint {
         return Err(PersistError::OtherScenario { path: path.to_string() });
@@ -88,8 +115,10 @@ pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<LearningStat
     if horizon > 10_000_000 {
         return Err(format("implausible horizon"));
     }
-    let next_iteration = u32::from_le_bytes(take(4)?.try_into().expect("4 bytes"));
-    let diverged = u32::from_le_bytes(take(4)?.try_into().expect("4 bytes")) != 0;
+    let next_iteration = u32_of(take(4)?);
+    let last_iteration = Some(u32_of(take(4)?)).filter(|&l| l != NO_END);
+    let diverged = u32_of(take(4)?) != 0;
+    take(4)?;
     let first = f64_of(take(8)?);
     let kp = f64_of(take(8)?);
     let kd = f64_of(take(8)?);
@@ -99,31 +128,48 @@ pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<LearningStat
             *v = f64_of(take(8)?);
         }
     }
-    if at != bytes.len() {
+    if at != body.len() {
         return Err(format("trailing bytes"));
     }
-    Ok(LearningState {
+    // What a controller writes: finite gains and feedforward (a divergent run drops its
+    // feedforward), a finite first error or none.
+    let finite = kp.is_finite()
+        && kd.is_finite()
+        && (first.is_nan() || first.is_finite())
+        && feedforward.channels.iter().flatten().all(|v| v.is_finite());
+    if !finite {
+        return Err(format("it holds values that are not finite"));
+    }
+    let state = LearningState {
         next_iteration,
         kp,
         kd,
         first_error: (!first.is_nan()).then_some(first),
         diverged,
         feedforward,
-    })
+    };
+    Ok(Saved { state, last_iteration })
 }
 
 /// Writes atomically: to `<path>.tmp`, then renamed over `path`.
-pub fn save(path: &Path, state: &LearningState, fingerprint: u64) -> Result<(), PersistError> {
+/// A failed write removes its temporary file again.
+pub fn save(path: &Path, saved: &Saved, fingerprint: u64) -> Result<(), PersistError> {
     let io = |source| PersistError::Io { action: "write", path: path.display().to_string(), source };
     let tmp = path.with_extension("tmp");
-    let mut file = std::fs::File::create(&tmp).map_err(io)?;
-    file.write_all(&encode(state, fingerprint)).map_err(io)?;
-    file.sync_data().map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    let written = (|| {
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(&encode(saved, fingerprint))?;
+        file.sync_data()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written.map_err(io)
 }
 
 /// Reads a state file; `Ok(None)` when there is none yet.
-pub fn load(path: &Path, fingerprint: u64) -> Result<Option<LearningState>, PersistError> {
+pub fn load(path: &Path, fingerprint: u64) -> Result<Option<Saved>, PersistError> {
     match std::fs::read(path) {
         Ok(bytes) => decode(&bytes, fingerprint, &path.display().to_string()).map(Some),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
@@ -135,35 +181,64 @@ pub fn load(path: &Path, fingerprint: u64) -> Result<Option<LearningState>, Pers
 mod tests {
     use super::*;
 
-    fn sample_state() -> LearningState {
+    fn sample() -> Saved {
         let mut feedforward = Feedforward::zeros(10);
         feedforward.channels[0][3] = 1.5;
         feedforward.channels[2][10] = -0.25;
-        LearningState {
+        let state = LearningState {
             next_iteration: 4,
             kp: 0.7,
             kd: 0.1,
             first_error: Some(9.5),
             diverged: false,
             feedforward,
-        }
+        };
+        Saved { state, last_iteration: Some(9) }
     }
 
     #[test]
     fn round_trip() {
-        let s = sample_state();
+        let s = sample();
         assert_eq!(decode(&encode(&s, 42), 42, "x").unwrap(), s);
-        let none = LearningState { first_error: None, ..sample_state() };
+        let mut none = sample();
+        none.state.first_error = None;
+        none.last_iteration = None;
         assert_eq!(decode(&encode(&none, 1), 1, "x").unwrap(), none);
+        assert!(!s.complete());
+        assert!(Saved { state: LearningState { next_iteration: 10, ..s.state.clone() }, ..s }.complete());
     }
 
     #[test]
     fn refuses_other_scenarios_and_damage() {
-        let bytes = encode(&sample_state(), 42);
+        let bytes = encode(&sample(), 42);
         assert!(matches!(decode(&bytes, 43, "x"), Err(PersistError::OtherScenario { .. })));
         assert!(matches!(decode(&bytes[..bytes.len() - 1], 42, "x"), Err(PersistError::Format { .. })));
         assert!(matches!(decode(b"garbage!garbage!", 42, "x"), Err(PersistError::Format { .. })));
-        assert_ne!(fingerprint("a = 1"), fingerprint("a = 2"));
+        assert!(matches!(decode(b"RLILCFF2", 42, "x"), Err(PersistError::Format { .. })));
+    }
+
+    /// Any flipped bit is caught by the checksum: the file is refused, not flown.
+    #[test]
+    fn every_flipped_bit_is_refused() {
+        let bytes = encode(&sample(), 42);
+        for i in (0..bytes.len()).step_by(7) {
+            let mut damaged = bytes.clone();
+            damaged[i] ^= 0x10;
+            let e = decode(&damaged, 42, "x").unwrap_err().to_string();
+            assert!(e.contains("x"), "{e}");
+        }
+    }
+
+    /// A file of NaNs with a valid checksum (written by hand, not by a controller) is refused.
+    #[test]
+    fn non_finite_values_are_refused() {
+        let mut s = sample();
+        s.state.feedforward.channels[1][2] = f64::NAN;
+        let e = decode(&encode(&s, 42), 42, "x").unwrap_err().to_string();
+        assert!(e.contains("not finite"), "{e}");
+        let mut s = sample();
+        s.state.kp = f64::INFINITY;
+        assert!(decode(&encode(&s, 42), 42, "x").is_err());
     }
 
     #[test]
@@ -172,8 +247,12 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("ff.bin");
         assert!(load(&path, 7).unwrap().is_none());
-        save(&path, &sample_state(), 7).unwrap();
-        assert_eq!(load(&path, 7).unwrap().unwrap(), sample_state());
+        save(&path, &sample(), 7).unwrap();
+        assert_eq!(load(&path, 7).unwrap().unwrap(), sample());
+        // A write that fails leaves no temporary file behind.
+        let blocked = dir.join("ff.bin").join("state.bin");
+        assert!(save(&blocked, &sample(), 7).is_err());
+        assert!(!blocked.with_extension("tmp").exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

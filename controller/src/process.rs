@@ -122,28 +122,35 @@ pub fn run(
 ) -> Result<()> {
     let node = endpoint.node("controller")?;
     let services = Services::open(&node, endpoint)?;
-    let fingerprint = persist::fingerprint(&scenario.to_toml());
+    let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
     let mut controller = Controller::new(scenario, MetricDetail::Full);
+    let total = scenario.run.iterations;
+    // The run's last iteration: known now, or once a learner's gains come (--await-gains), or
+    // the one the state file says when resuming (a resumed run ends where the first would have).
+    let mut last_iteration = (!await_gains).then(|| total - 1);
     let mut first_iteration = 0;
     if let Some(path) = state_file
         && let Some(saved) = persist::load(path, fingerprint)?
     {
-        {
-            first_iteration = saved.next_iteration;
-            log_line!(
-                "[controller] resuming from {}: iteration {first_iteration}, gains ({}, {}){}",
-                path.display(),
-                saved.kp,
-                saved.kd,
-                if saved.diverged { ", diverged (feedback only)" } else { "" }
-            );
-            controller.restore(saved).map_err(anyhow::Error::msg).context("restore learning state")?;
-        }
-    }
-    let total = scenario.run.iterations;
-    if first_iteration >= total {
+        first_iteration = saved.state.next_iteration;
+        let s = &saved.state;
         log_line!(
-            "[controller] all {total} iterations already flown according to the state file; nothing to do"
+            "[controller] resuming from {}: iteration {first_iteration}, gains ({}, {}){}",
+            path.display(),
+            s.kp,
+            s.kd,
+            if s.diverged { ", diverged (feedback only)" } else { "" }
+        );
+        if saved.last_iteration.is_some() {
+            last_iteration = saved.last_iteration;
+        }
+        controller.restore(saved.state).map_err(anyhow::Error::msg).context("restore learning state")?;
+    }
+    if let Some(last) = last_iteration
+        && first_iteration > last
+    {
+        log_line!(
+            "[controller] all iterations up to {last} already flown according to the state file; nothing to do"
         );
         return Ok(());
     }
@@ -187,14 +194,14 @@ pub fn run(
 
     let period = scenario.timing.period();
     let stale_after = period * scenario.timing.stale_state_periods;
-    // The index of the run's last iteration; unknown until gains arrive with --await-gains.
-    let mut last_iteration = (!await_gains).then(|| total - 1);
-    let mut phase = if await_gains {
+    let mut phase = if last_iteration.is_none() {
         log_line!("[controller] waiting for gains from a learner before flying");
         Phase::AwaitingGains
     } else {
         Phase::Starting { iteration: first_iteration }
     };
+    // A state file that cannot be written must not stop the flight: say so once, fly on.
+    let mut save_failing = false;
     let mut pending: Option<Pending> = None;
     // Set once the plant accepted the reset for the iteration we are starting or flying: the
     // sequence number its first state after that reset carries.
@@ -368,7 +375,23 @@ pub fn run(
             let last = last_iteration.is_some_and(|l| report.iteration >= l);
             report.end_of_run = last as u32;
             if let Some(path) = state_file {
-                persist::save(path, &controller.learning_state(), fingerprint)?;
+                let saved = persist::Saved { state: controller.learning_state(), last_iteration };
+                match persist::save(path, &saved, fingerprint) {
+                    Ok(()) if save_failing => {
+                        log_line!("[controller] the learning state is saved again ({})", path.display());
+                        save_failing = false;
+                    }
+                    Ok(()) => {}
+                    Err(e) if !save_failing => {
+                        log_line!(
+                            "[controller] cannot save the learning state: {e}; flying on (a crash from here on \
+                             would lose what iteration {} and later learn)",
+                            report.iteration
+                        );
+                        save_failing = true;
+                    }
+                    Err(_) => {}
+                }
             }
             report_pub.send_copy(report).ipc(|| "publish iteration report".into())?;
             log_line!(

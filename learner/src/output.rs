@@ -13,6 +13,49 @@ pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
     std::fs::rename(tmp, path)
 }
 
+/// The format tag of `learner-state.json`.
+const STATE_FORMAT: &str = "rlilc learner state v2";
+
+/// `learner-state.json`: the learner, with the fingerprint of the scenario it learned under and
+/// a checksum of the learner's part, so a resume refuses a foreign or damaged file. The checksum
+/// covers the learner's JSON as serde_json writes it back from the file (key order sorted), so
+/// it is checked on exactly what is parsed.
+pub fn encode_state(learner: &Learner, scenario_fingerprint: u64) -> String {
+    let state = serde_json::to_value(learner).expect("the learner serializes");
+    let canonical = serde_json::to_string(&state).expect("JSON serializes");
+    let envelope = serde_json::json!({
+        "format": STATE_FORMAT,
+        "scenario_fingerprint": format!("{scenario_fingerprint:016x}"),
+        "checksum": format!("{:016x}", rlilc_contract::checksum::fnv1a64(canonical.as_bytes())),
+        "state": state,
+    });
+    serde_json::to_string(&envelope).expect("JSON serializes")
+}
+
+/// Reads back what [`encode_state`] wrote, refusing a file of another format, another
+/// scenario, or one damaged since; `path` names the file in errors.
+pub fn decode_state(
+    text: &str,
+    rl: &rlilc_contract::config::Rl,
+    scenario_fingerprint: u64,
+    path: &Path,
+) -> Result<Learner, String> {
+    let file = path.display();
+    let value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| format!("{file} is not a learner state (not JSON: {e})"))?;
+    if value["format"] != STATE_FORMAT {
+        return Err(format!("{file} is not a learner state of this version (format {})", value["format"]));
+    }
+    if value["scenario_fingerprint"] != format!("{scenario_fingerprint:016x}") {
+        return Err(format!("{file} was learned under another scenario; remove it to train afresh"));
+    }
+    let canonical = serde_json::to_string(&value["state"]).expect("JSON serializes");
+    if value["checksum"] != format!("{:016x}", rlilc_contract::checksum::fnv1a64(canonical.as_bytes())) {
+        return Err(format!("{file} is damaged (checksum mismatch); remove it to train afresh"));
+    }
+    Learner::from_json(&canonical, rl).map_err(|e| format!("{file}: {e}"))
+}
+
 /// `q-table.csv`: one row per grid point, `kp,kd,q_<dkp>_<dkd>` for the 9 actions.
 pub fn q_table_csv(learner: &Learner) -> String {
     let mut out = String::from("kp,kd");
@@ -90,5 +133,31 @@ fn append_padded(out: &mut String, values: &[f64], n: u32) {
             }
             None => out.push(','),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rlilc_contract::config::Rl;
+
+    #[test]
+    fn the_state_file_round_trips_and_refuses_foreign_or_damaged_files() {
+        let rl = Rl::default();
+        let learner = Learner::new(&rl, 7);
+        let path = Path::new("learner-state.json");
+        let text = encode_state(&learner, 42);
+        let back = decode_state(&text, &rl, 42, path).unwrap();
+        assert_eq!(back.to_json(), learner.to_json());
+        assert!(decode_state(&text, &rl, 43, path).unwrap_err().contains("another scenario"));
+        // Damage inside the learner's part: one digit of the exploration generator changed.
+        let at = text.find("\"rng\"").expect("the generator is saved");
+        let digit = at + text[at..].find(|c: char| c.is_ascii_digit()).unwrap();
+        let mut damaged = text.clone().into_bytes();
+        damaged[digit] = if damaged[digit] == b'1' { b'2' } else { b'1' };
+        let e = decode_state(std::str::from_utf8(&damaged).unwrap(), &rl, 42, path).unwrap_err();
+        assert!(e.contains("checksum"), "{e}");
+        assert!(decode_state("{}", &rl, 42, path).unwrap_err().contains("not a learner state"));
+        assert!(decode_state("not json", &rl, 42, path).is_err());
     }
 }

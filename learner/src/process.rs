@@ -7,7 +7,7 @@ use crate::live::{self, LiveEnv};
 use crate::output;
 use crate::progress::Progress;
 use crate::qlearning::Learner;
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::config::Scenario;
 use rlilc_contract::gains_file::{GridOptimum, LearnedGains};
@@ -111,10 +111,13 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
     std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
     let state_path = out.join("learner-state.json");
     let rl = &scenario.rl;
+    let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
     let mut learner = if args.resume && state_path.exists() {
         let json =
             std::fs::read_to_string(&state_path).with_context(|| format!("read {}", state_path.display()))?;
-        let learner = Learner::from_json(&json, rl).map_err(anyhow::Error::msg).context("resume")?;
+        let learner = output::decode_state(&json, rl, fingerprint, &state_path)
+            .map_err(anyhow::Error::msg)
+            .context("resume")?;
         log_line!("[learner] resuming from {} at episode {}", state_path.display(), learner.episode());
         learner
     } else {
@@ -170,15 +173,18 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
     let mut progress = Progress::new(learner.episode(), rl.episodes);
     while !learner.done() {
         if signals::stop_requested() {
-            bail!(
-                "stopped on {} at episode {}; resume with --resume",
+            // Stopped as asked, with every finished episode saved: not a failure.
+            log_line!(
+                "[learner] stopped on {} at episode {}; {} --resume continues from there",
                 signals::describe(),
-                learner.episode()
+                learner.episode(),
+                state_path.display()
             );
+            return Ok(());
         }
         let before = learner.steps().len();
         learner.run_episode(env.as_mut(), parallel)?;
-        output::write_atomic(&state_path, &learner.to_json())
+        output::write_atomic(&state_path, &output::encode_state(&learner, fingerprint))
             .with_context(|| format!("save {}", state_path.display()))?;
         // One progress message per action, so the recording holds every evaluated pair (the
         // paper's scatter); sent after the episode, which keeps publishing out of its loop.

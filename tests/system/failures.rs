@@ -127,3 +127,27 @@ fn another_user_cannot_reach_the_pipeline() {
     kill(plant.pid(), libc::SIGTERM);
     assert_eq!(plant.wait(Duration::from_secs(10)).code, Some(0), "the plant flew on, undisturbed");
 }
+
+/// A learning state that cannot be written (a full disk, here a directory in the way) does not
+/// stop the flight: the controller says so once and flies every iteration.
+#[test]
+fn a_state_file_that_cannot_be_written_does_not_stop_the_flight() {
+    let sandbox = Sandbox::new("unwritable-state");
+    let run_dir = sandbox.dir.join("run");
+    std::fs::create_dir_all(run_dir.join("controller-state.tmp")).unwrap();
+    let json = sandbox.dir.join("summary.json");
+    let run = sandbox.launch(&[
+        "--no-learner",
+        "--no-recorder",
+        "--iterations",
+        "3",
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert_eq!(read_json(&json)["iterations"].as_array().unwrap().len(), 3);
+    let said = run.stderr.iter().filter(|l| l.contains("cannot save the learning state")).count();
+    assert_eq!(said, 1, "said once:\n{}", run.log());
+}

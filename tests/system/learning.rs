@@ -4,6 +4,7 @@
 use crate::util::*;
 use rlilc_contract::config::Scenario;
 use rlilc_contract::metrics::MetricDetail;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 fn errors_of(summary: &serde_json::Value) -> Vec<f64> {
@@ -45,6 +46,61 @@ fn controller_restarted_mid_run_resumes_with_its_saved_feedforward() {
         .map(|r| r.total_error_m_s)
         .collect();
     assert_eq!(errors_of(&summary), uninterrupted[from..].to_vec());
+}
+
+/// The main job killed in flight and launched again with --resume gives the uninterrupted
+/// result: the controller resumes from its state file (gains and feedforward), no learner
+/// retrains or redeploys, and the run ends where the uninterrupted one did. Resuming it once more
+/// says there is nothing left to do.
+#[test]
+fn resumed_main_job_gives_the_uninterrupted_result() {
+    let sandbox = Sandbox::new("resume-main");
+    // A small learning problem (15 grid points, 15 actions): seconds, not minutes.
+    let scenario = sandbox.file(
+        "small.toml",
+        "[rl]\nkp_max = 1.0\nkd_max = 0.5\nstep = 0.25\nstart_kp = 0.5\nstart_kd = 0.25\nepisodes = 3\nactions_per_episode = 5\n",
+    );
+    let scenario = scenario.to_str().unwrap();
+    let json = |name: &str| sandbox.dir.join(name).to_str().unwrap().to_string();
+    let (a, b) = (sandbox.dir.join("a"), sandbox.dir.join("b"));
+    let whole = sandbox.launch(&[
+        "--scenario",
+        scenario,
+        "--iterations",
+        "8",
+        "--run-dir",
+        a.to_str().unwrap(),
+        "--summary-json",
+        &json("whole.json"),
+    ]);
+    assert_eq!(whole.code, Some(0), "{}", whole.log());
+    let uninterrupted = errors_of(&read_json(Path::new(&json("whole.json"))));
+    assert_eq!(uninterrupted.len(), 8);
+
+    let common = ["--scenario", scenario, "--iterations", "8", "--run-dir", b.to_str().unwrap()];
+    let first = sandbox.start_launch(&common);
+    first.wait_for_line("[controller] iteration   2:", Duration::from_secs(120));
+    kill(first.child_pid("controller").unwrap(), libc::SIGKILL);
+    assert_eq!(first.wait(Duration::from_secs(60)).code, Some(3));
+
+    let mut again = common.to_vec();
+    let resumed_json = json("resumed.json");
+    again.extend(["--resume", "--summary-json", &resumed_json]);
+    let resumed = sandbox.launch(&again);
+    assert_eq!(resumed.code, Some(0), "{}", resumed.log());
+    assert!(
+        !resumed.stderr.iter().any(|l| l.contains("started learner")),
+        "no learner on resume:\n{}",
+        resumed.log()
+    );
+    let summary = read_json(Path::new(&resumed_json));
+    let from = summary["iterations"][0]["iteration"].as_u64().unwrap() as usize;
+    assert!((3..8).contains(&from), "resumed at iteration {from}");
+    assert_eq!(errors_of(&summary), uninterrupted[from..].to_vec(), "the resumed iterations, bit for bit");
+
+    let done = sandbox.launch(&again);
+    assert_eq!(done.code, Some(1), "{}", done.log());
+    assert!(done.stderr.iter().any(|l| l.contains("nothing to resume")), "{}", done.log());
 }
 
 /// The live environment gives the twin's numbers for the same gains, seed and iterations; gains
@@ -153,7 +209,7 @@ fn learner_killed_mid_training_resumes_from_its_saved_episode() {
     kill(interrupted.pid(), libc::SIGKILL);
     let _ = interrupted.wait(Duration::from_secs(30));
     let saved: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
-    let episode = saved["episode"].as_u64().unwrap();
+    let episode = saved["state"]["episode"].as_u64().unwrap();
     assert!(episode < 100, "the kill came after training ended (episode {episode}); nothing was resumed");
 
     let resumed = output(sandbox.command("learner", &common).args([

@@ -389,11 +389,8 @@ pub fn main(args: ReplayArgs) -> ExitCode {
             return ExitCode::from(EXIT_USAGE);
         }
     };
-    if let Some(why) = &recording.damage {
-        log_line!(
-            "rlilc replay: {} is incomplete ({why}); replaying what it holds",
-            args.recording.display()
-        );
+    if let Some(why) = recording.incomplete() {
+        log_line!("rlilc replay: {} is incomplete: {why}; replaying what it holds", args.recording.display());
     }
     let scenario = match args.scenario.as_deref().map(Scenario::from_file).transpose() {
         Ok(s) => s,

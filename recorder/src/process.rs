@@ -7,11 +7,11 @@
 //! - the **receiver** (main thread) wakes every `--poll-ms`, copies every queued sample out of
 //!   shared memory, hands the batch over, and publishes how far it got. It does little (a copy
 //!   per sample) and never spins: between polls it sleeps.
-//! - the **writer** encodes JSON, compresses and writes. It is lazy on purpose: it writes when
-//!   its oldest sample is [`MAX_DELAY`] old, when it holds [`HIGH_WATER`] samples (then down to
-//!   half of that), and at the end. A lockstep flight keeps both cores busy and produces samples
-//!   faster than JSON can be encoded; the writer then waits for the flight to pause instead of
-//!   taking CPU from it (a 10-iteration flight fits), and catches up afterwards.
+//! - the **writer** encodes JSON, compresses and writes: it writes when its oldest sample is
+//!   [`MAX_DELAY`] old, when it holds [`HIGH_WATER`] samples (then down to half of that), and at
+//!   the end. A lockstep flight produces samples faster than JSON can be encoded; the writer then
+//!   falls behind (the whole recorder runs at nice 10, so the loop preempts it) and catches up
+//!   after the flight.
 //!
 //! Nothing blocks a publisher: the services overwrite a full queue's oldest sample (safe
 //! overflow), and the writer counts every such loss from the sequence numbers. In realtime the
@@ -24,8 +24,9 @@
 //! SIGINT/SIGTERM: the receiver polls until the plant and controller have left (at most
 //! [`STOP_LINGER`]), then the writer drains its backlog and finishes the file (summary
 //! metadata, MCAP summary and indexes). SIGKILL: every chunk already closed is on disk and reads
-//! back; what is lost is the open chunk (at most a second of data) and what the writer had not
-//! written yet (at most [`MAX_DELAY`] in realtime).
+//! back; what is lost is the open chunk (at most 40 ms of data) and what the writer had not
+//! written yet (at most [`MAX_DELAY`] plus a poll in realtime). A write that fails (a full disk)
+//! ends the recording at once and says so; everything written before reads back.
 
 use crate::writer::{RecordingWriter, RunInfo, Totals, WriteError, WriterOptions};
 use anyhow::{Context, Result};
@@ -50,9 +51,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::Duration;
 
-/// The writer writes once its oldest sample is this old: bounds what a SIGKILL loses in
-/// realtime, and lets a short lockstep flight finish before the writer takes any CPU.
-pub const MAX_DELAY: Duration = Duration::from_millis(500);
+/// The writer writes once its oldest sample is this old. With the receiver's poll and the
+/// writer's chunk span ([`crate::writer::WriterOptions`]) it bounds what a SIGKILL loses: at most
+/// poll + 40 + 40 ms of data.
+pub const MAX_DELAY: Duration = Duration::from_millis(40);
 
 /// The writer writes once it holds this many samples (about 20 lockstep iterations, 80 MB),
 /// down to half of it.
@@ -400,7 +402,26 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
     let writer_backlog = backlog.clone();
     let writer_thread = std::thread::Builder::new()
         .name("recorder-writer".into())
-        .spawn(move || write_loop(writer, rx, writer_backlog))
+        .spawn({
+            let output = output.to_path_buf();
+            move || {
+                let end = write_loop(writer, rx, writer_backlog);
+                if let Err(e) = &end {
+                    // Said at once: the receiver stops at its next hand-over, the process after.
+                    let mut why = e.to_string();
+                    let mut source = std::error::Error::source(e);
+                    while let Some(s) = source {
+                        why = format!("{why}: {s}");
+                        source = s.source();
+                    }
+                    log_line!(
+                        "[recorder] error: cannot write {}: {why}; recording stopped (what was written reads back)",
+                        output.display()
+                    );
+                }
+                end
+            }
+        })
         .context("start the writer thread")?;
     log_line!(
         "[recorder] up: recording {} into {}, polling every {:.1} ms",

@@ -208,6 +208,32 @@ impl Recording {
         }
     }
 
+    /// Why the file is not a complete recording, for every reader to say: damaged, or ending
+    /// without its summary section (the recorder was killed or its disk filled); `None` when
+    /// complete.
+    pub fn incomplete(&self) -> Option<String> {
+        let last_ms = |rec: &Self| {
+            let (first, last) = (rec.messages.first()?.log_time, rec.messages.last()?.log_time);
+            Some((last.saturating_sub(first)) as f64 / 1e6)
+        };
+        let held = match last_ms(self) {
+            Some(ms) => format!(
+                "{} messages in {} complete chunks, {ms:.0} ms of log time",
+                self.messages.len(),
+                self.chunks
+            ),
+            None => format!("no messages in {} complete chunks", self.chunks),
+        };
+        match (&self.damage, self.finished) {
+            (_, true) => None,
+            (Some(why), false) => Some(format!("{why}; it holds {held}, what came after is lost")),
+            (None, false) => Some(format!(
+                "it ends without its summary (the recorder was killed, or its disk filled); it holds {held}, \
+                 what came after is lost"
+            )),
+        }
+    }
+
     /// The MCAP channel id of `topic`, if the file declares it.
     pub fn channel_id(&self, topic: &str) -> Option<u16> {
         self.channels.iter().find(|(_, c)| c.topic == topic).map(|(id, _)| *id)

@@ -88,11 +88,8 @@ pub fn export_csv_main(args: ExportCsvArgs) -> ExitCode {
         Ok(r) => r,
         Err(code) => return code,
     };
-    if let Some(why) = &recording.damage {
-        log_line!(
-            "rlilc export: {} is incomplete ({why}); exporting what it holds",
-            args.recording.display()
-        );
+    if let Some(why) = recording.incomplete() {
+        log_line!("rlilc export: {} is incomplete: {why}; exporting what it holds", args.recording.display());
     }
     let out_dir = args.out.unwrap_or_else(|| beside(&args.recording, "-csv"));
     match export::export_csv(&recording, &out_dir) {

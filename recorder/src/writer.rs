@@ -8,7 +8,7 @@
 //!
 //! Chunks are closed by the writer itself, never silently by the library, so every closed chunk
 //! is also handed to the operating system at once: a chunk closes when it spans
-//! [`WriterOptions::chunk_span_ns`] of log time (one second by default) or holds
+//! [`WriterOptions::chunk_span_ns`] of log time (40 ms by default) or holds
 //! [`WriterOptions::chunk_bytes`] of JSON. A recorder killed with SIGKILL therefore loses at
 //! most the open chunk; everything before it reads back.
 //!
@@ -59,9 +59,9 @@ pub struct WriterOptions {
 
 impl Default for WriterOptions {
     fn default() -> Self {
-        // One second of data bounds what a SIGKILL can lose; 1 MiB bounds a chunk in lockstep,
-        // where a second holds a whole flight (LZ4 compresses our JSON about 6x at that size).
-        Self { chunk_span_ns: 1_000_000_000, chunk_bytes: 1 << 20 }
+        // 40 ms of data bounds what a SIGKILL can lose (four realtime periods); 1 MiB bounds a
+        // chunk in lockstep, where 40 ms of log time hold thousands of samples.
+        Self { chunk_span_ns: 40_000_000, chunk_bytes: 1 << 20 }
     }
 }
 

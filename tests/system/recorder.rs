@@ -206,10 +206,22 @@ fn a_recorder_killed_mid_run_leaves_every_complete_chunk_readable() {
     .count();
     assert_eq!(recovered, rec.messages.len());
 
-    // The report reads what there is and says the file is incomplete.
+    // Every reader reads what there is and says the file is incomplete.
     let out = output(&mut tool(&sandbox, "report", &[path.to_str().unwrap()]));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("INCOMPLETE"));
+    for reader in ["export", "replay"] {
+        let mut command = match reader {
+            "export" => tool(&sandbox, "export", &["csv", path.to_str().unwrap()]),
+            _ => tool(&sandbox, "replay", &[path.to_str().unwrap()]),
+        };
+        let out = output(&mut command);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            out.status.success() && err.contains("is incomplete") && err.contains("what came after is lost"),
+            "{reader}: {err}"
+        );
+    }
 }
 
 /// Ctrl-C (SIGINT to the launcher) mid-flight: the recording is finished properly, with the
@@ -324,4 +336,42 @@ fn no_recorder_and_no_overwrite() {
     for option in ["--output", "--poll-ms", "--scenario", "--domain"] {
         assert!(help.contains(option), "rlilc-recorder --help lacks {option}:\n{help}");
     }
+}
+
+/// A recorder whose disk fills says so at once and stops; the flight goes on to its end (the
+/// controller's state file, on the same full disk, does not stop it either), the launcher names
+/// the lost recorder, and what was written reads back. Needs root to mount a small tmpfs.
+#[test]
+fn a_full_disk_stops_the_recording_not_the_flight() {
+    let sandbox = Sandbox::new("full-disk");
+    let tiny = sandbox.dir.join("tiny");
+    std::fs::create_dir_all(&tiny).unwrap();
+    let mounted = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=1m", "tmpfs", tiny.to_str().unwrap()])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !mounted {
+        eprintln!("SKIPPED: mounting a small tmpfs needs root");
+        return;
+    }
+    struct Unmount(PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = std::process::Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _unmount = Unmount(tiny.clone());
+    let run_dir = tiny.join("run");
+    let run = sandbox.launch(&["--no-learner", "--iterations", "3", "--run-dir", run_dir.to_str().unwrap()]);
+    assert_eq!(run.code, Some(3), "the lost recorder makes the run fail:\n{}", run.log());
+    let said = run
+        .stderr
+        .iter()
+        .position(|l| l.contains("[recorder] error: cannot write") && l.contains("No space left"));
+    let last_iteration = run.stderr.iter().position(|l| l.contains("[controller] iteration   2:"));
+    assert!(said.is_some() && last_iteration.is_some(), "{}", run.log());
+    assert!(said < last_iteration, "said during the flight, not at its end:\n{}", run.log());
+    assert!(run.stdout.contains("3 iterations"), "{}", run.log());
+    let recording = Recording::read(&run_dir.join("run.mcap")).unwrap();
+    assert!(!recording.finished && recording.chunks > 0 && recording.incomplete().is_some());
 }

@@ -4,8 +4,10 @@
 //! never waits for an observer), so a loss shows up as a jump in the publisher's sequence
 //! numbers. State and command carry `seq` (+1 per message); iteration reports and loop stats
 //! carry an iteration index instead, which is checked the same way with the repeats each one
-//! allows. A sequence that goes *back* means the publisher restarted (a new plant starts at
-//! seq 1 again): that is counted as a restart, not as a gap.
+//! allows. A sequence that goes *back* means the publisher restarted: that is counted as a
+//! restart, not as a gap. The writer keeps one tracker per publisher of a channel, so a second
+//! publisher (a plant restarted under a new id, a foreign sender) is a restart too, and never
+//! breaks the first one's sequence.
 
 /// How a channel's sequence key advances.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

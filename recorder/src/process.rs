@@ -151,6 +151,8 @@ enum Item {
 #[derive(Debug, Clone, Copy)]
 struct Received {
     log_ns: u64,
+    /// iceoryx2 id of the publisher that sent it.
+    origin: u128,
     item: Item,
 }
 
@@ -215,7 +217,7 @@ impl Inbox {
             // that all arrived within the last millisecond anyway.
             let log_ns = now_ns();
             while let Some(sample) = sub.receive().ipc(|| format!("receive {what}"))? {
-                batch.push(Received { log_ns, item: wrap(*sample) });
+                batch.push(Received { log_ns, origin: sample.origin().value(), item: wrap(*sample) });
             }
             Ok(())
         }
@@ -345,12 +347,12 @@ fn write_loop(
         {
             for r in &batch {
                 let event = match r.item {
-                    Item::State(m) => writer.write(r.log_ns, &m)?,
-                    Item::Command(m) => writer.write(r.log_ns, &m)?,
-                    Item::LoopStats(m) => writer.write(r.log_ns, &m)?,
-                    Item::IterationReport(m) => writer.write(r.log_ns, &m)?,
-                    Item::CurrentGains(m) => writer.write(r.log_ns, &m)?,
-                    Item::LearnerProgress(m) => writer.write(r.log_ns, &m)?,
+                    Item::State(m) => writer.write_from(r.log_ns, &m, r.origin)?,
+                    Item::Command(m) => writer.write_from(r.log_ns, &m, r.origin)?,
+                    Item::LoopStats(m) => writer.write_from(r.log_ns, &m, r.origin)?,
+                    Item::IterationReport(m) => writer.write_from(r.log_ns, &m, r.origin)?,
+                    Item::CurrentGains(m) => writer.write_from(r.log_ns, &m, r.origin)?,
+                    Item::LearnerProgress(m) => writer.write_from(r.log_ns, &m, r.origin)?,
                 };
                 if let Some(e) = event {
                     // Every break is in the file; the log names the first few.

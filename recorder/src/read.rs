@@ -330,6 +330,31 @@ mod tests {
         }
     }
 
+    /// A second publisher on a channel (a foreign commander sending made-up sequence numbers)
+    /// is one restart, its messages recorded; it breaks neither its own sequence nor the first's.
+    #[test]
+    fn each_publisher_is_checked_on_its_own() {
+        let file = SharedFile::default();
+        let mut w = RecordingWriter::create(file.clone(), &run_info(), WriterOptions::default()).unwrap();
+        let (commander, foreign) = (11u128, 99u128);
+        for seq in 1..=100 {
+            let c = Command { seq, state_seq: seq, ..Command::default() };
+            w.write_from(seq * 10_000_000, &c, commander).unwrap();
+            let bogus = Command { seq: 1_000_000 + seq * 7, ..Command::default() };
+            if seq >= 50 {
+                w.write_from(seq * 10_000_000 + 1, &bogus, foreign).unwrap();
+            }
+        }
+        let (_, totals) = w.finish("end of test").unwrap();
+        let c = totals.get(Topic::Command);
+        assert_eq!((c.messages, c.restarts), (151, 1));
+        // The foreign sequence advances by 7: its own gaps, never the commander's.
+        assert_eq!(c.gaps, 50, "the foreign sender's 50 jumps, none of the commander's");
+        assert_eq!(c.first_key, Some(1));
+        let rec = Recording::from_bytes(&file.bytes()).unwrap();
+        assert_eq!(rec.count(Topic::Command), 151);
+    }
+
     #[test]
     fn a_finished_recording_reads_back_with_the_mcap_crate_and_ours() {
         let file = SharedFile::default();

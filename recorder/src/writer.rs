@@ -108,7 +108,10 @@ impl Totals {
 pub struct RecordingWriter<W: Write + Seek> {
     mcap: mcap::Writer<W>,
     channel_ids: [u16; Topic::ALL.len()],
-    trackers: Vec<Tracker>,
+    /// Sequence checks per topic, one per publisher seen on it, each sequence checked on its
+    /// own: a second sender's messages (a foreign commander, a plant restarted before its
+    /// predecessor left) cannot show as gaps in the first's.
+    trackers: Vec<Vec<(u128, Tracker)>>,
     /// Per-channel message counter, the MCAP `sequence` of channels without their own.
     counters: [u32; Topic::ALL.len()],
     options: WriterOptions,
@@ -161,7 +164,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         Ok(Self {
             mcap,
             channel_ids,
-            trackers: Topic::ALL.into_iter().map(|t| Tracker::new(t.rule())).collect(),
+            trackers: Topic::ALL.into_iter().map(|_| Vec::new()).collect(),
             counters: [0; Topic::ALL.len()],
             options,
             buf: Vec::with_capacity(2048),
@@ -174,9 +177,21 @@ impl<W: Write + Seek> RecordingWriter<W> {
     /// Records a message taken off the wire at `log_ns`. A break in the channel's sequence is
     /// also recorded on `/recorder/gaps` and returned.
     pub fn write<R: Recorded>(&mut self, log_ns: u64, message: &R) -> Result<Option<GapEvent>, WriteError> {
+        self.write_from(log_ns, message, 0)
+    }
+
+    /// [`Self::write`] for a message from the publisher with iceoryx2 id `publisher`. A
+    /// publisher new to a channel that had one before (a restarted plant, a second sender) is
+    /// recorded as a restart.
+    pub fn write_from<R: Recorded>(
+        &mut self,
+        log_ns: u64,
+        message: &R,
+        publisher: u128,
+    ) -> Result<Option<GapEvent>, WriteError> {
         let topic = R::TOPIC;
         let key = message.sequence_key();
-        let check = self.trackers[topic.index()].observe(key);
+        let check = self.observe(topic, publisher, key);
         self.append(log_ns, message, key)?;
         let event = match check {
             Check::First | Check::InOrder => None,
@@ -192,10 +207,26 @@ impl<W: Write + Seek> RecordingWriter<W> {
             }),
         };
         if let Some(e) = &event {
-            self.trackers[Topic::Gaps.index()].observe(None);
+            self.observe(Topic::Gaps, 0, None);
             self.append(log_ns, e, None)?;
         }
         Ok(event)
+    }
+
+    /// Checks `key` against the sequence of `publisher` on `topic`.
+    fn observe(&mut self, topic: Topic, publisher: u128, key: Option<u64>) -> Check {
+        let trackers = &mut self.trackers[topic.index()];
+        if let Some((_, tracker)) = trackers.iter_mut().find(|(p, _)| *p == publisher) {
+            return tracker.observe(key);
+        }
+        let before = trackers.last().and_then(|(_, t)| t.counts().last_key);
+        let mut tracker = Tracker::new(topic.rule());
+        tracker.observe(key);
+        trackers.push((publisher, tracker));
+        match (before, key) {
+            (Some(last), Some(received)) => Check::Restart { expected: last + 1, received },
+            _ => Check::First,
+        }
     }
 
     fn append<R: Recorded>(&mut self, log_ns: u64, message: &R, key: Option<u64>) -> Result<(), WriteError> {
@@ -244,8 +275,17 @@ impl<W: Write + Seek> RecordingWriter<W> {
     /// The counts so far.
     pub fn totals(&self) -> Totals {
         let mut totals = Totals { chunks: self.chunks, ..Totals::default() };
-        for (slot, tracker) in totals.channels.iter_mut().zip(&self.trackers) {
-            *slot = tracker.counts();
+        for (slot, trackers) in totals.channels.iter_mut().zip(&self.trackers) {
+            for (k, (_, tracker)) in trackers.iter().enumerate() {
+                let c = tracker.counts();
+                slot.messages += c.messages;
+                slot.gaps += c.gaps;
+                slot.missing += c.missing;
+                // Every publisher after the first is a restart (or a second sender).
+                slot.restarts += c.restarts + (k > 0) as u64;
+                slot.first_key = slot.first_key.or(c.first_key);
+                slot.last_key = c.last_key.or(slot.last_key);
+            }
         }
         totals
     }

@@ -6,6 +6,8 @@ mod bench;
 mod cli;
 mod closed_loop;
 mod failures;
+mod faults;
 mod learning;
 mod plant_swap;
 mod recorder;
+mod validation;

@@ -178,10 +178,13 @@ class Waiter:
             # Slices of at most 50 ms, so a stop request is seen soon.
             try:
                 self.listener.timed_wait(iox2.Duration.from_nanos(min(remaining, 50_000_000)))
-            except Exception:
+            except Exception as e:
+                # A signal interrupts the wait: a stop request, or one that only means "wait
+                # again" (SIGCONT after a SIGSTOP, SIGWINCH).
                 if stop_requested():
                     return None
-                raise
+                if "InterruptSignal" not in repr(e):
+                    raise
             got = poll()
             if got is not None:
                 return got

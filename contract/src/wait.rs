@@ -180,12 +180,13 @@ impl Waiter {
             if now >= until {
                 return poll();
             }
-            if let Err(e) = self.listener.timed_wait(|_| {}, until - now) {
-                // A signal interrupts the wait; that is how a stop request reaches us here.
-                if crate::signals::stop_requested() {
-                    return Ok(None);
-                }
-                return Err(e).ipc(|| "wait on event listener".into());
+            match self.listener.timed_wait(|_| {}, until - now) {
+                Ok(_) => {}
+                // A signal interrupts the wait: a stop request reaches us so; any other signal
+                // (SIGCONT after a SIGSTOP, SIGWINCH, SIGCHLD) only means: wait again.
+                Err(_) if crate::signals::stop_requested() => return Ok(None),
+                Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(e).ipc(|| "wait on event listener".into()),
             }
             // Drain whatever else is pending, so the next wait does not return at once.
             self.listener.try_wait(|_| {}).ipc(|| "drain event listener".into())?;

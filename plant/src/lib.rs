@@ -3,9 +3,11 @@
 //! - [`model`]: the 6-DOF equations, mixer and forward-Euler step (`SPEC.md` section 2).
 //! - [`sim`]: the simulated vehicle with seeded noise, shared by the process and the twin.
 //! - [`failsafe`]: what the plant flies when commands go stale.
+//! - [`vehicle`]: what the process flies: the simulator, or a bridge's vehicle.
 //! - [`process`]: the plant process (realtime and lockstep clocks, reset service, latency).
 
 pub mod failsafe;
 pub mod model;
 pub mod process;
 pub mod sim;
+pub mod vehicle;

@@ -17,8 +17,7 @@
 //! commands return. Before the first reset request the plant idles: it holds
 //! the initial state and publishes it, flagged idle, at 100 Hz.
 
-use crate::failsafe;
-use crate::sim::Simulator;
+use crate::vehicle::{Control, SimVehicle, Vehicle};
 use anyhow::Result;
 use hdrhistogram::Histogram;
 use rlilc_contract::cli::{EXIT_USAGE, ProcessArgs, WaitArg};
@@ -97,6 +96,9 @@ enum Mode {
     Flying,
     /// Flying the failsafe: commands are stale.
     Failsafe,
+    /// Flying back to the start for a reset (a real vehicle): states are flagged idle, the
+    /// request is answered once the vehicle has settled.
+    Resetting,
 }
 
 /// Loop-timing statistics.
@@ -157,9 +159,9 @@ impl Timing {
         let _ = self.controller_to_plant.record(received_ns.saturating_sub(c.published_ns).max(1));
     }
 
-    fn stats(&self, sim: &Simulator, clock: Clock, iteration: u32, end_of_run: bool) -> LoopStats {
+    fn stats(&self, vehicle: &dyn Vehicle, clock: Clock, end_of_run: bool) -> LoopStats {
         LoopStats {
-            iteration,
+            iteration: vehicle.iteration(),
             realtime: (clock == Clock::Realtime) as u32,
             loop_latency: percentiles(&self.loop_latency),
             plant_to_controller: percentiles(&self.plant_to_controller),
@@ -169,9 +171,9 @@ impl Timing {
             deadline_misses: self.deadline_misses,
             missed_ticks: self.missed_ticks,
             failsafe_entries: self.failsafe_entries,
-            rejected_commands: sim.rejected_count(),
+            rejected_commands: vehicle.rejected_count(),
             foreign_commands: self.foreign_commands,
-            saturation_count: sim.saturation_count(),
+            saturation_count: vehicle.saturation_count(),
             end_of_run: end_of_run as u32,
             reserved: 0,
         }
@@ -189,10 +191,20 @@ enum Answer {
     Rejected,
 }
 
+type ActiveReset = iceoryx2::active_request::ActiveRequest<
+    iceoryx2::prelude::ipc::Service,
+    ResetRequest,
+    (),
+    ResetResponse,
+    (),
+>;
+
 /// The plant's ports and state.
-struct Plant<'a> {
+struct Plant<'a, V: Vehicle> {
     scenario: &'a Scenario,
-    sim: Simulator,
+    vehicle: V,
+    /// A reset the vehicle is still flying back for, answered once it has settled.
+    resetting: Option<ActiveReset>,
     mode: Mode,
     state: State,
     seq: u64,
@@ -227,8 +239,20 @@ enum Inbox {
     Reset,
 }
 
-/// Runs the plant until SIGINT/SIGTERM.
+/// Runs the simulated plant until SIGINT/SIGTERM.
 pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault>) -> Result<()> {
+    let vehicle = SimVehicle::new(scenario, fault == Some(ContractFault::FlipThrust));
+    run_vehicle(scenario, endpoint, vehicle, fault)
+}
+
+/// Runs the plant process around `vehicle` (the simulator, or a bridge's) until SIGINT/SIGTERM
+/// or until the vehicle reports that it can no longer be flown.
+pub fn run_vehicle<V: Vehicle>(
+    scenario: &Scenario,
+    endpoint: &Endpoint,
+    vehicle: V,
+    fault: Option<ContractFault>,
+) -> Result<()> {
     let node = endpoint.node("plant")?;
     let services = Services::open(&node, endpoint)?;
     let period_ns = (scenario.timing.dt_s * 1e9).round() as u64;
@@ -241,7 +265,8 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault
     .without_alarm();
     let mut plant = Plant {
         scenario,
-        sim: Simulator::new(scenario),
+        vehicle,
+        resetting: None,
         mode: Mode::Idle,
         state: State::default(),
         seq: 0,
@@ -315,7 +340,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault
                 // Realtime, idle or failsafe: one tick per period on absolute deadlines. Until the
                 // tick, wait for the answer to the state just published (and stamp it).
                 let remaining = next_tick.saturating_sub(now_ns());
-                if plant.mode != Mode::Idle && plant.answer == Answer::None {
+                if plant.flying() && plant.answer == Answer::None {
                     plant.wait_for_command(&waiter, Duration::from_nanos(remaining))?;
                 }
                 let lead_ns = scenario.timing.tick_spin_us * 1000;
@@ -330,23 +355,27 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault
                     rlilc_contract::wait::spin_until_warm(next_tick, || plant.warm_up());
                 }
                 let woke = now_ns();
-                if scenario.timing.clock == Clock::Realtime && plant.mode != Mode::Idle {
+                if scenario.timing.clock == Clock::Realtime && plant.flying() {
                     let _ = plant.timing.jitter.record(woke.abs_diff(next_tick).max(1));
                 }
                 next_tick += period_ns;
                 if woke > next_tick {
                     // Overslept a whole period or more (descheduled, stopped, a debugger): count
                     // the ticks slept through and re-anchor on now.
-                    if scenario.timing.clock == Clock::Realtime && plant.mode != Mode::Idle {
+                    if scenario.timing.clock == Clock::Realtime && plant.flying() {
                         plant.timing.missed_ticks += (woke - next_tick) / period_ns + 1;
                     }
                     next_tick = woke + period_ns;
                 }
+                plant.vehicle.health()?;
                 plant.drain_commands()?;
                 if plant.serve_resets()? {
                     continue;
                 }
-                if plant.mode != Mode::Idle {
+                if plant.mode == Mode::Idle {
+                    plant.vehicle.idle();
+                }
+                if plant.flying() {
                     // No valid answer by the tick: a stale period. A missing one is also a
                     // deadline miss (flying or in the failsafe: the controller is late either
                     // way); a rejected one is counted as rejected instead.
@@ -362,7 +391,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault
             }
         }
     }
-    let stats = plant.timing.stats(&plant.sim, scenario.timing.clock, plant.sim.iteration(), false);
+    let stats = plant.timing.stats(&plant.vehicle, scenario.timing.clock, false);
     plant.stats_pub.send_copy(stats).ipc(|| "publish final loop stats".into())?;
     if let Some(p) = plant.pacer.as_ref().filter(|p| p.waits > 0) {
         log_line!(
@@ -375,13 +404,18 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, fault: Option<ContractFault
     Ok(())
 }
 
-impl Plant<'_> {
+impl<V: Vehicle> Plant<'_, V> {
+    /// Flying an iteration, with commands or the failsafe (not idle, not flying back).
+    fn flying(&self) -> bool {
+        matches!(self.mode, Mode::Flying | Mode::Failsafe)
+    }
+
     /// Publishes the current state and wakes the controller.
     fn publish(&mut self) -> Result<(), IpcError> {
         if let Some(pacer) = &mut self.pacer {
             pacer.before_publish(self.seq + 1)?;
         }
-        self.sim.observe(&mut self.state);
+        self.vehicle.observe(&mut self.state);
         self.seq += 1;
         if self.fault == Some(ContractFault::SkipSeq) && self.seq.is_multiple_of(200) {
             self.seq += 1;
@@ -393,7 +427,7 @@ impl Plant<'_> {
             _ => NO_COMMAND,
         };
         self.state.flags |= match self.mode {
-            Mode::Idle => state_flags::IDLE,
+            Mode::Idle | Mode::Resetting => state_flags::IDLE,
             Mode::Failsafe => state_flags::FAILSAFE,
             Mode::Flying => 0,
         } | if self.foreign_since_publish { state_flags::FOREIGN_COMMAND } else { 0 };
@@ -421,7 +455,7 @@ impl Plant<'_> {
             let received = now_ns();
             let (c, from) = (*sample, sample.origin().value());
             drop(sample);
-            if self.mode == Mode::Idle {
+            if !self.flying() {
                 continue;
             }
             if self.commander != Some(from) {
@@ -434,10 +468,11 @@ impl Plant<'_> {
                 continue;
             }
             // Never held, never timed: the period it answers counts as stale.
-            if !(self.stamps_fit(&c, received) && self.sim.admit(&c.inputs)) {
-                if !self.stamps_fit(&c, received) {
-                    self.sim.refuse();
-                }
+            let stamps_fit = self.stamps_fit(&c, received);
+            if !stamps_fit {
+                self.vehicle.refuse();
+            }
+            if !(stamps_fit && self.vehicle.admit(&c.inputs)) {
                 if answers_last && self.answer == Answer::None {
                     self.answer = Answer::Rejected;
                 }
@@ -492,8 +527,8 @@ impl Plant<'_> {
             if self.mode == Mode::Failsafe {
                 log_line!(
                     "[plant] commands back at iteration {} sample {}: failsafe released",
-                    self.sim.iteration(),
-                    self.sim.sample()
+                    self.vehicle.iteration(),
+                    self.vehicle.sample()
                 );
                 self.mode = Mode::Flying;
             }
@@ -507,70 +542,84 @@ impl Plant<'_> {
             log_line!(
                 "[plant] FAILSAFE engaged at iteration {} sample {}: no command for {} periods \
                  (last valid command answered sample {}); holding level attitude and hover thrust",
-                self.sim.iteration(),
-                self.sim.sample(),
+                self.vehicle.iteration(),
+                self.vehicle.sample(),
                 self.stale_periods,
                 self.held.map(|c| c.sample as i64).unwrap_or(-1)
             );
         }
-        let mut inputs = match (self.mode, &self.held) {
-            (Mode::Failsafe, _) | (_, None) => {
-                failsafe::inputs(self.sim.params(), &self.scenario.pid, self.sim.body())
-            }
-            (_, Some(c)) => c.inputs,
-        };
-        if self.fault == Some(ContractFault::FlipThrust) {
-            let hover = self.sim.params().mass_kg * self.sim.params().gravity_m_s2;
-            inputs[0] = 2.0 * hover - inputs[0];
+        match (self.mode, self.held) {
+            (Mode::Failsafe, _) | (_, None) => self.vehicle.step(Control::Failsafe),
+            (_, Some(c)) => self.vehicle.step(Control::Command(&c)),
         }
-        self.sim.step(&inputs);
     }
 
     /// Answers pending reset requests; true if one started a new iteration or ended the run
-    /// (then the new state is already published).
+    /// (then the new state is already published). A vehicle that has to fly back first keeps
+    /// the request until it has settled, one period per call.
     fn serve_resets(&mut self) -> Result<bool, IpcError> {
+        if self.resetting.is_some() {
+            if !self.vehicle.continue_reset() {
+                return Ok(false);
+            }
+            log_line!("[plant] at the start of iteration {}", self.vehicle.iteration());
+            let active = self.resetting.take().expect("a reset in progress");
+            self.mode = Mode::Flying;
+            self.answer_reset(active)?;
+            self.publish()?;
+            return Ok(true);
+        }
         let mut acted = false;
         while let Some(active) = self.reset_server.receive().ipc(|| "receive reset request".into())? {
             let request = *active.payload();
             self.commander = Some(port_id_of(request.commander));
-            let stats = self.timing.stats(
-                &self.sim,
-                self.scenario.timing.clock,
-                self.sim.iteration(),
-                request.end_of_run != 0,
-            );
+            let stats = self.timing.stats(&self.vehicle, self.scenario.timing.clock, request.end_of_run != 0);
             self.stats_pub.send_copy(stats).ipc(|| "publish loop stats".into())?;
+            self.held = None;
+            self.answer = Answer::None;
+            self.stale_periods = 0;
             if request.end_of_run != 0 {
                 self.mode = Mode::Idle;
-                log_line!("[plant] end of run after iteration {}; idle", self.sim.iteration());
+                self.vehicle.end_run();
+                log_line!("[plant] end of run after iteration {}; idle", self.vehicle.iteration());
             } else {
-                self.sim.reset(request.next_iteration);
-                if self.mode == Mode::Idle {
+                let was_idle = self.mode == Mode::Idle;
+                if !self.vehicle.begin_reset(request.next_iteration) {
+                    log_line!("[plant] flying back to the start for iteration {}", request.next_iteration);
+                    self.mode = Mode::Resetting;
+                    self.resetting = Some(active);
+                    break;
+                }
+                if was_idle {
                     log_line!("[plant] flying from iteration {}", request.next_iteration);
                 }
                 self.mode = Mode::Flying;
             }
-            self.held = None;
-            self.answer = Answer::None;
-            self.stale_periods = 0;
-            let response = ResetResponse {
-                iteration: self.sim.iteration(),
-                accepted: 1,
-                first_state_seq: self.seq + 1,
-                state_publisher: port_id_halves(self.state_pub.id().value()),
-            };
-            active
-                .loan_uninit()
-                .ipc(|| "loan reset response".into())?
-                .write_payload(response)
-                .send()
-                .ipc(|| "send reset response".into())?;
+            self.answer_reset(active)?;
             acted = true;
         }
         if acted {
             self.publish()?;
         }
         Ok(acted)
+    }
+
+    /// Answers a reset request: the iteration now flown, the seq its first state carries, and
+    /// the publisher whose states the controller shall take.
+    fn answer_reset(&mut self, active: ActiveReset) -> Result<(), IpcError> {
+        let response = ResetResponse {
+            iteration: self.vehicle.iteration(),
+            accepted: 1,
+            first_state_seq: self.seq + 1,
+            state_publisher: port_id_halves(self.state_pub.id().value()),
+        };
+        active
+            .loan_uninit()
+            .ipc(|| "loan reset response".into())?
+            .write_payload(response)
+            .send()
+            .ipc(|| "send reset response".into())?;
+        Ok(())
     }
 }
 

@@ -44,12 +44,13 @@ fn cases_with(verdicts: &serde_json::Value, verdict: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
-/// The clocks a system test checks a plant in, with the cases it leaves out: realtime's period
-/// and latency bounds are timing goals, which a test on a shared machine must not judge (the
-/// tests run beside each other); `docs/BENCHMARKS.md` has them measured on an idle machine. Every
-/// other realtime case (hold, stale periods, failsafe, resets on the tick) is judged.
+/// The clocks a system test checks a plant in, with the cases it leaves out: the latency bound
+/// and realtime's period bounds are timing goals, which a test on a shared machine must not judge
+/// (the tests run beside each other); `docs/BENCHMARKS.md` has them measured on an idle machine.
+/// Every other case (lockstep's one state per command, realtime's hold, stale periods, failsafe,
+/// resets on the tick) is judged.
 const CLOCKS: [(&str, &[&str]); 2] =
-    [("lockstep", &[]), ("realtime", &["--skip", "state-rate", "--skip", "latency"])];
+    [("lockstep", &["--skip", "latency"]), ("realtime", &["--skip", "state-rate", "--skip", "latency"])];
 
 #[test]
 fn plant_check_passes_the_rust_plant_in_both_clocks() {
@@ -64,16 +65,18 @@ fn plant_check_passes_the_rust_plant_in_both_clocks() {
 }
 
 /// Without --plant-exe the check judges the plant already running in the domain (every case
-/// but the stop, which only a plant the check started can be judged on).
+/// but the stop, which only a plant the check started can be judged on; the latency bound is a
+/// timing goal, and this plant is not pinned).
 #[test]
 fn plant_check_judges_a_running_plant() {
     let sandbox = Sandbox::new("check-running");
     let plant = Running::start(sandbox.command("plant", &[]));
-    let run = Running::start(sandbox.command("plant-check", &[])).wait(Duration::from_secs(120));
+    let run =
+        Running::start(sandbox.command("plant-check", &["--skip", "latency"])).wait(Duration::from_secs(120));
     assert_eq!(run.code, Some(0), "{}", run.log());
     assert!(
         run.stdout.contains("the running plant")
-            && run.stdout.contains(&format!("{0} of {0} cases passed", CASES - 1)),
+            && run.stdout.contains(&format!("{} of {} cases passed", CASES - 2, CASES - 1)),
         "{}",
         run.log()
     );

@@ -348,6 +348,33 @@ pub fn compare(args: &CompareArgs) -> Result<Comparison> {
     for (j, &(r, n, s)) in jobs.iter().enumerate() {
         by[r][n][s] = results[j].take().expect("every job ran");
     }
+    // A table never shows a NaN or infinity silently: name the flight that gave it.
+    for (r, per_noise) in by.iter().enumerate() {
+        for (n, per_seed) in per_noise.iter().enumerate() {
+            for (s, reports) in per_seed.iter().enumerate() {
+                for rep in reports {
+                    let values = [rep.total_error_m_s, rep.rms_m, rep.max_error_m, rep.settling_time_s]
+                        .into_iter()
+                        .chain([rep.lag_ls_s, rep.lag_xcorr_s])
+                        .chain(rep.axis_error_m_s)
+                        .chain(rep.chattering);
+                    if values.into_iter().any(|x| !x.is_finite()) {
+                        bail!(
+                            "row {} at noise x{:?}, seed {}, iteration {}: a metric is not a finite number \
+                             (total error {:?}, rms {:?}, chattering {:?})",
+                            rows[r].key,
+                            noise[n],
+                            seeds[s],
+                            rep.iteration,
+                            rep.total_error_m_s,
+                            rep.rms_m,
+                            rep.chattering
+                        );
+                    }
+                }
+            }
+        }
+    }
 
     let pid = rows.iter().position(|r| r.key == "pid");
     let summaries = rows

@@ -36,7 +36,8 @@ pub struct LaunchArgs {
     #[command(flatten)]
     pub common: ProcessArgs,
 
-    /// Iterations of the trajectory to fly (overrides `run.iterations`).
+    /// Iterations of the trajectory to fly (overrides `run.iterations`): 1 to 1000, and at most
+    /// 6001000 samples in all (1000 iterations of the 60 s landing).
     #[arg(long, value_name = "N")]
     pub iterations: Option<u32>,
 
@@ -57,7 +58,8 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "DIR")]
     pub run_dir: Option<PathBuf>,
 
-    /// Also write the summary as JSON to this file.
+    /// Also write the summary as JSON to this file (its directory must exist; checked before the
+    /// flight).
     #[arg(long, value_name = "FILE")]
     pub summary_json: Option<PathBuf>,
 
@@ -88,6 +90,7 @@ pub struct LaunchArgs {
     pub no_learner: bool,
 
     /// Fly the gains of this learned-gains file (from an earlier `rlilc learner`), no training.
+    /// They must be learned for the scenario's ILC mode and lie inside its `[rl]` bounds.
     #[arg(long, value_name = "FILE")]
     pub gains: Option<PathBuf>,
 
@@ -178,7 +181,15 @@ impl LaunchArgs {
         if let Some(w) = self.controller_wait {
             scenario.timing.controller_wait = w.into();
         }
-        scenario.validate().map_err(|e| usage(&e))?;
+        scenario.validate().map_err(|e| match e {
+            // Name the option that set it, not only the key.
+            rlilc_contract::config::ConfigError::Value { key: "run.iterations", message }
+                if self.iterations.is_some() =>
+            {
+                LaunchError::Usage(format!("invalid value for --iterations (run.iterations): {message}"))
+            }
+            e => usage(&e),
+        })?;
         Ok(scenario)
     }
 }
@@ -198,12 +209,56 @@ pub enum Outcome {
 pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
     let scenario = args.scenario()?;
     let endpoint = args.common.endpoint().map_err(|e| LaunchError::Usage(e.to_string()))?;
-    if !(args.ready_timeout > 0.0 && args.failsafe_grace >= 0.0) {
-        return Err(LaunchError::Usage(
-            "--ready-timeout must be positive and --failsafe-grace not negative".into(),
-        ));
+    // Every option is checked before anything starts: a bad one never costs a flight.
+    if !(args.ready_timeout > 0.0 && args.ready_timeout <= 3600.0) {
+        return Err(LaunchError::Usage(format!(
+            "invalid value for --ready-timeout: must lie in (0, 3600] s, got {:?}",
+            args.ready_timeout
+        )));
     }
-    Ok(supervise(args, &scenario, &endpoint)?)
+    if !(0.0..=60.0).contains(&args.failsafe_grace) {
+        return Err(LaunchError::Usage(format!(
+            "invalid value for --failsafe-grace: must lie in [0, 60] s, got {:?}",
+            args.failsafe_grace
+        )));
+    }
+    if let Some(path) = &args.summary_json {
+        let bad = |why: &str| {
+            let shown = rlilc_contract::config::shorten(&path.display().to_string());
+            Err(LaunchError::Usage(format!("invalid value for --summary-json: {shown} {why}")))
+        };
+        let parent = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => std::path::Path::new("."),
+        };
+        if path.is_dir() {
+            return bad("is a directory; give a file name");
+        }
+        if !parent.is_dir() {
+            return bad("is in a directory that does not exist");
+        }
+        // Can the file be written? Open it without truncating (or create it and remove it again).
+        let existed = path.exists();
+        if let Err(e) = std::fs::OpenOptions::new().append(true).create(true).open(path) {
+            return bad(&format!("cannot be written: {e}"));
+        }
+        if !existed {
+            let _ = std::fs::remove_file(path);
+        }
+    }
+    if let Some(path) = &args.gains {
+        rlilc_contract::gains_file::LearnedGains::read_for(path, &scenario)
+            .map_err(|e| LaunchError::Usage(format!("invalid value for --gains: {e}")))?;
+    }
+    let outcome = supervise(args, &scenario, &endpoint)?;
+    let (Outcome::Completed(summary) | Outcome::ChildFailed(summary) | Outcome::Interrupted(summary)) =
+        &outcome;
+    if let Some(what) = summary.non_finite() {
+        return Err(LaunchError::Other(anyhow::anyhow!(
+            "the run gave a result that is not a finite number: {what}"
+        )));
+    }
+    Ok(outcome)
 }
 
 fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<Outcome> {

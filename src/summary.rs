@@ -211,6 +211,70 @@ impl Summary {
         }
     }
 
+    /// The first number of the summary that is NaN or infinite, named with where it came from
+    /// (`None` when every one is finite): a summary never shows one silently.
+    pub fn non_finite(&self) -> Option<String> {
+        let bad = |x: f64| !x.is_finite();
+        for r in &self.iterations {
+            let fields = [
+                ("total error", r.total_error),
+                ("E_k/E_0", r.reduction),
+                ("x error", r.axis_error[0]),
+                ("y error", r.axis_error[1]),
+                ("z error", r.axis_error[2]),
+                ("rms error", r.rms),
+                ("max error", r.max_error),
+                ("settling time", r.settling_time),
+                ("least-squares lag", r.lag),
+                ("cross-correlation lag", r.lag_xcorr),
+                ("U1 chattering", r.chattering[0]),
+                ("U2 chattering", r.chattering[1]),
+                ("U3 chattering", r.chattering[2]),
+                ("U4 chattering", r.chattering[3]),
+                ("K_P", r.kp),
+                ("K_D", r.kd),
+            ];
+            if let Some((name, x)) = fields.into_iter().find(|&(_, x)| bad(x)) {
+                return Some(format!(
+                    "iteration {}: {name} is {x} (the controller's iteration report)",
+                    r.iteration
+                ));
+            }
+        }
+        let c = &self.convergence;
+        for (name, x) in
+            [("final reduction", c.final_reduction), ("regrowth", c.regrowth), ("floor", c.floor)]
+        {
+            if bad(x) {
+                return Some(format!("convergence {name} is {x} (from the iteration reports)"));
+            }
+        }
+        if bad(self.u1_bias_n) {
+            return Some(format!("thrust bias is {} (the scenario)", self.u1_bias_n));
+        }
+        if let Some(b) = &self.baselines {
+            for (name, errors) in [("feedback only", &b.feedback_only), ("paper gains", &b.paper_gains)] {
+                if let Some((k, x)) = errors.iter().enumerate().find(|&(_, &x)| bad(x)) {
+                    return Some(format!("twin baseline {name}, iteration {k}: total error is {x}"));
+                }
+            }
+        }
+        if let Some(l) = &self.learned {
+            let mut fields = vec![("K_P", l.kp), ("K_D", l.kd), ("reward", l.reward)];
+            if let Some(g) = &l.grid_optimum {
+                fields.extend([
+                    ("grid-optimum K_P", g.kp),
+                    ("grid-optimum K_D", g.kd),
+                    ("grid-optimum reward", g.reward),
+                ]);
+            }
+            if let Some((name, x)) = fields.into_iter().find(|&(_, x)| bad(x)) {
+                return Some(format!("learned {name} is {x} (the learner's learned-gains file)"));
+            }
+        }
+        None
+    }
+
     /// The human-readable table.
     pub fn render(&self) -> String {
         let mut out = String::new();
@@ -307,5 +371,50 @@ impl Summary {
             let _ = writeln!(out, "  recording: {path} (rlilc report {path})");
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(reports: &[IterationReport]) -> Summary {
+        Summary::new("lockstep", "ilc", 1, 10.0, reports, None, 1.0, Vec::new())
+    }
+
+    #[test]
+    fn a_non_finite_number_is_named_with_where_it_came_from() {
+        let good = IterationReport { total_error_m_s: 2.0, rms_m: 0.1, ..IterationReport::default() };
+        assert_eq!(summary(&[good, good]).non_finite(), None);
+        for (bad, names) in [
+            (IterationReport { total_error_m_s: f64::NAN, ..good }, "iteration 1: total error is NaN"),
+            (IterationReport { max_error_m: f64::INFINITY, ..good }, "iteration 1: max error is inf"),
+            (IterationReport { chattering: [0.0, f64::NAN, 0.0, 0.0], ..good }, "U2 chattering is NaN"),
+        ] {
+            let bad = IterationReport { iteration: 1, ..bad };
+            let found = summary(&[good, bad]).non_finite().expect("found");
+            assert!(found.contains(names) && found.contains("iteration report"), "{found}");
+        }
+        let mut s = summary(&[good]);
+        s.baselines = Some(Baselines {
+            feedback_only: vec![f64::NAN],
+            paper_gains: vec![1.0],
+            paper_kp: 0.6,
+            paper_kd: 0.9,
+        });
+        assert!(s.non_finite().unwrap().contains("twin baseline feedback only, iteration 0"));
+        s.baselines = None;
+        s.learned = Some(rlilc_contract::gains_file::LearnedGains {
+            kp: 1.0,
+            kd: 0.0,
+            mode: rlilc_contract::config::IlcMode::Normalized,
+            reward: f64::NAN,
+            source: "test".into(),
+            seed: 1,
+            evaluations: 1,
+            actions: 1,
+            grid_optimum: None,
+        });
+        assert!(s.non_finite().unwrap().contains("learned reward is NaN"));
     }
 }

@@ -28,6 +28,14 @@ pub enum ConfigError {
         /// The parser's message, which names the key and its line.
         message: String,
     },
+    /// The file is larger than any scenario.
+    #[error("cannot read scenario file {path}: larger than {limit} bytes (a scenario is a few kB)")]
+    TooLarge {
+        /// The file.
+        path: String,
+        /// [`MAX_SCENARIO_BYTES`].
+        limit: usize,
+    },
     /// A value out of its allowed range.
     #[error("invalid value for `{key}`: {message}")]
     Value {
@@ -87,7 +95,8 @@ impl Default for Scenario {
 pub struct Run {
     /// Control law: `pid`, `ilc` or `smc`.
     pub method: crate::wire::Method,
-    /// Iterations (trials) of the trajectory to fly.
+    /// Iterations (trials) of the trajectory to fly: 1 to [`MAX_ITERATIONS`], and at most
+    /// [`MAX_RUN_SAMPLES`] samples in all (iterations x (N + 1)), which bounds the recording.
     pub iterations: u32,
 }
 
@@ -101,24 +110,28 @@ impl Default for Run {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Vehicle {
-    /// Mass m [kg]. Paper: 1.5.
+    /// Mass m [kg], in [0.01, 1000]. Paper: 1.5.
     pub mass_kg: f64,
-    /// Roll inertia Jxx [kg m^2]. Paper: 1.745e-2.
+    /// Roll inertia Jxx [kg m^2], in [1e-6, 1e4]; each inertia at most the sum of the other two
+    /// (the triangle inequality of a rigid body), and large enough that full rotor torque turns the
+    /// vehicle at most [`MAX_TURN_PER_PERIOD_RAD`] in one period. Paper: 1.745e-2.
     pub jxx_kg_m2: f64,
-    /// Pitch inertia Jyy [kg m^2]. Paper: 1.745e-2.
+    /// Pitch inertia Jyy [kg m^2], in [1e-6, 1e4]. Paper: 1.745e-2.
     pub jyy_kg_m2: f64,
-    /// Yaw inertia Jzz [kg m^2]. Paper: 3.175e-2.
+    /// Yaw inertia Jzz [kg m^2], in [1e-6, 1e4]. Paper: 3.175e-2.
     pub jzz_kg_m2: f64,
-    /// Arm length d [m]. Paper: 0.225.
+    /// Arm length d [m], in [0.01, 10]. Paper: 0.225.
     pub arm_length_m: f64,
-    /// Thrust coefficient C_T [N/(rad/s)^2]. Paper: 1.105e-5.
+    /// Thrust coefficient C_T [N/(rad/s)^2], in [1e-10, 1]. Paper: 1.105e-5.
     pub thrust_coeff: f64,
-    /// Reaction-torque coefficient C_m [N m/(rad/s)^2]. Paper: 1.489e-7.
+    /// Reaction-torque coefficient C_m [N m/(rad/s)^2], in [1e-12, 1], with the yaw lever C_m / C_T
+    /// from [`MIN_YAW_LEVER_M`] up to the arm length. Paper: 1.489e-7.
     pub moment_coeff: f64,
-    /// Largest rotor speed [rad/s]; rotor forces are clipped to [0, C_T w_max^2].
+    /// Largest rotor speed [rad/s], in [1, 1e5]; rotor forces are clipped to [0, C_T w_max^2].
+    /// The four rotors must lift more than the weight and at most [`MAX_THRUST_TO_WEIGHT`] times it.
     /// Not in the paper: 1000 rad/s gives thrust-to-weight 3.
     pub max_rotor_speed_rad_s: f64,
-    /// Gravity g [m/s^2].
+    /// Gravity g [m/s^2], in [0.1, 100] (the Moon's 1.6 to well beyond Jupiter's 25).
     pub gravity_m_s2: f64,
 }
 
@@ -173,15 +186,16 @@ pub enum TrajectoryKind {
 pub struct Trajectory {
     /// `landing` (paper), `hover`, `circle` or `figure-eight`.
     pub kind: TrajectoryKind,
-    /// Length of one iteration [s]. Paper: 60.
+    /// Length of one iteration [s], at most [`MAX_DURATION_S`]: a whole number (>= 2) of
+    /// `timing.dt_s` periods, at most [`MAX_HORIZON_SAMPLES`] of them. Paper: 60.
     pub duration_s: f64,
-    /// Altitude of hover/circle/figure-eight (z = -altitude) [m].
+    /// Altitude of hover/circle/figure-eight (z = -altitude) [m], in [0, 10000].
     pub altitude_m: f64,
-    /// Radius of the circle, half-width of the figure-eight [m].
+    /// Radius of the circle, half-width of the figure-eight [m], in (0, 1000].
     pub radius_m: f64,
-    /// Time of one lap at full speed [s].
+    /// Time of one lap at full speed [s], in [1, 3600].
     pub lap_period_s: f64,
-    /// Time constant of the smooth speed ramp at the start [s].
+    /// Time constant of the smooth speed ramp at the start [s], in [0.001, 3600].
     pub ramp_s: f64,
 }
 
@@ -202,14 +216,15 @@ impl Default for Trajectory {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Noise {
-    /// Measurement noise on each position axis: uniform in +-a [m].
+    /// Measurement noise on each position axis: uniform in +-a [m], a in [0, 100].
     pub position_m: f64,
-    /// Measurement noise on each velocity axis: uniform in +-a_v [m/s].
+    /// Measurement noise on each velocity axis: uniform in +-a_v [m/s], a_v in [0, 100].
     pub velocity_m_s: f64,
-    /// Process disturbance on each acceleration axis, fresh every iteration: uniform in +-b [m/s^2].
+    /// Process disturbance on each acceleration axis, fresh every iteration: uniform in +-b
+    /// [m/s^2], b in [0, 100] (10 g).
     pub accel_m_s2: f64,
     /// Repeating process disturbance, drawn once per seed and identical in every iteration
-    /// (what ILC can learn): uniform in +-b_r [m/s^2].
+    /// (what ILC can learn): uniform in +-b_r [m/s^2], b_r in [0, 100].
     pub repeating_accel_m_s2: f64,
 }
 
@@ -229,7 +244,10 @@ pub enum ThrustBias {
     Hover,
 }
 
-/// PID feedback (SPEC section 4). Position gains act on e = p_d - y.
+/// PID feedback (SPEC section 4). Position gains act on e = p_d - y. Every gain lies in
+/// [0, [`MAX_FEEDBACK_GAIN`]], and each loop (attitude, yaw, altitude, horizontal) must be stable
+/// when sampled at `timing.dt_s` (Jury's test; roughly k_p > 0, k_p dt < k_d, k_d dt well below 1),
+/// with each integral gain below k_p k_d (Routh-Hurwitz).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Pid {
@@ -255,7 +273,8 @@ pub struct Pid {
     pub yaw_kd: f64,
     /// Largest commanded pitch/roll [rad].
     pub max_tilt_rad: f64,
-    /// Thrust bias: `paper` (10 N) or `hover` (m g). Every "% of initial error" depends on it.
+    /// Thrust bias: `paper` (10 N) or `hover` (m g). Every "% of initial error" depends on it. It
+    /// must lie within 0.25 to 4 times the weight m g.
     pub u1_bias: ThrustBias,
     /// Samples of delay on the position error: 1 = the paper's e(t-1), 0 = none.
     pub feedback_delay_samples: u32,
@@ -320,9 +339,9 @@ pub enum IlcForm {
 pub struct Ilc {
     /// `normalized` (recommended) or `faithful` (the paper's raw gains, no filter).
     pub mode: IlcMode,
-    /// Proportional learning gain K_P.
+    /// Proportional learning gain K_P, |K_P| at most [`MAX_LEARNING_GAIN`].
     pub kp: f64,
-    /// Derivative learning gain K_D.
+    /// Derivative learning gain K_D, |K_D| at most [`MAX_LEARNING_GAIN`].
     pub kd: f64,
     /// `difference` or `derivative` form of the D term.
     pub form: IlcForm,
@@ -330,9 +349,11 @@ pub struct Ilc {
     pub lead_z: u32,
     /// Lead of the pitch and roll channels [samples]. Paper: 2.
     pub lead_xy: u32,
-    /// Cut-off of the zero-phase Q-filter (normalized mode; 0 disables it) [Hz].
+    /// Cut-off of the zero-phase Q-filter (normalized mode; 0 disables it) [Hz]: 0, or from
+    /// [`MIN_Q_CUTOFF_HZ`] up to below the Nyquist frequency 0.5 / `timing.dt_s`.
     pub q_cutoff_hz: f64,
-    /// An iteration whose total error exceeds this factor times the first's marks the run diverged.
+    /// An iteration whose total error exceeds this factor times the first's marks the run diverged;
+    /// in (1, 1e6].
     pub divergence_factor: f64,
 }
 
@@ -365,13 +386,13 @@ pub enum Switching {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Smc {
-    /// Surface slope lambda in s = de + lambda e [1/s].
+    /// Surface slope lambda in s = de + lambda e [1/s], in (0, 1000].
     pub lambda: f64,
-    /// Switching gain k [m/s^2].
+    /// Switching gain k [m/s^2], in [0, 1000].
     pub k: f64,
-    /// Linear reaching gain c [1/s].
+    /// Linear reaching gain c [1/s], in [0, 1000].
     pub c: f64,
-    /// Boundary-layer width Phi [m/s].
+    /// Boundary-layer width Phi [m/s], in [1e-6, 1000].
     pub boundary_layer: f64,
     /// `sign` or `boundary-layer`.
     pub switching: Switching,
@@ -393,7 +414,8 @@ pub enum RewardKind {
     Bounded,
 }
 
-/// Q-learning of (K_P, K_D) (paper Table 2).
+/// Q-learning of (K_P, K_D) (paper Table 2). Each bound of the grid is at most
+/// [`MAX_LEARNING_GAIN`] in magnitude, and the grid has at most [`MAX_GRID_POINTS`] points.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Rl {
@@ -405,7 +427,7 @@ pub struct Rl {
     pub kd_min: f64,
     /// Largest K_D of the grid.
     pub kd_max: f64,
-    /// Grid step and action size delta.
+    /// Grid step and action size delta (positive; the grid has at most [`MAX_GRID_POINTS`] points).
     pub step: f64,
     /// Start state K_P. Paper: 0.6.
     pub start_kp: f64,
@@ -417,26 +439,27 @@ pub struct Rl {
     pub gamma: f64,
     /// Exploration rate epsilon. Paper: 0.2.
     pub epsilon: f64,
-    /// Episodes. Paper: 100.
+    /// Episodes, at least 1; episodes x actions at most [`MAX_RL_ACTIONS`]. Paper: 100.
     pub episodes: u32,
-    /// Actions per episode. Paper: 50.
+    /// Actions per episode, at least 1. Paper: 50.
     pub actions_per_episode: u32,
-    /// ILC iterations flown per evaluation ("Iter").
+    /// ILC iterations flown per evaluation ("Iter"), 2 to [`MAX_ITERATIONS_PER_EVALUATION`], and at
+    /// most [`MAX_RUN_SAMPLES`] samples per evaluation.
     pub iterations_per_evaluation: u32,
     /// `bounded` (recommended) or `paper`.
     pub reward: RewardKind,
-    /// Weight of the precision term (bounded reward).
+    /// Weight of the precision term (bounded reward), in [-1000, 1000].
     pub precision_weight: f64,
-    /// Weight of the settling term (bounded reward).
+    /// Weight of the settling term (bounded reward), in [-1000, 1000].
     pub settling_weight: f64,
-    /// Reward of a divergent evaluation; it also ends the episode.
+    /// Reward of a divergent evaluation; it also ends the episode. In [-1e6, 1e6].
     pub divergence_penalty: f64,
     /// Initial value of every Q(s, a). 0 is the convention; optimistic values (e.g. 60, the
-    /// largest discounted return of the bounded reward) make the walk explore more.
+    /// largest discounted return of the bounded reward) make the walk explore more. In [-1e6, 1e6].
     pub initial_q: f64,
-    /// Paper precision constants (alpha_p, beta_p) = (1.0, 0.5).
+    /// Paper precision constants (alpha_p, beta_p) = (1.0, 0.5), each in [0, 1000].
     pub paper_precision: [f64; 2],
-    /// Paper stability constants (epsilon_s, chi) = (0.8, 0.3).
+    /// Paper stability constants (epsilon_s, chi) = (0.8, 0.3), each in [0, 1000].
     pub paper_stability: [f64; 2],
 }
 
@@ -520,25 +543,26 @@ impl WaitStrategy {
 pub struct Timing {
     /// `lockstep` (tests, training, sweeps) or `realtime` (100 Hz).
     pub clock: Clock,
-    /// Sample time of plant, controller and trajectory [s]. Paper: 0.01.
+    /// Sample time of plant, controller and trajectory [s], in [1e-4, 0.1] (10 kHz to 10 Hz). Paper: 0.01.
     pub dt_s: f64,
     /// The plant flies its failsafe after this many periods without a valid command (missing, or
     /// rejected as NaN or infinite); in lockstep also after `lockstep_timeout_s` without any.
+    /// 1 to 10000.
     pub stale_command_periods: u32,
     /// Lockstep: the plant flies its failsafe after waiting this long for a command [s]
-    /// (generous, so a busy machine never changes the physics).
+    /// (generous, so a busy machine never changes the physics); in (0, 3600].
     pub lockstep_timeout_s: f64,
-    /// The controller holds after this many periods without a state.
+    /// The controller holds after this many periods without a state; 1 to 10000.
     pub stale_state_periods: u32,
     /// How the plant waits for a command.
     pub plant_wait: WaitStrategy,
     /// How the controller waits for a state.
     pub controller_wait: WaitStrategy,
     /// Spin time of the `hybrid` strategy before it blocks, and how early it wakes before a
-    /// periodic message is due [us].
+    /// periodic message is due [us]; at most 1000000 (1 s).
     pub spin_budget_us: u64,
     /// Realtime plant: wake this long before each tick and spin to it, because timer wake-ups
-    /// are late by 100+ us on a VM (0: plain absolute sleep) [us].
+    /// are late by 100+ us on a VM (0: plain absolute sleep) [us]; shorter than the period.
     pub tick_spin_us: u64,
 }
 
@@ -565,19 +589,70 @@ impl Timing {
     }
 }
 
+/// Largest scenario file [bytes]; the full default scenario is about 2 kB. Checked before the
+/// file is parsed, so a huge file (or a device such as `/dev/zero`) is refused at once.
+pub const MAX_SCENARIO_BYTES: usize = 1 << 20;
+/// Longest stretch of the input an error message quotes [bytes]; longer is cut, with `...`.
+pub const MAX_QUOTED_BYTES: usize = 200;
+/// Longest trajectory [s]: an hour, longer than any battery flies.
+pub const MAX_DURATION_S: f64 = 3600.0;
+/// Most periods N of one iteration: an hour at 100 Hz. Every process sizes its buffers for the
+/// horizon when an iteration starts (some 300 bytes a sample in the controller).
+pub const MAX_HORIZON_SAMPLES: usize = 360_000;
+/// Most iterations of one run.
+pub const MAX_ITERATIONS: u32 = 1000;
+/// Most samples one run (or one learner evaluation) flies, iterations x (N + 1): 1000 iterations
+/// of the paper's 60 s landing. The recorder writes about 600 bytes a sample (3.6 GB here).
+pub const MAX_RUN_SAMPLES: u64 = 6_001_000;
+/// Largest |K_P|, |K_D| of the learning law and of the learner's grid: in normalized mode 1 is
+/// the loop's DC inverse, so 100 is far past divergence.
+pub const MAX_LEARNING_GAIN: f64 = 100.0;
+/// Largest PID and attitude gain [1/s, 1/s^2, 1/s^3].
+pub const MAX_FEEDBACK_GAIN: f64 = 1e4;
+/// Most points of the learner's (K_P, K_D) grid: a 201 x 201 grid (step 0.01 over the default
+/// bounds; the default has 41 x 41). A grid search evaluates every one.
+pub const MAX_GRID_POINTS: u64 = 201 * 201;
+/// Most ILC iterations per learner evaluation.
+pub const MAX_ITERATIONS_PER_EVALUATION: u32 = 100;
+/// Most actions of a whole training, `rl.episodes` x `rl.actions_per_episode` (the paper's
+/// schedule takes 5000); the learner keeps and saves every one.
+pub const MAX_RL_ACTIONS: u64 = 100_000;
+/// Most lift of the four rotors as a multiple of the weight: no vehicle accelerates at 100 g.
+pub const MAX_THRUST_TO_WEIGHT: f64 = 100.0;
+/// Most the vehicle may turn in one period at full rotor authority, torque / inertia x dt^2
+/// [rad] (the default vehicle: 0.014 rad at 100 Hz).
+pub const MAX_TURN_PER_PERIOD_RAD: f64 = 0.5;
+/// Shortest yaw lever C_m / C_T [m] (the default vehicle: 0.013 m).
+pub const MIN_YAW_LEVER_M: f64 = 1e-3;
+/// Lowest non-zero Q-filter cut-off [Hz]: below it the filter's coefficients lose every digit.
+pub const MIN_Q_CUTOFF_HZ: f64 = 1e-3;
+
+impl Rl {
+    /// Points of the (K_P, K_D) grid along each axis: bounds inclusive, the last point the
+    /// largest one inside the range (the step need not divide it). Saturates instead of
+    /// overflowing, so validation can refuse a grid too large to build.
+    pub fn grid_shape(&self) -> (u64, u64) {
+        let count = |lo: f64, hi: f64| (((hi - lo) / self.step + 1e-9).floor() as u64).saturating_add(1);
+        (count(self.kp_min, self.kp_max), count(self.kd_min, self.kd_max))
+    }
+}
+
 impl Scenario {
-    /// Reads and validates a scenario file.
+    /// Reads and validates a scenario file of at most [`MAX_SCENARIO_BYTES`].
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
-        Self::from_toml(&text, &path.display().to_string())
+        let name = shorten(&path.display().to_string());
+        let text = read_capped(path, MAX_SCENARIO_BYTES).map_err(|e| match e {
+            Capped::Io(source) => ConfigError::Io { path: name.clone(), source },
+            Capped::TooLarge => ConfigError::TooLarge { path: name.clone(), limit: MAX_SCENARIO_BYTES },
+        })?;
+        Self::from_toml(&text, &name)
     }
 
     /// Parses and validates scenario TOML; `origin` names the source in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let scenario: Scenario = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            origin: origin.to_string(),
-            message: e.to_string().trim_end().to_string(),
+            origin: shorten(origin),
+            message: toml_error_line(text, &e),
         })?;
         scenario.validate()?;
         Ok(scenario)
@@ -599,98 +674,278 @@ impl Scenario {
         self.pid.u1_bias_n(&self.vehicle)
     }
 
-    /// Checks every value; the error names the first bad key.
+    /// Checks every value against the bounds in the fields' documentation; the error names the
+    /// first bad key and what it allows. Every process relies on it: a validated scenario sizes
+    /// no buffer beyond memory, overflows no counter or duration, and samples every feedback loop
+    /// fast enough to be stable. (A vehicle can still be driven out of control, its rotors
+    /// saturated; a result that is then not finite is an error where it is reported.)
     pub fn validate(&self) -> Result<(), ConfigError> {
+        // The period first: several bounds below are in periods.
+        let tm = &self.timing;
+        within("timing.dt_s", tm.dt_s, 1e-4, 0.1, "s")?;
+
         let v = &self.vehicle;
-        positive("vehicle.mass_kg", v.mass_kg)?;
-        positive("vehicle.jxx_kg_m2", v.jxx_kg_m2)?;
-        positive("vehicle.jyy_kg_m2", v.jyy_kg_m2)?;
-        positive("vehicle.jzz_kg_m2", v.jzz_kg_m2)?;
-        positive("vehicle.arm_length_m", v.arm_length_m)?;
-        positive("vehicle.thrust_coeff", v.thrust_coeff)?;
-        positive("vehicle.moment_coeff", v.moment_coeff)?;
-        positive("vehicle.max_rotor_speed_rad_s", v.max_rotor_speed_rad_s)?;
-        positive("vehicle.gravity_m_s2", v.gravity_m_s2)?;
-        if 4.0 * v.max_rotor_force_n() <= v.hover_thrust_n() {
+        within("vehicle.mass_kg", v.mass_kg, 0.01, 1000.0, "kg")?;
+        within("vehicle.jxx_kg_m2", v.jxx_kg_m2, 1e-6, 1e4, "kg m^2")?;
+        within("vehicle.jyy_kg_m2", v.jyy_kg_m2, 1e-6, 1e4, "kg m^2")?;
+        within("vehicle.jzz_kg_m2", v.jzz_kg_m2, 1e-6, 1e4, "kg m^2")?;
+        // A rigid body's principal inertias obey the triangle inequality; the model's gyroscopic
+        // terms (J_a - J_b) / J_c stay within [-1, 1] only then.
+        for (key, j, others) in [
+            ("vehicle.jxx_kg_m2", v.jxx_kg_m2, v.jyy_kg_m2 + v.jzz_kg_m2),
+            ("vehicle.jyy_kg_m2", v.jyy_kg_m2, v.jxx_kg_m2 + v.jzz_kg_m2),
+            ("vehicle.jzz_kg_m2", v.jzz_kg_m2, v.jxx_kg_m2 + v.jyy_kg_m2),
+        ] {
+            if j > others * (1.0 + 1e-9) {
+                return Err(value(
+                    key,
+                    format!(
+                        "{} kg m^2 exceeds the sum of the other two inertias, {} kg m^2; it must be at most that",
+                        Num(j),
+                        Num(others)
+                    ),
+                ));
+            }
+        }
+        within("vehicle.arm_length_m", v.arm_length_m, 0.01, 10.0, "m")?;
+        within("vehicle.thrust_coeff", v.thrust_coeff, 1e-10, 1.0, "N/(rad/s)^2")?;
+        within("vehicle.moment_coeff", v.moment_coeff, 1e-12, 1.0, "N m/(rad/s)^2")?;
+        within("vehicle.max_rotor_speed_rad_s", v.max_rotor_speed_rad_s, 1.0, 1e5, "rad/s")?;
+        within("vehicle.gravity_m_s2", v.gravity_m_s2, 0.1, 100.0, "m/s^2")?;
+        let lift = 4.0 * v.max_rotor_force_n();
+        if lift <= v.hover_thrust_n() {
             return Err(value(
                 "vehicle.max_rotor_speed_rad_s",
                 format!(
                     "{} rad/s gives at most {:.3} N of thrust, not enough to hover ({:.3} N)",
-                    v.max_rotor_speed_rad_s,
-                    4.0 * v.max_rotor_force_n(),
+                    Num(v.max_rotor_speed_rad_s),
+                    lift,
                     v.hover_thrust_n()
                 ),
             ));
         }
+        if lift > MAX_THRUST_TO_WEIGHT * v.hover_thrust_n() {
+            return Err(value(
+                "vehicle.max_rotor_speed_rad_s",
+                format!(
+                    "{} rad/s gives {:.4e} N of thrust, {:.0} times the weight; at most {MAX_THRUST_TO_WEIGHT} \
+                     times is allowed (lower it, or vehicle.thrust_coeff)",
+                    Num(v.max_rotor_speed_rad_s),
+                    lift,
+                    lift / v.hover_thrust_n()
+                ),
+            ));
+        }
+
+        // The yaw lever: a propeller's drag acts within its radius (so within the arm), and a
+        // vanishing one makes the mixer turn any yaw command into rotor forces that clip.
+        if !(MIN_YAW_LEVER_M..=v.arm_length_m).contains(&v.yaw_coeff_m()) {
+            return Err(value(
+                "vehicle.moment_coeff",
+                format!(
+                    "gives a yaw lever C_m / C_T = {} m; it must lie in [{MIN_YAW_LEVER_M}, {}] m (up to the \
+                     arm length)",
+                    Num(v.yaw_coeff_m()),
+                    Num(v.arm_length_m)
+                ),
+            ));
+        }
+        // One period at full rotor authority must not spin the vehicle round: the forward-Euler
+        // model (and any controller at this rate) cannot resolve a faster body.
+        let force = v.max_rotor_force_n();
+        for (key, axis, torque, inertia) in [
+            ("vehicle.jxx_kg_m2", "roll", v.arm_length_m * force, v.jxx_kg_m2),
+            ("vehicle.jyy_kg_m2", "pitch", v.arm_length_m * force, v.jyy_kg_m2),
+            ("vehicle.jzz_kg_m2", "yaw", 2.0 * v.yaw_coeff_m() * force, v.jzz_kg_m2),
+        ] {
+            let turn = torque / inertia * tm.dt_s * tm.dt_s;
+            if turn > MAX_TURN_PER_PERIOD_RAD {
+                return Err(value(
+                    key,
+                    format!(
+                        "at full rotor authority the {axis} turns {} rad in one period of timing.dt_s = {} s; \
+                         at most {MAX_TURN_PER_PERIOD_RAD} rad is allowed (a larger inertia, weaker rotors or a \
+                         shorter period)",
+                        Num(turn),
+                        Num(tm.dt_s)
+                    ),
+                ));
+            }
+        }
 
         let t = &self.trajectory;
-        positive("trajectory.duration_s", t.duration_s)?;
-        non_negative("trajectory.altitude_m", t.altitude_m)?;
-        positive("trajectory.radius_m", t.radius_m)?;
-        positive("trajectory.lap_period_s", t.lap_period_s)?;
-        positive("trajectory.ramp_s", t.ramp_s)?;
+        if !(t.duration_s > 0.0 && t.duration_s <= MAX_DURATION_S) {
+            return Err(value(
+                "trajectory.duration_s",
+                format!("must lie in (0, {MAX_DURATION_S}] s, got {}", Num(t.duration_s)),
+            ));
+        }
+        let steps = t.duration_s / tm.dt_s;
+        if (steps - steps.round()).abs() > 1e-6 || steps.round() < 2.0 {
+            return Err(value(
+                "trajectory.duration_s",
+                format!(
+                    "must be a whole number (>= 2) of timing.dt_s = {} periods, got {}",
+                    Num(tm.dt_s),
+                    Num(t.duration_s)
+                ),
+            ));
+        }
+        let horizon = self.horizon_samples();
+        if horizon > MAX_HORIZON_SAMPLES {
+            return Err(value(
+                "trajectory.duration_s",
+                format!(
+                    "{} s is {horizon} periods of timing.dt_s = {} s; at most {MAX_HORIZON_SAMPLES} are allowed",
+                    t.duration_s, tm.dt_s
+                ),
+            ));
+        }
+        within("trajectory.altitude_m", t.altitude_m, 0.0, 10_000.0, "m")?;
+        above_zero_within("trajectory.radius_m", t.radius_m, 1000.0, "m")?;
+        within("trajectory.lap_period_s", t.lap_period_s, 1.0, 3600.0, "s")?;
+        within("trajectory.ramp_s", t.ramp_s, 1e-3, 3600.0, "s")?;
 
         let n = &self.noise;
-        non_negative("noise.position_m", n.position_m)?;
-        non_negative("noise.velocity_m_s", n.velocity_m_s)?;
-        non_negative("noise.accel_m_s2", n.accel_m_s2)?;
-        non_negative("noise.repeating_accel_m_s2", n.repeating_accel_m_s2)?;
+        within("noise.position_m", n.position_m, 0.0, 100.0, "m")?;
+        within("noise.velocity_m_s", n.velocity_m_s, 0.0, 100.0, "m/s")?;
+        within("noise.accel_m_s2", n.accel_m_s2, 0.0, 100.0, "m/s^2")?;
+        within("noise.repeating_accel_m_s2", n.repeating_accel_m_s2, 0.0, 100.0, "m/s^2")?;
 
         let p = &self.pid;
-        for (key, x) in [
-            ("pid.kpz", p.kpz),
-            ("pid.kiz", p.kiz),
-            ("pid.kdz", p.kdz),
-            ("pid.kpxy", p.kpxy),
-            ("pid.kixy", p.kixy),
-            ("pid.kdxy", p.kdxy),
-            ("pid.attitude_kp", p.attitude_kp),
-            ("pid.attitude_kd", p.attitude_kd),
-            ("pid.yaw_kp", p.yaw_kp),
-            ("pid.yaw_kd", p.yaw_kd),
+        for (key, x, unit) in [
+            ("pid.kpz", p.kpz, "1/s^2"),
+            ("pid.kiz", p.kiz, "1/s^3"),
+            ("pid.kdz", p.kdz, "1/s"),
+            ("pid.kpxy", p.kpxy, "1/s^2"),
+            ("pid.kixy", p.kixy, "1/s^3"),
+            ("pid.kdxy", p.kdxy, "1/s"),
+            ("pid.attitude_kp", p.attitude_kp, "1/s^2"),
+            ("pid.attitude_kd", p.attitude_kd, "1/s"),
+            ("pid.yaw_kp", p.yaw_kp, "1/s^2"),
+            ("pid.yaw_kd", p.yaw_kd, "1/s"),
         ] {
-            non_negative(key, x)?;
+            within(key, x, 0.0, MAX_FEEDBACK_GAIN, unit)?;
         }
-        positive("pid.kpz", p.kpz)?;
-        positive("pid.kpxy", p.kpxy)?;
-        if !(p.max_tilt_rad > 0.0 && p.max_tilt_rad < std::f64::consts::FRAC_PI_2) {
-            return Err(value("pid.max_tilt_rad", format!("must lie in (0, pi/2), got {}", p.max_tilt_rad)));
-        }
+        above_zero_within("pid.kpz", p.kpz, MAX_FEEDBACK_GAIN, "1/s^2")?;
+        above_zero_within("pid.kpxy", p.kpxy, MAX_FEEDBACK_GAIN, "1/s^2")?;
         if p.feedback_delay_samples > 1 {
             return Err(value(
                 "pid.feedback_delay_samples",
                 format!("must be 0 or 1 (the paper's e(t-1)), got {}", p.feedback_delay_samples),
             ));
         }
+        // Every loop must be stable at the sample time, or the vehicle tumbles and the numbers
+        // overflow. The attitude and yaw loops act at once; the position loops (and the
+        // sliding mode's linear part) `feedback_delay_samples` late.
+        let delay = p.feedback_delay_samples;
+        for (kp_key, kd_key, kp, kd, delay, what) in [
+            ("pid.attitude_kp", "pid.attitude_kd", p.attitude_kp, p.attitude_kd, 0, "attitude"),
+            ("pid.yaw_kp", "pid.yaw_kd", p.yaw_kp, p.yaw_kd, 0, "yaw"),
+            ("pid.kpz", "pid.kdz", p.kpz, p.kdz, delay, "altitude"),
+            ("pid.kpxy", "pid.kdxy", p.kpxy, p.kdxy, delay, "horizontal"),
+        ] {
+            if !loop_stable(kp, kd, tm.dt_s, delay, false) {
+                // Blame the derivative gain when it is missing or too fast for the period.
+                let (key, other, x, y) = if kd == 0.0 || kd * tm.dt_s > 0.5 {
+                    (kd_key, kp_key, kd, kp)
+                } else {
+                    (kp_key, kd_key, kp, kd)
+                };
+                return Err(value(
+                    key,
+                    format!(
+                        "{} with {other} = {} makes the {what} loop unstable at timing.dt_s = {} s ({}): it \
+                         must have k_p > 0, k_d well above k_p dt and k_d dt well below 1",
+                        Num(x),
+                        Num(y),
+                        Num(tm.dt_s),
+                        if delay == 0 { "no delay" } else { "one period of delay" }
+                    ),
+                ));
+            }
+        }
+        // The integral term by Routh-Hurwitz (s^3 + k_d s^2 + k_p s + k_i): k_i < k_p k_d.
+        for (key, ki, kp, kd) in [("pid.kiz", p.kiz, p.kpz, p.kdz), ("pid.kixy", p.kixy, p.kpxy, p.kdxy)] {
+            if ki > 0.0 && ki >= kp * kd {
+                return Err(value(
+                    key,
+                    format!(
+                        "{} makes the loop unstable: it must be below k_p k_d = {}",
+                        Num(ki),
+                        Num(kp * kd)
+                    ),
+                ));
+            }
+        }
+        if !(p.max_tilt_rad > 0.0 && p.max_tilt_rad < std::f64::consts::FRAC_PI_2) {
+            return Err(value(
+                "pid.max_tilt_rad",
+                format!("must lie in (0, pi/2), got {}", Num(p.max_tilt_rad)),
+            ));
+        }
+        // A bias far from the weight is no bias: the paper's 10 N belongs to its 1.5 kg vehicle.
+        let bias = self.u1_bias_n() / v.hover_thrust_n();
+        if !(0.25..=4.0).contains(&bias) {
+            return Err(value(
+                "pid.u1_bias",
+                format!(
+                    "gives {} N of thrust bias, {} times the weight ({} N); it must lie within 0.25 to 4 times \
+                     it (`hover` is the weight)",
+                    Num(self.u1_bias_n()),
+                    Num(bias),
+                    Num(v.hover_thrust_n())
+                ),
+            ));
+        }
 
         let i = &self.ilc;
-        finite("ilc.kp", i.kp)?;
-        finite("ilc.kd", i.kd)?;
+        within("ilc.kp", i.kp, -MAX_LEARNING_GAIN, MAX_LEARNING_GAIN, "")?;
+        within("ilc.kd", i.kd, -MAX_LEARNING_GAIN, MAX_LEARNING_GAIN, "")?;
         if i.lead_z > 100 {
             return Err(value("ilc.lead_z", format!("at most 100 samples, got {}", i.lead_z)));
         }
         if i.lead_xy > 100 {
             return Err(value("ilc.lead_xy", format!("at most 100 samples, got {}", i.lead_xy)));
         }
-        non_negative("ilc.q_cutoff_hz", i.q_cutoff_hz)?;
-        if i.q_cutoff_hz >= 0.5 / self.timing.dt_s {
+        let nyquist = 0.5 / tm.dt_s;
+        if !(i.q_cutoff_hz == 0.0 || (i.q_cutoff_hz >= MIN_Q_CUTOFF_HZ && i.q_cutoff_hz < nyquist)) {
             return Err(value(
                 "ilc.q_cutoff_hz",
-                format!("must be below the Nyquist frequency {} Hz", 0.5 / self.timing.dt_s),
+                format!(
+                    "must be 0 (no filter) or lie in [{MIN_Q_CUTOFF_HZ}, {nyquist}) Hz (below the Nyquist \
+                     frequency of timing.dt_s = {} s), got {}",
+                    Num(tm.dt_s),
+                    Num(i.q_cutoff_hz)
+                ),
             ));
         }
-        if i.divergence_factor.is_nan() || i.divergence_factor <= 1.0 {
+        if !(i.divergence_factor > 1.0 && i.divergence_factor <= 1e6) {
             return Err(value(
                 "ilc.divergence_factor",
-                format!("must exceed 1, got {}", i.divergence_factor),
+                format!("must lie in (1, 1e6], got {}", Num(i.divergence_factor)),
             ));
         }
 
         let s = &self.smc;
-        positive("smc.lambda", s.lambda)?;
-        non_negative("smc.k", s.k)?;
-        non_negative("smc.c", s.c)?;
-        positive("smc.boundary_layer", s.boundary_layer)?;
+        above_zero_within("smc.lambda", s.lambda, 1000.0, "1/s")?;
+        within("smc.k", s.k, 0.0, 1000.0, "m/s^2")?;
+        within("smc.c", s.c, 0.0, 1000.0, "1/s")?;
+        // Its linear part is a PD loop with k_d = lambda + c, k_p = c lambda (c = 0 leaves the
+        // switching term alone to pull the error in).
+        if !loop_stable(s.c * s.lambda, s.lambda + s.c, tm.dt_s, p.feedback_delay_samples, true) {
+            return Err(value(
+                "smc.c",
+                format!(
+                    "{} with smc.lambda = {} makes the sliding-mode loop unstable at timing.dt_s = {} s: \
+                     (lambda + c) dt must stay well below 1",
+                    Num(s.c),
+                    Num(s.lambda),
+                    Num(tm.dt_s)
+                ),
+            ));
+        }
+        within("smc.boundary_layer", s.boundary_layer, 1e-6, 1000.0, "m/s")?;
 
         let r = &self.rl;
         for (key, x) in [
@@ -698,32 +953,45 @@ impl Scenario {
             ("rl.kp_max", r.kp_max),
             ("rl.kd_min", r.kd_min),
             ("rl.kd_max", r.kd_max),
-            ("rl.start_kp", r.start_kp),
-            ("rl.start_kd", r.start_kd),
-            ("rl.precision_weight", r.precision_weight),
-            ("rl.settling_weight", r.settling_weight),
-            ("rl.divergence_penalty", r.divergence_penalty),
-            ("rl.initial_q", r.initial_q),
         ] {
-            finite(key, x)?;
+            within(key, x, -MAX_LEARNING_GAIN, MAX_LEARNING_GAIN, "")?;
         }
-        positive("rl.step", r.step)?;
         if r.kp_max < r.kp_min {
-            return Err(value("rl.kp_max", format!("{} is below rl.kp_min = {}", r.kp_max, r.kp_min)));
+            return Err(value(
+                "rl.kp_max",
+                format!("{} is below rl.kp_min = {}", Num(r.kp_max), Num(r.kp_min)),
+            ));
         }
         if r.kd_max < r.kd_min {
-            return Err(value("rl.kd_max", format!("{} is below rl.kd_min = {}", r.kd_max, r.kd_min)));
+            return Err(value(
+                "rl.kd_max",
+                format!("{} is below rl.kd_min = {}", Num(r.kd_max), Num(r.kd_min)),
+            ));
+        }
+        if !(r.step.is_finite() && r.step > 0.0) {
+            return Err(value("rl.step", format!("must be positive, got {}", Num(r.step))));
+        }
+        let (n_kp, n_kd) = r.grid_shape();
+        if n_kp.saturating_mul(n_kd) > MAX_GRID_POINTS {
+            return Err(value(
+                "rl.step",
+                format!(
+                    "{} makes a grid of {n_kp} x {n_kd} points over rl.kp_min..kp_max, rl.kd_min..kd_max; \
+                     at most {MAX_GRID_POINTS} points are allowed",
+                    Num(r.step)
+                ),
+            ));
         }
         if !(r.kp_min..=r.kp_max).contains(&r.start_kp) {
             return Err(value(
                 "rl.start_kp",
-                format!("{} is outside [{}, {}]", r.start_kp, r.kp_min, r.kp_max),
+                format!("{} is outside [{}, {}]", Num(r.start_kp), Num(r.kp_min), Num(r.kp_max)),
             ));
         }
         if !(r.kd_min..=r.kd_max).contains(&r.start_kd) {
             return Err(value(
                 "rl.start_kd",
-                format!("{} is outside [{}, {}]", r.start_kd, r.kd_min, r.kd_max),
+                format!("{} is outside [{}, {}]", Num(r.start_kd), Num(r.kd_min), Num(r.kd_max)),
             ));
         }
         unit_interval("rl.alpha", r.alpha)?;
@@ -735,37 +1003,63 @@ impl Scenario {
         if r.actions_per_episode == 0 {
             return Err(value("rl.actions_per_episode", "must be at least 1".into()));
         }
-        if r.iterations_per_evaluation < 2 {
+        let actions = r.episodes as u64 * r.actions_per_episode as u64;
+        if actions > MAX_RL_ACTIONS {
             return Err(value(
-                "rl.iterations_per_evaluation",
-                format!("needs at least 2 iterations to see a change, got {}", r.iterations_per_evaluation),
-            ));
-        }
-
-        let tm = &self.timing;
-        positive("timing.dt_s", tm.dt_s)?;
-        let steps = t.duration_s / tm.dt_s;
-        if (steps - steps.round()).abs() > 1e-6 || steps.round() < 2.0 {
-            return Err(value(
-                "trajectory.duration_s",
+                "rl.episodes",
                 format!(
-                    "must be a whole number (>= 2) of timing.dt_s = {} periods, got {}",
-                    tm.dt_s, t.duration_s
+                    "{} episodes x rl.actions_per_episode = {} make {actions} actions; at most {MAX_RL_ACTIONS} \
+                     are allowed",
+                    r.episodes, r.actions_per_episode
                 ),
             ));
         }
+        let per_evaluation = r.iterations_per_evaluation;
+        if !(2..=MAX_ITERATIONS_PER_EVALUATION).contains(&per_evaluation) {
+            return Err(value(
+                "rl.iterations_per_evaluation",
+                format!(
+                    "must lie in [2, {MAX_ITERATIONS_PER_EVALUATION}] (2 to see a change), got {per_evaluation}"
+                ),
+            ));
+        }
+        run_samples("rl.iterations_per_evaluation", per_evaluation, horizon)?;
+        for (key, x, limit) in [
+            ("rl.precision_weight", r.precision_weight, 1000.0),
+            ("rl.settling_weight", r.settling_weight, 1000.0),
+            ("rl.divergence_penalty", r.divergence_penalty, 1e6),
+            ("rl.initial_q", r.initial_q, 1e6),
+        ] {
+            within(key, x, -limit, limit, "")?;
+        }
+        for (key, pair) in
+            [("rl.paper_precision", r.paper_precision), ("rl.paper_stability", r.paper_stability)]
+        {
+            if let Some(x) = pair.into_iter().find(|x| !(0.0..=1000.0).contains(x)) {
+                return Err(value(key, format!("each constant must lie in [0, 1000], got {}", Num(x))));
+            }
+        }
+
         if tm.tick_spin_us as f64 * 1e-6 >= tm.dt_s {
             return Err(value(
                 "timing.tick_spin_us",
-                format!("must be shorter than the period ({} s)", tm.dt_s),
+                format!("must be shorter than the period ({} s), got {} us", Num(tm.dt_s), tm.tick_spin_us),
             ));
         }
-        positive("timing.lockstep_timeout_s", tm.lockstep_timeout_s)?;
-        if tm.stale_command_periods == 0 {
-            return Err(value("timing.stale_command_periods", "must be at least 1".into()));
+        if tm.spin_budget_us > 1_000_000 {
+            return Err(value(
+                "timing.spin_budget_us",
+                format!("must lie in [0, 1000000] us (1 s), got {}", tm.spin_budget_us),
+            ));
         }
-        if tm.stale_state_periods == 0 {
-            return Err(value("timing.stale_state_periods", "must be at least 1".into()));
+        above_zero_within("timing.lockstep_timeout_s", tm.lockstep_timeout_s, 3600.0, "s")?;
+        for (key, periods) in [
+            ("timing.stale_command_periods", tm.stale_command_periods),
+            ("timing.stale_state_periods", tm.stale_state_periods),
+        ] {
+            if !(1..=10_000).contains(&periods) {
+                return Err(value(key, format!("must lie in [1, 10000] periods, got {periods}")));
+            }
         }
         if tm.plant_wait == WaitStrategy::Spin && tm.controller_wait == WaitStrategy::Spin {
             return Err(value(
@@ -775,9 +1069,13 @@ impl Scenario {
                     .into(),
             ));
         }
-        if self.run.iterations == 0 {
-            return Err(value("run.iterations", "must be at least 1".into()));
+        if !(1..=MAX_ITERATIONS).contains(&self.run.iterations) {
+            return Err(value(
+                "run.iterations",
+                format!("must lie in [1, {MAX_ITERATIONS}], got {}", self.run.iterations),
+            ));
         }
+        run_samples("run.iterations", self.run.iterations, horizon)?;
         if self.run.method == crate::wire::Method::Hold {
             return Err(value("run.method", "must be `pid`, `ilc` or `smc`".into()));
         }
@@ -785,28 +1083,132 @@ impl Scenario {
     }
 }
 
+/// A number as an error message shows it: `1e300`, not three hundred digits.
+struct Num(f64);
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if self.0 == 0.0 || !self.0.is_finite() || (1e-4..1e9).contains(&a) {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}
+
 fn value(key: &'static str, message: String) -> ConfigError {
     ConfigError::Value { key, message }
 }
 
-fn finite(key: &'static str, x: f64) -> Result<(), ConfigError> {
-    if x.is_finite() { Ok(()) } else { Err(value(key, format!("must be a finite number, got {x}"))) }
-}
-
-fn positive(key: &'static str, x: f64) -> Result<(), ConfigError> {
-    if x.is_finite() && x > 0.0 { Ok(()) } else { Err(value(key, format!("must be positive, got {x}"))) }
-}
-
-fn non_negative(key: &'static str, x: f64) -> Result<(), ConfigError> {
-    if x.is_finite() && x >= 0.0 {
+/// `x` in [lo, hi] (`unit` after the bounds in the message).
+fn within(key: &'static str, x: f64, lo: f64, hi: f64, unit: &str) -> Result<(), ConfigError> {
+    if (lo..=hi).contains(&x) {
         Ok(())
     } else {
-        Err(value(key, format!("must be zero or positive, got {x}")))
+        let unit = if unit.is_empty() { String::new() } else { format!(" {unit}") };
+        Err(value(key, format!("must lie in [{}, {}]{unit}, got {}", Num(lo), Num(hi), Num(x))))
+    }
+}
+
+/// `x` in (0, hi].
+fn above_zero_within(key: &'static str, x: f64, hi: f64, unit: &str) -> Result<(), ConfigError> {
+    if x > 0.0 && x <= hi {
+        Ok(())
+    } else {
+        Err(value(key, format!("must lie in (0, {}] {unit}, got {}", Num(hi), Num(x))))
     }
 }
 
 fn unit_interval(key: &'static str, x: f64) -> Result<(), ConfigError> {
-    if (0.0..=1.0).contains(&x) { Ok(()) } else { Err(value(key, format!("must lie in [0, 1], got {x}"))) }
+    if (0.0..=1.0).contains(&x) {
+        Ok(())
+    } else {
+        Err(value(key, format!("must lie in [0, 1], got {}", Num(x))))
+    }
+}
+
+/// True when the sampled loop e'' = -k_p e - k_d e' (forward Euler at `dt`, the gains acting
+/// `delay` periods late, 0 or 1) has every pole inside the unit circle, by Jury's test of
+/// z^2 + (a - 2) z + (1 - a + b), or with the delay z^3 - 2 z^2 + (1 + a) z + (b - a), where
+/// a = k_d dt and b = k_p dt^2. `marginal` accepts k_p = 0 (a pole at 1: no restoring term).
+fn loop_stable(kp: f64, kd: f64, dt: f64, delay: u32, marginal: bool) -> bool {
+    let (a, b) = (kd * dt, kp * dt * dt);
+    let restoring = if marginal { b >= 0.0 } else { b > 0.0 };
+    if delay == 0 {
+        return restoring && b < a && a < 2.0 + b / 2.0;
+    }
+    let (c2, c1, c0) = (-2.0, 1.0 + a, b - a);
+    restoring && 4.0 + 2.0 * a - b > 0.0 && c0.abs() < 1.0 && (c0 * c0 - 1.0).abs() > (c0 * c2 - c1).abs()
+}
+
+/// `iterations` of `horizon + 1` samples within [`MAX_RUN_SAMPLES`].
+fn run_samples(key: &'static str, iterations: u32, horizon: usize) -> Result<(), ConfigError> {
+    let samples = iterations as u64 * (horizon as u64 + 1);
+    if samples <= MAX_RUN_SAMPLES {
+        return Ok(());
+    }
+    Err(value(
+        key,
+        format!(
+            "{iterations} iterations of {} samples (trajectory.duration_s / timing.dt_s + 1) make {samples}; \
+             at most {MAX_RUN_SAMPLES} are allowed, so at most {} iterations of this trajectory",
+            horizon + 1,
+            MAX_RUN_SAMPLES / (horizon as u64 + 1)
+        ),
+    ))
+}
+
+/// Why [`read_capped`] failed.
+#[derive(Debug)]
+pub enum Capped {
+    /// The OS refused (or the text is not UTF-8).
+    Io(std::io::Error),
+    /// More than the limit.
+    TooLarge,
+}
+
+/// Reads a text file of at most `limit` bytes, reading no more than `limit + 1` of it whatever
+/// it is (a device, a FIFO's stream).
+pub fn read_capped(path: &Path, limit: usize) -> Result<String, Capped> {
+    use std::io::Read as _;
+    let file = std::fs::File::open(path).map_err(Capped::Io)?;
+    let mut bytes = Vec::new();
+    file.take(limit as u64 + 1).read_to_end(&mut bytes).map_err(Capped::Io)?;
+    if bytes.len() > limit {
+        return Err(Capped::TooLarge);
+    }
+    String::from_utf8(bytes).map_err(|e| Capped::Io(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))
+}
+
+/// `text` cut to [`MAX_QUOTED_BYTES`] (at a character boundary) with `...` and the full length,
+/// so an error quoting a huge value stays one short line.
+pub fn shorten(text: &str) -> String {
+    if text.len() <= MAX_QUOTED_BYTES {
+        return text.to_string();
+    }
+    let mut end = MAX_QUOTED_BYTES;
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}... ({} bytes)", &text[..end], text.len())
+}
+
+/// A TOML error as one line: where it is (line, column and the line itself, shortened) and the
+/// parser's message, which names the key or the value (shortened).
+pub fn toml_error_line(text: &str, error: &toml::de::Error) -> String {
+    let message: Vec<String> =
+        error.message().lines().map(str::trim).filter(|l| !l.is_empty()).map(shorten).collect();
+    let message = message.join("; ");
+    let Some(span) = error.span() else { return message };
+    let mut start = span.start.min(text.len());
+    while !text.is_char_boundary(start) {
+        start -= 1;
+    }
+    let before = text.as_bytes()[..start].iter().filter(|&&b| b == b'\n').count();
+    let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
+    let line_text = text[line_start..].lines().next().unwrap_or("").trim();
+    format!("line {}, column {}: `{}`: {message}", before + 1, start - line_start + 1, shorten(line_text))
 }
 
 #[cfg(test)]
@@ -852,6 +1254,158 @@ mod tests {
             let e = error_of(toml);
             assert!(e.contains(key), "{toml:?} gave {e:?}, expected it to name {key}");
         }
+    }
+
+    /// Every value the robustness issue found accepted (or crashing a process), refused here.
+    #[test]
+    fn out_of_bounds_values_are_named() {
+        for (toml, key) in [
+            // Panics and aborts in the processes.
+            ("[timing]\nlockstep_timeout_s = 1e300", "timing.lockstep_timeout_s"),
+            ("[trajectory]\nduration_s = 1e9", "trajectory.duration_s"),
+            ("[trajectory]\nduration_s = 1e17", "trajectory.duration_s"),
+            ("[trajectory]\nduration_s = 3600.01", "trajectory.duration_s"),
+            ("[timing]\ndt_s = 0.0001\n[trajectory]\nduration_s = 60.0", "trajectory.duration_s"),
+            ("[rl]\nstep = 1e-9", "rl.step"),
+            ("[rl]\nstep = 0.005", "rl.step"),
+            ("[rl]\nkp_min = -1e300\nkp_max = 1e300", "rl.kp_min"),
+            ("[rl]\nkp_max = 1e300", "rl.kp_max"),
+            ("[rl]\niterations_per_evaluation = 4294967295", "rl.iterations_per_evaluation"),
+            ("[rl]\niterations_per_evaluation = 101", "rl.iterations_per_evaluation"),
+            (
+                "[trajectory]\nduration_s = 3600.0\n[rl]\niterations_per_evaluation = 20",
+                "rl.iterations_per_evaluation",
+            ),
+            ("[rl]\nepisodes = 10000\nactions_per_episode = 11", "rl.episodes"),
+            // Accepted, then NaN or infinite results.
+            ("[noise]\naccel_m_s2 = 1e308", "noise.accel_m_s2"),
+            ("[noise]\nposition_m = 1e300", "noise.position_m"),
+            ("[trajectory]\nkind = \"circle\"\nradius_m = 1.7e308", "trajectory.radius_m"),
+            ("[trajectory]\nkind = \"circle\"\nlap_period_s = 1e-320", "trajectory.lap_period_s"),
+            ("[trajectory]\nramp_s = 1e-300", "trajectory.ramp_s"),
+            ("[trajectory]\naltitude_m = 1e300", "trajectory.altitude_m"),
+            ("[vehicle]\nmass_kg = 1e-300", "vehicle.mass_kg"),
+            ("[vehicle]\njxx_kg_m2 = 1e-300", "vehicle.jxx_kg_m2"),
+            ("[vehicle]\nthrust_coeff = 1e300", "vehicle.thrust_coeff"),
+            ("[vehicle]\nmax_rotor_speed_rad_s = 100000.0", "vehicle.max_rotor_speed_rad_s"),
+            ("[vehicle]\ngravity_m_s2 = 1e-300", "vehicle.gravity_m_s2"),
+            ("[rl]\npaper_precision = [nan, 0.5]", "rl.paper_precision"),
+            ("[rl]\npaper_stability = [0.8, inf]", "rl.paper_stability"),
+            ("[rl]\nprecision_weight = 1e308", "rl.precision_weight"),
+            ("[rl]\nsettling_weight = 1e308", "rl.settling_weight"),
+            ("[rl]\ndivergence_penalty = -1e308", "rl.divergence_penalty"),
+            ("[rl]\ninitial_q = 1e308", "rl.initial_q"),
+            ("[pid]\nkpz = 1e308", "pid.kpz"),
+            ("[pid]\nattitude_kp = 1e300", "pid.attitude_kp"),
+            ("[ilc]\nkp = 1e300", "ilc.kp"),
+            ("[ilc]\nq_cutoff_hz = 1e-300", "ilc.q_cutoff_hz"),
+            ("[ilc]\ndivergence_factor = inf", "ilc.divergence_factor"),
+            ("[smc]\nk = 1e308", "smc.k"),
+            ("[smc]\nboundary_layer = 1e-320", "smc.boundary_layer"),
+            // Physics no vehicle has, and loops too fast for their period.
+            ("[vehicle]\njxx_kg_m2 = 767.0", "vehicle.jxx_kg_m2"),
+            ("[vehicle]\njzz_kg_m2 = 7.8e-6", "vehicle.jzz_kg_m2"),
+            ("[vehicle]\nmoment_coeff = 1.0", "vehicle.moment_coeff"),
+            ("[vehicle]\nmoment_coeff = 1e-12", "vehicle.moment_coeff"),
+            ("[timing]\ndt_s = 0.1\ntick_spin_us = 0", "vehicle.jxx_kg_m2"),
+            ("[vehicle]\ngravity_m_s2 = 1.0", "pid.u1_bias"),
+            ("[vehicle]\nmass_kg = 10.0\nmax_rotor_speed_rad_s = 5000.0", "pid.u1_bias"),
+            ("[pid]\nattitude_kp = 7275.0", "pid.attitude_kp"),
+            ("[pid]\nattitude_kd = 0.0", "pid.attitude_kd"),
+            ("[pid]\nyaw_kd = 500.0", "pid.yaw_kd"),
+            ("[pid]\nkdz = 9764.0", "pid.kdz"),
+            ("[pid]\nkpxy = 5000.0", "pid.kpxy"),
+            ("[pid]\nkiz = 100.0", "pid.kiz"),
+            ("[pid]\nfeedback_delay_samples = 5", "pid.feedback_delay_samples"),
+            ("[smc]\nc = 1000.0\nlambda = 1000.0", "smc.c"),
+            // The period is named, not the filter whose bound depends on it.
+            ("[timing]\ndt_s = 30.0", "timing.dt_s"),
+            ("[timing]\ndt_s = 1e-9", "timing.dt_s"),
+            ("[timing]\nspin_budget_us = 18446744073709551615", "timing.spin_budget_us"),
+            ("[timing]\nstale_state_periods = 4294967295", "timing.stale_state_periods"),
+            ("[run]\niterations = 100000000", "run.iterations"),
+            ("[run]\niterations = 1001", "run.iterations"),
+            ("[trajectory]\nduration_s = 3600.0\n[run]\niterations = 17", "run.iterations"),
+        ] {
+            let e = error_of(toml);
+            assert!(e.contains(&format!("`{key}`")), "{toml:?} gave {e:?}, expected it to name {key}");
+            assert!(e.contains("must") || e.contains("at most"), "{toml:?}: {e:?} says what is allowed");
+            assert!(!e.contains('\n'), "{toml:?}: one line, got {e:?}");
+        }
+    }
+
+    /// Values the tests, docs and benchmarks use stay valid, and so does each bound itself.
+    #[test]
+    fn documented_values_and_the_bounds_themselves_are_valid() {
+        for toml in [
+            "[trajectory]\nduration_s = 1.0",
+            "[trajectory]\nduration_s = 4.0",
+            "[trajectory]\nduration_s = 20.0",
+            "[trajectory]\nduration_s = 3600.0",
+            "[timing]\ndt_s = 0.0001\ntick_spin_us = 50\n[trajectory]\nduration_s = 36.0",
+            "[timing]\ndt_s = 0.05\ntick_spin_us = 0\n[ilc]\nq_cutoff_hz = 9.9\n[trajectory]\nduration_s = 60.0",
+            "[run]\niterations = 400",
+            "[run]\niterations = 1000",
+            "[trajectory]\nduration_s = 3600.0\n[run]\niterations = 16",
+            "[rl]\nstep = 0.01",
+            "[rl]\nkp_min = -100.0\nkp_max = 100.0\nkd_min = -100.0\nkd_max = 100.0\nstep = 1.0",
+            "[rl]\niterations_per_evaluation = 100",
+            "[rl]\nepisodes = 2000\nactions_per_episode = 50",
+            "[rl]\nepisodes = 4\nactions_per_episode = 10\niterations_per_evaluation = 2",
+            "[ilc]\nq_cutoff_hz = 0.0",
+            "[ilc]\nq_cutoff_hz = 0.001",
+            "[ilc]\nkp = -0.1",
+            "[trajectory]\nkind = \"circle\"\nradius_m = 1000.0\nlap_period_s = 1.0\nramp_s = 0.001",
+            "[vehicle]\nmass_kg = 0.01\nmax_rotor_speed_rad_s = 1000.0\nthrust_coeff = 3e-8\nmoment_coeff = 4e-10\n[pid]\nu1_bias = \"hover\"",
+            "[timing]\nlockstep_timeout_s = 3600.0\nspin_budget_us = 1000000",
+        ] {
+            if let Err(e) = Scenario::from_toml(toml, "test") {
+                panic!("{toml:?} should be valid: {e}");
+            }
+        }
+    }
+
+    #[test]
+    fn grid_shape_saturates_instead_of_overflowing() {
+        assert_eq!(Rl::default().grid_shape(), (41, 41));
+        let huge = Rl { kp_min: -1e300, kp_max: 1e300, step: 1e-300, ..Rl::default() };
+        assert_eq!(huge.grid_shape().0, u64::MAX);
+        let nan = Rl { step: f64::NAN, ..Rl::default() };
+        assert_eq!(nan.grid_shape(), (1, 1));
+    }
+
+    #[test]
+    fn errors_quote_at_most_a_few_hundred_bytes_on_one_line() {
+        let long = "a".repeat(5 << 20);
+        for toml in [
+            format!("[run]\nmethod = \"{long}\""),
+            format!("[trajectory]\nkind = \"{long}\""),
+            format!("{long} = 1"),
+            format!("seed = \"{long}\""),
+        ] {
+            let e = error_of(&toml);
+            assert!(e.len() < 4 * MAX_QUOTED_BYTES, "{} bytes: {}", e.len(), &e[..400.min(e.len())]);
+            assert!(!e.contains('\n'), "{e}");
+            assert!(e.contains("line "), "{e}");
+        }
+        assert_eq!(shorten("short"), "short");
+        let cut = shorten(&"é".repeat(300));
+        assert!(cut.starts_with('é') && cut.ends_with("... (600 bytes)"), "{cut}");
+    }
+
+    #[test]
+    fn oversized_files_are_refused_before_parsing() {
+        let e = Scenario::from_file(Path::new("/dev/zero")).unwrap_err();
+        assert!(matches!(e, ConfigError::TooLarge { .. }), "{e}");
+        let dir = std::env::temp_dir().join(format!("rlilc-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("big.toml");
+        std::fs::write(&path, format!("# {}\n", "x".repeat(MAX_SCENARIO_BYTES))).unwrap();
+        let e = Scenario::from_file(&path).unwrap_err().to_string();
+        assert!(e.contains("larger than"), "{e}");
+        std::fs::write(&path, format!("# {}\n", "x".repeat(MAX_SCENARIO_BYTES - 3))).unwrap();
+        assert_eq!(Scenario::from_file(&path).unwrap(), Scenario::default(), "the limit itself is allowed");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

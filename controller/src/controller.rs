@@ -5,6 +5,7 @@
 use crate::feedback::{AttitudeLoop, LoopInput, Pid, Setpoints, SlidingMode};
 use crate::ilc::{Feedforward, Ilc};
 use rlilc_contract::config::Scenario;
+use rlilc_contract::gains_file::{GainBounds, GainsOutside};
 use rlilc_contract::metrics::{self, IterationMetrics, MetricDetail};
 use rlilc_contract::trajectory::ReferenceTable;
 use rlilc_contract::wire::{Command, IterationReport, Method, State, command_flags, refusal};
@@ -30,6 +31,17 @@ pub enum GainsRefused {
     /// The controller is not flying an ILC method.
     #[error("the controller is not flying an ILC method")]
     NotLearning,
+}
+
+impl From<GainsOutside> for GainsRefused {
+    fn from(why: GainsOutside) -> Self {
+        match why {
+            GainsOutside::NotFinite => Self::NotFinite,
+            GainsOutside::OutOfBounds(b) => {
+                Self::OutOfBounds { kp_min: b.kp_min, kp_max: b.kp_max, kd_min: b.kd_min, kd_max: b.kd_max }
+            }
+        }
+    }
 }
 
 impl GainsRefused {
@@ -129,7 +141,7 @@ pub struct Controller {
     diverged: bool,
     divergence_factor: f64,
     pending_gains: Option<(f64, f64, bool)>,
-    bounds: [f64; 4],
+    bounds: GainBounds,
     next_seq: u64,
     detail: MetricDetail,
 }
@@ -138,7 +150,6 @@ impl Controller {
     /// A controller for `scenario`, computing `detail` metrics at the end of each iteration.
     pub fn new(scenario: &Scenario, detail: MetricDetail) -> Self {
         let horizon = scenario.horizon_samples();
-        let rl = &scenario.rl;
         Self {
             method: scenario.run.method,
             dt_s: scenario.timing.dt_s,
@@ -160,7 +171,7 @@ impl Controller {
             diverged: false,
             divergence_factor: scenario.ilc.divergence_factor,
             pending_gains: None,
-            bounds: [rl.kp_min, rl.kp_max, rl.kd_min, rl.kd_max],
+            bounds: GainBounds::of(&scenario.rl),
             next_seq: 0,
             detail,
         }
@@ -231,13 +242,8 @@ impl Controller {
         if self.method != Method::Ilc {
             return Err(GainsRefused::NotLearning);
         }
-        if !(kp.is_finite() && kd.is_finite()) {
-            return Err(GainsRefused::NotFinite);
-        }
-        let [kp_min, kp_max, kd_min, kd_max] = self.bounds;
-        if !(kp_min..=kp_max).contains(&kp) || !(kd_min..=kd_max).contains(&kd) {
-            return Err(GainsRefused::OutOfBounds { kp_min, kp_max, kd_min, kd_max });
-        }
+        // The same rule as a gains file's (`LearnedGains::read_for`).
+        self.bounds.check(kp, kd)?;
         self.pending_gains = Some((kp, kd, reset_feedforward));
         Ok(self.next_iteration())
     }

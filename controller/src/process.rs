@@ -68,19 +68,12 @@ pub fn main(args: ControllerArgs) -> ExitCode {
         }
     }
     if let Some(path) = &args.gains {
-        match rlilc_contract::gains_file::LearnedGains::read(path) {
-            Ok(g) if g.mode == scenario.ilc.mode => {
+        // Learned for this mode and inside the scenario's [rl] bounds: what the gains service
+        // would accept.
+        match rlilc_contract::gains_file::LearnedGains::read_for(path, &scenario) {
+            Ok(g) => {
                 scenario.ilc.kp = g.kp;
                 scenario.ilc.kd = g.kd;
-            }
-            Ok(g) => {
-                log_line!(
-                    "[controller] error: {} holds gains learned for {:?} ILC, the scenario flies {:?}",
-                    path.display(),
-                    g.mode,
-                    scenario.ilc.mode
-                );
-                return ExitCode::from(EXIT_USAGE);
             }
             Err(e) => {
                 log_line!("[controller] error: {e}");

@@ -16,6 +16,8 @@ pub struct Point {
 pub struct Grid {
     kp_min: f64,
     kd_min: f64,
+    kp_max: f64,
+    kd_max: f64,
     step: f64,
     n_kp: u32,
     n_kd: u32,
@@ -27,16 +29,24 @@ pub const ACTIONS: [(i32, i32); 9] =
     [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
 
 impl Grid {
-    /// From the scenario's `rl` section (bounds inclusive; the step need not divide the range,
-    /// the last point is the largest one inside it).
+    /// From the scenario's `rl` section: [`Rl::grid_shape`] points (bounds inclusive; the step
+    /// need not divide the range, the last point is the largest one inside it), at most
+    /// `config::MAX_GRID_POINTS` once validated.
     pub fn new(rl: &Rl) -> Self {
-        let count = |lo: f64, hi: f64| ((hi - lo) / rl.step + 1e-9).floor() as u32 + 1;
+        let (n_kp, n_kd) = rl.grid_shape();
+        // Validation allows far fewer (config::MAX_GRID_POINTS); then len() cannot overflow.
+        assert!(
+            n_kp.saturating_mul(n_kd) <= u32::MAX as u64,
+            "grid of {n_kp} x {n_kd} points: not validated"
+        );
         Self {
             kp_min: rl.kp_min,
             kd_min: rl.kd_min,
+            kp_max: rl.kp_max,
+            kd_max: rl.kd_max,
             step: rl.step,
-            n_kp: count(rl.kp_min, rl.kp_max),
-            n_kd: count(rl.kd_min, rl.kd_max),
+            n_kp: n_kp as u32,
+            n_kd: n_kd as u32,
         }
     }
 
@@ -66,9 +76,13 @@ impl Grid {
     }
 
     /// The gains of a point. Computed from the index (never accumulated), so a point always has
-    /// exactly the same gains.
+    /// exactly the same gains; never past the upper bounds, which rounding could otherwise cross
+    /// (0.1 + 28 x 0.05 = 1.5000000000000002), and the controller refuses gains out of bounds.
     pub fn gains(&self, p: Point) -> (f64, f64) {
-        (self.kp_min + p.i as f64 * self.step, self.kd_min + p.j as f64 * self.step)
+        (
+            (self.kp_min + p.i as f64 * self.step).min(self.kp_max),
+            (self.kd_min + p.j as f64 * self.step).min(self.kd_max),
+        )
     }
 
     /// The grid point nearest to (kp, kd), clamped into the grid.
@@ -101,6 +115,17 @@ mod tests {
         assert_eq!(g.gains(Point { i: 40, j: 40 }), (2.0, 2.0));
         assert_eq!(g.points().count(), g.len());
         assert_eq!(g.index(Point { i: 1, j: 0 }), 41);
+    }
+
+    #[test]
+    fn the_last_point_stays_inside_the_bounds() {
+        let rl = Rl { kp_min: 0.1, kp_max: 1.5, kd_min: 0.1, kd_max: 3.0, step: 0.05, ..Rl::default() };
+        let g = Grid::new(&rl);
+        assert_eq!(g.shape(), (29, 59));
+        let (kp, kd) = g.gains(Point { i: 28, j: 58 });
+        assert_eq!((kp, kd), (1.5, 3.0), "0.1 + 28 x 0.05 rounds above 1.5");
+        let bounds = rlilc_contract::gains_file::GainBounds::of(&rl);
+        assert!(g.points().all(|p| bounds.check(g.gains(p).0, g.gains(p).1).is_ok()));
     }
 
     #[test]

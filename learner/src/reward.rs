@@ -20,7 +20,9 @@ pub fn settling_ratio(before: f64, after: f64) -> f64 {
 
 fn ratio(before: f64, after: f64) -> f64 {
     match (before > 0.0, after > 0.0) {
-        (true, _) => after / before,
+        // A subnormal `before` can overflow the quotient; any large ratio scores as "worse"
+        // alike, and an infinite one would make the paper's term NaN.
+        (true, _) => (after / before).min(f64::MAX),
         (false, false) => 1.0,
         (false, true) => 2.0,
     }
@@ -125,5 +127,16 @@ mod tests {
         // Every term is bounded: at most Iter - 1 times (w_p + w_s) in magnitude.
         let wild = reward(&rl(RewardKind::Bounded), &[1e-9, 1e9, 0.0], &[0.0, 60.0, 0.0]);
         assert!(wild.abs() <= 2.0 * 1.5 + 1e-12);
+    }
+
+    #[test]
+    fn a_ratio_that_overflows_stays_finite() {
+        // 1 / 5e-324 is infinite; the paper's term of an infinite ratio would be 0 * inf = NaN.
+        assert_eq!(error_ratio(5e-324, 1.0), f64::MAX);
+        for kind in [RewardKind::Paper, RewardKind::Bounded] {
+            let r = reward(&rl(kind), &[5e-324, 1.0], &[5e-324, 60.0]);
+            assert!(r.is_finite(), "{kind:?}: {r}");
+        }
+        assert_abs_diff_eq!(paper_term(f64::MAX, 1.0, 0.5), -0.5, epsilon = 1e-15);
     }
 }

@@ -71,6 +71,16 @@ pub enum Command {
     },
     /// Run the plant process (normally started by `launch`).
     Plant(rlilc_plant::process::PlantArgs),
+    /// A plant that flies a real vehicle: `mavlink` (PX4 offboard; `launch --plant mavlink`).
+    Bridge {
+        #[command(subcommand)]
+        kind: BridgeKind,
+    },
+    /// Test peers for the bridges: `mavlink`, a PX4-like MAVLink vehicle (not PX4).
+    Sim {
+        #[command(subcommand)]
+        kind: SimKind,
+    },
     /// Run the controller process (normally started by `launch`).
     Controller(rlilc_controller::process::ControllerArgs),
     /// Train the Q-learning tuner of the ILC gains (started by `launch` for the main job).
@@ -109,6 +119,38 @@ pub enum ExportFormat {
     Csv(rlilc_recorder::tools::ExportCsvArgs),
 }
 
+/// `rlilc bridge ...`.
+#[derive(Debug, Subcommand)]
+pub enum BridgeKind {
+    /// The plant process for a PX4 vehicle over MAVLink (docs/HIL.md).
+    ///
+    /// Keeps the plant contract on the iceoryx2 side, so the controller cannot tell it from the
+    /// simulator. Waits for the vehicle's heartbeat, asks for ATTITUDE and LOCAL_POSITION_NED at
+    /// 100 Hz (and says what rate came), streams position set-points, switches to offboard, arms,
+    /// climbs to the trajectory's start; then each command becomes SET_ATTITUDE_TARGET (roll and
+    /// pitch set-points, yaw held, U1 as normalised thrust; PX4 takes no torques, so U2..U4 are
+    /// not sent). Stale or refused commands: a position hold with position set-points; a reset
+    /// flies back to the start and settles. Stopping switches to Hold; it never disarms.
+    /// Realtime clock only. Exit codes: 0 stopped by a signal; 1 the vehicle or its link failed
+    /// (named); 2 bad arguments.
+    Mavlink(rlilc_mavlink::bridge::BridgeArgs),
+}
+
+/// `rlilc sim ...`.
+#[derive(Debug, Subcommand)]
+pub enum SimKind {
+    /// A MAVLink vehicle that behaves like PX4 in offboard mode: a test peer, NOT PX4.
+    ///
+    /// The scenario's quadrotor model behind the part of PX4's interface an offboard companion
+    /// uses: heartbeat with base and custom mode, message intervals, PX4's preconditions for
+    /// offboard and arming (a set-point stream), attitude set-points with normalised thrust
+    /// tracked by an inner attitude loop, position set-points, the offboard-loss fallback after
+    /// COM_OF_LOSS_T, and MPC_THR_HOVER/COM_OF_LOSS_T over PARAM_REQUEST_READ. By default it
+    /// sends to 127.0.0.1:14540, where `rlilc bridge mavlink` listens, as PX4 SITL does. Exit
+    /// codes: 0 stopped by a signal; 1 the socket failed; 2 bad arguments.
+    Mavlink(rlilc_mavlink::sim::SimArgs),
+}
+
 /// `rlilc contract ...`.
 #[derive(Debug, Subcommand)]
 pub enum ContractAction {
@@ -138,6 +180,8 @@ pub fn run(cli: Cli) -> ExitCode {
         }
         Some(Command::Compare(args)) => run_compare(&args),
         Some(Command::Plant(args)) => rlilc_plant::process::main(args),
+        Some(Command::Bridge { kind: BridgeKind::Mavlink(args) }) => rlilc_mavlink::bridge::main(args),
+        Some(Command::Sim { kind: SimKind::Mavlink(args) }) => rlilc_mavlink::sim::main(args),
         Some(Command::PlantCheck(args)) => crate::plant_check::main(args),
         Some(Command::Controller(args)) => rlilc_controller::process::main(args),
         Some(Command::Learner(args)) => rlilc_learner::process::main(args),

@@ -63,8 +63,14 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "FILE")]
     pub summary_json: Option<PathBuf>,
 
-    /// Run this executable as the plant instead of the built-in simulator: a bridge to a real
-    /// vehicle or another simulator (bridges/python/rlilc-plant-py is the Python plant). It gets
+    /// Which plant flies: `sim`, the built-in simulator; `mavlink`, a PX4 vehicle through
+    /// `rlilc bridge mavlink` (realtime only; its options go in --plant-arg, e.g.
+    /// `--plant-arg=--connect=udpin:0.0.0.0:14541`; docs/HIL.md).
+    #[arg(long, value_enum, default_value_t = PlantKind::Sim, value_name = "PLANT", conflicts_with = "plant_exe")]
+    pub plant: PlantKind,
+
+    /// Run this executable as the plant instead: a bridge to a real vehicle or another
+    /// simulator (bridges/python/rlilc-plant-py is the Python plant). It gets
     /// `--scenario FILE --domain D --vehicle V` and must keep the plant contract,
     /// docs/PLANT_CONTRACT.md; `rlilc plant-check --plant-exe EXE` judges one.
     #[arg(long, value_name = "EXE")]
@@ -99,7 +105,8 @@ pub struct LaunchArgs {
     #[arg(long, value_enum, default_value_t = LearnerEnv::Twin, value_name = "ENV")]
     pub learner_env: LearnerEnv,
 
-    /// Seconds to wait for each child's services to come up, in (0, 3600].
+    /// Seconds to wait for each child's services to come up, in (0, 3600]. A bridge's plant
+    /// comes up once its vehicle is armed at the trajectory's start: allow for the climb.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
     pub ready_timeout: f64,
 
@@ -121,6 +128,15 @@ pub enum LearnerEnv {
     Twin,
     /// The pipeline being launched.
     Live,
+}
+
+/// `--plant` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlantKind {
+    /// The built-in simulator (`rlilc plant`).
+    Sim,
+    /// A PX4 vehicle over MAVLink (`rlilc bridge mavlink`).
+    Mavlink,
 }
 
 /// `--pin` values.
@@ -210,6 +226,12 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
     let scenario = args.scenario()?;
     let endpoint = args.common.endpoint().map_err(|e| LaunchError::Usage(e.to_string()))?;
     // Every option is checked before anything starts: a bad one never costs a flight.
+    if args.plant == PlantKind::Mavlink && scenario.timing.clock != Clock::Realtime {
+        return Err(LaunchError::Usage(
+            "--plant mavlink flies a real vehicle, which cannot wait for commands: add --clock realtime"
+                .into(),
+        ));
+    }
     if !(args.ready_timeout > 0.0 && args.ready_timeout <= 3600.0) {
         return Err(LaunchError::Usage(format!(
             "invalid value for --ready-timeout: must lie in (0, 3600] s, got {:?}",
@@ -328,14 +350,16 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     let child_args = args.common.to_child_args(&scenario_file);
     let cpus = available_cpus();
     let pin = |k: usize| (args.pin == Pinning::Auto && cpus >= 2).then(|| cpus - 1 - k);
-    let role_program = |role: &str, cpu: Option<usize>| Program {
+    let subcommand_program = |subcommand: &[&str], cpu: Option<usize>| Program {
         exe: me.clone(),
-        args: std::iter::once(role.into()).chain(child_args.iter().cloned()).collect(),
+        args: subcommand.iter().map(Into::into).chain(child_args.iter().cloned()).collect(),
         cpu,
     };
-    let mut plant_program = match &args.plant_exe {
-        Some(exe) => Program { exe: exe.clone(), args: child_args.clone(), cpu: pin(0) },
-        None => role_program("plant", pin(0)),
+    let role_program = |role: &str, cpu: Option<usize>| subcommand_program(&[role], cpu);
+    let mut plant_program = match (&args.plant_exe, args.plant) {
+        (Some(exe), _) => Program { exe: exe.clone(), args: child_args.clone(), cpu: pin(0) },
+        (None, PlantKind::Sim) => role_program("plant", pin(0)),
+        (None, PlantKind::Mavlink) => subcommand_program(&["bridge", "mavlink"], pin(0)),
     };
     plant_program.args.extend(args.plant_args.iter().cloned());
     let mut controller_program = role_program("controller", pin(1));

@@ -472,13 +472,14 @@ impl<V: Vehicle> Plant<'_, V> {
             if !stamps_fit {
                 self.vehicle.refuse();
             }
-            if !(stamps_fit && self.vehicle.admit(&c.inputs)) {
+            if !(stamps_fit && self.vehicle.admit(&c)) {
                 if answers_last && self.answer == Answer::None {
                     self.answer = Answer::Rejected;
                 }
                 continue;
             }
             self.timing.record(&c, received);
+            self.vehicle.forward(&c);
             self.held = Some(c);
             if answers_last {
                 self.answer = Answer::Valid;
@@ -541,11 +542,12 @@ impl<V: Vehicle> Plant<'_, V> {
             self.timing.failsafe_entries += 1;
             log_line!(
                 "[plant] FAILSAFE engaged at iteration {} sample {}: no command for {} periods \
-                 (last valid command answered sample {}); holding level attitude and hover thrust",
+                 (last valid command answered sample {}); {}",
                 self.vehicle.iteration(),
                 self.vehicle.sample(),
                 self.stale_periods,
-                self.held.map(|c| c.sample as i64).unwrap_or(-1)
+                self.held.map(|c| c.sample as i64).unwrap_or(-1),
+                self.vehicle.failsafe_action()
             );
         }
         match (self.mode, self.held) {

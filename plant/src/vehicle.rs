@@ -24,11 +24,19 @@ pub trait Vehicle {
     /// velocities, attitude and rates, rotor forces, saturation count, and the flags
     /// `GROUND_TRUTH`, `SATURATED` and `COMMAND_REJECTED`. The process fills in the rest.
     fn observe(&self, state: &mut State);
-    /// Screens a command's inputs: false (counted, flagged in the next state) for inputs the
-    /// vehicle must never be given.
-    fn admit(&mut self, inputs: &[f64; 4]) -> bool;
+    /// Screens a command: false (counted, flagged in the next state) for one the vehicle must
+    /// never be given.
+    fn admit(&mut self, command: &Command) -> bool;
     /// Counts a command the process refused for its stamps, as [`Self::admit`] counts its own.
     fn refuse(&mut self);
+    /// A command just admitted and held, before the tick that flies it. A vehicle on its own
+    /// clock (a bridge) sends it on now, a period sooner than the tick would; the simulator
+    /// applies it at the tick.
+    fn forward(&mut self, _command: &Command) {}
+    /// What the failsafe does, for the log (the simulator: level attitude at hover thrust).
+    fn failsafe_action(&self) -> &'static str {
+        "holding level attitude and hover thrust"
+    }
     /// Flies one period under `control` and advances the sample index.
     fn step(&mut self, control: Control<'_>);
     /// Starts a reset to `iteration`'s initial state; true when the vehicle is there at once (a
@@ -57,6 +65,55 @@ pub trait Vehicle {
     fn saturation_count(&self) -> u64;
 }
 
+/// A vehicle lent to the process: the caller keeps it (to land it, say) when the process ends.
+impl<V: Vehicle + ?Sized> Vehicle for &mut V {
+    fn observe(&self, state: &mut State) {
+        (**self).observe(state)
+    }
+    fn admit(&mut self, command: &Command) -> bool {
+        (**self).admit(command)
+    }
+    fn refuse(&mut self) {
+        (**self).refuse()
+    }
+    fn forward(&mut self, command: &Command) {
+        (**self).forward(command)
+    }
+    fn failsafe_action(&self) -> &'static str {
+        (**self).failsafe_action()
+    }
+    fn step(&mut self, control: Control<'_>) {
+        (**self).step(control)
+    }
+    fn begin_reset(&mut self, iteration: u32) -> bool {
+        (**self).begin_reset(iteration)
+    }
+    fn continue_reset(&mut self) -> bool {
+        (**self).continue_reset()
+    }
+    fn idle(&mut self) {
+        (**self).idle()
+    }
+    fn end_run(&mut self) {
+        (**self).end_run()
+    }
+    fn health(&mut self) -> anyhow::Result<()> {
+        (**self).health()
+    }
+    fn iteration(&self) -> u32 {
+        (**self).iteration()
+    }
+    fn sample(&self) -> u32 {
+        (**self).sample()
+    }
+    fn rejected_count(&self) -> u64 {
+        (**self).rejected_count()
+    }
+    fn saturation_count(&self) -> u64 {
+        (**self).saturation_count()
+    }
+}
+
 /// The simulated quadrotor as a [`Vehicle`]: the [`Simulator`] and the failsafe of
 /// [`failsafe::inputs`].
 #[derive(Debug, Clone)]
@@ -79,8 +136,8 @@ impl Vehicle for SimVehicle {
         self.sim.observe(state);
     }
 
-    fn admit(&mut self, inputs: &[f64; 4]) -> bool {
-        self.sim.admit(inputs)
+    fn admit(&mut self, command: &Command) -> bool {
+        self.sim.admit(&command.inputs)
     }
 
     fn refuse(&mut self) {

@@ -8,6 +8,7 @@ mod closed_loop;
 mod failures;
 mod faults;
 mod learning;
+mod mavlink;
 mod plant_swap;
 mod recorder;
 mod validation;

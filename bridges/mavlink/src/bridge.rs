@@ -1,0 +1,719 @@
+//! `rlilc bridge mavlink`: the plant that flies a MAVLink vehicle (PX4 in offboard mode) for the
+//! controller, which cannot tell it from the simulator: the plant process
+//! (`rlilc_plant::process`) keeps the contract, this module is its [`MavVehicle`].
+//!
+//! - **Connection**: MAVLink 2 over UDP, our own system and component id, HEARTBEAT at 1 Hz; it
+//!   waits for the vehicle's heartbeat and addresses that system explicitly from then on.
+//! - **Streams**: ATTITUDE and LOCAL_POSITION_NED at 100 Hz (MAV_CMD_SET_MESSAGE_INTERVAL, each
+//!   acknowledged); the rate actually achieved is measured and reported.
+//! - **State**: built at each of the plant's ticks from the newest ATTITUDE and the newest
+//!   LOCAL_POSITION_NED (each as received, their ages logged; no interpolation), positions moved
+//!   into the trajectory's frame (`--offset`), `GROUND_TRUTH` clear: `true_*` carries the
+//!   vehicle's estimate, the same as `measured_*`.
+//! - **Command**: SET_ATTITUDE_TARGET from the controller's roll and pitch set-points (feedback
+//!   plus feedforward, within the tilt limit), yaw held, and U1 as normalised thrust
+//!   ([`ThrustMap`]: the vehicle's `MPC_THR_HOVER` carries m g). PX4 takes no torque or motor
+//!   commands over MAVLink, so U2..U4 are not sent: the vehicle's own attitude loop flies the
+//!   set-points.
+//! - **Handshake**: position set-points streamed first (PX4 needs a running stream), then
+//!   offboard mode (MAV_CMD_DO_SET_MODE) and arming (MAV_CMD_COMPONENT_ARM_DISARM), both
+//!   confirmed in the heartbeat, then a climb to the trajectory's start; a reset flies back there
+//!   and settles before it is answered.
+//! - **Faults**: the plant's failsafe is a position hold with position set-points, so the stream
+//!   never stops and PX4 never leaves offboard through COM_OF_LOSS_T; a vehicle silent for
+//!   `--link-timeout` ends the plant with an error naming it; refused commands name the
+//!   COMMAND_ACK's result; the end of the run holds position, and stopping switches the vehicle
+//!   to Hold (AUTO.LOITER, which needs no radio). It never disarms.
+//!
+//! Realtime only: a vehicle cannot wait for commands.
+
+use crate::convert::{Frame, ThrustMap, quaternion_from_euler};
+use crate::link::{Link, monotonic_ms};
+use anyhow::{Context, Result, bail};
+use hdrhistogram::Histogram;
+use mavlink::MessageData;
+use mavlink::dialects::common::*;
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::config::{Clock, Scenario};
+use rlilc_contract::log_line;
+use rlilc_contract::wire::{Command, State, state_flags};
+use rlilc_contract::{signals, trajectory};
+use rlilc_plant::model::{self, Params};
+use rlilc_plant::vehicle::{Control, Vehicle};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// The plant process for a PX4 vehicle over MAVLink (`rlilc bridge mavlink`): docs/HIL.md.
+#[derive(Debug, Clone, clap::Parser)]
+#[command(name = "rlilc-bridge-mavlink", version, about, long_about = None)]
+pub struct BridgeArgs {
+    /// The plant's arguments: the scenario it flies, the domain, the vehicle id.
+    #[command(flatten)]
+    pub common: ProcessArgs,
+
+    /// The vehicle's MAVLink address: `udpin:0.0.0.0:14540` listens where PX4 SITL sends its
+    /// offboard link (14540+i for instance i); `udpout:HOST:PORT` sends first.
+    #[arg(long, default_value = "udpin:0.0.0.0:14540", value_name = "ADDR")]
+    pub connect: String,
+
+    /// Our MAVLink system id (MAVSDK's companion default).
+    #[arg(long, default_value_t = 245, value_name = "ID")]
+    pub system_id: u8,
+
+    /// Our MAVLink component id (MAV_COMP_ID_ONBOARD_COMPUTER).
+    #[arg(long, default_value_t = 191, value_name = "ID")]
+    pub component_id: u8,
+
+    /// Seconds to wait for the vehicle's first heartbeat.
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub heartbeat_timeout: f64,
+
+    /// Seconds without ATTITUDE or LOCAL_POSITION_NED after which the vehicle counts as lost, as
+    /// it does after 3.5 s without a heartbeat (the plant then stops with an error naming it,
+    /// and the launcher stops the run).
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    pub link_timeout: f64,
+
+    /// Normalised thrust that carries the vehicle's weight, instead of reading MPC_THR_HOVER.
+    #[arg(long, value_name = "F")]
+    pub hover_throttle: Option<f64>,
+
+    /// The trajectory's frame in the vehicle's local NED frame: local = trajectory - OFFSET
+    /// [m, m, m]; e.g. `0,0,-110` flies the landing from 120 m as from 10 m above home.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_offset, default_value = "0,0,0")]
+    pub offset: [f64; 3],
+
+    /// A reset is done when the vehicle is this close to the start and this slow [m, m/s].
+    #[arg(long, default_value_t = 0.1, value_name = "M")]
+    pub settle_tolerance: f64,
+
+    /// ... and stays so for this long [s].
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    pub settle_time: f64,
+
+    /// Longest a climb or a reset may take before the bridge gives up [s].
+    #[arg(long, default_value_t = 120.0, value_name = "S")]
+    pub fly_back_timeout: f64,
+}
+
+fn parse_offset(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> =
+        s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite() && c.abs() <= 1e4) => Ok([*x, *y, *z]),
+        _ => Err("expected X,Y,Z in metres, each finite and within 10 km".into()),
+    }
+}
+
+/// Entry point: exit 0 stopped by a signal; 1 the vehicle or its link failed; 2 bad arguments.
+pub fn main(args: BridgeArgs) -> ExitCode {
+    signals::install();
+    rlilc_contract::clock::tighten_timer_slack();
+    let (scenario, endpoint) = match args.common.load() {
+        Ok(v) => v,
+        Err(e) => {
+            log_line!("[plant] error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    if let Err(e) = validate(&args, &scenario) {
+        log_line!("[plant] error: {e}");
+        return ExitCode::from(EXIT_USAGE);
+    }
+    let run = || -> Result<()> {
+        let mut vehicle = MavVehicle::connect(&scenario, &args)?;
+        let flown = rlilc_plant::process::run_vehicle(&scenario, &endpoint, &mut vehicle, None);
+        vehicle.shut_down();
+        flown
+    };
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            log_line!("[plant] error: {e:#}");
+            ExitCode::from(EXIT_FAILURE)
+        }
+    }
+}
+
+fn validate(args: &BridgeArgs, scenario: &Scenario) -> Result<(), String> {
+    if scenario.timing.clock != Clock::Realtime {
+        return Err("a MAVLink vehicle cannot run lockstep (it flies on its own clock and cannot wait for \
+                    commands): use --clock realtime"
+            .into());
+    }
+    let bounded = |name: &str, v: f64, lo: f64, hi: f64| {
+        if v.is_finite() && v > lo && v <= hi {
+            Ok(())
+        } else {
+            Err(format!("--{name} must lie in ({lo}, {hi}], got {v}"))
+        }
+    };
+    bounded("heartbeat-timeout", args.heartbeat_timeout, 0.0, 600.0)?;
+    bounded("link-timeout", args.link_timeout, 0.0, 60.0)?;
+    bounded("settle-tolerance", args.settle_tolerance, 0.0, 100.0)?;
+    bounded("settle-time", args.settle_time, 0.0, 60.0)?;
+    bounded("fly-back-timeout", args.fly_back_timeout, 0.0, 3600.0)?;
+    if let Some(h) = args.hover_throttle {
+        bounded("hover-throttle", h, 0.0, 1.0)?;
+    }
+    Ok(())
+}
+
+/// A vehicle whose 1 Hz heartbeat stops for this long is lost (three missed, and some slack).
+const HEARTBEAT_LOSS: Duration = Duration::from_millis(3500);
+
+/// The stream rate asked for: one message every period of 100 Hz [us].
+const STREAM_INTERVAL_US: f32 = 10_000.0;
+
+/// PX4's modes (`px4_custom_mode.h`): the main mode is param2 of MAV_CMD_DO_SET_MODE and bits
+/// 16-23 of the heartbeat's `custom_mode`, the sub mode param3 and bits 24-31.
+const MAIN_MODE_OFFBOARD: u32 = 6;
+/// Hold is AUTO (4) / LOITER (3): a position hold that needs no radio (POSCTL does).
+const MAIN_MODE_AUTO: u32 = 4;
+const SUB_MODE_AUTO_LOITER: u32 = 3;
+
+/// What the vehicle last said about itself, in its local NED frame.
+#[derive(Debug, Clone, Copy)]
+struct Estimate {
+    position_m: [f64; 3],
+    velocity_m_s: [f64; 3],
+    /// Roll, pitch, yaw.
+    attitude_rad: [f64; 3],
+    rate_rad_s: [f64; 3],
+}
+
+/// The MAVLink vehicle, as the plant process flies it.
+#[derive(Debug)]
+pub struct MavVehicle {
+    link: Link,
+    params: Params,
+    thrust: ThrustMap,
+    frame: Frame,
+    dt_s: f64,
+    max_tilt_rad: f64,
+    /// p_d(0) in the vehicle's local frame.
+    start_local_m: [f64; 3],
+    link_timeout: Duration,
+    settle_tolerance: f64,
+    settle_time: Duration,
+    fly_back_timeout: Duration,
+    iteration: u32,
+    sample: u32,
+    /// Where a position hold holds (the failsafe, idle).
+    hold_local_m: [f64; 3],
+    yaw_hold_rad: f64,
+    in_failsafe: bool,
+    /// The reset flown back for: since when the vehicle is settled, and since when it flies back.
+    settled_since: Option<Instant>,
+    resetting_since: Option<Instant>,
+    /// Thrust last commanded [N] (the state's rotor forces: a quarter each).
+    last_thrust_n: f64,
+    /// Whether that thrust had to be clipped to 0..1.
+    thrust_clipped: bool,
+    /// The last command sent on (its seq and message), resent at each tick it is held.
+    forwarded: Option<(u64, MavMessage)>,
+    send_failures: u64,
+    /// Age of the telemetry each state is built from, by the vehicle's stamps [ms].
+    telemetry_age_ms: Histogram<u64>,
+    last_flags: u32,
+    rejection_pending: bool,
+    rejected: u64,
+    saturated: u64,
+    /// Stream counts and time at the start of the flight, for the achieved rate.
+    counts_at_start: ([u64; 2], Instant),
+}
+
+impl MavVehicle {
+    /// Connects and brings the vehicle to the trajectory's start in offboard mode, armed.
+    pub fn connect(scenario: &Scenario, args: &BridgeArgs) -> Result<Self> {
+        let mut link = Link::open(&args.connect, args.system_id, args.component_id)?;
+        log_line!(
+            "[plant] mavlink: waiting for a vehicle's heartbeat on {} (we are system {}, component {})",
+            args.connect,
+            args.system_id,
+            args.component_id
+        );
+        let heartbeat = link.wait_for_vehicle(Duration::from_secs_f64(args.heartbeat_timeout))?;
+        log_line!(
+            "[plant] mavlink: vehicle system {} component {} ({:?}, {:?})",
+            link.target.0,
+            link.target.1,
+            heartbeat.autopilot,
+            heartbeat.mavtype
+        );
+        let ack = Duration::from_secs(1);
+        for id in [ATTITUDE_DATA::ID, LOCAL_POSITION_NED_DATA::ID] {
+            let params = [id as f32, STREAM_INTERVAL_US, 0.0, 0.0, 0.0, 0.0, 0.0];
+            let result = link.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, params, ack, &mut |_| Ok(()))?;
+            if result != MavResult::MAV_RESULT_ACCEPTED {
+                bail!("the vehicle refused the 100 Hz stream of message {id}: {result:?}");
+            }
+        }
+        let hover_throttle = match args.hover_throttle {
+            Some(h) => h,
+            None => {
+                let h = f64::from(
+                    link.param("MPC_THR_HOVER", ack)
+                        .context("read the hover throttle (pass --hover-throttle to give it instead)")?,
+                );
+                if !(h > 0.0 && h < 1.0) {
+                    bail!("the vehicle's MPC_THR_HOVER is {h}: not a normalised thrust");
+                }
+                h
+            }
+        };
+        let params = Params::from_vehicle(&scenario.vehicle);
+        let thrust = ThrustMap { hover_throttle, hover_thrust_n: params.mass_kg * params.gravity_m_s2 };
+        log_line!(
+            "[plant] mavlink: thrust calibration: {hover_throttle:.3} (MPC_THR_HOVER) carries m g = {:.3} N",
+            thrust.hover_thrust_n
+        );
+        let frame = Frame { offset_m: args.offset };
+        let start_world = trajectory::evaluate(&scenario.trajectory, 0.0).position_m;
+        let mut vehicle = Self {
+            link,
+            params,
+            thrust,
+            frame,
+            dt_s: scenario.timing.dt_s,
+            max_tilt_rad: scenario.pid.max_tilt_rad,
+            start_local_m: frame.to_local(start_world),
+            link_timeout: Duration::from_secs_f64(args.link_timeout),
+            settle_tolerance: args.settle_tolerance,
+            settle_time: Duration::from_secs_f64(args.settle_time),
+            fly_back_timeout: Duration::from_secs_f64(args.fly_back_timeout),
+            iteration: 0,
+            sample: 0,
+            hold_local_m: [0.0; 3],
+            yaw_hold_rad: 0.0,
+            in_failsafe: false,
+            settled_since: None,
+            resetting_since: None,
+            last_thrust_n: params.mass_kg * params.gravity_m_s2,
+            thrust_clipped: false,
+            forwarded: None,
+            send_failures: 0,
+            telemetry_age_ms: Histogram::new_with_bounds(1, 60_000, 3).expect("valid bounds"),
+            last_flags: 0,
+            rejection_pending: false,
+            rejected: 0,
+            saturated: 0,
+            counts_at_start: ([0; 2], Instant::now()),
+        };
+        vehicle.measure_streams()?;
+        vehicle.take_off()?;
+        Ok(vehicle)
+    }
+
+    /// The newest local position, velocity, attitude and rates, or an error when none came
+    /// within the link timeout.
+    fn current(&self) -> Result<Estimate> {
+        let t = self.link.telemetry();
+        let now = rlilc_contract::clock::now_ns();
+        let age = |at: u64| Duration::from_nanos(now.saturating_sub(at));
+        if let Some((_, at)) = t.heartbeat
+            && age(at) > HEARTBEAT_LOSS
+        {
+            bail!(
+                "vehicle link lost: no heartbeat from system {} on {} for {:.1} s",
+                self.link.target.0,
+                self.link.address,
+                age(at).as_secs_f64()
+            );
+        }
+        let fresh = |at: u64| age(at) <= self.link_timeout;
+        match (t.position, t.attitude) {
+            (Some((p, pt)), Some((a, at))) if fresh(pt) && fresh(at) => Ok(Estimate {
+                position_m: [p.x, p.y, p.z].map(f64::from),
+                velocity_m_s: [p.vx, p.vy, p.vz].map(f64::from),
+                attitude_rad: [a.roll, a.pitch, a.yaw].map(f64::from),
+                rate_rad_s: [a.rollspeed, a.pitchspeed, a.yawspeed].map(f64::from),
+            }),
+            _ => bail!(
+                "vehicle link lost: no ATTITUDE and LOCAL_POSITION_NED from system {} on {} for {:.1} s{}",
+                self.link.target.0,
+                self.link.address,
+                self.link_timeout.as_secs_f64(),
+                t.failure.map(|f| format!(" ({f})")).unwrap_or_default()
+            ),
+        }
+    }
+
+    /// Counts a second of telemetry and says what rate came.
+    fn measure_streams(&mut self) -> Result<()> {
+        let (before, t0) = (self.link.telemetry().counts, Instant::now());
+        while t0.elapsed() < Duration::from_secs(1) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let after = self.link.telemetry().counts;
+        let hz = |k: usize| (after[k] - before[k]) as f64 / t0.elapsed().as_secs_f64();
+        log_line!(
+            "[plant] mavlink: streams ATTITUDE {:.1} Hz, LOCAL_POSITION_NED {:.1} Hz (asked 100)",
+            hz(0),
+            hz(1)
+        );
+        if after[1] == before[1] || after[0] == before[0] {
+            bail!("the vehicle acknowledged the streams but sends no ATTITUDE or LOCAL_POSITION_NED");
+        }
+        Ok(())
+    }
+
+    /// A position set-point (local NED), yaw held.
+    fn position_target(&self, local_m: [f64; 3]) -> MavMessage {
+        use PositionTargetTypemask as M;
+        let mask = M::POSITION_TARGET_TYPEMASK_VX_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AX_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms: monotonic_ms(),
+            x: local_m[0] as f32,
+            y: local_m[1] as f32,
+            z: local_m[2] as f32,
+            vx: 0.0,
+            vy: 0.0,
+            vz: 0.0,
+            afx: 0.0,
+            afy: 0.0,
+            afz: 0.0,
+            yaw: self.yaw_hold_rad as f32,
+            yaw_rate: 0.0,
+            type_mask: mask,
+            target_system: self.link.target.0,
+            target_component: self.link.target.1,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        })
+    }
+
+    /// Sends a position set-point (local NED), yaw held.
+    fn hold_at(&self, local_m: [f64; 3]) -> Result<()> {
+        self.link.send(&self.position_target(local_m))
+    }
+
+    /// Sends a command and waits for its answer while the position set-point stream goes on
+    /// (PX4 leaves offboard, or refuses it, without one); `what` names it in errors.
+    fn command_holding(&self, command: MavCmd, params: [f32; 7], what: &str) -> Result<()> {
+        let hold = self.position_target(self.hold_local_m);
+        let result =
+            self.link.command(command, params, Duration::from_secs(1), &mut |link| link.send(&hold))?;
+        if result != MavResult::MAV_RESULT_ACCEPTED {
+            bail!("{what} refused by the vehicle: {result:?}");
+        }
+        Ok(())
+    }
+
+    /// PX4's safe sequence: set-points streamed for more than a second, offboard, arm (each
+    /// confirmed in the heartbeat), then the climb to the trajectory's start.
+    fn take_off(&mut self) -> Result<()> {
+        let now = self.current()?;
+        let here = now.position_m;
+        self.hold_local_m = here;
+        self.yaw_hold_rad = now.attitude_rad[2];
+        let streaming = Instant::now();
+        while streaming.elapsed() < Duration::from_millis(1200) {
+            self.hold_at(here)?;
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.command_holding(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, MAIN_MODE_OFFBOARD as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+            "offboard mode",
+        )?;
+        self.wait_in_heartbeat("offboard mode", |h| (h.custom_mode >> 16) & 0xff == MAIN_MODE_OFFBOARD)?;
+        self.command_holding(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            "arming",
+        )?;
+        self.wait_in_heartbeat("armed", |h| h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))?;
+        log_line!("[plant] mavlink: offboard and armed; climbing to the trajectory's start");
+        let start = self.start_local_m;
+        self.fly_to(start)?;
+        self.hold_local_m = start;
+        self.counts_at_start = (self.link.telemetry().counts, Instant::now());
+        Ok(())
+    }
+
+    /// Keeps the set-point stream up until the vehicle's heartbeat shows `what`.
+    fn wait_in_heartbeat(&self, what: &str, shows: impl Fn(&HEARTBEAT_DATA) -> bool) -> Result<()> {
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < deadline {
+            if self.link.telemetry().heartbeat.is_some_and(|(h, _)| shows(&h)) {
+                return Ok(());
+            }
+            self.hold_at(self.hold_local_m)?;
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        bail!("the vehicle acknowledged {what}, but its heartbeat does not show it within 3 s")
+    }
+
+    /// Flies to `local_m` with position set-points until settled there (blocking: the climb).
+    fn fly_to(&mut self, local_m: [f64; 3]) -> Result<()> {
+        let started = Instant::now();
+        self.settled_since = None;
+        while !self.settled_at(local_m)? {
+            if started.elapsed() > self.fly_back_timeout {
+                bail!("the vehicle did not settle at {local_m:?} within {:?}", self.fly_back_timeout);
+            }
+            if signals::stop_requested() {
+                bail!("stopped before the flight began");
+            }
+            self.hold_at(local_m)?;
+            std::thread::sleep(Duration::from_secs_f64(self.dt_s));
+        }
+        Ok(())
+    }
+
+    /// True once the vehicle has been within the settle tolerance of `local_m`, and that slow,
+    /// for the settle time.
+    fn settled_at(&mut self, local_m: [f64; 3]) -> Result<bool> {
+        let Estimate { position_m: p, velocity_m_s: v, .. } = self.current()?;
+        let off = (0..3).map(|i| (p[i] - local_m[i]).abs()).fold(0.0, f64::max);
+        let speed = v.iter().map(|x| x.abs()).fold(0.0, f64::max);
+        if off > self.settle_tolerance || speed > self.settle_tolerance {
+            self.settled_since = None;
+            return Ok(false);
+        }
+        let since = *self.settled_since.get_or_insert_with(Instant::now);
+        Ok(since.elapsed() >= self.settle_time)
+    }
+
+    /// Stopping: the vehicle holds its position on its own (Hold mode), never disarmed.
+    pub fn shut_down(&mut self) {
+        let t = self.link.telemetry();
+        let (counts, t0) = self.counts_at_start;
+        let s = t0.elapsed().as_secs_f64().max(1e-3);
+        log_line!(
+            "[plant] mavlink: streams over the flight: ATTITUDE {:.1} Hz, LOCAL_POSITION_NED {:.1} Hz (asked 100)",
+            (t.counts[0] - counts[0]) as f64 / s,
+            (t.counts[1] - counts[1]) as f64 / s
+        );
+        let ages = &self.telemetry_age_ms;
+        if !ages.is_empty() {
+            log_line!(
+                "[plant] mavlink: telemetry age at each state (vehicle stamps, 1 ms resolution): p50 {} ms p99 {} ms max {} ms over {} states",
+                ages.value_at_quantile(0.5),
+                ages.value_at_quantile(0.99),
+                ages.max(),
+                ages.len()
+            );
+        }
+        if self.send_failures > 0 {
+            log_line!("[plant] mavlink: {} set-points could not be sent", self.send_failures);
+        }
+        if let Ok(Estimate { position_m: p, .. }) = self.current() {
+            self.hold_local_m = p;
+        }
+        let hold = [1.0, MAIN_MODE_AUTO as f32, SUB_MODE_AUTO_LOITER as f32, 0.0, 0.0, 0.0, 0.0];
+        let in_hold = |h: &HEARTBEAT_DATA| h.custom_mode >> 16 == MAIN_MODE_AUTO | SUB_MODE_AUTO_LOITER << 8;
+        match self
+            .command_holding(MavCmd::MAV_CMD_DO_SET_MODE, hold, "Hold mode")
+            .and_then(|()| self.wait_in_heartbeat("Hold mode", in_hold))
+        {
+            Ok(()) => log_line!("[plant] mavlink: vehicle in Hold mode, armed, holding its position"),
+            Err(e) => log_line!(
+                "[plant] mavlink: {e:#}; the vehicle's offboard-loss action (COM_OBL_RC_ACT) follows"
+            ),
+        }
+    }
+}
+
+impl MavVehicle {
+    /// SET_ATTITUDE_TARGET for a command: roll and pitch set-points (feedback plus
+    /// feedforward, within the tilt limit), yaw held, U1 as normalised thrust. Counts a thrust
+    /// that had to be clipped.
+    fn attitude_target(&mut self, c: &Command) -> MavMessage {
+        let roll = (c.feedback[2] + c.feedforward[2]).clamp(-self.max_tilt_rad, self.max_tilt_rad);
+        let pitch = (c.feedback[1] + c.feedforward[1]).clamp(-self.max_tilt_rad, self.max_tilt_rad);
+        let (thrust, clipped) = self.thrust.normalise(c.inputs[0]);
+        self.thrust_clipped = clipped;
+        if clipped {
+            self.saturated += 1;
+        }
+        self.last_thrust_n = self.thrust.newtons(thrust);
+        let q = quaternion_from_euler(roll, pitch, self.yaw_hold_rad).map(|x| x as f32);
+        MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            time_boot_ms: monotonic_ms(),
+            q,
+            body_roll_rate: 0.0,
+            body_pitch_rate: 0.0,
+            body_yaw_rate: 0.0,
+            thrust: thrust as f32,
+            target_system: self.link.target.0,
+            target_component: self.link.target.1,
+            type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+        })
+    }
+
+    /// Sends a set-point; a failed send is said once (a link that stays down is caught by
+    /// `health` through the telemetry).
+    fn send_or_log(&mut self, msg: &MavMessage) {
+        if let Err(e) = self.link.send(msg) {
+            self.send_failures += 1;
+            if self.send_failures == 1 {
+                log_line!("[plant] mavlink: {e:#} (further send failures are counted)");
+            }
+        }
+    }
+
+    /// How old, by the vehicle's own stamps, the telemetry is that the state of this tick is
+    /// built from [ms] (the vehicle's `time_boot_ms` and ours are both CLOCK_MONOTONIC on one
+    /// host, as with the simulator; on another host only the spread means something).
+    fn record_telemetry_age(&mut self) {
+        let t = self.link.telemetry();
+        let now_ms = monotonic_ms();
+        if let (Some((a, _)), Some((p, _))) = (t.attitude, t.position) {
+            let age_ms = now_ms.wrapping_sub(a.time_boot_ms.min(p.time_boot_ms));
+            // Past a minute, the clocks are not the same one: nothing to learn.
+            if age_ms < 60_000 {
+                let _ = self.telemetry_age_ms.record(u64::from(age_ms));
+            }
+        }
+    }
+}
+
+impl Vehicle for MavVehicle {
+    fn observe(&self, state: &mut State) {
+        // A link lost between two ticks is reported by `health`; meanwhile the last values stand.
+        if let Ok(now) = self.current() {
+            let world = self.frame.to_world(now.position_m);
+            state.measured_position_m = world;
+            state.measured_velocity_m_s = now.velocity_m_s;
+            // No ground truth: the vehicle's estimate is the best there is.
+            state.true_position_m = world;
+            state.true_velocity_m_s = now.velocity_m_s;
+            state.attitude_rad = now.attitude_rad;
+            state.attitude_rate_rad_s = now.rate_rad_s;
+        }
+        state.iteration = self.iteration;
+        state.sample = self.sample;
+        state.time_s = self.sample as f64 * self.dt_s;
+        state.rotor_force_n = [self.last_thrust_n / 4.0; 4];
+        state.saturation_count = self.saturated;
+        state.flags = self.last_flags;
+    }
+
+    fn admit(&mut self, command: &Command) -> bool {
+        let ok = model::plausible(&self.params, &command.inputs)
+            && command.feedback.iter().chain(&command.feedforward).all(|x| x.is_finite());
+        if !ok {
+            self.refuse();
+        }
+        ok
+    }
+
+    fn refuse(&mut self) {
+        self.rejected += 1;
+        self.rejection_pending = true;
+    }
+
+    fn failsafe_action(&self) -> &'static str {
+        "holding position with position set-points (the vehicle stays in offboard)"
+    }
+
+    fn forward(&mut self, command: &Command) {
+        // Sent on at once: the vehicle runs its own loop, and waiting for our next tick would
+        // add a period to every command.
+        let target = self.attitude_target(command);
+        self.send_or_log(&target);
+        self.forwarded = Some((command.seq, target));
+    }
+
+    fn step(&mut self, control: Control<'_>) {
+        let mut flags = if self.rejection_pending { state_flags::COMMAND_REJECTED } else { 0 };
+        self.rejection_pending = false;
+        self.record_telemetry_age();
+        match control {
+            Control::Command(c) => {
+                self.in_failsafe = false;
+                // Normally forwarded on arrival; sent again each tick all the same (PX4 counts
+                // every set-point as proof of life).
+                if self.forwarded.as_ref().is_none_or(|(seq, _)| *seq != c.seq) {
+                    self.forward(c);
+                } else if let Some((_, target)) = &self.forwarded {
+                    let target = target.clone();
+                    self.send_or_log(&target);
+                }
+                if self.thrust_clipped {
+                    flags |= state_flags::SATURATED;
+                }
+            }
+            Control::Failsafe => {
+                // Hold where the commands stopped: the vehicle's own position loop flies it.
+                if !self.in_failsafe {
+                    self.in_failsafe = true;
+                    if let Ok(Estimate { position_m: p, .. }) = self.current() {
+                        self.hold_local_m = p;
+                    }
+                }
+                self.last_thrust_n = self.thrust.hover_thrust_n;
+                let hold = self.position_target(self.hold_local_m);
+                self.send_or_log(&hold);
+            }
+        }
+        self.last_flags = flags;
+        self.sample += 1;
+    }
+
+    fn begin_reset(&mut self, iteration: u32) -> bool {
+        self.iteration = iteration;
+        self.settled_since = None;
+        self.resetting_since = Some(Instant::now());
+        self.in_failsafe = false;
+        false
+    }
+
+    fn continue_reset(&mut self) -> bool {
+        let start = self.start_local_m;
+        let _ = self.hold_at(start);
+        if !self.settled_at(start).unwrap_or(false) {
+            return false;
+        }
+        self.sample = 0;
+        self.hold_local_m = start;
+        self.resetting_since = None;
+        self.last_flags = 0;
+        true
+    }
+
+    fn idle(&mut self) {
+        let _ = self.hold_at(self.hold_local_m);
+    }
+
+    fn end_run(&mut self) {
+        if let Ok(Estimate { position_m: p, .. }) = self.current() {
+            self.hold_local_m = p;
+        }
+    }
+
+    fn health(&mut self) -> Result<()> {
+        self.current()?;
+        if let Some(since) = self.resetting_since
+            && since.elapsed() > self.fly_back_timeout
+        {
+            bail!("the vehicle did not settle at the start within {:?}", self.fly_back_timeout);
+        }
+        Ok(())
+    }
+
+    fn iteration(&self) -> u32 {
+        self.iteration
+    }
+
+    fn sample(&self) -> u32 {
+        self.sample
+    }
+
+    fn rejected_count(&self) -> u64 {
+        self.rejected
+    }
+
+    fn saturation_count(&self) -> u64 {
+        self.saturated
+    }
+}

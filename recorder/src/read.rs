@@ -2,14 +2,14 @@
 //!
 //! A recording that was finished (SIGINT, SIGTERM, end of run) ends in MCAP's summary section
 //! and footer; one whose recorder was killed ends in the middle of a chunk. [`Recording::read`]
-//! takes both: it walks the file record by record with the `mcap` crate's linear reader, keeps
+//! takes both: it walks the file record by record with the `mcap` crate's sans-I/O reader, keeps
 //! every record up to the first one it cannot read (the truncated tail), and says how far it got.
 
 use crate::channels::Topic;
 use crate::json::{DecodeError, Record};
 use crate::writer::{RUN_METADATA, SCENARIO_ATTACHMENT, SUMMARY_METADATA};
-use mcap::read::{ChunkReader, LinearReader, Options};
 use mcap::records::Record as McapRecord;
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -104,6 +104,84 @@ pub struct Recording {
     pub finished: bool,
     /// Why reading stopped before the end, if it did (a killed recorder leaves a partial chunk).
     pub damage: Option<String>,
+    header_seen: bool,
+}
+
+/// The most a chunk may hold uncompressed: far above the recorder's (40 ms of samples, a few
+/// kB) and other tools' (a few MB), far below what would exhaust memory.
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// Why a chunk's header cannot be true, before anything is allocated for it: more than
+/// [`MAX_CHUNK_BYTES`], or more than LZ4 (at most 255:1) or no compression could make of its
+/// `compressed_len` bytes.
+fn implausible_chunk(header: &mcap::records::ChunkHeader, compressed_len: usize) -> Option<String> {
+    let claimed = header.uncompressed_size;
+    let compressed = compressed_len as u64;
+    let most = match header.compression.as_str() {
+        "" => compressed,
+        _ => compressed.saturating_mul(255).saturating_add(64),
+    };
+    (claimed > most.min(MAX_CHUNK_BYTES)).then(|| {
+        format!(
+            "it claims {claimed} bytes uncompressed from {compressed} bytes ({:?} compression)",
+            header.compression
+        )
+    })
+}
+
+/// The records of an MCAP stream as (opcode, body), read by the `mcap` crate's sans-I/O reader
+/// with `options` (whose `record_length_limit` bounds every length the stream claims).
+struct RawRecords<'a> {
+    unread: &'a [u8],
+    reader: LinearReader,
+}
+
+impl<'a> RawRecords<'a> {
+    fn new(bytes: &'a [u8], options: LinearReaderOptions) -> Self {
+        RawRecords { unread: bytes, reader: LinearReader::new_with_options(options) }
+    }
+}
+
+impl Iterator for RawRecords<'_> {
+    type Item = Result<(u8, Vec<u8>), mcap::McapError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            match self.reader.next_event()? {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(self.unread.len());
+                    self.reader.insert(n).copy_from_slice(&self.unread[..n]);
+                    self.reader.notify_read(n);
+                    self.unread = &self.unread[n..];
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => return Some(Ok((opcode, data.to_vec()))),
+                Err(e) => return Some(Err(e)),
+            }
+        }
+    }
+}
+
+/// Runs `f`, turning a panic into `None` without printing it (the caller reports it): the
+/// `mcap` parser panics on some malformed input, which must end in an error, not a crash. Other
+/// threads' panics are printed as before.
+fn quiet_panics<T>(f: impl FnOnce() -> T) -> Option<T> {
+    use std::cell::Cell;
+    thread_local! {
+        static QUIET: Cell<bool> = const { Cell::new(false) };
+    }
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET.with(Cell::get) {
+                previous(info);
+            }
+        }));
+    });
+    QUIET.with(|q| q.set(true));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    QUIET.with(|q| q.set(false));
+    result.ok()
 }
 
 impl Recording {
@@ -115,49 +193,78 @@ impl Recording {
             .map_err(|detail| ReadError::NotMcap { path: path.display().to_string(), detail })
     }
 
-    /// Reads a recording held in memory; `Err` only when not even the start is MCAP.
+    /// Reads a recording held in memory; `Err` only when not even the start is MCAP. Any bytes
+    /// give data or an error: a chunk that claims more data than it can hold is damage (the
+    /// parser would allocate what it claims), and a panic of the `mcap` parser on malformed
+    /// records is caught and reported as damage too (fuzzing found some; `fuzz/`).
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, String> {
         let mut rec = Recording::default();
-        let reader = LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
-            .map_err(|e| e.to_string())?;
+        let parsed = quiet_panics(|| rec.parse(bytes));
+        match parsed {
+            Some(result) => result?,
+            None if rec.header_seen => {
+                rec.damage = Some(format!(
+                    "stopped after {} complete chunks: a record the MCAP parser cannot take (malformed file)",
+                    rec.chunks
+                ));
+                rec.finished = false;
+            }
+            None => return Err("malformed MCAP: the parser gave up on the first records".into()),
+        }
+        Ok(rec)
+    }
+
+    fn parse(&mut self, bytes: &[u8]) -> Result<(), String> {
+        let rec = self;
+        let file = LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_emit_chunks(true)
+            .with_record_length_limit(bytes.len());
         let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
-        let mut header_seen = false;
         let mut any = false;
         let mut footer_seen = false;
-        for record in reader {
+        for record in RawRecords::new(bytes, file) {
             any = true;
-            let record = match record {
+            let parsed = record.and_then(|(opcode, body)| {
+                let parsed = mcap::parse_record(opcode, &body)?.into_owned();
+                Ok((opcode, body, parsed))
+            });
+            let (opcode, body, record) = match parsed {
                 Ok(r) => r,
-                Err(e) if !header_seen => return Err(e.to_string()),
+                Err(e) if !rec.header_seen => return Err(e.to_string()),
                 Err(e) => {
                     rec.damage = Some(format!("stopped after {} complete chunks: {e}", rec.chunks));
                     break;
                 }
             };
             match record {
-                McapRecord::Header(_) => header_seen = true,
+                McapRecord::Header(_) => rec.header_seen = true,
                 McapRecord::Chunk { header, data } => {
-                    // A chunk counts only when all of it reads: its CRC covers every record.
-                    let mut inner = Vec::new();
-                    let mut failed = None;
-                    match ChunkReader::new(header, &data) {
-                        Ok(chunk) => {
-                            for r in chunk {
-                                match r {
-                                    Ok(r) => inner.push(r.into_owned()),
-                                    Err(e) => {
-                                        failed = Some(e.to_string());
-                                        break;
-                                    }
-                                }
-                            }
-                        }
-                        Err(e) => failed = Some(e.to_string()),
-                    }
-                    if let Some(e) = failed {
-                        rec.damage = Some(format!("chunk {} is damaged: {e}", rec.chunks + 1));
+                    if let Some(why) = implausible_chunk(&header, data.len()) {
+                        rec.damage = Some(format!("chunk {} is damaged: {why}", rec.chunks + 1));
                         break;
                     }
+                    // A chunk counts only when all of it reads: its CRC covers every record. The
+                    // chunk is read again as a stream of one record, so that every record inside
+                    // it is bounded by the size the chunk declares (the crate's chunk reader does
+                    // not bound them: a record claiming a petabyte was allocated, and aborted).
+                    let chunk_stream = [&[opcode][..], &(body.len() as u64).to_le_bytes(), &body].concat();
+                    let inside = LinearReaderOptions::default()
+                        .with_skip_start_magic(true)
+                        .with_skip_end_magic(true)
+                        .with_validate_chunk_crcs(true)
+                        .with_record_length_limit(header.uncompressed_size as usize);
+                    let inner: Result<Vec<McapRecord<'static>>, mcap::McapError> =
+                        RawRecords::new(&chunk_stream, inside)
+                            .map(|r| r.and_then(|(op, body)| Ok(mcap::parse_record(op, &body)?.into_owned())))
+                            .collect();
+                    let inner = match inner {
+                        Ok(inner) => inner,
+                        Err(e) => {
+                            rec.damage = Some(format!("chunk {} is damaged: {e}", rec.chunks + 1));
+                            break;
+                        }
+                    };
                     for r in inner {
                         rec.take(r, &mut schemas);
                     }
@@ -167,11 +274,11 @@ impl Recording {
                 other => rec.take(other, &mut schemas),
             }
         }
-        if !any || !header_seen {
+        if !any || !rec.header_seen {
             return Err("no MCAP header".into());
         }
         rec.finished = footer_seen && rec.damage.is_none();
-        Ok(rec)
+        Ok(())
     }
 
     fn take(&mut self, record: McapRecord<'_>, schemas: &mut BTreeMap<u16, (String, String, Vec<u8>)>) {
@@ -475,6 +582,60 @@ mod tests {
             // A chunk closes with the message that crosses the limit.
             assert!(index.uncompressed_size <= limit + 2048, "{index:?}");
         }
+    }
+
+    /// Any bytes give data or an error (the fuzz target's finding, and the cases behind it).
+    #[test]
+    fn malformed_files_are_damage_not_a_crash() {
+        // Found by fuzzing: a record inside a chunk claiming ~1e15 bytes, which the crate's chunk
+        // reader allocated (and aborted the process).
+        let found_by_fuzzing = include_bytes!("../../fuzz/regressions/mcap_read-huge-chunk.mcap");
+        if let Ok(rec) = Recording::from_bytes(found_by_fuzzing) {
+            assert!(rec.incomplete().is_some());
+        }
+
+        // A real recording whose first chunk claims far more than it holds.
+        let file = SharedFile::default();
+        let mut w = RecordingWriter::create(file.clone(), &run_info(), WriterOptions::default()).unwrap();
+        for seq in 1..=300 {
+            let s = state(seq);
+            w.write(s.published_ns, &s).unwrap();
+        }
+        w.finish("end").unwrap();
+        let mut bytes = file.bytes();
+        let chunk = top_level_records(&bytes).into_iter().find(|&(op, _)| op == 0x06).unwrap().1;
+        // Opcode, length, then message start and end times: the uncompressed size.
+        let size = chunk + 1 + 8 + 16;
+        bytes[size..size + 8].copy_from_slice(&(u64::MAX / 2).to_le_bytes());
+        let rec = Recording::from_bytes(&bytes).unwrap();
+        let damage = rec.damage.as_deref().unwrap();
+        assert!(damage.contains("chunk 1 is damaged") && damage.contains("claims"), "{damage}");
+        assert!(!rec.finished && rec.incomplete().is_some());
+
+        // An attachment that ends before its CRC: the mcap parser panics on it; caught, named.
+        let mut bytes = b"\x89MCAP0\r\n".to_vec();
+        let string = |s: &str| [&(s.len() as u32).to_le_bytes()[..], s.as_bytes()].concat();
+        let record = |bytes: &mut Vec<u8>, op: u8, body: &[u8]| {
+            bytes.push(op);
+            bytes.extend((body.len() as u64).to_le_bytes());
+            bytes.extend(body);
+        };
+        record(&mut bytes, 0x01, &[string("rlilc"), string("test")].concat());
+        record(&mut bytes, 0x09, &[&[0u8; 16][..], &string("a"), &string("b"), &0u64.to_le_bytes()].concat());
+        let rec = Recording::from_bytes(&bytes).unwrap();
+        assert!(rec.damage.as_deref().unwrap().contains("cannot take"), "{:?}", rec.damage);
+    }
+
+    /// (opcode, offset) of each record outside chunks.
+    fn top_level_records(bytes: &[u8]) -> Vec<(u8, usize)> {
+        let mut at = 8;
+        let mut out = Vec::new();
+        while at + 9 <= bytes.len() {
+            let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+            out.push((bytes[at], at));
+            at += 9 + len;
+        }
+        out
     }
 
     #[test]

@@ -10,7 +10,7 @@
 //! and the flight goes on. When the controller finishes, the rest are stopped and the summary
 //! printed.
 
-use crate::summary::{ProcessUse, Summary};
+use crate::summary::{ProcessUse, Status, Summary};
 use crate::supervise::{Child, Exit, Program, available_cpus};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{ProcessArgs, WaitArg};
@@ -402,6 +402,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         inbox: Inbox { reports_sub, stats_sub, reports: Vec::new(), last_stats: None },
         recording,
         recorder_lost: false,
+        why_failed: None,
     };
     // The recorder first, so it records from the first sample; then the plant: it owns the
     // clock; the controller starts flying as soon as it is up; the learner trains last.
@@ -454,6 +455,8 @@ struct Supervisor<'a> {
     recording: Option<PathBuf>,
     /// The recorder died before the end: the recording is incomplete.
     recorder_lost: bool,
+    /// Why the run failed, in the words of the log line that said so.
+    why_failed: Option<String>,
 }
 
 impl Supervisor<'_> {
@@ -471,6 +474,7 @@ impl Supervisor<'_> {
         loop {
             if let Some(exit) = child.poll() {
                 log_line!("[launch] {role} {exit} before it came up");
+                self.why_failed = Some(format!("the {role} {exit} before it came up"));
                 self.children.push(child);
                 return self.finish(End::Failed).map(Some);
             }
@@ -483,10 +487,10 @@ impl Supervisor<'_> {
                 return self.finish(End::Interrupted).map(Some);
             }
             if Instant::now() > deadline {
-                log_line!(
-                    "[launch] {role} did not bring its services up within {} s",
-                    self.args.ready_timeout
-                );
+                let why =
+                    format!("the {role} did not bring its services up within {} s", self.args.ready_timeout);
+                log_line!("[launch] {why}");
+                self.why_failed = Some(why);
                 self.children.push(child);
                 return self.finish(End::Failed).map(Some);
             }
@@ -523,9 +527,13 @@ impl Supervisor<'_> {
                          (what it wrote reads back: rlilc report)"
                     );
                     self.recorder_lost = true;
+                    self.why_failed.get_or_insert_with(|| {
+                        format!("the recorder (pid {pid}) {exit} during the run; the flight went on, unrecorded from there")
+                    });
                 }
                 Some((role, pid, exit)) => {
                     log_line!("[launch] {role} (pid {pid}) {exit}; stopping the pipeline");
+                    self.why_failed = Some(format!("the {role} (pid {pid}) {exit}"));
                     return self.finish(End::Failed);
                 }
                 None => {}
@@ -591,10 +599,17 @@ impl Supervisor<'_> {
                 && exit != Exit::Signal(libc::SIGTERM)
             {
                 log_line!("[launch] {} (pid {}) {exit}", child.role, child.pid);
+                self.why_failed
+                    .get_or_insert_with(|| format!("the {} (pid {}) {exit}", child.role, child.pid));
                 failed = true;
             }
         }
         let mut summary = self.summary();
+        (summary.status, summary.status_reason) = match end {
+            End::Interrupted => (Status::Interrupted, Some(format!("stopped by {}", signals::describe()))),
+            _ if failed => (Status::Failed, self.why_failed.clone()),
+            _ => (Status::Completed, None),
+        };
         if end == End::Completed {
             summary.baselines = crate::summary::Baselines::compute(self.scenario, &self.inbox.reports);
             let learned = self.run_dir.join(rlilc_learner::process::LEARNED_GAINS_FILE);
@@ -630,6 +645,8 @@ impl Supervisor<'_> {
             processes,
         );
         summary.recording = self.recording.as_ref().map(|p| p.display().to_string());
+        summary.recording_incomplete = self.recorder_lost;
+        summary.planned_iterations = s.run.iterations;
         summary
     }
 }

@@ -53,9 +53,27 @@ pub struct ProcessUse {
     pub exit: String,
 }
 
+/// How a run ended, as the summary says it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    /// Every iteration flown, every process ended cleanly.
+    Completed,
+    /// A process failed (named in `status_reason`); the iterations shown are those flown.
+    Failed,
+    /// Stopped by a signal.
+    Interrupted,
+}
+
 /// The whole summary.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
+    /// How the run ended.
+    pub status: Status,
+    /// Why it did not complete (the process and its exit, or the signal).
+    pub status_reason: Option<String>,
+    /// Iterations the run was to fly.
+    pub planned_iterations: u32,
     /// "lockstep" or "realtime".
     pub clock: String,
     /// "pid", "ilc" or "smc".
@@ -74,12 +92,16 @@ pub struct Summary {
     pub hops_ns: Hops,
     /// Realtime: periods whose command missed the next tick.
     pub deadline_misses: Option<u64>,
+    /// Realtime: ticks the plant itself slept through (descheduled or stopped).
+    pub missed_ticks: Option<u64>,
     /// Realtime: |actual - scheduled| tick time [ns].
     pub period_jitter_ns: Option<LatencyPercentiles>,
     /// Times the plant flew its failsafe.
     pub failsafe_entries: u64,
-    /// Commands the plant rejected (NaN/inf).
+    /// Commands the plant rejected (NaN/inf, out of reach, impossible stamps).
     pub rejected_commands: u64,
+    /// Commands from a publisher other than the commander, ignored.
+    pub foreign_commands: u64,
     /// Rotor clip events.
     pub saturations: u64,
     /// Launch to end [s].
@@ -93,6 +115,8 @@ pub struct Summary {
     pub learned: Option<rlilc_contract::gains_file::LearnedGains>,
     /// The run's MCAP recording, when the recorder ran.
     pub recording: Option<String>,
+    /// The recorder died during the run: the recording ends where it did.
+    pub recording_incomplete: bool,
 }
 
 /// Per-iteration total errors of reference runs in the twin [m s].
@@ -186,6 +210,9 @@ impl Summary {
         let s = stats.copied().unwrap_or_default();
         let realtime = clock == "realtime";
         Self {
+            status: Status::Completed,
+            status_reason: None,
+            planned_iterations: reports.len() as u32,
             clock: clock.to_string(),
             method: method.to_string(),
             seed,
@@ -199,15 +226,18 @@ impl Summary {
                 controller_to_plant: s.controller_to_plant,
             },
             deadline_misses: realtime.then_some(s.deadline_misses),
+            missed_ticks: realtime.then_some(s.missed_ticks),
             period_jitter_ns: realtime.then_some(s.period_jitter),
             failsafe_entries: s.failsafe_entries,
             rejected_commands: s.rejected_commands,
+            foreign_commands: s.foreign_commands,
             saturations: s.saturation_count,
             wall_time_s,
             processes,
             baselines: None,
             learned: None,
             recording: None,
+            recording_incomplete: false,
         }
     }
 
@@ -287,6 +317,16 @@ impl Summary {
             self.u1_bias_n,
             self.iterations.len()
         );
+        if self.status != Status::Completed {
+            let _ = writeln!(
+                out,
+                "  {}: {}; {} of {} iterations flown",
+                if self.status == Status::Failed { "FAILED" } else { "INTERRUPTED" },
+                self.status_reason.as_deref().unwrap_or("see the log above"),
+                self.iterations.len(),
+                self.planned_iterations
+            );
+        }
         if let Some(l) = &self.learned {
             let _ = write!(
                 out,
@@ -348,17 +388,18 @@ impl Summary {
         if let (Some(misses), Some(j)) = (self.deadline_misses, &self.period_jitter_ns) {
             let _ = writeln!(
                 out,
-                "  realtime: {misses} deadline misses; period jitter p50 {:.1} us  p99 {:.1} us  max {:.1} us",
+                "  realtime: {misses} deadline misses, {} ticks missed by the plant; period jitter p50 {:.1} us  p99 {:.1} us  max {:.1} us",
+                self.missed_ticks.unwrap_or(0),
                 us(j.p50),
                 us(j.p99),
                 us(j.max)
             );
         }
-        if self.failsafe_entries + self.rejected_commands > 0 {
+        if self.failsafe_entries + self.rejected_commands + self.foreign_commands > 0 {
             let _ = writeln!(
                 out,
-                "  plant: {} failsafe entries, {} rejected commands",
-                self.failsafe_entries, self.rejected_commands
+                "  plant: {} failsafe entries, {} rejected commands, {} foreign commands ignored",
+                self.failsafe_entries, self.rejected_commands, self.foreign_commands
             );
         }
         let cpu: Vec<String> = self
@@ -368,7 +409,14 @@ impl Summary {
             .collect();
         let _ = writeln!(out, "  wall time {:.2} s; {}", self.wall_time_s, cpu.join(", "));
         if let Some(path) = &self.recording {
-            let _ = writeln!(out, "  recording: {path} (rlilc report {path})");
+            if self.recording_incomplete {
+                let _ = writeln!(
+                    out,
+                    "  recording: {path} INCOMPLETE: the recorder died during the run; what it wrote reads back (rlilc report {path})"
+                );
+            } else {
+                let _ = writeln!(out, "  recording: {path} (rlilc report {path})");
+            }
         }
         out
     }
@@ -416,5 +464,26 @@ mod tests {
             grid_optimum: None,
         });
         assert!(s.non_finite().unwrap().contains("learned reward is NaN"));
+    }
+
+    #[test]
+    fn an_unfinished_run_says_so_first_and_a_lost_recorder_at_its_file() {
+        let good = IterationReport { total_error_m_s: 2.0, ..IterationReport::default() };
+        let mut s = summary(&[good, good]);
+        assert!(!s.render().contains("FAILED") && !s.render().contains("INTERRUPTED"));
+        s.status = Status::Failed;
+        s.status_reason = Some("the controller (pid 7) killed by SIGKILL".into());
+        s.planned_iterations = 10;
+        s.recording = Some("runs/x/run.mcap".into());
+        s.recording_incomplete = true;
+        let text = s.render();
+        let second = text.lines().nth(2).unwrap();
+        assert_eq!(second, "  FAILED: the controller (pid 7) killed by SIGKILL; 2 of 10 iterations flown");
+        assert!(text.contains("runs/x/run.mcap INCOMPLETE"), "{text}");
+        s.status = Status::Interrupted;
+        s.status_reason = Some("stopped by SIGINT".into());
+        assert!(s.render().contains("INTERRUPTED: stopped by SIGINT; 2 of 10"));
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["status"], "interrupted");
     }
 }

@@ -96,7 +96,12 @@ fn faults_end_safely_and_say_why() {
                     run.log()
                 );
                 assert!(has("FAILSAFE engaged"), "the plant flies its failsafe:\n{}", run.log());
-                // TODO-FAILED assert!(run.stdout.contains("FAILED"), "the summary says the run failed:\n{}", run.log());
+                assert!(
+                    run.stdout.contains("FAILED: the controller (pid"),
+                    "the summary says the run failed:\n{}",
+                    run.log()
+                );
+                assert_eq!(summary["status"], "failed", "{summary}");
                 // Resumed, the run ends as the uninterrupted one would have.
                 let resumed_json = sandbox.dir.join(format!("cycle{cycle}-resumed.json"));
                 let mut again = args.to_vec();

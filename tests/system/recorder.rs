@@ -181,6 +181,11 @@ fn a_recorder_killed_mid_run_leaves_every_complete_chunk_readable() {
         run.log()
     );
     assert!(!alive(recorder));
+    assert!(
+        run.stdout.contains("FAILED: the recorder (pid") && run.stdout.contains("run.mcap INCOMPLETE"),
+        "the summary says what was lost:\n{}",
+        run.log()
+    );
 
     let bytes = std::fs::read(&path).unwrap();
     let rec = Recording::from_bytes(&bytes).unwrap();

@@ -7,8 +7,8 @@
 
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::ProcessArgs;
-use rlilc_contract::config::{IlcMode, Scenario, Switching};
-use rlilc_contract::gains_file::LearnedGains;
+use rlilc_contract::config::{IlcMode, MAX_ITERATIONS, Scenario, Switching};
+use rlilc_contract::gains_file::{GainBounds, LearnedGains};
 use rlilc_contract::metrics::{self, MetricDetail};
 use rlilc_contract::wire::{IterationReport, Method};
 use serde::Serialize;
@@ -22,15 +22,16 @@ pub struct CompareArgs {
     #[command(flatten)]
     pub common: ProcessArgs,
 
-    /// Seeds per row (seed, seed+1, ...), the same for every method.
+    /// Seeds per row (seed, seed+1, ...), the same for every method; 1 to 1000.
     #[arg(long, default_value_t = 10, value_name = "N")]
     pub seeds: u64,
 
-    /// Iterations flown by the learning rows (PID and SMC do not learn: they fly 5).
+    /// Iterations flown by the learning rows, 2 to 1000 (PID and SMC do not learn: they fly 5).
     #[arg(long, default_value_t = 20, value_name = "N")]
     pub iterations: u32,
 
-    /// Noise grid for the robustness columns, as multiples of the scenario's noise amplitudes.
+    /// Noise grid for the robustness columns, as multiples of the scenario's noise amplitudes
+    /// (at most 16).
     #[arg(long, value_delimiter = ',', default_value = "0,1,2.5,5", value_name = "LIST")]
     pub noise: Vec<f64>,
 
@@ -284,18 +285,38 @@ fn fly(row: &Row, seed: u64, noise_multiple: f64) -> Vec<IterationReport> {
         .collect()
 }
 
+/// Most seeds per row: each costs a flight of every row.
+const MAX_SEEDS: u64 = 1000;
+/// Most noise multiples: each is a column of flights.
+const MAX_NOISE_MULTIPLES: usize = 16;
+
 /// Runs the comparison in-process.
 pub fn compare(args: &CompareArgs) -> Result<Comparison> {
     let base = args.common.scenario()?;
-    if args.seeds == 0 || args.iterations < 2 {
-        bail!("--seeds must be at least 1 and --iterations at least 2");
+    if !(1..=MAX_SEEDS).contains(&args.seeds) || !(2..=MAX_ITERATIONS).contains(&args.iterations) {
+        bail!(
+            "--seeds must lie in [1, {MAX_SEEDS}] and --iterations in [2, {MAX_ITERATIONS}], got {} and {}",
+            args.seeds,
+            args.iterations
+        );
     }
-    if args.noise.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
-        bail!("--noise multiples must be finite and not negative");
+    if args.noise.len() > MAX_NOISE_MULTIPLES || args.noise.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
+        bail!("--noise takes at most {MAX_NOISE_MULTIPLES} multiples, each finite and not negative");
     }
     let gains_file = args.gains.clone().or_else(newest_gains_file);
     let learned = match &gains_file {
-        Some(path) => Some(LearnedGains::read(path)?),
+        Some(path) => {
+            // The gains service's rule: a file the controller would refuse is not flown here either.
+            let gains = LearnedGains::read(path)?;
+            let bounds = GainBounds::of(&base.rl);
+            let optimum = gains.grid_optimum.as_ref().map(|o| (o.kp, o.kd));
+            for (kp, kd) in std::iter::once((gains.kp, gains.kd)).chain(optimum) {
+                bounds.check(kp, kd).with_context(|| {
+                    format!("{}: (K_P, K_D) = ({kp}, {kd}) cannot be flown", path.display())
+                })?;
+            }
+            Some(gains)
+        }
         None => None,
     };
     let mut rows = rows(&base, args.iterations, learned.as_ref());
@@ -308,7 +329,7 @@ pub fn compare(args: &CompareArgs) -> Result<Comparison> {
         }
         rows.retain(|r| args.rows.contains(&r.key));
     }
-    let seeds: Vec<u64> = (0..args.seeds).map(|k| base.seed + k).collect();
+    let seeds: Vec<u64> = (0..args.seeds).map(|k| base.seed.wrapping_add(k)).collect();
     // The scenario's own noise is always measured: it is the main table's.
     let mut noise = args.noise.clone();
     if !noise.contains(&1.0) {

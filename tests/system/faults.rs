@@ -153,3 +153,45 @@ fn faults_end_safely_and_say_why() {
     let last = sandbox.launch(&["--no-learner", "--no-recorder", "--iterations", "1"]);
     assert_eq!(last.code, Some(0), "{}", last.log());
 }
+
+/// Realtime: a stopped controller costs a deadline miss for every period without its command,
+/// and a stopped plant counts the ticks it slept through (not one miss, not none).
+#[test]
+fn realtime_stops_are_counted_period_by_period() {
+    let sandbox = Sandbox::new("rt-stops");
+    let scenario =
+        sandbox.file("short.toml", "[trajectory]\nduration_s = 4.0\n[timing]\nclock = \"realtime\"\n");
+    for role in ["controller", "plant"] {
+        let json = sandbox.dir.join(format!("{role}.json"));
+        let run_dir = sandbox.dir.join(role);
+        let running = sandbox.start_launch(&[
+            "--no-learner",
+            "--no-recorder",
+            "--iterations",
+            "1",
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+            "--summary-json",
+            json.to_str().unwrap(),
+        ]);
+        running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
+        std::thread::sleep(Duration::from_millis(500));
+        let pid = running.child_pid(role).expect("child named");
+        kill(pid, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_secs(1));
+        kill(pid, libc::SIGCONT);
+        let run = running.wait(Duration::from_secs(120));
+        assert_eq!(run.code, Some(0), "a stopped {role} resumes:\n{}", run.log());
+        let summary = read_json(&json);
+        // 1 s is 100 periods; a slow machine only adds to it.
+        let (key, at_least) = match role {
+            "controller" => ("deadline_misses", 50),
+            _ => ("missed_ticks", 50),
+        };
+        let counted = summary[key].as_u64().unwrap();
+        assert!(counted >= at_least, "{role} stopped for 1 s: {key} = {counted}:\n{}", run.log());
+        assert!(run.stdout.contains("ticks missed by the plant"), "{}", run.stdout);
+    }
+}

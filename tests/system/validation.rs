@@ -112,6 +112,7 @@ fn gains_files_the_gains_service_would_refuse_are_not_flown() {
         let needle = "outside the configured bounds";
         refused(&sandbox, "launch", &["--run-dir", run_dir.to_str().unwrap(), "--gains", gains], needle);
         refused(&sandbox, "controller", &["--gains", gains], needle);
+        refused(&sandbox, "compare", &["--gains", gains, "--rows", "pid"], needle);
         assert!(!run_dir.exists(), "kp = {kp}: the launch started");
     }
 }
@@ -135,4 +136,10 @@ fn a_comparison_that_overflows_names_the_flight_instead_of_printing_nan() {
     let out = output(compare.current_dir(&sandbox.dir));
     is_refusal(&out, "compare --noise 1e300", "row pid at noise x1e300, seed 1, iteration 0");
     assert!(out.stdout.is_empty(), "no table: {}", String::from_utf8_lossy(&out.stdout));
+    // Counts that would fly for days are refused before the first flight.
+    for (option, value) in [("--iterations", "100000000"), ("--seeds", "18446744073709551615")] {
+        let mut compare = std::process::Command::new(rlilc());
+        compare.args(["compare", option, value, "--rows", "pid"]);
+        is_refusal(&output(compare.current_dir(&sandbox.dir)), &format!("compare {option} {value}"), option);
+    }
 }

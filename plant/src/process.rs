@@ -74,6 +74,11 @@ pub fn main(args: PlantArgs) -> ExitCode {
     };
     if let Some(w) = args.wait {
         scenario.timing.plant_wait = w.into();
+        // The override is checked like the file: two spinners on one machine are refused.
+        if let Err(e) = scenario.validate() {
+            log_line!("[plant] error: --wait: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
     }
     if let Some(fault) = args.break_contract {
         log_line!("[plant] WARNING: breaking the plant contract on purpose ({fault:?}), for tests only");

@@ -85,6 +85,7 @@ fn launch_options_are_checked_before_anything_starts() {
         (&["--failsafe-grace=-1"][..], "--failsafe-grace"),
         (&["--iterations", "100000000"][..], "--iterations"),
         (&["--iterations", "0"][..], "--iterations"),
+        (&["--realtime-priority", "100"][..], "--realtime-priority"),
         (&["--summary-json", summary_dir][..], "--summary-json"),
         (&["--summary-json", missing.to_str().unwrap()][..], "--summary-json"),
     ] {
@@ -115,6 +116,14 @@ fn gains_files_the_gains_service_would_refuse_are_not_flown() {
         refused(&sandbox, "compare", &["--gains", gains, "--rows", "pid"], needle);
         assert!(!run_dir.exists(), "kp = {kp}: the launch started");
     }
+}
+
+#[test]
+fn a_plant_wait_override_is_validated_like_the_file() {
+    let sandbox = Sandbox::new("plant-wait");
+    let spinning = sandbox.file("spinning.toml", "[timing]\ncontroller_wait = \"spin\"\n");
+    let spinning = spinning.to_str().unwrap();
+    refused(&sandbox, "plant", &["--scenario", spinning, "--wait", "spin"], "timing.controller_wait");
 }
 
 #[test]

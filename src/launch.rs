@@ -86,6 +86,14 @@ pub struct LaunchArgs {
     #[arg(long, value_enum, default_value_t = Pinning::Auto, value_name = "MODE")]
     pub pin: Pinning,
 
+    /// Realtime clock: run plant and controller at SCHED_FIFO with this priority (1-99; 0 keeps
+    /// the normal scheduler), so that nothing at normal priority delays their wake-up. Needs root
+    /// or CAP_SYS_NICE (or an RLIMIT_RTPRIO that allows it); without it the launcher says so and
+    /// they run at normal priority. Their spins are bounded (timing.tick_spin_us,
+    /// timing.spin_budget_us) and the kernel's realtime throttling leaves 5 % to the rest.
+    #[arg(long, default_value_t = 0, value_name = "PRIO")]
+    pub realtime_priority: u8,
+
     /// Keep the controller's saved learning state of an earlier launch with the same --run-dir
     /// and resume from it (default: start afresh).
     #[arg(long)]
@@ -232,6 +240,12 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
                 .into(),
         ));
     }
+    if args.realtime_priority > 99 {
+        return Err(LaunchError::Usage(format!(
+            "invalid value for --realtime-priority: must lie in [0, 99], got {}",
+            args.realtime_priority
+        )));
+    }
     if !(args.ready_timeout > 0.0 && args.ready_timeout <= 3600.0) {
         return Err(LaunchError::Usage(format!(
             "invalid value for --ready-timeout: must lie in (0, 3600] s, got {:?}",
@@ -354,15 +368,27 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         exe: me.clone(),
         args: subcommand.iter().map(Into::into).chain(child_args.iter().cloned()).collect(),
         cpu,
+        background: false,
+        fifo_priority: None,
     };
     let role_program = |role: &str, cpu: Option<usize>| subcommand_program(&[role], cpu);
     let mut plant_program = match (&args.plant_exe, args.plant) {
-        (Some(exe), _) => Program { exe: exe.clone(), args: child_args.clone(), cpu: pin(0) },
+        (Some(exe), _) => Program {
+            exe: exe.clone(),
+            args: child_args.clone(),
+            cpu: pin(0),
+            background: false,
+            fifo_priority: None,
+        },
         (None, PlantKind::Sim) => role_program("plant", pin(0)),
         (None, PlantKind::Mavlink) => subcommand_program(&["bridge", "mavlink"], pin(0)),
     };
     plant_program.args.extend(args.plant_args.iter().cloned());
     let mut controller_program = role_program("controller", pin(1));
+    let fifo = (scenario.timing.clock == Clock::Realtime && args.realtime_priority > 0)
+        .then_some(i32::from(args.realtime_priority));
+    plant_program.fifo_priority = fifo;
+    controller_program.fifo_priority = fifo;
     controller_program.args.extend(["--state-file".into(), state_file.into()]);
     // The main job: an ILC run trains the learner first (unless told otherwise); the controller
     // waits for the learned gains and flies them.
@@ -374,6 +400,9 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         controller_program.args.extend(["--gains".into(), gains.into()]);
     }
     let mut learner_program = role_program("learner", None);
+    // Training and grid search use every CPU; beside a realtime plant, which ticks while they
+    // run, only the time the loop leaves: the loop's processes preempt it the moment they wake.
+    learner_program.background = scenario.timing.clock == Clock::Realtime;
     if learning {
         controller_program.args.push("--await-gains".into());
         learner_program.args.extend(["--out".into(), run_dir.clone().into(), "--deploy".into()]);
@@ -470,6 +499,15 @@ impl Supervisor<'_> {
     ) -> Result<Option<Outcome>> {
         let mut child = Child::spawn(role, program)?;
         log_line!("[launch] started {role} (pid {})", child.pid);
+        if let Some(priority) = program.fifo_priority {
+            match crate::supervise::fifo_priority_of(child.pid) {
+                Some(p) if p == priority => log_line!("[launch] {role} runs at SCHED_FIFO {p}"),
+                _ => log_line!(
+                    "[launch] {role} could not get SCHED_FIFO {priority} (needs root, CAP_SYS_NICE or an \
+                     RLIMIT_RTPRIO of {priority}): it runs at normal priority"
+                ),
+            }
+        }
         let deadline = Instant::now() + Duration::from_secs_f64(self.args.ready_timeout);
         loop {
             if let Some(exit) = child.poll() {

@@ -73,6 +73,24 @@ pub struct Program {
     pub args: Vec<OsString>,
     /// Pin the process to this CPU (None: let the scheduler choose).
     pub cpu: Option<usize>,
+    /// Run at `SCHED_IDLE`: only on CPU time nothing else wants, preempted at once when a
+    /// normal process wakes (the learner beside a realtime flight).
+    pub background: bool,
+    /// Run at `SCHED_FIFO` with this priority if the system allows it (otherwise at normal
+    /// priority: see [`fifo_priority_of`]).
+    pub fifo_priority: Option<i32>,
+}
+
+/// The `SCHED_FIFO` priority process `pid` runs at, if it does.
+pub fn fifo_priority_of(pid: i32) -> Option<i32> {
+    // SAFETY: plain syscalls on a pid; the parameter is written by the kernel.
+    unsafe {
+        if libc::sched_getscheduler(pid) != libc::SCHED_FIFO {
+            return None;
+        }
+        let mut param = libc::sched_param { sched_priority: 0 };
+        (libc::sched_getparam(pid, &mut param) == 0).then_some(param.sched_priority)
+    }
 }
 
 /// CPUs this process may run on.
@@ -116,6 +134,29 @@ impl Child {
         let mut command = Command::new(&program.exe);
         command.args(&program.args);
         tie_to_parent(&mut command, program.cpu, None);
+        if let Some(priority) = program.fifo_priority {
+            // SAFETY: sched_setscheduler is async-signal-safe. A refusal (no permission) is not
+            // an error: the launcher reads the policy back and says so.
+            unsafe {
+                command.pre_exec(move || {
+                    let param = libc::sched_param { sched_priority: priority };
+                    libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
+                    Ok(())
+                });
+            }
+        }
+        if program.background {
+            // SAFETY: sched_setscheduler is async-signal-safe; the parameter lives on the stack.
+            unsafe {
+                command.pre_exec(|| {
+                    let param = libc::sched_param { sched_priority: 0 };
+                    if libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) != 0 {
+                        return Err(std::io::Error::last_os_error());
+                    }
+                    Ok(())
+                });
+            }
+        }
         let child =
             command.spawn().with_context(|| format!("start the {role} ({})", program.exe.display()))?;
         Ok(Self {

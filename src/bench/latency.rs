@@ -12,17 +12,18 @@
 //! waking `timing.tick_spin_us` early to warm up the send path and spin to the tick, for every
 //! transport alike. Pacing `b2b` publishes the next state as soon as the answer is in.
 //!
-//! Driver and peer are pinned to the last two allowed CPUs (the launcher's placement) unless
-//! `--pin off`. CPU time: the driver's thread and the peer's process, each over its measured
-//! window.
+//! Placement is an axis: each row runs with driver and peer pinned to the last two allowed CPUs
+//! (`split`, the launcher's placement), unpinned (`free`), or both on the last CPU (`same`, for
+//! pairs where neither side spins), so that every transport is compared in its best placement.
+//! CPU time: the driver's thread and the peer's process, each over its measured window.
 
 use crate::bench::floor::{Floor, FloorDriver};
 use crate::bench::link::{self, DriverLink, IoxDriver, SocketLink, WaiterTiming};
 use crate::bench::phase;
-use crate::bench::plan::{self, Pacing, Row, Transport, WaitMode, WaitPair};
+use crate::bench::plan::{self, Pacing, Placement, Row, Selection, Transport, WaitMode, WaitPair};
 use crate::bench::report::{self, Hops, Outcome, RowResult, RunInfo};
 use crate::bench::sys::{self, Load, Peer};
-use crate::launch::{EXIT_INTERRUPTED, Pinning};
+use crate::launch::EXIT_INTERRUPTED;
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE};
 use rlilc_contract::clock::{self, now_ns, sleep_until_ns};
@@ -95,9 +96,11 @@ pub struct LatencyArgs {
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
 
-    /// Pin driver and peer to the last two CPUs (auto, when there are two or more) or not (off).
-    #[arg(long, value_enum, default_value_t = Pinning::Auto, value_name = "MODE")]
-    pub pin: Pinning,
+    /// Placements, comma-separated: split (driver and peer pinned to the last two CPUs, as the
+    /// launcher places plant and controller), free (not pinned), same (both on the last CPU; only
+    /// rows where neither side spins). Each transport is judged by its best placement.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = Placement::ALL, value_name = "LIST")]
+    pub placement: Vec<Placement>,
 
     /// Spin time of the hybrid strategy before it blocks, and how early it wakes before a
     /// periodic message [us]. Default: the scenario's `timing.spin_budget_us`.
@@ -133,12 +136,21 @@ struct Settings {
     warmup: u32,
     samples: u32,
     b2b_samples: u32,
-    peer_cpu: Option<usize>,
+    /// The CPUs this run may use (the bench's own affinity at start).
+    cpus: Vec<usize>,
 }
 
 impl Plan {
     fn new(args: &LatencyArgs) -> Result<Self, String> {
-        let rows = plan::rows(&args.transport, &args.pacing, &args.iceoryx2_wait, &args.socket_wait)?;
+        let cpus = sys::allowed_cpus();
+        let rows = plan::rows(Selection {
+            transports: &args.transport,
+            pacings: &args.pacing,
+            iceoryx2_waits: &args.iceoryx2_wait,
+            socket_waits: &args.socket_wait,
+            placements: &args.placement,
+            cpus: cpus.len(),
+        })?;
         let endpoint = Endpoint { domain: args.domain.clone(), vehicle: BENCH_VEHICLE.into() };
         endpoint.validate()?;
         if args.samples == 0 || args.b2b_samples == 0 {
@@ -170,7 +182,7 @@ impl Plan {
             warmup: args.warmup,
             samples: args.samples,
             b2b_samples: args.b2b_samples,
-            peer_cpu: None,
+            cpus,
         };
         Ok(Self { rows, settings })
     }
@@ -219,22 +231,16 @@ fn run(args: &LatencyArgs, mut plan: Plan) -> Result<Vec<Outcome>> {
     }
     plan.settings.exe = std::env::current_exe().context("locate the rlilc executable")?;
 
-    let cpus = sys::allowed_cpus();
-    let pinned =
-        (args.pin == Pinning::Auto && cpus.len() >= 2).then(|| (cpus[cpus.len() - 1], cpus[cpus.len() - 2]));
-    // Load first: its threads must not inherit the driver's pinning (they widen it anyway).
+    let cpus = plan.settings.cpus.clone();
+    // Load first: its threads must not inherit a row's pinning (they widen it anyway).
     let load = Load::start(args.load, &cpus)?;
-    if let Some((driver_cpu, peer_cpu)) = pinned {
-        sys::pin_current_thread(&[driver_cpu])?;
-        plan.settings.peer_cpu = Some(peer_cpu);
-    }
     let (date_utc, stamp) = sys::utc_now();
     let info = RunInfo {
         date_utc,
         host: sys::host_name(),
         cpu_model: sys::cpu_model(),
         cpus: cpus.len(),
-        pinned,
+        split_cpus: split_cpus(&cpus),
         load_threads: args.load,
         period_us: plan.settings.period_ns / 1000,
         spin_budget_us: args.spin_budget_us,
@@ -282,8 +288,38 @@ fn run(args: &LatencyArgs, mut plan: Plan) -> Result<Vec<Outcome>> {
     Ok(outcomes)
 }
 
+/// (driver CPU, peer CPU) of the `split` placement: the last two allowed CPUs.
+fn split_cpus(cpus: &[usize]) -> Option<(usize, usize)> {
+    match cpus {
+        [.., peer, driver] => Some((*driver, *peer)),
+        _ => None,
+    }
+}
+
+/// Pins the driver (this thread) for the row's placement; returns the CPU for its peer (`None`:
+/// the peer inherits the driver's now unpinned affinity).
+fn place(placement: Placement, cpus: &[usize]) -> Result<Option<usize>> {
+    let last = *cpus.last().context("no CPU allowed")?;
+    match placement {
+        Placement::Split => {
+            let (driver, peer) = split_cpus(cpus).context("split placement needs two CPUs")?;
+            sys::pin_current_thread(&[driver])?;
+            Ok(Some(peer))
+        }
+        Placement::Free => {
+            sys::pin_current_thread(cpus)?;
+            Ok(None)
+        }
+        Placement::Same => {
+            sys::pin_current_thread(&[last])?;
+            Ok(Some(last))
+        }
+    }
+}
+
 /// Opens the row's transport, starts its peer, measures.
 fn measure_row(row: Row, s: &Settings) -> Result<RowResult> {
+    let peer_cpu = place(row.placement, &s.cpus)?;
     let mut args: Vec<OsString> = ["bench", "latency-peer", "--transport", row.transport.name()]
         .into_iter()
         .map(OsString::from)
@@ -304,7 +340,7 @@ fn measure_row(row: Row, s: &Settings) -> Result<RowResult> {
             )?;
             push("--domain", s.endpoint.domain.clone());
             push("--vehicle", s.endpoint.vehicle.clone());
-            let peer = Peer::spawn(&s.exe, &args, s.peer_cpu, None)?;
+            let peer = Peer::spawn(&s.exe, &args, peer_cpu, None)?;
             exchange(link, peer, row, s)
         }
         Transport::Uds | Transport::Udp => {
@@ -313,12 +349,12 @@ fn measure_row(row: Row, s: &Settings) -> Result<RowResult> {
             let what =
                 if row.transport == Transport::Uds { "driver's Unix socket" } else { "driver's UDP socket" };
             let link = SocketLink::new(mine, row.waits.driver == WaitMode::Poll, what)?;
-            let peer = spawn_with_fd(s, args, theirs)?;
+            let peer = spawn_with_fd(s, args, theirs, peer_cpu)?;
             exchange(link, peer, row, s)
         }
         Transport::Shm => {
             let (floor, theirs) = Floor::create()?;
-            let peer = spawn_with_fd(s, args, theirs)?;
+            let peer = spawn_with_fd(s, args, theirs, peer_cpu)?;
             exchange(FloorDriver(floor), peer, row, s)
         }
     }
@@ -326,9 +362,9 @@ fn measure_row(row: Row, s: &Settings) -> Result<RowResult> {
 
 /// Starts the peer with `fd` inherited, then closes the driver's copy of it, so that the
 /// driver's own end reads end-of-file (uds) if the peer dies.
-fn spawn_with_fd(s: &Settings, mut args: Vec<OsString>, fd: OwnedFd) -> Result<Peer> {
+fn spawn_with_fd(s: &Settings, mut args: Vec<OsString>, fd: OwnedFd, cpu: Option<usize>) -> Result<Peer> {
     args.extend([OsString::from("--fd"), OsString::from(fd.as_raw_fd().to_string())]);
-    let peer = Peer::spawn(&s.exe, &args, s.peer_cpu, Some(&fd))?;
+    let peer = Peer::spawn(&s.exe, &args, cpu, Some(&fd))?;
     drop(fd);
     Ok(peer)
 }

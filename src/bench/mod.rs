@@ -29,12 +29,15 @@ pub enum BenchAction {
     /// services and waiting strategies, a Unix domain socket (SOCK_SEQPACKET) and UDP on
     /// 127.0.0.1 with the structs' bytes, and the physical floor: one shared cache line, both
     /// sides spinning. Each row runs at 100 Hz on absolute deadlines (as the realtime plant) and
-    /// back to back. Prints the table (p50/p90/p99/p99.9/max, CPU of each side) and the issue's
-    /// goals, and writes a CSV.
+    /// back to back, in each placement (pinned to two CPUs, unpinned, both on one CPU), since
+    /// transports gain or lose differently from placement. Prints the table (p50/p90/p99/p99.9/
+    /// max, CPU of each side) and the goals, each competitor at its best placement, and writes a
+    /// CSV.
     ///
-    /// The default table (18 rows) takes about 2.5 minutes; select rows with --transport,
-    /// --pacing, --iceoryx2-wait and --socket-wait. Exit codes: 0 every row measured; 1 a row
-    /// failed (the others are still shown); 2 bad command line; 130 interrupted.
+    /// The default table (44 rows) takes about 7 minutes; select rows with --transport,
+    /// --pacing, --iceoryx2-wait, --socket-wait and --placement. Exit codes: 0 every row
+    /// measured; 1 a row failed (the others are still shown); 2 bad command line; 130
+    /// interrupted.
     Latency(latency::LatencyArgs),
     /// Feedback lag and total error per iteration, PID vs PID + ILC, and under added delay in the
     /// command path (in-process twin, the same code as the processes).

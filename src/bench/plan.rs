@@ -129,6 +129,44 @@ impl WaitMode {
     }
 }
 
+/// Where the two processes of a row run: a benchmark axis, because transports gain or lose
+/// differently from it (sockets lose most from being pinned apart: the kernel's wake-up then
+/// crosses CPUs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]
+pub enum Placement {
+    /// Driver and peer pinned to two different CPUs (the launcher's placement of plant and
+    /// controller).
+    Split,
+    /// Neither pinned: the scheduler places them.
+    Free,
+    /// Both pinned to the same CPU (only where neither side busy-waits: a spinner would starve
+    /// the side it waits for).
+    Same,
+}
+
+impl Placement {
+    /// Every placement, in table order.
+    pub const ALL: [Placement; 3] = [Placement::Split, Placement::Free, Placement::Same];
+
+    /// The name on the command line, in tables and in the CSV `placement` column.
+    pub fn name(self) -> &'static str {
+        match self {
+            Placement::Split => "split",
+            Placement::Free => "free",
+            Placement::Same => "same",
+        }
+    }
+
+    /// Whether rows of `waits` can run in this placement on `cpus` CPUs.
+    pub fn fits(self, waits: WaitPair, cpus: usize) -> bool {
+        match self {
+            Placement::Split => cpus >= 2,
+            Placement::Free => true,
+            Placement::Same => !waits.driver.spins() && !waits.peer.spins(),
+        }
+    }
+}
+
 /// The waiting modes of both sides: the driver (the plant's role) and the peer (the controller's).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct WaitPair {
@@ -180,22 +218,45 @@ pub struct Row {
     pub pacing: Pacing,
     /// How each side waits.
     pub waits: WaitPair,
+    /// Where the two sides run.
+    pub placement: Placement,
 }
 
 impl fmt::Display for Row {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} {} {}", self.transport.label(), self.pacing.name(), self.waits)
+        write!(
+            f,
+            "{} {} {} {}",
+            self.transport.label(),
+            self.pacing.name(),
+            self.waits,
+            self.placement.name()
+        )
     }
 }
 
-/// The rows to measure, in table order: per pacing, per transport, per wait pair; duplicates in
-/// the selections are dropped. Errors name the pair that does not fit its transport.
-pub fn rows(
-    transports: &[Transport],
-    pacings: &[Pacing],
-    iceoryx2_waits: &[WaitPair],
-    socket_waits: &[WaitPair],
-) -> Result<Vec<Row>, String> {
+/// What a run measures: every combination of these that fits.
+#[derive(Debug, Clone, Copy)]
+pub struct Selection<'a> {
+    /// Transports.
+    pub transports: &'a [Transport],
+    /// Pacings.
+    pub pacings: &'a [Pacing],
+    /// iceoryx2 wait pairs.
+    pub iceoryx2_waits: &'a [WaitPair],
+    /// Socket wait pairs.
+    pub socket_waits: &'a [WaitPair],
+    /// Placements.
+    pub placements: &'a [Placement],
+    /// CPUs the run may use.
+    pub cpus: usize,
+}
+
+/// The rows to measure, in table order: per pacing, per transport, per wait pair, per placement
+/// (those that fit: see [`Placement::fits`]); duplicates in the selections are dropped. Errors
+/// name the pair that does not fit its transport.
+pub fn rows(sel: Selection<'_>) -> Result<Vec<Row>, String> {
+    let Selection { transports, pacings, iceoryx2_waits, socket_waits, placements, cpus } = sel;
     for (transport, pairs, option) in [
         (Transport::Iceoryx2, iceoryx2_waits, "--iceoryx2-wait"),
         (Transport::Uds, socket_waits, "--socket-wait"),
@@ -218,15 +279,21 @@ pub fn rows(
                 Transport::Shm => &floor[..],
             };
             for &waits in pairs {
-                let row = Row { transport, pacing, waits };
-                if !out.contains(&row) {
-                    out.push(row);
+                for &placement in Placement::ALL.iter().filter(|p| placements.contains(p)) {
+                    let row = Row { transport, pacing, waits, placement };
+                    if placement.fits(waits, cpus) && !out.contains(&row) {
+                        out.push(row);
+                    }
                 }
             }
         }
     }
     if out.is_empty() {
-        return Err("no rows selected: give at least one transport, pacing and wait pair".into());
+        return Err(
+            "no rows selected: give at least one transport, pacing, wait pair and placement that fit \
+             (same takes no spinning side, split needs two CPUs)"
+                .into(),
+        );
     }
     Ok(out)
 }
@@ -252,39 +319,72 @@ mod tests {
         }
     }
 
+    fn select<'a>(
+        transports: &'a [Transport],
+        pacings: &'a [Pacing],
+        iceoryx2_waits: &'a [WaitPair],
+        socket_waits: &'a [WaitPair],
+        placements: &'a [Placement],
+    ) -> Selection<'a> {
+        Selection { transports, pacings, iceoryx2_waits, socket_waits, placements, cpus: 2 }
+    }
+
     #[test]
     fn default_selection_has_every_row_once() {
-        let rows =
-            rows(&Transport::ALL, &Pacing::ALL, &pairs(DEFAULT_ICEORYX2_WAITS), &pairs(DEFAULT_SOCKET_WAITS))
-                .unwrap();
-        // Per pacing: 4 iceoryx2 pairs, 2 per socket, 1 floor.
-        assert_eq!(rows.len(), 2 * (4 + 2 + 2 + 1));
-        assert_eq!(rows[0].to_string(), "iceoryx2 100hz hybrid/spin");
-        assert_eq!(rows[8].to_string(), "shm floor 100hz spin/spin");
-        assert_eq!(rows[9].pacing, Pacing::BackToBack);
+        let (iox, sockets) = (pairs(DEFAULT_ICEORYX2_WAITS), pairs(DEFAULT_SOCKET_WAITS));
+        let rows = rows(select(&Transport::ALL, &Pacing::ALL, &iox, &sockets, &Placement::ALL)).unwrap();
+        // Per pacing: 4 iceoryx2 pairs, 2 per socket, 1 floor, each split and free; on one CPU
+        // only the pairs where neither side spins: hybrid/hybrid, event/event, block/block x2.
+        assert_eq!(rows.len(), 2 * (2 * (4 + 2 + 2 + 1) + 4));
+        assert_eq!(rows[0].to_string(), "iceoryx2 100hz hybrid/spin split");
+        assert_eq!(rows[1].to_string(), "iceoryx2 100hz hybrid/spin free");
+        assert_eq!(rows[4].to_string(), "iceoryx2 100hz hybrid/hybrid same");
+        assert_eq!(rows[21].to_string(), "shm floor 100hz spin/spin free");
+        assert_eq!(rows[22].pacing, Pacing::BackToBack);
         // Both sides spin: iceoryx2 spin/spin, the two poll/poll socket rows, the floor.
-        assert_eq!(rows.iter().filter(|r| r.waits.both_spin()).count(), 2 * 4);
+        assert_eq!(rows.iter().filter(|r| r.waits.both_spin()).count(), 2 * 2 * 4);
+        // One CPU: nothing split.
+        let one =
+            Selection { cpus: 1, ..select(&Transport::ALL, &Pacing::ALL, &iox, &sockets, &Placement::ALL) };
+        assert!(rows_of(one).iter().all(|r| r.placement != Placement::Split));
+    }
+
+    fn rows_of(sel: Selection<'_>) -> Vec<Row> {
+        rows(sel).unwrap()
     }
 
     #[test]
     fn selection_keeps_table_order_and_drops_duplicates() {
-        let rows = rows(
+        let rows = rows(select(
             &[Transport::Udp, Transport::Iceoryx2, Transport::Udp],
             &[Pacing::BackToBack],
             &pairs("event/event,event/event"),
             &pairs("block/block"),
-        )
+            &[Placement::Free, Placement::Split, Placement::Free],
+        ))
         .unwrap();
         let names: Vec<String> = rows.iter().map(|r| r.to_string()).collect();
-        assert_eq!(names, ["iceoryx2 b2b event/event", "udp loopback b2b block/block"]);
+        assert_eq!(
+            names,
+            [
+                "iceoryx2 b2b event/event split",
+                "iceoryx2 b2b event/event free",
+                "udp loopback b2b block/block split",
+                "udp loopback b2b block/block free"
+            ]
+        );
     }
 
     #[test]
     fn refuses_pairs_that_do_not_fit_the_transport() {
-        let e = rows(&Transport::ALL, &Pacing::ALL, &pairs("block/spin"), &[]).unwrap_err();
+        let all = &Placement::ALL;
+        let e = rows(select(&Transport::ALL, &Pacing::ALL, &pairs("block/spin"), &[], all)).unwrap_err();
         assert!(e.contains("--iceoryx2-wait block/spin"), "{e}");
-        let e = rows(&Transport::ALL, &Pacing::ALL, &[], &pairs("hybrid/block")).unwrap_err();
+        let e = rows(select(&Transport::ALL, &Pacing::ALL, &[], &pairs("hybrid/block"), all)).unwrap_err();
         assert!(e.contains("--socket-wait hybrid/block"), "{e}");
-        assert!(rows(&[], &Pacing::ALL, &[], &[]).is_err());
+        assert!(rows(select(&[], &Pacing::ALL, &[], &[], all)).is_err());
+        // Spinning pairs on one CPU only: nothing fits.
+        let e = rows(select(&[Transport::Shm], &Pacing::ALL, &[], &[], &[Placement::Same])).unwrap_err();
+        assert!(e.contains("same takes no spinning side"), "{e}");
     }
 }

@@ -7,6 +7,7 @@
 //! |---|---|
 //! | `date_utc` | start of the run, ISO 8601 UTC |
 //! | `host`, `cpu_model`, `cpus` | the machine: host name, `/proc/cpuinfo` model, CPUs usable |
+//! | `placement` | `split` (pinned to two CPUs), `free` (not pinned) or `same` (both on one CPU) |
 //! | `pinned` | `driver=N peer=M` when both processes were pinned, else `no` |
 //! | `load_threads` | busy background threads (`--load`) |
 //! | `transport` | `iceoryx2`, `uds`, `udp` or `shm` (the floor) |
@@ -23,7 +24,7 @@
 //! | `driver_cpu_pct`, `peer_cpu_pct` | CPU time of each side over the measured window, % of a core |
 //! | `window_s` | length of the measured window at the driver [s] |
 
-use crate::bench::plan::{Pacing, Row, Transport};
+use crate::bench::plan::{Pacing, Placement, Row, Transport};
 use hdrhistogram::Histogram;
 use rlilc_contract::wire::Command;
 use std::fmt::Write as _;
@@ -189,8 +190,8 @@ pub struct RunInfo {
     pub cpu_model: String,
     /// CPUs this process may use.
     pub cpus: usize,
-    /// (driver CPU, peer CPU) when pinned.
-    pub pinned: Option<(usize, usize)>,
+    /// (driver CPU, peer CPU) of the `split` placement (`same` puts both on the driver's).
+    pub split_cpus: Option<(usize, usize)>,
     /// Busy background threads.
     pub load_threads: usize,
     /// Period of the 100hz pacing [us].
@@ -218,9 +219,11 @@ pub fn fmt_us(ns: u64) -> String {
 /// The human table, with its header (conditions) and the goals underneath.
 pub fn render(info: &RunInfo, outcomes: &[Outcome]) -> String {
     let mut s = String::new();
-    let pin = match info.pinned {
-        Some((d, p)) => format!("driver pinned to CPU {d}, peer to CPU {p}"),
-        None => "not pinned".to_string(),
+    let pin = match info.split_cpus {
+        Some((d, p)) => {
+            format!("split = driver on CPU {d}, peer on CPU {p}; free = not pinned; same = both on CPU {d}")
+        }
+        None => "free = not pinned; same = both on one CPU".to_string(),
     };
     let load = match info.load_threads {
         0 => "no background load".to_string(),
@@ -228,7 +231,8 @@ pub fn render(info: &RunInfo, outcomes: &[Outcome]) -> String {
     };
     let _ =
         writeln!(s, "rlilc bench latency: state -> command loop between two processes, {}", info.date_utc);
-    let _ = writeln!(s, "  machine: {} ({}), {} CPUs; {pin}; {load}", info.host, info.cpu_model, info.cpus);
+    let _ = writeln!(s, "  machine: {} ({}), {} CPUs; {load}", info.host, info.cpu_model, info.cpus);
+    let _ = writeln!(s, "  placements: {pin}");
     let _ = writeln!(
         s,
         "  100hz: absolute deadlines every {} us, waking {} us early to warm up and spin to the tick \
@@ -243,10 +247,11 @@ pub fn render(info: &RunInfo, outcomes: &[Outcome]) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "{:<14} {:<6} {:<14} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>5} {:>7} {:>7}",
+        "{:<14} {:<6} {:<14} {:<5} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>5} {:>7} {:>7}",
         "transport",
         "pacing",
         "wait drv/peer",
+        "place",
         "n",
         "p50",
         "p90",
@@ -277,10 +282,11 @@ pub fn render(info: &RunInfo, outcomes: &[Outcome]) -> String {
                     if row.pacing == Pacing::Periodic { r.deadline_misses.to_string() } else { "-".into() };
                 let _ = writeln!(
                     s,
-                    "{:<14} {:<6} {:<14} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>5} {:>6.1}% {:>6.1}%",
+                    "{:<14} {:<6} {:<14} {:<5} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>5} {:>6.1}% {:>6.1}%",
                     row.transport.label(),
                     row.pacing.name(),
                     wait,
+                    row.placement.name(),
                     l.count,
                     fmt_us(l.p50_ns),
                     fmt_us(l.p90_ns),
@@ -297,10 +303,11 @@ pub fn render(info: &RunInfo, outcomes: &[Outcome]) -> String {
             Outcome::Failed(_, e) => {
                 let _ = writeln!(
                     s,
-                    "{:<14} {:<6} {:<14} FAILED: {e}",
+                    "{:<14} {:<6} {:<14} {:<5} FAILED: {e}",
                     row.transport.label(),
                     row.pacing.name(),
-                    wait
+                    wait,
+                    row.placement.name()
                 );
             }
         }
@@ -328,10 +335,16 @@ pub struct Goal {
     pub met: Option<bool>,
 }
 
-/// The issue's goals at 100 Hz: the best iceoryx2 pair the pipeline can run (lowest p50; both
-/// spinning is excluded since the config refuses it) against UDP loopback with blocking receive
-/// (5x lower p50, 3x lower p99) and against the floor (p50 within 3x).
-pub fn goals(outcomes: &[Outcome]) -> (Option<Row>, Vec<Goal>) {
+/// The pair and placement a user runs by default: `launch` pins plant and controller apart and
+/// both wait hybrid.
+const DEFAULT_PAIR: &str = "hybrid/hybrid";
+
+/// The goals at 100 Hz, for two iceoryx2 rows: the best pair the pipeline can run in its best
+/// placement (lowest p50; both spinning is excluded since the config refuses it), and the
+/// default pair as the launcher places it (split). Each against UDP loopback with blocking
+/// receive in *its* best placement (5x lower p50, 3x lower p99) and against the floor in its
+/// best placement (p50 within 3x). Returns the two rows and the goals, three per row.
+pub fn goals(outcomes: &[Outcome]) -> (Vec<(&'static str, Row)>, Vec<Goal>) {
     let measured: Vec<&RowResult> = outcomes
         .iter()
         .filter_map(|o| match o {
@@ -339,81 +352,99 @@ pub fn goals(outcomes: &[Outcome]) -> (Option<Row>, Vec<Goal>) {
             _ => None,
         })
         .collect();
-    let best = measured
-        .iter()
-        .filter(|r| r.row.transport == Transport::Iceoryx2 && !r.row.waits.both_spin())
-        .min_by_key(|r| r.latency.p50_ns);
-    let udp = measured
-        .iter()
-        .find(|r| r.row.transport == Transport::Udp && r.row.waits.to_string() == "block/block");
-    let floor = measured.iter().find(|r| r.row.transport == Transport::Shm);
+    let lowest_p50 = |keep: &dyn Fn(&Row) -> bool| {
+        measured.iter().copied().filter(|r| keep(&r.row)).min_by_key(|r| r.latency.p50_ns)
+    };
+    let best = lowest_p50(&|r| r.transport == Transport::Iceoryx2 && !r.waits.both_spin());
+    let default = lowest_p50(&|r| {
+        r.transport == Transport::Iceoryx2
+            && r.waits.to_string() == DEFAULT_PAIR
+            && r.placement == Placement::Split
+    });
+    let udp = lowest_p50(&|r| r.transport == Transport::Udp && r.waits.to_string() == "block/block");
+    let floor = lowest_p50(&|r| r.transport == Transport::Shm);
     let ratio = |a: u64, b: u64| a as f64 / b.max(1) as f64;
-    let mut out = Vec::new();
-    let missing = |what: &str| Goal {
+    let missing = |what: String| Goal {
         text: format!("{what}: not evaluated (a row it needs was not measured)"),
         ratio: None,
         met: None,
     };
-    match (best, udp) {
-        (Some(i), Some(u)) => {
-            let r50 = ratio(u.latency.p50_ns, i.latency.p50_ns);
-            let r99 = ratio(u.latency.p99_ns, i.latency.p99_ns);
-            out.push(Goal {
-                text: format!(
-                    "p50 at least 5x lower than udp loopback block/block ({} us vs {} us)",
-                    fmt_us(i.latency.p50_ns),
-                    fmt_us(u.latency.p50_ns)
-                ),
-                ratio: Some(r50),
-                met: Some(r50 >= 5.0),
-            });
-            out.push(Goal {
-                text: format!(
-                    "p99 at least 3x lower than udp loopback block/block ({} us vs {} us)",
-                    fmt_us(i.latency.p99_ns),
-                    fmt_us(u.latency.p99_ns)
-                ),
-                ratio: Some(r99),
-                met: Some(r99 >= 3.0),
-            });
+    let at = |r: &RowResult| format!("{} {}", r.row.waits, r.row.placement.name());
+    let mut out = Vec::new();
+    let mut subjects = Vec::new();
+    for (who, subject) in [("best", best), ("default", default)] {
+        let Some(i) = subject else {
+            out.push(missing(format!("{who} pair: p50 at least 5x lower than udp loopback")));
+            out.push(missing(format!("{who} pair: p99 at least 3x lower than udp loopback")));
+            out.push(missing(format!("{who} pair: p50 within 3x of the shm floor")));
+            continue;
+        };
+        subjects.push((who, i.row));
+        match udp {
+            Some(u) => {
+                let r50 = ratio(u.latency.p50_ns, i.latency.p50_ns);
+                let r99 = ratio(u.latency.p99_ns, i.latency.p99_ns);
+                out.push(Goal {
+                    text: format!(
+                        "{who} ({}): p50 5x below udp block/block at its best ({}): {} vs {} us",
+                        at(i),
+                        u.row.placement.name(),
+                        fmt_us(i.latency.p50_ns),
+                        fmt_us(u.latency.p50_ns)
+                    ),
+                    ratio: Some(r50),
+                    met: Some(r50 >= 5.0),
+                });
+                out.push(Goal {
+                    text: format!(
+                        "{who} ({}): p99 3x below udp block/block ({}): {} vs {} us",
+                        at(i),
+                        u.row.placement.name(),
+                        fmt_us(i.latency.p99_ns),
+                        fmt_us(u.latency.p99_ns)
+                    ),
+                    ratio: Some(r99),
+                    met: Some(r99 >= 3.0),
+                });
+            }
+            None => {
+                out.push(missing(format!("{who} pair: p50 at least 5x lower than udp loopback")));
+                out.push(missing(format!("{who} pair: p99 at least 3x lower than udp loopback")));
+            }
         }
-        _ => {
-            out.push(missing("p50 at least 5x lower than udp loopback"));
-            out.push(missing("p99 at least 3x lower than udp loopback"));
+        match floor {
+            Some(f) => {
+                let r = ratio(i.latency.p50_ns, f.latency.p50_ns);
+                out.push(Goal {
+                    text: format!(
+                        "{who} ({}): p50 within 3x of the shm floor ({}): {} vs {} us",
+                        at(i),
+                        f.row.placement.name(),
+                        fmt_us(i.latency.p50_ns),
+                        fmt_us(f.latency.p50_ns)
+                    ),
+                    ratio: Some(r),
+                    met: Some(r <= 3.0),
+                });
+            }
+            None => out.push(missing(format!("{who} pair: p50 within 3x of the shm floor"))),
         }
     }
-    match (best, floor) {
-        (Some(i), Some(f)) => {
-            let r = ratio(i.latency.p50_ns, f.latency.p50_ns);
-            out.push(Goal {
-                text: format!(
-                    "p50 within 3x of the shm floor ({} us vs {} us)",
-                    fmt_us(i.latency.p50_ns),
-                    fmt_us(f.latency.p50_ns)
-                ),
-                ratio: Some(r),
-                met: Some(r <= 3.0),
-            });
-        }
-        _ => out.push(missing("p50 within 3x of the shm floor")),
-    }
-    (best.map(|r| r.row), out)
+    (subjects, out)
 }
 
-fn render_goals((best, goals): &(Option<Row>, Vec<Goal>)) -> String {
+fn render_goals((subjects, goals): &(Vec<(&'static str, Row)>, Vec<Goal>)) -> String {
     let mut s = String::new();
-    match best {
-        Some(row) => {
-            let _ = writeln!(
-                s,
-                "goals at 100hz for the best iceoryx2 pair the pipeline can run ({}):",
-                row.waits
-            );
+    let _ = writeln!(
+        s,
+        "goals at 100hz: the best iceoryx2 pair the pipeline can run, and the default pair as the launcher \
+         places it, each against every competitor in its best placement{}",
+        if subjects.is_empty() {
+            " (no iceoryx2 row the pipeline can run was measured at 100hz)"
+        } else {
+            ":"
         }
-        None => {
-            let _ = writeln!(s, "goals at 100hz: no iceoryx2 row the pipeline can run was measured at 100hz");
-        }
-    }
+    );
     for g in goals {
         let verdict = match g.met {
             Some(true) => "met",
@@ -422,7 +453,7 @@ fn render_goals((best, goals): &(Option<Row>, Vec<Goal>)) -> String {
         };
         match g.ratio {
             Some(r) => {
-                let _ = writeln!(s, "  {:<72} {:>6.1}x  {verdict}", g.text, r);
+                let _ = writeln!(s, "  {:<96} {:>6.1}x  {verdict}", g.text, r);
             }
             None => {
                 let _ = writeln!(s, "  {}", g.text);
@@ -433,7 +464,7 @@ fn render_goals((best, goals): &(Option<Row>, Vec<Goal>)) -> String {
 }
 
 /// The CSV header line (see the module docs for each column).
-pub const CSV_HEADER: &str = "date_utc,host,cpu_model,cpus,pinned,load_threads,transport,pacing,wait_driver,\
+pub const CSV_HEADER: &str = "date_utc,host,cpu_model,cpus,placement,pinned,load_threads,transport,pacing,wait_driver,\
 wait_peer,both_spin,n,warmup,period_us,spin_budget_us,tick_spin_us,min_us,mean_us,p50_us,p90_us,p99_us,\
 p999_us,max_us,out_p50_us,out_p99_us,compute_p50_us,back_p50_us,back_p99_us,deadline_misses,\
 driver_cpu_pct,peer_cpu_pct,window_s";
@@ -455,9 +486,10 @@ pub fn csv(info: &RunInfo, outcomes: &[Outcome]) -> String {
 /// One CSV line.
 pub fn csv_line(info: &RunInfo, r: &RowResult) -> String {
     let us = |ns: u64| format!("{:.3}", ns as f64 / 1000.0);
-    let pinned = match info.pinned {
-        Some((d, p)) => format!("driver={d} peer={p}"),
-        None => "no".into(),
+    let pinned = match (r.row.placement, info.split_cpus) {
+        (Placement::Split, Some((d, p))) => format!("driver={d} peer={p}"),
+        (Placement::Same, Some((d, _))) => format!("driver={d} peer={d}"),
+        _ => "no".into(),
     };
     let l = &r.latency;
     [
@@ -465,6 +497,7 @@ pub fn csv_line(info: &RunInfo, r: &RowResult) -> String {
         csv_field(&info.host),
         csv_field(&info.cpu_model),
         info.cpus.to_string(),
+        r.row.placement.name().into(),
         pinned,
         info.load_threads.to_string(),
         r.row.transport.name().into(),
@@ -508,7 +541,11 @@ mod tests {
     use crate::bench::plan::{WaitMode, WaitPair};
 
     fn row(transport: Transport, pacing: Pacing, driver: WaitMode, peer: WaitMode) -> Row {
-        Row { transport, pacing, waits: WaitPair { driver, peer } }
+        Row { transport, pacing, waits: WaitPair { driver, peer }, placement: Placement::Split }
+    }
+
+    fn placed(row: Row, placement: Placement) -> Row {
+        Row { placement, ..row }
     }
 
     /// A row of 100 samples whose loop latency is `p50_ns` for 98 and `p99_ns` for two, so these
@@ -540,7 +577,7 @@ mod tests {
             host: "vm".into(),
             cpu_model: "Xeon, 2 vCPU \"test\"".into(),
             cpus: 2,
-            pinned: Some((1, 0)),
+            split_cpus: Some((1, 0)),
             load_threads: 0,
             period_us: 10_000,
             spin_budget_us: 300,
@@ -590,26 +627,39 @@ mod tests {
     }
 
     #[test]
-    fn goals_compare_the_best_pipeline_pair_with_udp_and_the_floor() {
+    fn goals_compare_the_pipeline_with_each_competitor_at_its_best_placement() {
         let p = Pacing::Periodic;
+        let udp = row(Transport::Udp, p, WaitMode::Block, WaitMode::Block);
+        let default = row(Transport::Iceoryx2, p, WaitMode::Hybrid, WaitMode::Hybrid);
         let outcomes = vec![
             measured(row(Transport::Iceoryx2, p, WaitMode::Hybrid, WaitMode::Spin), 4_000, 20_000),
+            measured(default, 7_900, 40_000),
+            // The default pair is judged where the launcher puts it, even if it is faster elsewhere.
+            measured(placed(default, Placement::Free), 7_000, 40_000),
             measured(row(Transport::Iceoryx2, p, WaitMode::Event, WaitMode::Event), 60_000, 200_000),
             // Both spinning is faster but not a pair the pipeline runs: not the "best".
             measured(row(Transport::Iceoryx2, p, WaitMode::Spin, WaitMode::Spin), 1_000, 2_000),
-            measured(row(Transport::Udp, p, WaitMode::Block, WaitMode::Block), 40_000, 50_000),
+            // UDP pinned apart is slow; unpinned is its best, and that is what counts.
+            measured(udp, 160_000, 500_000),
+            measured(placed(udp, Placement::Free), 40_000, 50_000),
             measured(row(Transport::Udp, p, WaitMode::Poll, WaitMode::Poll), 5_000, 9_000),
             measured(row(Transport::Shm, p, WaitMode::Spin, WaitMode::Spin), 1_000, 1_500),
             // Back-to-back rows do not count.
             measured(row(Transport::Iceoryx2, Pacing::BackToBack, WaitMode::Hybrid, WaitMode::Spin), 10, 20),
         ];
-        let (best, goals) = goals(&outcomes);
-        assert_eq!(best.unwrap().waits.to_string(), "hybrid/spin");
-        for (goal, (ratio, met)) in goals.iter().zip([(10.0, true), (2.5, false), (4.0, false)]) {
+        let (subjects, goals) = goals(&outcomes);
+        let names: Vec<String> = subjects.iter().map(|(who, r)| format!("{who} {r}")).collect();
+        assert_eq!(
+            names,
+            ["best iceoryx2 100hz hybrid/spin split", "default iceoryx2 100hz hybrid/hybrid split"]
+        );
+        let expected = [(10.0, true), (2.5, false), (4.0, false), (5.06, true), (1.25, false), (7.9, false)];
+        assert_eq!(goals.len(), expected.len());
+        for (goal, (ratio, met)) in goals.iter().zip(expected) {
             approx::assert_relative_eq!(goal.ratio.unwrap(), ratio, max_relative = 0.01);
             assert_eq!(goal.met, Some(met), "{}", goal.text);
         }
-        assert!(goals[0].text.contains("4.00 us vs 40.0 us"), "{}", goals[0].text);
+        assert!(goals[0].text.contains("at its best (free): 4.00 vs 40.0 us"), "{}", goals[0].text);
     }
 
     #[test]
@@ -619,9 +669,9 @@ mod tests {
             30_000,
             40_000,
         )];
-        let (best, goals) = goals(&outcomes);
-        assert!(best.is_none());
-        assert_eq!(goals.len(), 3);
+        let (subjects, goals) = goals(&outcomes);
+        assert!(subjects.is_empty());
+        assert_eq!(goals.len(), 6);
         assert!(goals.iter().all(|g| g.met.is_none() && g.text.contains("not evaluated")));
     }
 
@@ -633,11 +683,13 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 2, "{text}");
         let columns = CSV_HEADER.split(',').count();
-        assert_eq!(columns, 32);
+        assert_eq!(columns, 33);
         // The quoted CPU model holds a comma: split on the unquoted ones.
         let line = lines[1];
         assert!(
-            line.starts_with("2026-08-21T10:00:00Z,vm,\"Xeon, 2 vCPU \"\"test\"\"\",2,driver=1 peer=0,0,"),
+            line.starts_with(
+                "2026-08-21T10:00:00Z,vm,\"Xeon, 2 vCPU \"\"test\"\"\",2,split,driver=1 peer=0,0,"
+            ),
             "{line}"
         );
         let rest = line.rsplit_once("\",").unwrap().1;
@@ -664,9 +716,9 @@ mod tests {
         let ok = row(Transport::Shm, p, WaitMode::Spin, WaitMode::Spin);
         let bad = row(Transport::Udp, Pacing::BackToBack, WaitMode::Poll, WaitMode::Poll);
         let text = render(&info(), &[measured(ok, 1_000, 2_000), Outcome::Failed(bad, "peer died".into())]);
-        assert!(text.contains("shm floor      100hz  spin/spin *"), "{text}");
-        assert!(text.contains("udp loopback   b2b    poll/poll *    FAILED: peer died"), "{text}");
-        assert!(text.contains("driver pinned to CPU 1, peer to CPU 0"), "{text}");
+        assert!(text.contains("shm floor      100hz  spin/spin *    split"), "{text}");
+        assert!(text.contains("udp loopback   b2b    poll/poll *    split FAILED: peer died"), "{text}");
+        assert!(text.contains("split = driver on CPU 1, peer on CPU 0"), "{text}");
         assert!(text.contains("p50 within 3x of the shm floor: not evaluated"), "{text}");
     }
 }

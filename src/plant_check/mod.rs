@@ -311,6 +311,8 @@ fn start_plant(
         exe: exe.to_path_buf(),
         args: plant_args,
         cpu: pinned.then_some(cpus - 1),
+        background: false,
+        fifo_priority: None,
     };
     let child = crate::supervise::Child::spawn("plant", &program)?;
     log_line!("[plant-check] started {} (pid {})", exe.display(), child.pid);

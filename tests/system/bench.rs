@@ -54,14 +54,22 @@ fn latency_table_and_csv_have_every_row_with_its_sample_count() {
     // The CPU model may be quoted and hold commas: index the fields from the end of the line.
     let from_end = |name: &str| header.len() - col(name);
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    assert_eq!(rows.len(), 18, "{text}");
+    // Per pacing, the 9 rows split (on two CPUs or more) and free, and on one CPU the 4 where
+    // neither side spins.
+    let split = if std::thread::available_parallelism().map_or(1, |n| n.get()) >= 2 { 9 } else { 0 };
+    assert_eq!(rows.len(), 2 * (split + 9 + 4), "{text}");
     for (pacing, n) in [("100hz", "5"), ("b2b", "50")] {
         for (_, transport, waits) in ROWS {
             let (driver, peer) = waits.split_once('/').unwrap();
             let field = |r: &Vec<&str>, name: &str| r[r.len() - from_end(name)].to_string();
             let row = rows.iter().find(|r| {
-                [field(r, "transport"), field(r, "pacing"), field(r, "wait_driver"), field(r, "wait_peer")]
-                    == [transport, pacing, driver, peer]
+                [
+                    field(r, "transport"),
+                    field(r, "pacing"),
+                    field(r, "wait_driver"),
+                    field(r, "wait_peer"),
+                    field(r, "placement"),
+                ] == [transport, pacing, driver, peer, "free"]
             });
             let row = row.unwrap_or_else(|| panic!("no CSV row {transport} {pacing} {waits}:\n{text}"));
             assert_eq!(field(row, "n"), n, "{transport} {pacing} {waits}");
@@ -86,7 +94,16 @@ fn bench_help_lists_latency_but_hides_its_peer() {
     assert!(!help.contains("latency-peer"), "{help}");
     let out = output(Command::new(rlilc()).args(["bench", "latency", "--help"]));
     let help = String::from_utf8_lossy(&out.stdout);
-    for option in ["--transport", "--pacing", "--samples", "--warmup", "--load", "--csv", "--iceoryx2-wait"] {
+    for option in [
+        "--transport",
+        "--pacing",
+        "--samples",
+        "--warmup",
+        "--load",
+        "--csv",
+        "--iceoryx2-wait",
+        "--placement",
+    ] {
         assert!(help.contains(option), "bench latency --help lacks {option}:\n{help}");
     }
 }

@@ -69,3 +69,28 @@ fn processes_match_the_in_process_twin_exactly() {
         .collect();
     assert_eq!(through_processes, in_process);
 }
+
+/// `--realtime-priority`: the loop's processes run at SCHED_FIFO where the system allows it, and
+/// the launcher says which it got (read back from the kernel); the flight completes either way.
+#[test]
+fn realtime_priority_is_applied_or_named() {
+    let sandbox = Sandbox::new("rt-priority");
+    let scenario =
+        sandbox.file("short.toml", "[trajectory]\nduration_s = 1.0\n[timing]\nclock = \"realtime\"\n");
+    let run = sandbox.launch(&[
+        "--no-learner",
+        "--no-recorder",
+        "--iterations",
+        "1",
+        "--realtime-priority",
+        "10",
+        "--scenario",
+        scenario.to_str().unwrap(),
+    ]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    for role in ["plant", "controller"] {
+        let got = format!("[launch] {role} runs at SCHED_FIFO 10");
+        let refused = format!("[launch] {role} could not get SCHED_FIFO 10");
+        assert!(run.stderr.iter().any(|l| l.contains(&got) || l.contains(&refused)), "{role}: {}", run.log());
+    }
+}

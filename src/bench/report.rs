@@ -370,64 +370,38 @@ pub fn goals(outcomes: &[Outcome]) -> (Vec<(&'static str, Row)>, Vec<Goal>) {
         met: None,
     };
     let at = |r: &RowResult| format!("{} {}", r.row.waits, r.row.placement.name());
+    // (goal, competitor, the percentile compared, the factor, whether ours must be that far below).
+    type Metric = fn(&Percentiles) -> u64;
+    let specs: [(&str, Option<&RowResult>, Metric, f64, bool); 3] = [
+        ("p50 5x below udp block/block", udp, |l| l.p50_ns, 5.0, true),
+        ("p99 3x below udp block/block", udp, |l| l.p99_ns, 3.0, true),
+        ("p50 within 3x of the shm floor", floor, |l| l.p50_ns, 3.0, false),
+    ];
     let mut out = Vec::new();
     let mut subjects = Vec::new();
     for (who, subject) in [("best", best), ("default", default)] {
-        let Some(i) = subject else {
-            out.push(missing(format!("{who} pair: p50 at least 5x lower than udp loopback")));
-            out.push(missing(format!("{who} pair: p99 at least 3x lower than udp loopback")));
-            out.push(missing(format!("{who} pair: p50 within 3x of the shm floor")));
-            continue;
-        };
-        subjects.push((who, i.row));
-        match udp {
-            Some(u) => {
-                let r50 = ratio(u.latency.p50_ns, i.latency.p50_ns);
-                let r99 = ratio(u.latency.p99_ns, i.latency.p99_ns);
-                out.push(Goal {
-                    text: format!(
-                        "{who} ({}): p50 5x below udp block/block at its best ({}): {} vs {} us",
-                        at(i),
-                        u.row.placement.name(),
-                        fmt_us(i.latency.p50_ns),
-                        fmt_us(u.latency.p50_ns)
-                    ),
-                    ratio: Some(r50),
-                    met: Some(r50 >= 5.0),
-                });
-                out.push(Goal {
-                    text: format!(
-                        "{who} ({}): p99 3x below udp block/block ({}): {} vs {} us",
-                        at(i),
-                        u.row.placement.name(),
-                        fmt_us(i.latency.p99_ns),
-                        fmt_us(u.latency.p99_ns)
-                    ),
-                    ratio: Some(r99),
-                    met: Some(r99 >= 3.0),
-                });
-            }
-            None => {
-                out.push(missing(format!("{who} pair: p50 at least 5x lower than udp loopback")));
-                out.push(missing(format!("{who} pair: p99 at least 3x lower than udp loopback")));
-            }
+        if let Some(i) = subject {
+            subjects.push((who, i.row));
         }
-        match floor {
-            Some(f) => {
-                let r = ratio(i.latency.p50_ns, f.latency.p50_ns);
-                out.push(Goal {
-                    text: format!(
-                        "{who} ({}): p50 within 3x of the shm floor ({}): {} vs {} us",
-                        at(i),
-                        f.row.placement.name(),
-                        fmt_us(i.latency.p50_ns),
-                        fmt_us(f.latency.p50_ns)
-                    ),
-                    ratio: Some(r),
-                    met: Some(r <= 3.0),
-                });
-            }
-            None => out.push(missing(format!("{who} pair: p50 within 3x of the shm floor"))),
+        for &(what, against, metric, factor, below) in &specs {
+            out.push(match (subject, against) {
+                (Some(i), Some(c)) => {
+                    let (ours, theirs) = (metric(&i.latency), metric(&c.latency));
+                    let r = if below { ratio(theirs, ours) } else { ratio(ours, theirs) };
+                    Goal {
+                        text: format!(
+                            "{who} ({}): {what} at its best ({}): {} vs {} us",
+                            at(i),
+                            c.row.placement.name(),
+                            fmt_us(ours),
+                            fmt_us(theirs)
+                        ),
+                        ratio: Some(r),
+                        met: Some(if below { r >= factor } else { r <= factor }),
+                    }
+                }
+                _ => missing(format!("{who} pair: {what}")),
+            });
         }
     }
     (subjects, out)

@@ -87,11 +87,12 @@ pub struct LaunchArgs {
     pub pin: Pinning,
 
     /// Realtime clock: run plant and controller at SCHED_FIFO with this priority (1-99; 0 keeps
-    /// the normal scheduler), so that nothing at normal priority delays their wake-up. Needs root
-    /// or CAP_SYS_NICE (or an RLIMIT_RTPRIO that allows it); without it the launcher says so and
-    /// they run at normal priority. Their spins are bounded (timing.tick_spin_us,
+    /// the normal scheduler), so that nothing at normal priority delays their wake-up: with two
+    /// CPU hogs beside a flight it kept loop p99 at 68 us instead of 6.4 ms (docs/BENCHMARKS.md).
+    /// Needs root or CAP_SYS_NICE (or an RLIMIT_RTPRIO that allows it); without it the launcher
+    /// says so and they run at normal priority. Their spins are bounded (timing.tick_spin_us,
     /// timing.spin_budget_us) and the kernel's realtime throttling leaves 5 % to the rest.
-    #[arg(long, default_value_t = 0, value_name = "PRIO")]
+    #[arg(long, default_value_t = 50, value_name = "PRIO")]
     pub realtime_priority: u8,
 
     /// Keep the controller's saved learning state of an earlier launch with the same --run-dir

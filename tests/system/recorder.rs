@@ -377,6 +377,11 @@ fn a_full_disk_stops_the_recording_not_the_flight() {
     assert!(said.is_some() && last_iteration.is_some(), "{}", run.log());
     assert!(said < last_iteration, "said during the flight, not at its end:\n{}", run.log());
     assert!(run.stdout.contains("3 iterations"), "{}", run.log());
+    assert!(
+        run.stdout.contains("run.mcap INCOMPLETE"),
+        "the summary does not pass the recording off as whole:\n{}",
+        run.log()
+    );
     let recording = Recording::read(&run_dir.join("run.mcap")).unwrap();
     assert!(!recording.finished && recording.chunks > 0 && recording.incomplete().is_some());
 }

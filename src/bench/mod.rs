@@ -4,7 +4,9 @@
 //! exchange between two processes, over iceoryx2 with each waiting strategy, a Unix domain
 //! socket, UDP on loopback and a raw shared-memory floor, at 100 Hz and back to back, in one run.
 //! `rlilc bench lag` ([`lag`]) shows feedback lag against the learned feedforward, with and
-//! without added delay in the command path. `docs/BENCHMARKS.md` explains how to read both.
+//! without added delay in the command path. `rlilc bench soak` ([`soak`]) runs the realtime
+//! pipeline for minutes and judges it against the realtime goals. `docs/BENCHMARKS.md` explains
+//! how to read them.
 
 pub mod figures;
 pub mod floor;
@@ -14,6 +16,7 @@ pub mod link;
 pub mod peer;
 pub mod plan;
 pub mod report;
+pub mod soak;
 pub mod sys;
 
 use std::process::ExitCode;
@@ -42,6 +45,14 @@ pub enum BenchAction {
     /// Feedback lag and total error per iteration, PID vs PID + ILC, and under added delay in the
     /// command path (in-process twin, the same code as the processes).
     Lag(lag::LagArgs),
+    /// The realtime pipeline as a user runs it, for many minutes: `rlilc launch --clock realtime
+    /// --no-learner` (recorder included, defaults unless --launch-arg says otherwise) for
+    /// --minutes of flight, optionally beside --load busy threads. Prints the launcher's summary
+    /// and the realtime goals (loop p99 <= 50 us, p99.9 <= 500 us, jitter p99 <= 50 us, no
+    /// deadline misses or under load at most 0.1 %, <= 15 % of a core per loop process) met or
+    /// missed, appends a line to a CSV and plots the recording (rlilc report). Exit codes: 0 the
+    /// soak ran (goals missed are reported, not an error); 1 the launch failed; 2 bad command line.
+    Soak(soak::SoakArgs),
     /// The peer process of `bench latency` (started by it, one per row).
     #[command(hide = true)]
     LatencyPeer(peer::PeerArgs),
@@ -53,6 +64,7 @@ pub fn run(action: BenchAction) -> ExitCode {
         BenchAction::Latency(args) => latency::main(&args),
         BenchAction::LatencyPeer(args) => peer::main(args),
         BenchAction::Lag(args) => lag::main(&args),
+        BenchAction::Soak(args) => soak::main(&args),
     }
 }
 

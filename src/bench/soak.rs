@@ -1,0 +1,326 @@
+//! `rlilc bench soak`: the realtime pipeline as a user runs it, for many minutes, judged against
+//! the realtime goals. It launches the real pipeline (`rlilc launch --clock realtime
+//! --no-learner`, recorder included, every other setting at its default unless passed with
+//! `--launch-arg`) for `--minutes` of flight, optionally beside busy threads (`--load`), reads
+//! the launcher's summary, prints the goals met or missed, appends a CSV line and plots the
+//! recording (`rlilc report`).
+
+use crate::bench::sys::{self, Load};
+use anyhow::{Context, Result, bail};
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::config::MAX_ITERATIONS;
+use rlilc_contract::log_line;
+use std::ffi::OsString;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+/// Options of `rlilc bench soak`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SoakArgs {
+    #[command(flatten)]
+    pub common: ProcessArgs,
+
+    /// Minutes of flight (whole iterations of the scenario's trajectory, at least one), 1 to 600.
+    #[arg(long, default_value_t = 10, value_name = "N")]
+    pub minutes: u32,
+
+    /// Busy threads at normal priority beside the pipeline for the whole run (0: none), to
+    /// measure the loop under contention. The goal then allows misses in 0.1 % of the periods.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub load: usize,
+
+    /// Run directory (recording, summary, report). Default: runs/soak-<date>-<time>.
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+
+    /// CSV file the run's line is appended to (created with a header). Default: runs/soak.csv.
+    #[arg(long, value_name = "FILE")]
+    pub csv: Option<PathBuf>,
+
+    /// Passed on to `rlilc launch`, e.g. `--launch-arg=--realtime-priority=0` (repeatable).
+    #[arg(long = "launch-arg", value_name = "ARG", allow_hyphen_values = true)]
+    pub launch_args: Vec<OsString>,
+}
+
+/// The CSV header (one line per soak; the conditions first).
+const CSV_HEADER: &str = "date_utc,host,cpus,minutes,load_threads,launch_args,samples,p50_us,p99_us,p999_us,\
+max_us,jitter_p99_us,jitter_max_us,deadline_misses,missed_ticks,plant_cpu_pct,controller_cpu_pct,goals_met";
+
+/// One realtime goal, judged on a summary.
+struct Goal {
+    what: String,
+    measured: String,
+    met: bool,
+}
+
+/// Entry point: usage errors exit 2, a failed launch 1.
+pub fn main(args: &SoakArgs) -> ExitCode {
+    match run(args) {
+        Ok(code) => code,
+        Err(e) => {
+            log_line!("rlilc: {e:#}");
+            ExitCode::from(EXIT_FAILURE)
+        }
+    }
+}
+
+fn run(args: &SoakArgs) -> Result<ExitCode> {
+    if !(1..=600).contains(&args.minutes) || args.load > 256 {
+        log_line!("rlilc: --minutes must lie in [1, 600] and --load in [0, 256]");
+        return Ok(ExitCode::from(EXIT_USAGE));
+    }
+    let scenario = match args.common.scenario() {
+        Ok(s) => s,
+        Err(e) => {
+            log_line!("rlilc: {e}");
+            return Ok(ExitCode::from(EXIT_USAGE));
+        }
+    };
+    let per_iteration_s = scenario.trajectory.duration_s;
+    let iterations =
+        ((f64::from(args.minutes) * 60.0 / per_iteration_s).ceil() as u32).clamp(1, MAX_ITERATIONS);
+    let (date_utc, stamp) = sys::utc_now();
+    let run_dir = args.run_dir.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("soak-{stamp}")));
+    let summary_path = run_dir.join("soak-summary.json");
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("create {}", run_dir.display()))?;
+
+    let exe = std::env::current_exe().context("locate the rlilc executable")?;
+    let mut launch = Command::new(&exe);
+    launch.args(["launch", "--clock", "realtime", "--no-learner", "--iterations"]);
+    launch
+        .arg(iterations.to_string())
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .arg("--summary-json")
+        .arg(&summary_path);
+    launch.args(["--domain", &args.common.domain, "--vehicle", &args.common.vehicle]);
+    if let Some(path) = &args.common.scenario {
+        launch.arg("--scenario").arg(path);
+    }
+    if let Some(seed) = args.common.seed {
+        launch.arg("--seed").arg(seed.to_string());
+    }
+    launch.args(&args.launch_args);
+    log_line!(
+        "[soak] {iterations} iterations of {per_iteration_s} s ({:.1} min of flight) with {} busy thread(s); \
+         the launcher's summary follows",
+        f64::from(iterations) * per_iteration_s / 60.0,
+        args.load
+    );
+    let cpus = sys::allowed_cpus();
+    let load = Load::start(args.load, &cpus)?;
+    let status = launch.status().context("start rlilc launch")?;
+    drop(load);
+    if !status.success() {
+        bail!("rlilc launch ended with {status}: no soak result (its log above says why)");
+    }
+    let text =
+        std::fs::read_to_string(&summary_path).with_context(|| format!("read {}", summary_path.display()))?;
+    let summary: serde_json::Value = serde_json::from_str(&text).context("parse the launcher's summary")?;
+    let goals = judge(&summary, args.load > 0)?;
+
+    // The plots first, so that the goals are the last thing on the terminal.
+    let recording = run_dir.join("run.mcap");
+    let mut plots = None;
+    if recording.is_file() {
+        let report =
+            Command::new(&exe).arg("report").arg(&recording).output().context("start rlilc report")?;
+        let said = String::from_utf8_lossy(&report.stdout);
+        match said.lines().rev().find(|l| l.contains("wrote")) {
+            Some(line) if report.status.success() => plots = Some(line.trim().to_string()),
+            _ => log_line!(
+                "[soak] rlilc report {} failed ({}); the numbers stand",
+                recording.display(),
+                report.status
+            ),
+        }
+    }
+    let csv = args.csv.clone().unwrap_or_else(|| PathBuf::from("runs").join("soak.csv"));
+    append_csv(&csv, &csv_line(&summary, args, &date_utc, cpus.len(), goals.iter().all(|g| g.met))?)?;
+
+    let mut out = String::new();
+    let _ = writeln!(out, "\nsoak goals ({} min, {} busy thread(s)):", args.minutes, args.load);
+    for g in &goals {
+        let _ =
+            writeln!(out, "  {:<58} {:>22}  {}", g.what, g.measured, if g.met { "met" } else { "MISSED" });
+    }
+    let _ = writeln!(out, "CSV: {}", csv.display());
+    if let Some(plots) = plots {
+        let _ = writeln!(out, "report (plots, latency histogram): {plots}");
+    }
+    print!("{out}");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn field<'a>(summary: &'a serde_json::Value, path: &[&str]) -> Result<&'a serde_json::Value> {
+    path.iter()
+        .try_fold(summary, |v, k| v.get(k))
+        .with_context(|| format!("the launcher's summary has no {}", path.join(".")))
+}
+
+fn u64_at(summary: &serde_json::Value, path: &[&str]) -> Result<u64> {
+    field(summary, path)?.as_u64().with_context(|| format!("{} is not a count", path.join(".")))
+}
+
+/// Share of a core each loop process used over its life [%].
+fn cpu_pct(summary: &serde_json::Value, role: &str) -> Result<f64> {
+    let processes = field(summary, &["processes"])?.as_array().context("processes is not a list")?;
+    let p = processes
+        .iter()
+        .find(|p| p["role"] == role)
+        .with_context(|| format!("no {role} in the summary's processes"))?;
+    let (cpu, wall) = (p["cpu_s"].as_f64().unwrap_or(0.0), p["wall_s"].as_f64().unwrap_or(0.0));
+    Ok(if wall > 0.0 { 100.0 * cpu / wall } else { 0.0 })
+}
+
+/// The realtime goals of the default pipeline: loop p99 <= 50 us, p99.9 <= 500 us, period jitter
+/// p99 <= 50 us, no deadline misses (under load: at most 0.1 % of the periods), at most 15 % of a
+/// core per loop process.
+fn judge(summary: &serde_json::Value, loaded: bool) -> Result<Vec<Goal>> {
+    let us = |ns: u64| ns as f64 / 1e3;
+    let p99 = u64_at(summary, &["latency_ns", "p99"])?;
+    let p999 = u64_at(summary, &["latency_ns", "p999"])?;
+    let jitter = u64_at(summary, &["period_jitter_ns", "p99"])?;
+    let misses = u64_at(summary, &["deadline_misses"])?;
+    let periods = u64_at(summary, &["latency_ns", "count"])?.max(1);
+    let miss_limit = if loaded { periods / 1000 } else { 0 };
+    let mut goals = vec![
+        Goal {
+            what: "loop p99 at most 50 us".into(),
+            measured: format!("{:.1} us", us(p99)),
+            met: p99 <= 50_000,
+        },
+        Goal {
+            what: "loop p99.9 at most 500 us".into(),
+            measured: format!("{:.1} us", us(p999)),
+            met: p999 <= 500_000,
+        },
+        Goal {
+            what: "period jitter p99 at most 50 us".into(),
+            measured: format!("{:.1} us", us(jitter)),
+            met: jitter <= 50_000,
+        },
+        Goal {
+            what: format!("deadline misses at most {miss_limit} of {periods} periods"),
+            measured: misses.to_string(),
+            met: misses <= miss_limit,
+        },
+    ];
+    for role in ["plant", "controller"] {
+        let pct = cpu_pct(summary, role)?;
+        goals.push(Goal {
+            what: format!("{role} CPU at most 15 % of a core"),
+            measured: format!("{pct:.1} %"),
+            met: pct <= 15.0,
+        });
+    }
+    Ok(goals)
+}
+
+fn csv_line(
+    summary: &serde_json::Value,
+    args: &SoakArgs,
+    date_utc: &str,
+    cpus: usize,
+    met: bool,
+) -> Result<String> {
+    let us = |path: &[&str]| -> Result<String> { Ok(format!("{:.3}", u64_at(summary, path)? as f64 / 1e3)) };
+    let launch_args: Vec<String> =
+        args.launch_args.iter().map(|a| a.to_string_lossy().into_owned()).collect();
+    Ok([
+        date_utc.to_string(),
+        sys::host_name().replace(',', " "),
+        cpus.to_string(),
+        args.minutes.to_string(),
+        args.load.to_string(),
+        launch_args.join(" ").replace(',', " "),
+        u64_at(summary, &["latency_ns", "count"])?.to_string(),
+        us(&["latency_ns", "p50"])?,
+        us(&["latency_ns", "p99"])?,
+        us(&["latency_ns", "p999"])?,
+        us(&["latency_ns", "max"])?,
+        us(&["period_jitter_ns", "p99"])?,
+        us(&["period_jitter_ns", "max"])?,
+        u64_at(summary, &["deadline_misses"])?.to_string(),
+        u64_at(summary, &["missed_ticks"])?.to_string(),
+        format!("{:.2}", cpu_pct(summary, "plant")?),
+        format!("{:.2}", cpu_pct(summary, "controller")?),
+        (met as u8).to_string(),
+    ]
+    .join(","))
+}
+
+/// Appends `line` to `path`, writing the header first when the file is new.
+fn append_csv(path: &Path, line: &str) -> Result<()> {
+    use std::io::Write as _;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
+    }
+    let new = !path.exists();
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("open {}", path.display()))?;
+    if new {
+        writeln!(file, "{CSV_HEADER}").with_context(|| format!("write {}", path.display()))?;
+    }
+    writeln!(file, "{line}").with_context(|| format!("write {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(p99_ns: u64, misses: u64) -> serde_json::Value {
+        serde_json::json!({
+            "latency_ns": {"count": 60010, "p50": 6000, "p99": p99_ns, "p999": 1_300_000, "max": 52_000_000},
+            "period_jitter_ns": {"p99": 1500, "max": 77_000_000},
+            "deadline_misses": misses,
+            "missed_ticks": 22,
+            "processes": [
+                {"role": "plant", "cpu_s": 16.35, "wall_s": 604.8},
+                {"role": "controller", "cpu_s": 34.29, "wall_s": 604.8}
+            ]
+        })
+    }
+
+    #[test]
+    fn goals_are_judged_on_the_summary() {
+        let goals = judge(&summary(30_300, 5), false).unwrap();
+        let verdicts: Vec<bool> = goals.iter().map(|g| g.met).collect();
+        assert_eq!(verdicts, [true, false, true, false, true, true]);
+        assert_eq!(goals[0].measured, "30.3 us");
+        // Under load, 0.1 % of the periods may miss.
+        let loaded = judge(&summary(30_300, 60), true).unwrap();
+        assert!(loaded[3].met && loaded[3].what.contains("at most 60 of 60010"), "{}", loaded[3].what);
+        assert!(!judge(&summary(30_300, 61), true).unwrap()[3].met);
+    }
+
+    #[test]
+    fn a_summary_without_a_field_is_an_error_naming_it() {
+        let mut s = summary(1, 0);
+        s.as_object_mut().unwrap().remove("period_jitter_ns");
+        let e = judge(&s, false).err().unwrap().to_string();
+        assert!(e.contains("period_jitter_ns.p99"), "{e}");
+    }
+
+    #[test]
+    fn csv_line_has_a_field_per_header_column() {
+        let args = SoakArgs {
+            common: <ProcessArgs as clap::FromArgMatches>::from_arg_matches(
+                &<ProcessArgs as clap::Args>::augment_args(clap::Command::new("t")).get_matches_from(["t"]),
+            )
+            .unwrap(),
+            minutes: 10,
+            load: 0,
+            run_dir: None,
+            csv: None,
+            launch_args: vec!["--realtime-priority=0".into()],
+        };
+        let line = csv_line(&summary(30_300, 5), &args, "2026-12-15T09:00:00Z", 2, false).unwrap();
+        assert_eq!(line.split(',').count(), CSV_HEADER.split(',').count(), "{line}");
+        assert!(line.contains(",30.300,"), "{line}");
+    }
+}

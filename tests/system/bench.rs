@@ -107,3 +107,13 @@ fn bench_help_lists_latency_but_hides_its_peer() {
         assert!(help.contains(option), "bench latency --help lacks {option}:\n{help}");
     }
 }
+
+#[test]
+fn soak_refuses_a_length_it_cannot_fly() {
+    for minutes in ["0", "601"] {
+        let out = output(Command::new(rlilc()).args(["bench", "soak", "--minutes", minutes]));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "--minutes {minutes}: {err}");
+        assert!(err.contains("--minutes must lie in [1, 600]"), "{err}");
+    }
+}

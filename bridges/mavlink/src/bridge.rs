@@ -80,7 +80,7 @@ pub struct BridgeArgs {
 
     /// The trajectory's frame in the vehicle's local NED frame: local = trajectory - OFFSET
     /// [m, m, m]; e.g. `0,0,-110` flies the landing from 120 m as from 10 m above home.
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_offset, default_value = "0,0,0")]
+    #[arg(long, value_name = "X,Y,Z", value_parser = crate::convert::parse_point_m, default_value = "0,0,0")]
     pub offset: [f64; 3],
 
     /// A reset is done when the vehicle is this close to the start and this slow [m, m/s].
@@ -94,15 +94,6 @@ pub struct BridgeArgs {
     /// Longest a climb or a reset may take before the bridge gives up [s].
     #[arg(long, default_value_t = 120.0, value_name = "S")]
     pub fly_back_timeout: f64,
-}
-
-fn parse_offset(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> =
-        s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
-    match v.as_slice() {
-        [x, y, z] if v.iter().all(|c| c.is_finite() && c.abs() <= 1e4) => Ok([*x, *y, *z]),
-        _ => Err("expected X,Y,Z in metres, each finite and within 10 km".into()),
-    }
 }
 
 /// Entry point: exit 0 stopped by a signal; 1 the vehicle or its link failed; 2 bad arguments.

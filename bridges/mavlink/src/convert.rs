@@ -77,9 +77,28 @@ impl Frame {
     }
 }
 
+/// Parses `X,Y,Z` in metres (a command-line point: an offset, a spawn point), each finite and
+/// within 10 km.
+pub fn parse_point_m(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> =
+        s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite() && c.abs() <= 1e4) => Ok([*x, *y, *z]),
+        _ => Err("expected X,Y,Z in metres, each finite and within 10 km".into()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn points_parse_in_metres_and_out_of_reach_is_refused() {
+        assert_eq!(parse_point_m("1, 2,-3.5"), Ok([1.0, 2.0, -3.5]));
+        for bad in ["1,2", "1,2,3,4", "nan,0,0", "1e5,0,0", "a,b,c", ""] {
+            assert!(parse_point_m(bad).is_err(), "{bad:?}");
+        }
+    }
     use approx::assert_abs_diff_eq;
 
     #[test]

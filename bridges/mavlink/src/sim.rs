@@ -63,17 +63,8 @@ pub struct SimArgs {
 
     /// Where the vehicle starts, local NED [m]. Default: the scenario's trajectory start (PX4
     /// would start on the ground).
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point)]
+    #[arg(long, value_name = "X,Y,Z", value_parser = crate::convert::parse_point_m)]
     pub spawn: Option<[f64; 3]>,
-}
-
-fn parse_point(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> =
-        s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
-    match v.as_slice() {
-        [x, y, z] if v.iter().all(|c| c.is_finite() && c.abs() <= 1e4) => Ok([*x, *y, *z]),
-        _ => Err("expected X,Y,Z in metres, each finite and within 10 km".into()),
-    }
 }
 
 /// Entry point: exit 0 on SIGINT/SIGTERM, 1 when the socket fails, 2 for bad arguments.

@@ -14,6 +14,7 @@ use rlilc::summary::{Baselines, Summary};
 use rlilc_contract::config::{self, Scenario};
 use rlilc_contract::gains_file::GainBounds;
 use rlilc_contract::metrics::MetricDetail;
+use rlilc_contract::wire::IterationReport;
 use std::collections::BTreeMap;
 
 /// What a key holds, and the range its sane values come from.
@@ -217,17 +218,10 @@ fn render(mut sections: Sections) -> String {
 const FLOWN_SAMPLES: usize = 300;
 const FLOWN_ITERATIONS: u32 = 3;
 
-/// Flies a valid scenario in the twin (shortened) and checks every number that comes out.
-fn fly_and_check(scenario: &Scenario) -> Result<(), TestCaseError> {
-    let mut s = scenario.clone();
-    if s.horizon_samples() > FLOWN_SAMPLES {
-        s.trajectory.duration_s = FLOWN_SAMPLES as f64 * s.timing.dt_s;
-    }
-    s.run.iterations = s.run.iterations.min(FLOWN_ITERATIONS);
-    prop_assert!(s.validate().is_ok(), "shortening made it invalid: {:?}", s.validate());
-
-    let reports = rlilc_twin::Twin::new(&s, MetricDetail::Full).fly(s.run.iterations);
-    let mut summary = Summary::new(
+/// Flies `iterations` of `s` in the twin: the reports and the launcher's summary of them.
+fn fly_twin(s: &Scenario, iterations: u32, detail: MetricDetail) -> (Vec<IterationReport>, Summary) {
+    let reports = rlilc_twin::Twin::new(s, detail).fly(iterations);
+    let summary = Summary::new(
         s.timing.clock.name(),
         s.run.method.name(),
         s.seed,
@@ -237,6 +231,19 @@ fn fly_and_check(scenario: &Scenario) -> Result<(), TestCaseError> {
         0.0,
         Vec::new(),
     );
+    (reports, summary)
+}
+
+/// Flies a valid scenario in the twin (shortened) and checks every number that comes out.
+fn fly_and_check(scenario: &Scenario) -> Result<(), TestCaseError> {
+    let mut s = scenario.clone();
+    if s.horizon_samples() > FLOWN_SAMPLES {
+        s.trajectory.duration_s = FLOWN_SAMPLES as f64 * s.timing.dt_s;
+    }
+    s.run.iterations = s.run.iterations.min(FLOWN_ITERATIONS);
+    prop_assert!(s.validate().is_ok(), "shortening made it invalid: {:?}", s.validate());
+
+    let (reports, mut summary) = fly_twin(&s, s.run.iterations, MetricDetail::Full);
     summary.baselines = Baselines::compute(&s, &reports);
     prop_assert_eq!(summary.non_finite(), None, "summary of {}", s.to_toml());
     let rendered = summary.render();
@@ -351,17 +358,7 @@ fn the_corners_of_the_bounds_fly_finite() {
     ];
     for text in corners {
         let s = Scenario::from_toml(text, "corner").unwrap_or_else(|e| panic!("{text}: {e}"));
-        let reports = rlilc_twin::Twin::new(&s, MetricDetail::Basic).fly(s.run.iterations.min(3));
-        let summary = Summary::new(
-            "lockstep",
-            s.run.method.name(),
-            s.seed,
-            s.u1_bias_n(),
-            &reports,
-            None,
-            0.0,
-            Vec::new(),
-        );
+        let (_, summary) = fly_twin(&s, s.run.iterations.min(3), MetricDetail::Basic);
         assert_eq!(summary.non_finite(), None, "{text}");
     }
 }
@@ -380,17 +377,7 @@ fn each_bound_alone_flies_finite() {
             sections.entry(section).or_default().insert(key, toml_float(x));
             let text = render(sections);
             let Ok(s) = Scenario::from_toml(&text, "bound") else { continue };
-            let reports = rlilc_twin::Twin::new(&s, MetricDetail::Full).fly(s.run.iterations.min(3));
-            let summary = Summary::new(
-                "lockstep",
-                s.run.method.name(),
-                s.seed,
-                s.u1_bias_n(),
-                &reports,
-                None,
-                0.0,
-                Vec::new(),
-            );
+            let (_, summary) = fly_twin(&s, s.run.iterations.min(3), MetricDetail::Full);
             assert_eq!(summary.non_finite(), None, "{text}");
             flown += 1;
         }

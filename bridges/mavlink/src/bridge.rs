@@ -351,32 +351,7 @@ impl MavVehicle {
 
     /// A position set-point (local NED), yaw held.
     fn position_target(&self, local_m: [f64; 3]) -> MavMessage {
-        use PositionTargetTypemask as M;
-        let mask = M::POSITION_TARGET_TYPEMASK_VX_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_AX_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
-        MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-            time_boot_ms: monotonic_ms(),
-            x: local_m[0] as f32,
-            y: local_m[1] as f32,
-            z: local_m[2] as f32,
-            vx: 0.0,
-            vy: 0.0,
-            vz: 0.0,
-            afx: 0.0,
-            afy: 0.0,
-            afz: 0.0,
-            yaw: self.yaw_hold_rad as f32,
-            yaw_rate: 0.0,
-            type_mask: mask,
-            target_system: self.link.target.0,
-            target_component: self.link.target.1,
-            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-        })
+        position_target(local_m, self.yaw_hold_rad, self.link.target, monotonic_ms())
     }
 
     /// Sends a position set-point (local NED), yaw held.
@@ -566,6 +541,42 @@ impl MavVehicle {
             }
         }
     }
+}
+
+/// SET_POSITION_TARGET_LOCAL_NED for `target` (system, component): fly to `local_m` (local NED)
+/// and hold `yaw_rad`; velocity, acceleration and yaw rate ignored.
+pub(crate) fn position_target(
+    local_m: [f64; 3],
+    yaw_rad: f64,
+    target: (u8, u8),
+    time_boot_ms: u32,
+) -> MavMessage {
+    use PositionTargetTypemask as M;
+    let mask = M::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms,
+        x: local_m[0] as f32,
+        y: local_m[1] as f32,
+        z: local_m[2] as f32,
+        vx: 0.0,
+        vy: 0.0,
+        vz: 0.0,
+        afx: 0.0,
+        afy: 0.0,
+        afz: 0.0,
+        yaw: yaw_rad as f32,
+        yaw_rate: 0.0,
+        type_mask: mask,
+        target_system: target.0,
+        target_component: target.1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+    })
 }
 
 impl Vehicle for MavVehicle {

@@ -481,24 +481,7 @@ mod tests {
     }
 
     fn hold(z: f32) -> MavMessage {
-        MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-            time_boot_ms: 0,
-            x: 0.0,
-            y: 0.0,
-            z,
-            vx: 0.0,
-            vy: 0.0,
-            vz: 0.0,
-            afx: 0.0,
-            afy: 0.0,
-            afz: 0.0,
-            yaw: 0.0,
-            yaw_rate: 0.0,
-            type_mask: PositionTargetTypemask::empty(),
-            target_system: 1,
-            target_component: 1,
-            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-        })
+        crate::bridge::position_target([0.0, 0.0, f64::from(z)], 0.0, (1, 1), 0)
     }
 
     /// PX4's order: a set-point stream, offboard, arm; without the stream arming is refused.

@@ -777,9 +777,22 @@ fn rejected_counted(trace: &Trace) -> Case {
     if sent.is_empty() {
         return not_reached("rejected-counted", trace, bound);
     }
-    // Each NaN command shows in the state after the one it answered (when the driver saw it).
-    let followed: Vec<&Seen> = sent.iter().filter_map(|&i| trace.states.get(i + 1)).collect();
-    let flagged = followed.iter().filter(|n| n.has(state_flags::COMMAND_REJECTED)).count();
+    // Each NaN command shows in the first state the plant published after taking it: the one
+    // after the state it answered when it came in time, a later one when the driver was late
+    // (a failsafe plant keeps ticking). The plant takes commands just before it publishes, so a
+    // command sent in that moment shows one state later: the first two published after it count.
+    let followed: Vec<usize> = sent
+        .iter()
+        .filter_map(|&i| {
+            let sent_ns = trace.states[i].answer?.published_ns;
+            let first = trace.states[i + 1..].iter().position(|n| n.state.published_ns > sent_ns)?;
+            Some(i + 1 + first)
+        })
+        .collect();
+    let flagged = followed
+        .iter()
+        .filter(|&&j| trace.states[j..].iter().take(2).any(|n| n.has(state_flags::COMMAND_REJECTED)))
+        .count();
     // The counter's rise across the segment: the last statistics before the first NaN command
     // and the first after the last.
     let before = trace.stats.iter().rev().find(|(at, _)| *at <= sent[0]).map(|(_, s)| s.rejected_commands);
@@ -1104,6 +1117,30 @@ mod tests {
             let never = run_case(&loss_trace(segment, 10, 0), Clock::Realtime, id);
             assert!(never.measured.contains("no FAILSAFE"), "{}", never.measured);
         }
+    }
+
+    /// A NaN command the driver sent late (after the plant's next state) shows one state later:
+    /// flagged there, it passes; flagged nowhere, it fails.
+    #[test]
+    fn a_late_rejected_command_is_looked_for_where_the_plant_took_it() {
+        let mut trace = loss_trace(Segment::NotFinite, 10, 7);
+        let stats = |rejected| LoopStats { rejected_commands: rejected, ..LoopStats::default() };
+        trace.stats = vec![(0, stats(2)), (30, stats(12))];
+        for s in &mut trace.states[21..] {
+            s.state.flags |= state_flags::COMMAND_REJECTED;
+        }
+        // The command answering state 24 left the driver after state 25 was published (and
+        // after state 26: the plant took it just after its drain), so 25 and 26 carry no flag.
+        let late = trace.states[26].state.published_ns + 1;
+        trace.states[24].answer.as_mut().unwrap().published_ns = late;
+        trace.states[25].state.flags &= !state_flags::COMMAND_REJECTED;
+        let c = run_case(&trace, Clock::Realtime, "rejected-counted");
+        assert_eq!(c.verdict, Verdict::Pass, "{}", c.measured);
+        for s in &mut trace.states[26..29] {
+            s.state.flags &= !state_flags::COMMAND_REJECTED;
+        }
+        let c = run_case(&trace, Clock::Realtime, "rejected-counted");
+        assert_eq!(c.verdict, Verdict::Fail, "{}", c.measured);
     }
 
     #[test]

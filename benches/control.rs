@@ -5,7 +5,7 @@
 //! `cargo bench --bench control`
 
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
-use rlilc_contract::config::Scenario;
+use rlilc_contract::config::{IlcMode, Scenario};
 use rlilc_contract::metrics::MetricDetail;
 use rlilc_contract::wire::State;
 use rlilc_controller::Controller;
@@ -58,14 +58,18 @@ fn controller_step(c: &mut Criterion) {
 }
 
 fn ilc_update(c: &mut Criterion) {
-    let scenario = Scenario::default();
-    let mut ilc = Ilc::new(&scenario);
-    let mut ff = Feedforward::zeros(scenario.horizon_samples());
     let errors: Vec<[f64; 3]> =
         (0..=6000).map(|n| [0.01 * (n as f64 * 0.01).sin(), 0.002, -0.3 + 1e-5 * n as f64]).collect();
-    c.bench_function("ILC update, 3 channels x 6001 samples (normalized, Q-filter)", |b| {
-        b.iter(|| ilc.update(&mut ff, black_box(&errors)))
-    });
+    for (mode, name) in [
+        (IlcMode::Normalized, "ILC update, 3 channels x 6001 samples (normalized, Q-filter)"),
+        (IlcMode::NormOptimal, "ILC update, 3 channels x 6001 samples (norm-optimal, 301 knots)"),
+    ] {
+        let mut scenario = Scenario::default();
+        scenario.ilc.mode = mode;
+        let mut ilc = Ilc::new(&scenario);
+        let mut ff = Feedforward::zeros(scenario.horizon_samples());
+        c.bench_function(name, |b| b.iter(|| ilc.update(&mut ff, black_box(&errors))));
+    }
 }
 
 fn q_filter(c: &mut Criterion) {

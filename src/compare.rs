@@ -7,10 +7,11 @@
 
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::ProcessArgs;
-use rlilc_contract::config::{IlcMode, MAX_ITERATIONS, Scenario, Switching};
+use rlilc_contract::config::{IlcMode, MAX_ITERATIONS, PAPER_LEARNING_GAINS, Scenario, Switching};
 use rlilc_contract::gains_file::{GainBounds, LearnedGains};
 use rlilc_contract::metrics::{self, MetricDetail};
 use rlilc_contract::wire::{IterationReport, Method};
+use rlilc_twin::Certificate;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -40,7 +41,7 @@ pub struct CompareArgs {
     pub gains: Option<PathBuf>,
 
     /// Only these rows (by key: pid, smc-sign, smc-bl, ilc-faithful, ilc-paper, ilc, rl-ilc,
-    /// grid-optimum).
+    /// grid-optimum; and ilc-normalized, the PD law at (1, 0), shown only when asked for)
     #[arg(long, value_delimiter = ',', value_name = "KEYS")]
     pub rows: Vec<String>,
 
@@ -138,8 +139,22 @@ pub struct Summary {
     pub lag_xcorr_last: Stat,
     /// Seeds in which the divergence guard tripped.
     pub diverged: u64,
+    /// The learning law's convergence certificate for the row's gains (learning rows only):
+    /// the largest spectral norm and spectral radius of its lifted iteration matrix.
+    pub certificate: Option<CertificateSummary>,
     /// Error floor (mean of the last 5 iterations) at each noise multiple [m s].
     pub floor_by_noise: Vec<Stat>,
+}
+
+/// A learning row's certificate (`rlilc_controller::certificate`).
+#[derive(Debug, Clone, Serialize)]
+pub struct CertificateSummary {
+    /// Largest spectral norm of the channels' iteration matrices: below 1, monotone convergence.
+    pub spectral_norm: f64,
+    /// Largest spectral radius: above 1, divergence.
+    pub spectral_radius: f64,
+    /// "0.998 (monotone)", "1.7 (not monotone)", "diverges".
+    pub verdict: String,
 }
 
 /// How many seeds reached a reduction, and when.
@@ -196,7 +211,7 @@ fn newest_gains_file() -> Option<PathBuf> {
 }
 
 /// The rows of the table.
-fn rows(base: &Scenario, iterations: u32, learned: Option<&LearnedGains>) -> Vec<Row> {
+fn rows(base: &Scenario, iterations: u32, learned: Option<&LearnedGains>, wanted: &[String]) -> Vec<Row> {
     let row = |key: &str, label: String, scenario: Scenario, iterations: u32| Row {
         key: key.into(),
         label,
@@ -215,9 +230,14 @@ fn rows(base: &Scenario, iterations: u32, learned: Option<&LearnedGains>) -> Vec
         s.ilc.mode = mode;
         s.ilc.kp = kp;
         s.ilc.kd = kd;
+        // Each law at its own averaging default (a decaying gain would stall the PD laws' slower
+        // convergence, docs/CONTROL.md), whatever the base scenario set for its own law.
+        if mode != base.ilc.mode {
+            s.ilc.averaging_after = None;
+        }
         s
     };
-    let (pkp, pkd) = (base.rl.start_kp, base.rl.start_kd);
+    let (pkp, pkd) = PAPER_LEARNING_GAINS;
     // Non-learning rows fly 5 iterations: enough for the noise floor, nothing to converge.
     let mut rows = vec![
         row("pid", "PID".into(), feedback(Method::Pid, base.smc.switching), 5),
@@ -237,11 +257,21 @@ fn rows(base: &Scenario, iterations: u32, learned: Option<&LearnedGains>) -> Vec
         ),
         row(
             "ilc",
-            format!("ILC normalized ({}, {})", base.ilc.kp, base.ilc.kd),
-            ilc(IlcMode::Normalized, base.ilc.kp, base.ilc.kd),
+            format!("ILC {} ({}, {}) (default)", base.ilc.mode.name(), base.ilc.kp, base.ilc.kd),
+            ilc(base.ilc.mode, base.ilc.kp, base.ilc.kd),
             iterations,
         ),
     ];
+    if wanted.iter().any(|k| k == "ilc-normalized") {
+        // The PD law at the gains that were the default before the norm-optimal law: on request
+        // only (`--rows`), to keep the default run short.
+        rows.push(row(
+            "ilc-normalized",
+            "ILC normalized (1, 0)".into(),
+            ilc(IlcMode::Normalized, 1.0, 0.0),
+            iterations,
+        ));
+    }
     if let Some(g) = learned {
         rows.push(row(
             "rl-ilc",
@@ -270,11 +300,12 @@ fn fly(row: &Row, seed: u64, noise_multiple: f64) -> Vec<IterationReport> {
     s.noise.accel_m_s2 *= noise_multiple;
     s.noise.repeating_accel_m_s2 *= noise_multiple;
     // The cross-correlation lag costs more than the rest of an iteration: only the first and
-    // last iterations, which the table shows, compute it.
+    // last iterations at the scenario's own noise, which the table shows, compute it (the
+    // robustness columns show total errors only).
     let mut twin = rlilc_twin::Twin::new(&s, MetricDetail::Full);
     (0..row.iterations)
         .map(|k| {
-            let edge = k == 0 || k + 1 == row.iterations;
+            let edge = noise_multiple == 1.0 && (k == 0 || k + 1 == row.iterations);
             twin.controller_mut().set_metric_detail(if edge {
                 MetricDetail::Full
             } else {
@@ -319,7 +350,7 @@ pub fn compare(args: &CompareArgs) -> Result<Comparison> {
         }
         None => None,
     };
-    let mut rows = rows(&base, args.iterations, learned.as_ref());
+    let mut rows = rows(&base, args.iterations, learned.as_ref(), &args.rows);
     if !args.rows.is_empty() {
         for key in &args.rows {
             if !rows.iter().any(|r| &r.key == key) {
@@ -337,9 +368,19 @@ pub fn compare(args: &CompareArgs) -> Result<Comparison> {
     }
     let main_noise = noise.iter().position(|&m| m == 1.0).expect("1.0 is in the list");
 
-    // Every (row, noise, seed) is an independent job: spread them over the threads.
+    // Every (row, noise, seed) is an independent job: spread them over the threads. A row that
+    // flies exactly what an earlier one flies (the learned gains are often the grid optimum, or
+    // the default) is flown once and shown twice.
     let (n_noise, n_seeds) = (noise.len(), seeds.len());
+    let flown_as: Vec<usize> = (0..rows.len())
+        .map(|r| {
+            (0..r)
+                .find(|&o| rows[o].scenario == rows[r].scenario && rows[o].iterations == rows[r].iterations)
+                .unwrap_or(r)
+        })
+        .collect();
     let jobs: Vec<(usize, usize, usize)> = (0..rows.len())
+        .filter(|&r| flown_as[r] == r)
         .flat_map(|r| (0..n_noise).flat_map(move |n| (0..n_seeds).map(move |s| (r, n, s))))
         .collect();
     let threads = args.threads.unwrap_or_else(crate::supervise::available_cpus).max(1);
@@ -368,6 +409,11 @@ pub fn compare(args: &CompareArgs) -> Result<Comparison> {
         vec![vec![vec![Vec::new(); seeds.len()]; noise.len()]; rows.len()];
     for (j, &(r, n, s)) in jobs.iter().enumerate() {
         by[r][n][s] = results[j].take().expect("every job ran");
+    }
+    for (r, &o) in flown_as.iter().enumerate() {
+        if o != r {
+            by[r] = by[o].clone();
+        }
     }
     // A table never shows a NaN or infinity silently: name the flight that gave it.
     for (r, per_noise) in by.iter().enumerate() {
@@ -493,6 +539,10 @@ fn summarize(
         lag_xcorr_first: stat(&|r| r[0].lag_xcorr_s),
         lag_xcorr_last: stat(&|r| last(r).lag_xcorr_s),
         diverged: runs.iter().filter(|run| run.iter().any(|r| r.diverged != 0)).count() as u64,
+        certificate: learning.then(|| {
+            let c = Certificate::of(&row.scenario);
+            CertificateSummary { spectral_norm: c.norm(), spectral_radius: c.radius(), verdict: c.verdict() }
+        }),
         floor_by_noise,
     }
 }
@@ -511,13 +561,14 @@ impl Comparison {
         );
         let _ = writeln!(
             out,
-            "\n{:<30} {:>16} {:>16} {:>15} {:>8} {:>8} {:>13} {:>14} {:>22} {:>22}",
+            "\n{:<34} {:>16} {:>16} {:>15} {:>8} {:>8} {:>20} {:>13} {:>14} {:>22} {:>22}",
             "method",
             "E first [m s]",
             "E last [m s]",
             "vs PID",
             "K 1%",
             "K 0.2%",
+            "certificate ||T||",
             "settle [s]",
             "TV(U1) [N/s]",
             "lag first LS/xc [ms]",
@@ -526,7 +577,7 @@ impl Comparison {
         for s in &self.summaries {
             let _ = writeln!(
                 out,
-                "{:<30} {:>16} {:>16} {:>15} {:>8} {:>8} {:>13} {:>14} {:>22} {:>22}{}",
+                "{:<34} {:>16} {:>16} {:>15} {:>8} {:>8} {:>20} {:>13} {:>14} {:>22} {:>22}{}",
                 s.label,
                 s.first_error.show(3),
                 s.last_error.show(3),
@@ -541,6 +592,7 @@ impl Comparison {
                 },
                 s.converged_1pct.show(),
                 s.converged_02pct.show(),
+                s.certificate.as_ref().map_or("-", |c| c.verdict.as_str()),
                 s.settling_time.show(1),
                 s.chattering_u1.show(2),
                 format!("{:.1} / {:.1}", 1e3 * s.lag_first.mean, 1e3 * s.lag_xcorr_first.mean),
@@ -559,7 +611,7 @@ impl Comparison {
         }
         let _ = writeln!(out);
         for s in &self.summaries {
-            let _ = write!(out, "{:<30}", s.label);
+            let _ = write!(out, "{:<34}", s.label);
             for f in &s.floor_by_noise {
                 let _ = write!(out, " {:>18}", f.show(3));
             }
@@ -597,7 +649,8 @@ impl Comparison {
         let mut out = String::from(
             "key,label,noise_multiple,seeds,first_error_mean,first_error_std,last_error_mean,last_error_std,floor_mean,floor_std,\
              reduction_vs_pid_mean,reduction_vs_pid_std,k_1pct_median,k_1pct_seeds,k_02pct_median,k_02pct_seeds,\
-             settling_mean,chattering_u1_mean,chattering_u3_mean,lag_first_s,lag_last_s,diverged_seeds\n",
+             settling_mean,chattering_u1_mean,chattering_u3_mean,lag_first_s,lag_last_s,diverged_seeds,\
+             certificate_norm,certificate_radius\n",
         );
         for (r, s) in self.summaries.iter().enumerate() {
             for (n, m) in self.noise.iter().enumerate() {
@@ -607,7 +660,7 @@ impl Comparison {
                 let opt = |k: Option<usize>| k.map(|k| k.to_string()).unwrap_or_default();
                 let _ = writeln!(
                     out,
-                    "{},\"{}\",{m},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                    "{},\"{}\",{m},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                     s.key,
                     s.label,
                     self.seeds.len(),
@@ -628,7 +681,9 @@ impl Comparison {
                     s.chattering_u3.mean,
                     s.lag_first.mean,
                     s.lag_last.mean,
-                    s.diverged
+                    s.diverged,
+                    s.certificate.as_ref().map(|c| c.spectral_norm.to_string()).unwrap_or_default(),
+                    s.certificate.as_ref().map(|c| c.spectral_radius.to_string()).unwrap_or_default()
                 );
             }
         }

@@ -1,5 +1,6 @@
 //! The end-of-run summary: what the launcher prints and writes with `--summary-json`.
 
+use rlilc_contract::config::{IlcMode, PAPER_LEARNING_GAINS};
 use rlilc_contract::metrics::{self, Convergence};
 use rlilc_contract::wire::{IterationReport, LatencyPercentiles, LoopStats};
 use serde::Serialize;
@@ -124,7 +125,8 @@ pub struct Summary {
 pub struct Baselines {
     /// Feedback only (PID).
     pub feedback_only: Vec<f64>,
-    /// ILC with the paper's (K_P, K_D) (`rl.start_kp`, `rl.start_kd`).
+    /// ILC with the paper's (K_P, K_D) ([`PAPER_LEARNING_GAINS`], on the normalized PD law when
+    /// the scenario's law is the norm-optimal one, whose parameters mean something else).
     pub paper_gains: Vec<f64>,
     /// The paper's K_P.
     pub paper_kp: f64,
@@ -151,8 +153,11 @@ impl Baselines {
         let mut pid = scenario.clone();
         pid.run.method = Method::Pid;
         let mut paper = scenario.clone();
-        paper.ilc.kp = scenario.rl.start_kp;
-        paper.ilc.kd = scenario.rl.start_kd;
+        (paper.ilc.kp, paper.ilc.kd) = PAPER_LEARNING_GAINS;
+        if paper.ilc.mode == IlcMode::NormOptimal {
+            paper.ilc.mode = IlcMode::Normalized;
+            paper.ilc.averaging_after = None;
+        }
         Some(Self {
             feedback_only: fly(&pid),
             paper_gains: fly(&paper),

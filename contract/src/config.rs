@@ -321,6 +321,21 @@ pub enum IlcMode {
     Faithful,
     /// K_P, K_D multiply each loop's DC inverse (m k_pz [N/m], k_pxy/g [rad/m]); zero-phase Q-filter.
     Normalized,
+    /// Model-based: the norm-optimal step on a basis of hat functions every
+    /// `basis_spacing_samples`, from the lifted model of the closed loop. K_P is the fraction of
+    /// the step flown, K_D the relative weight on input change (`docs/CONTROL.md`).
+    NormOptimal,
+}
+
+impl IlcMode {
+    /// The name in a scenario file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Faithful => "faithful",
+            Self::Normalized => "normalized",
+            Self::NormOptimal => "norm-optimal",
+        }
+    }
 }
 
 /// How the D term of the learning law is formed.
@@ -337,7 +352,8 @@ pub enum IlcForm {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Ilc {
-    /// `normalized` (recommended) or `faithful` (the paper's raw gains, no filter).
+    /// `norm-optimal` (recommended: model-based), `normalized` (PD-type on each loop's DC inverse,
+    /// Q-filtered) or `faithful` (the paper's raw gains, no filter).
     pub mode: IlcMode,
     /// Proportional learning gain K_P, |K_P| at most [`MAX_LEARNING_GAIN`].
     pub kp: f64,
@@ -355,12 +371,23 @@ pub struct Ilc {
     /// An iteration whose total error exceeds this factor times the first's marks the run diverged;
     /// in (1, 1e6].
     pub divergence_factor: f64,
+    /// Knot spacing of the norm-optimal law's basis [samples], 1 to [`MAX_BASIS_SPACING`]. A
+    /// horizon that would need more than [`MAX_BASIS_KNOTS`] knots spaces them further
+    /// ([`Scenario::basis_spacing`]).
+    pub basis_spacing_samples: u32,
+    /// Iteration-varying learning gain (every mode): after this many updates the k-th further
+    /// update is scaled by 1 / (k + 2), so the feedforward becomes the running mean of what the
+    /// iterations taught and non-repeating noise averages out instead of being learned in.
+    /// 0 keeps the gain constant. At most [`MAX_ITERATIONS`]. Unset: the law's own default
+    /// ([`Ilc::averaging_after`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub averaging_after: Option<u32>,
 }
 
 impl Default for Ilc {
     fn default() -> Self {
         Self {
-            mode: IlcMode::Normalized,
+            mode: IlcMode::NormOptimal,
             kp: 1.0,
             kd: 0.0,
             form: IlcForm::Difference,
@@ -368,7 +395,22 @@ impl Default for Ilc {
             lead_xy: 2,
             q_cutoff_hz: 0.2,
             divergence_factor: 20.0,
+            basis_spacing_samples: 20,
+            averaging_after: None,
         }
+    }
+}
+
+impl Ilc {
+    /// Updates after which the learning gain decays: `averaging_after` if set, else 2 for the
+    /// norm-optimal law (it lands in one step, so averaging from the third keeps the noise out)
+    /// and 0 (constant gain) for the PD laws, whose slower convergence a decaying gain would
+    /// stall (`docs/CONTROL.md`).
+    pub fn averaging_after(&self) -> u32 {
+        self.averaging_after.unwrap_or(match self.mode {
+            IlcMode::NormOptimal => 2,
+            IlcMode::Faithful | IlcMode::Normalized => 0,
+        })
     }
 }
 
@@ -410,8 +452,11 @@ impl Default for Smc {
 pub enum RewardKind {
     /// The paper's formula read literally, with every edge case defined.
     Paper,
-    /// Bounded per-iteration improvement, 0 when nothing changes (recommended).
+    /// Bounded per-iteration improvement, 0 when nothing changes.
     Bounded,
+    /// What a user wants of the learning (recommended): the final error reached and how fast,
+    /// as log10 reductions of the evaluation's first error; a divergence is penalized.
+    Outcome,
 }
 
 /// Q-learning of (K_P, K_D) (paper Table 2). Each bound of the grid is at most
@@ -429,9 +474,10 @@ pub struct Rl {
     pub kd_max: f64,
     /// Grid step and action size delta (positive; the grid has at most [`MAX_GRID_POINTS`] points).
     pub step: f64,
-    /// Start state K_P. Paper: 0.6.
+    /// Start state K_P. Paper: 0.6 (for its PD law, [`PAPER_LEARNING_GAINS`]); default 1, the
+    /// norm-optimal law's full step, which the learner refines.
     pub start_kp: f64,
-    /// Start state K_D. Paper: 0.9.
+    /// Start state K_D. Paper: 0.9; default 0 (no weight on input change).
     pub start_kd: f64,
     /// Learning rate alpha. Paper: 0.1.
     pub alpha: f64,
@@ -446,9 +492,10 @@ pub struct Rl {
     /// ILC iterations flown per evaluation ("Iter"), 2 to [`MAX_ITERATIONS_PER_EVALUATION`], and at
     /// most [`MAX_RUN_SAMPLES`] samples per evaluation.
     pub iterations_per_evaluation: u32,
-    /// `bounded` (recommended) or `paper`.
+    /// `outcome` (recommended: final error and speed), `bounded` or `paper`.
     pub reward: RewardKind,
-    /// Weight of the precision term (bounded reward), in [-1000, 1000].
+    /// Weight of the precision term (bounded reward; the scale of the outcome reward), in
+    /// [-1000, 1000].
     pub precision_weight: f64,
     /// Weight of the settling term (bounded reward), in [-1000, 1000].
     pub settling_weight: f64,
@@ -471,19 +518,19 @@ impl Default for Rl {
             kd_min: 0.0,
             kd_max: 2.0,
             step: 0.05,
-            start_kp: 0.6,
-            start_kd: 0.9,
+            start_kp: 1.0,
+            start_kd: 0.0,
             alpha: 0.1,
             gamma: 0.9,
             epsilon: 0.2,
             episodes: 100,
             actions_per_episode: 50,
             iterations_per_evaluation: 5,
-            reward: RewardKind::Bounded,
+            reward: RewardKind::Outcome,
             precision_weight: 1.0,
             settling_weight: 0.5,
             divergence_penalty: -10.0,
-            initial_q: 0.0,
+            initial_q: 60.0,
             paper_precision: [1.0, 0.5],
             paper_stability: [0.8, 0.3],
         }
@@ -607,6 +654,13 @@ pub const MAX_RUN_SAMPLES: u64 = 6_001_000;
 /// Largest |K_P|, |K_D| of the learning law and of the learner's grid: in normalized mode 1 is
 /// the loop's DC inverse, so 100 is far past divergence.
 pub const MAX_LEARNING_GAIN: f64 = 100.0;
+/// The paper's learning gains (K_P, K_D) (its Table 2 start state), for its PD-type law.
+pub const PAPER_LEARNING_GAINS: (f64, f64) = (0.6, 0.9);
+/// Largest knot spacing of the norm-optimal law's basis [samples] (10 s at the default rate).
+pub const MAX_BASIS_SPACING: u32 = 1000;
+/// Most knots of the norm-optimal law's basis: its matrix is factored once, in O(knots^3)
+/// (0.3 s for 301 knots, the default landing's; a few seconds for this many).
+pub const MAX_BASIS_KNOTS: usize = 601;
 /// Largest PID and attitude gain [1/s, 1/s^2, 1/s^3].
 pub const MAX_FEEDBACK_GAIN: f64 = 1e4;
 /// Most points of the learner's (K_P, K_D) grid: a 201 x 201 grid (step 0.01 over the default
@@ -667,6 +721,13 @@ impl Scenario {
     /// Samples per iteration minus one: n runs 0..=N. Paper: N = 6000.
     pub fn horizon_samples(&self) -> usize {
         (self.trajectory.duration_s / self.timing.dt_s).round() as usize
+    }
+
+    /// The knot spacing the norm-optimal law uses [samples]: `ilc.basis_spacing_samples`, or
+    /// wider where the horizon would need more than [`MAX_BASIS_KNOTS`] knots.
+    pub fn basis_spacing(&self) -> usize {
+        let widest_needed = self.horizon_samples().div_ceil(MAX_BASIS_KNOTS - 1);
+        (self.ilc.basis_spacing_samples as usize).max(widest_needed).max(1)
     }
 
     /// The thrust bias of the altitude loop [N].
@@ -918,6 +979,18 @@ impl Scenario {
                     Num(tm.dt_s),
                     Num(i.q_cutoff_hz)
                 ),
+            ));
+        }
+        if !(1..=MAX_BASIS_SPACING).contains(&i.basis_spacing_samples) {
+            return Err(value(
+                "ilc.basis_spacing_samples",
+                format!("must lie in 1 to {MAX_BASIS_SPACING} samples, got {}", i.basis_spacing_samples),
+            ));
+        }
+        if let Some(after) = i.averaging_after.filter(|&a| a > MAX_ITERATIONS) {
+            return Err(value(
+                "ilc.averaging_after",
+                format!("must be 0 (constant gain) to {MAX_ITERATIONS} updates, got {after}"),
             ));
         }
         if !(i.divergence_factor > 1.0 && i.divergence_factor <= 1e6) {

@@ -129,8 +129,9 @@ impl LearnedGains {
             |reason: String| GainsFileError { path: config::shorten(&path.display().to_string()), reason };
         if gains.mode != scenario.ilc.mode {
             return Err(err(format!(
-                "holds gains learned for {:?} ILC, the scenario flies {:?}",
-                gains.mode, scenario.ilc.mode
+                "holds gains learned for the {} ILC law, the scenario flies {} (`ilc.mode`)",
+                gains.mode.name(),
+                scenario.ilc.mode.name()
             )));
         }
         GainBounds::of(&scenario.rl).check(gains.kp, gains.kd).map_err(|why| {
@@ -209,17 +210,17 @@ mod tests {
             )
             .unwrap()
         };
-        write("1.0", "normalized");
+        write("1.0", "norm-optimal");
         assert_eq!(LearnedGains::read_for(&path, &scenario).unwrap().kp, 1.0);
         for kp in ["-1.0", "2.5", "1e300"] {
-            write(kp, "normalized");
+            write(kp, "norm-optimal");
             let e = LearnedGains::read_for(&path, &scenario).unwrap_err().to_string();
             assert!(e.contains("outside the configured bounds") && e.contains("rl.kp_min"), "{kp}: {e}");
         }
-        write("nan", "normalized");
+        write("nan", "norm-optimal");
         assert!(LearnedGains::read_for(&path, &scenario).unwrap_err().to_string().contains("finite"));
         write("1.0", "faithful");
-        assert!(LearnedGains::read_for(&path, &scenario).unwrap_err().to_string().contains("Faithful"));
+        assert!(LearnedGains::read_for(&path, &scenario).unwrap_err().to_string().contains("faithful"));
         std::fs::write(&path, "x".repeat(MAX_GAINS_FILE_BYTES + 1)).unwrap();
         assert!(LearnedGains::read(&path).unwrap_err().to_string().contains("larger than"));
         std::fs::remove_dir_all(&dir).unwrap();

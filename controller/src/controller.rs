@@ -69,6 +69,8 @@ pub struct LearningState {
     pub first_error: Option<f64>,
     /// The divergence guard tripped: feedback only from here on.
     pub diverged: bool,
+    /// Learning updates folded into the feedforward (the iteration-varying gain counts them).
+    pub updates: u32,
     /// The learned feedforward.
     pub feedforward: Feedforward,
 }
@@ -224,6 +226,7 @@ impl Controller {
             self.ilc.set_gains(kp, kd);
             if reset {
                 self.feedforward.clear();
+                self.ilc.set_updates(0);
                 self.first_error = None;
                 self.diverged = false;
             }
@@ -384,6 +387,7 @@ impl Controller {
                 // Never fly an input that is running away: back to feedback only, and say so.
                 self.diverged = true;
                 self.feedforward.clear();
+                self.ilc.set_updates(0);
             } else {
                 self.ilc.update(&mut self.feedforward, &self.recording.measured_error);
             }
@@ -423,6 +427,7 @@ impl Controller {
             kd,
             first_error: self.first_error,
             diverged: self.diverged,
+            updates: self.ilc.updates(),
             feedforward: self.feedforward.clone(),
         }
     }
@@ -437,6 +442,7 @@ impl Controller {
             ));
         }
         self.ilc.set_gains(state.kp, state.kd);
+        self.ilc.set_updates(state.updates);
         self.first_error = state.first_error;
         self.diverged = state.diverged;
         self.feedforward = state.feedforward;

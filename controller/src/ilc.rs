@@ -11,9 +11,16 @@
 //! ```
 //!
 //! A flipped sign diverges in one iteration; the unit tests pin each one.
+//!
+//! The `norm-optimal` mode replaces this PD correction by the model-based step of
+//! [`crate::norm_optimal`]. In every mode an optional iteration-varying gain
+//! (`ilc.averaging_after`, by default on for the norm-optimal law only) scales the k-th correction
+//! after the first `a` by 1 / (k + 2).
 
+use crate::norm_optimal::NormOptimal;
 use crate::qfilter::ZeroPhaseFilter;
 use rlilc_contract::config::{IlcForm, IlcMode, Scenario};
+use rlilc_contract::wire::Method;
 
 /// Channel index of the thrust feedforward.
 pub const THRUST: usize = 0;
@@ -82,6 +89,13 @@ pub struct Ilc {
     filter: Option<ZeroPhaseFilter<3>>,
     /// `correction[n][c]`: the channels' updated feedforward before the Q-filter.
     correction: Vec<[f64; 3]>,
+    /// The model-based law (norm-optimal mode) and one axis of the error for it.
+    norm_optimal: Option<NormOptimal>,
+    axis_error: Vec<f64>,
+    /// Updates after which the gain decays (0: never).
+    averaging_after: u32,
+    /// Updates folded into the feedforward since it was last zero.
+    updates: u32,
 }
 
 impl Ilc {
@@ -90,7 +104,7 @@ impl Ilc {
         let ilc = &scenario.ilc;
         let horizon = scenario.horizon_samples();
         let base = match ilc.mode {
-            IlcMode::Faithful => [1.0; 3],
+            IlcMode::Faithful | IlcMode::NormOptimal => [1.0; 3],
             IlcMode::Normalized => {
                 let xy = scenario.pid.kpxy / scenario.vehicle.gravity_m_s2;
                 [scenario.vehicle.mass_kg * scenario.pid.kpz, xy, xy]
@@ -112,7 +126,40 @@ impl Ilc {
             dt_s: scenario.timing.dt_s,
             filter,
             correction: vec![[0.0; 3]; horizon + 1],
+            // Only a learning controller needs the lifted model (about 0.3 s to factor once per
+            // process and loop, then shared).
+            norm_optimal: (ilc.mode == IlcMode::NormOptimal && scenario.run.method == Method::Ilc)
+                .then(|| NormOptimal::new(scenario)),
+            axis_error: vec![0.0; horizon + 1],
+            averaging_after: ilc.averaging_after(),
+            updates: 0,
         }
+    }
+
+    /// Updates folded into the feedforward since it was last zero (the iteration-varying gain
+    /// counts them; they are saved with the feedforward).
+    pub fn updates(&self) -> u32 {
+        self.updates
+    }
+
+    /// Sets the update count (a restored or cleared feedforward).
+    pub fn set_updates(&mut self, updates: u32) {
+        self.updates = updates;
+    }
+
+    /// The scale of the next correction: 1, or 1 / (k + 2) for the k-th update after
+    /// `averaging_after` (k = 0, 1, ...), which makes the feedforward the running mean of the
+    /// corrections from there on.
+    pub fn gain_scale(&self) -> f64 {
+        match self.updates.checked_sub(self.averaging_after) {
+            Some(k) if self.averaging_after > 0 => 1.0 / (f64::from(k) + 2.0),
+            _ => 1.0,
+        }
+    }
+
+    /// The model-based law, in norm-optimal mode.
+    pub fn norm_optimal(&self) -> Option<&NormOptimal> {
+        self.norm_optimal.as_ref()
     }
 
     /// The learning gains (K_P, K_D).
@@ -131,6 +178,16 @@ impl Ilc {
         self.mode
     }
 
+    /// The lead of a channel [samples].
+    pub fn lead(&self, channel: usize) -> usize {
+        self.lead[channel]
+    }
+
+    /// The sign of a channel's PD correction (NED, e = p_d - y).
+    pub fn correction_sign(channel: usize) -> f64 {
+        CHANNEL_SIGN[channel]
+    }
+
     /// The effective (L_P, L_D) of a channel in physical units.
     pub fn channel_gains(&self, channel: usize) -> (f64, f64) {
         (self.kp * self.base[channel], self.kd * self.base[channel])
@@ -141,11 +198,25 @@ impl Ilc {
     pub fn update(&mut self, ff: &mut Feedforward, errors: &[[f64; 3]]) {
         let horizon = ff.horizon();
         assert_eq!(errors.len(), horizon + 1, "one error per sample of the horizon");
+        let scale = self.gain_scale();
+        self.updates = self.updates.saturating_add(1);
+        if let Some(law) = &mut self.norm_optimal {
+            for (c, channel) in ff.channels.iter_mut().enumerate() {
+                for (e, sample) in self.axis_error.iter_mut().zip(errors) {
+                    *e = sample[CHANNEL_AXIS[c]];
+                }
+                law.update(c, channel, &self.axis_error, scale * self.kp, self.kd);
+            }
+            return;
+        }
         let d_scale = match self.form {
             IlcForm::Difference => 1.0,
             IlcForm::Derivative => 1.0 / self.dt_s,
         };
-        let gains: [(f64, f64); 3] = std::array::from_fn(|c| self.channel_gains(c));
+        let gains: [(f64, f64); 3] = std::array::from_fn(|c| {
+            let (lp, ld) = self.channel_gains(c);
+            (scale * lp, scale * ld)
+        });
         let err = |m: usize, axis: usize| if m <= horizon { errors[m][axis] } else { 0.0 };
         for (n, corrected) in self.correction.iter_mut().enumerate() {
             for c in 0..3 {

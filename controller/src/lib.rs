@@ -2,13 +2,18 @@
 //! the controller process.
 //!
 //! - [`feedback`]: PID and sliding-mode position loops over one attitude loop (`SPEC.md` 4, 6).
-//! - [`ilc`]: the PD-type learning feedforward (`SPEC.md` 5); [`qfilter`]: its zero-phase filter.
+//! - [`ilc`]: the learning feedforward (`SPEC.md` 5); [`qfilter`]: its zero-phase filter;
+//!   [`model`]: the lifted model of the closed loop; [`norm_optimal`]: the model-based law on it;
+//!   [`certificate`]: the convergence bound of a law and its gains.
 //! - [`controller`]: the task: reference, law, feedforward memory, iterations, metrics.
 //! - [`process`]: the controller process around it.
 
+pub mod certificate;
 pub mod controller;
 pub mod feedback;
 pub mod ilc;
+pub mod model;
+pub mod norm_optimal;
 pub mod persist;
 pub mod process;
 pub mod qfilter;

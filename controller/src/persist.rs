@@ -75,7 +75,7 @@ pub fn encode(saved: &Saved, fingerprint: u64) -> Vec<u8> {
     out.extend_from_slice(&state.next_iteration.to_le_bytes());
     out.extend_from_slice(&saved.last_iteration.unwrap_or(NO_END).to_le_bytes());
     out.extend_from_slice(&(state.diverged as u32).to_le_bytes());
-    out.extend_from_slice(&0u32.to_le_bytes());
+    out.extend_from_slice(&state.updates.to_le_bytes());
     out.extend_from_slice(&state.first_error.unwrap_or(f64::NAN).to_le_bytes());
     out.extend_from_slice(&state.kp.to_le_bytes());
     out.extend_from_slice(&state.kd.to_le_bytes());
@@ -118,7 +118,7 @@ pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<Saved, Persi
     let next_iteration = u32_of(take(4)?);
     let last_iteration = Some(u32_of(take(4)?)).filter(|&l| l != NO_END);
     let diverged = u32_of(take(4)?) != 0;
-    take(4)?;
+    let updates = u32_of(take(4)?);
     let first = f64_of(take(8)?);
     let kp = f64_of(take(8)?);
     let kd = f64_of(take(8)?);
@@ -146,6 +146,7 @@ pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<Saved, Persi
         kd,
         first_error: (!first.is_nan()).then_some(first),
         diverged,
+        updates,
         feedforward,
     };
     Ok(Saved { state, last_iteration })
@@ -191,6 +192,7 @@ mod tests {
             kd: 0.1,
             first_error: Some(9.5),
             diverged: false,
+            updates: 3,
             feedforward,
         };
         Saved { state, last_iteration: Some(9) }

@@ -2,10 +2,10 @@
 //! with the gains and report E_k and tau_k per iteration. The twin does it in-process, many at
 //! once across cores; the live environment (`crate::live`) asks the running controller.
 
-use rlilc_contract::config::Scenario;
+use rlilc_contract::config::{IlcMode, Scenario};
 use rlilc_contract::metrics::MetricDetail;
 use rlilc_contract::wire::Method;
-use rlilc_twin::Twin;
+use rlilc_twin::{Certificate, Twin};
 
 /// One evaluated gain pair.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -68,7 +68,12 @@ impl TwinEnv {
         let mut errors = Vec::with_capacity(scenario.run.iterations as usize);
         let mut settling = Vec::with_capacity(errors.capacity());
         let mut diverged = false;
-        for _ in 0..scenario.run.iterations {
+        // Gains the certificate proves divergent are never flown with a learned input: the
+        // feedback-only first iteration, then the divergence penalty. (The closed form is cheap
+        // for the norm-optimal law; the PD laws' lifted SVD is shown by `rlilc compare` instead.)
+        let refused = scenario.ilc.mode == IlcMode::NormOptimal && Certificate::of(&scenario).diverges();
+        let iterations = if refused { 1 } else { scenario.run.iterations };
+        for _ in 0..iterations {
             let it = twin.fly_iteration();
             errors.push(it.metrics.total_error);
             settling.push(it.metrics.settling_time);
@@ -78,7 +83,14 @@ impl TwinEnv {
                 break;
             }
         }
-        Evaluation { kp, kd, errors, settling, diverged, first_iteration: self.first_iteration }
+        Evaluation {
+            kp,
+            kd,
+            errors,
+            settling,
+            diverged: diverged || refused,
+            first_iteration: self.first_iteration,
+        }
     }
 }
 
@@ -130,11 +142,21 @@ mod tests {
     }
 
     #[test]
+    fn norm_optimal_gains_the_certificate_refuses_are_not_flown() {
+        let mut s = short();
+        s.ilc.mode = IlcMode::NormOptimal;
+        let e = TwinEnv::new(&s, 1).evaluate_one(3.0, 0.0);
+        assert!(e.diverged && e.errors.len() == 1, "{e:?}");
+        let e = TwinEnv::new(&s, 1).evaluate_one(1.0, 0.0);
+        assert!(!e.diverged && e.errors.len() == 3, "{e:?}");
+    }
+
+    #[test]
     fn a_diverging_pair_is_flagged() {
         let mut s = short();
         s.trajectory.duration_s = 60.0;
         s.rl.iterations_per_evaluation = 6;
-        s.ilc.mode = rlilc_contract::config::IlcMode::Faithful;
+        s.ilc.mode = IlcMode::Faithful;
         let e = TwinEnv::new(&s, 1).evaluate_one(0.6, 0.9);
         assert!(e.diverged, "{e:?}");
     }

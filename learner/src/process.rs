@@ -163,6 +163,7 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
         match rl.reward {
             rlilc_contract::config::RewardKind::Paper => "paper",
             rlilc_contract::config::RewardKind::Bounded => "bounded",
+            rlilc_contract::config::RewardKind::Outcome => "outcome",
         },
         learner.grid().shape().0,
         learner.grid().shape().1,
@@ -239,7 +240,7 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
         "[learner] the greedy policy alone recommends ({greedy_kp:.2}, {greedy_kd:.2}), reward {greedy_reward:.3}"
     );
     if let Some(r) = paper_reward {
-        log_line!("[learner] the paper's start ({}, {}) scores {r:.3}", rl.start_kp, rl.start_kd);
+        log_line!("[learner] the start ({}, {}) scores {r:.3}", rl.start_kp, rl.start_kd);
     }
     if let Some(g) = &grid_optimum {
         log_line!(

@@ -1,5 +1,15 @@
-//! The two rewards of `SPEC.md` section 7, from the per-iteration total errors E_k and settling
-//! times tau_k of one evaluation (an ILC run from zero feedforward).
+//! The rewards of an evaluation (an ILC run from zero feedforward), from its per-iteration total
+//! errors E_k and settling times tau_k: the two of `SPEC.md` section 7, and `outcome`, which
+//! scores what a user of the learned gains gets (`docs/LEARNING.md`):
+//!
+//! ```text
+//! R = w_p [ log10(E_0 / E_last) + mean_{k >= 1} log10(E_0 / E_k) ]   (each log10 clipped to [-3, 6])
+//! ```
+//!
+//! The first term is the final reduction; the second is the area under the convergence curve,
+//! which is larger the sooner the error falls. A ratio-based reward (paper, bounded) pays for
+//! steady relative improvement, and so prefers gains that improve slowly over gains that get
+//! to the floor at once; this one cannot: a run at the floor from iteration 1 scores highest.
 //!
 //! Both are built on the same two ratios, with their edge cases defined once here:
 //! - error ratio E_{k+1} / E_k: 1 when both are 0 (nothing changed), 2 when E_k = 0 and E_{k+1} > 0;
@@ -55,6 +65,9 @@ fn sgn(x: f64) -> f64 {
 /// for k = 0..Iter-1.
 pub fn reward(rl: &Rl, errors: &[f64], settling: &[f64]) -> f64 {
     assert_eq!(errors.len(), settling.len());
+    if rl.reward == RewardKind::Outcome {
+        return rl.precision_weight * outcome(errors);
+    }
     let mut total = 0.0;
     for k in 1..errors.len() {
         let q = error_ratio(errors[k - 1], errors[k]);
@@ -68,9 +81,20 @@ pub fn reward(rl: &Rl, errors: &[f64], settling: &[f64]) -> f64 {
                 rl.precision_weight * (1.0 - q).clamp(-1.0, 1.0)
                     + rl.settling_weight * (1.0 - s).clamp(-1.0, 1.0)
             }
+            RewardKind::Outcome => unreachable!("scored above"),
         };
     }
     total
+}
+
+/// The outcome reward's bracket: the final log10 reduction plus the mean one.
+fn outcome(errors: &[f64]) -> f64 {
+    let Some((&first, later)) = errors.split_first() else { return 0.0 };
+    let Some(&last) = later.last() else { return 0.0 };
+    // log10(E_0 / E_k), with the ratio's edge cases (0 -> 0 is no change, x -> 0 the clip's top).
+    let reduction = |e: f64| -(error_ratio(first, e).max(1e-300)).log10().clamp(-6.0, 3.0);
+    let mean = later.iter().map(|&e| reduction(e)).sum::<f64>() / later.len() as f64;
+    reduction(last) + mean
 }
 
 #[cfg(test)]
@@ -130,10 +154,26 @@ mod tests {
     }
 
     #[test]
+    fn outcome_pays_for_the_final_error_and_for_getting_there_early() {
+        let r = |e: &[f64]| reward(&rl(RewardKind::Outcome), e, &vec![60.0; e.len()]);
+        // 100 -> 1 at once: final 2 decades, mean 2 decades.
+        assert_abs_diff_eq!(r(&[100.0, 1.0, 1.0]), 4.0, epsilon = 1e-12);
+        // The same final error reached one iteration later scores less.
+        assert!(r(&[100.0, 10.0, 1.0]) < r(&[100.0, 1.0, 1.0]));
+        // A lower final error beats a faster but higher one.
+        assert!(r(&[100.0, 10.0, 0.1]) > r(&[100.0, 1.0, 1.0]));
+        // Steady improvement (what the ratio rewards pay for) is not worth more than the floor.
+        assert!(r(&[100.0, 50.0, 25.0]) < r(&[100.0, 1.0, 1.0]));
+        assert_eq!(r(&[3.0, 3.0, 3.0]), 0.0, "nothing learned");
+        assert!(r(&[1.0, 10.0, 100.0]) < 0.0, "growing error");
+        assert!(r(&[1.0, 0.0, 0.0]).is_finite() && r(&[0.0, 0.0]) == 0.0 && r(&[5e-324, 1.0]).is_finite());
+    }
+
+    #[test]
     fn a_ratio_that_overflows_stays_finite() {
         // 1 / 5e-324 is infinite; the paper's term of an infinite ratio would be 0 * inf = NaN.
         assert_eq!(error_ratio(5e-324, 1.0), f64::MAX);
-        for kind in [RewardKind::Paper, RewardKind::Bounded] {
+        for kind in [RewardKind::Paper, RewardKind::Bounded, RewardKind::Outcome] {
             let r = reward(&rl(kind), &[5e-324, 1.0], &[5e-324, 60.0]);
             assert!(r.is_finite(), "{kind:?}: {r}");
         }

@@ -227,17 +227,28 @@ fn learner_killed_mid_training_resumes_from_its_saved_episode() {
     }
 }
 
-/// `rlilc compare --live` flies the rows through the processes and finds the same errors.
+/// `rlilc compare --live` flies the rows through the processes and finds the same errors: the
+/// feedback laws, the PD-type learning law and the norm-optimal one (the default `ilc` row).
 #[test]
 fn compare_live_matches_in_process() {
     let sandbox = Sandbox::new("compare-live");
     let out = output(&mut sandbox.command(
         "compare",
-        &["--live", "--seeds", "1", "--iterations", "3", "--noise", "1", "--rows", "pid,smc-bl,ilc"],
+        &[
+            "--live",
+            "--seeds",
+            "1",
+            "--iterations",
+            "3",
+            "--noise",
+            "1",
+            "--rows",
+            "pid,smc-bl,ilc-paper,ilc",
+        ],
     ));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    for key in ["pid", "smc-bl", "ilc"] {
+    for key in ["pid", "smc-bl", "ilc-paper", "ilc"] {
         assert!(stdout.contains(&format!("live check {key}: processes match")), "{stdout}");
     }
 }

@@ -105,7 +105,7 @@ fn gains_files_the_gains_service_would_refuse_are_not_flown() {
         let gains = sandbox.file(
             "gains.toml",
             &format!(
-                "kp = {kp}\nkd = 0.0\nmode = \"normalized\"\nreward = 1.0\nsource = \"test\"\nseed = 1\n\
+                "kp = {kp}\nkd = 0.0\nmode = \"norm-optimal\"\nreward = 1.0\nsource = \"test\"\nseed = 1\n\
                  evaluations = 1\nactions = 1\n"
             ),
         );

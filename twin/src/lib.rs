@@ -17,6 +17,9 @@ use rlilc_contract::config::Scenario;
 use rlilc_contract::metrics::{IterationMetrics, MetricDetail};
 use rlilc_contract::wire::{Command, IterationReport, State};
 use rlilc_controller::Controller;
+/// The convergence certificate of the controller's learning law (for the learner and the
+/// comparison, which reach the controller only through the twin).
+pub use rlilc_controller::certificate::Certificate;
 use rlilc_plant::sim::Simulator;
 
 /// One finished iteration.

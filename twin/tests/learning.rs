@@ -48,15 +48,72 @@ fn faithful_paper_gains_diverge_and_the_guard_drops_the_feedforward() {
     assert!((after.total_error_m_s / reports[0].total_error_m_s - 1.0).abs() < 0.01);
 }
 
-/// The recommended mode converges monotonically for 30 noise-free iterations.
+/// The normalized PD law converges monotonically for 30 noise-free iterations.
 #[test]
 fn normalized_mode_converges_monotonically_for_30_iterations() {
-    let reports = fly(&quiet(), 30);
+    let mut s = quiet();
+    s.ilc.mode = IlcMode::Normalized;
+    let reports = fly(&s, 30);
     let e: Vec<f64> = reports.iter().map(|r| r.total_error_m_s).collect();
     for k in 1..e.len() {
         assert!(e[k] <= e[k - 1], "E grew at iteration {k}: {:?}", &e[k - 1..=k]);
     }
     assert!(e[29] < 0.01 * e[0], "E_29 / E_0 = {}", e[29] / e[0]);
+}
+
+/// The norm-optimal law (the default) removes the bias and the start-up transient in one
+/// noise-free step, on both thrust biases, and stays there.
+#[test]
+fn norm_optimal_mode_converges_in_one_step() {
+    for bias in [rlilc_contract::config::ThrustBias::Paper, rlilc_contract::config::ThrustBias::Hover] {
+        let mut s = quiet();
+        s.pid.u1_bias = bias;
+        assert_eq!(s.ilc.mode, IlcMode::NormOptimal);
+        let e: Vec<f64> = fly(&s, 6).iter().map(|r| r.total_error_m_s).collect();
+        assert!(e[1] < 2e-3 * e[0], "{bias:?}: E_1 / E_0 = {}", e[1] / e[0]);
+        assert!(e.iter().skip(1).all(|&v| v < 2e-3 * e[0]), "{bias:?}: {e:?}");
+    }
+}
+
+/// The controller's internal model (`rlilc_controller::model`) is the simulator's response:
+/// an impulse of feedforward on each channel, flown on the nonlinear twin while hovering,
+/// moves the error as the Markov parameters say, within 1 % of the response's peak.
+#[test]
+fn the_lifted_model_matches_an_impulse_flown_on_the_simulator() {
+    struct Trace(Vec<[f64; 3]>);
+    impl rlilc_twin::Observer for Trace {
+        fn sample(&mut self, state: &rlilc_contract::wire::State, _: &rlilc_contract::wire::Command) {
+            self.0.push(state.true_position_m);
+        }
+    }
+    let mut s = quiet();
+    s.run.method = Method::Ilc;
+    s.trajectory.kind = rlilc_contract::config::TrajectoryKind::Hover;
+    s.trajectory.duration_s = 20.0;
+    s.pid.u1_bias = rlilc_contract::config::ThrustBias::Hover;
+    let model = rlilc_controller::model::ClosedLoopModel::new(&s);
+    let (at, size) = (100, [1.0, 0.01, 0.01]);
+    for (channel, axis) in [(0, 2), (1, 0), (2, 1)] {
+        let run = |impulse: bool| {
+            let mut twin = Twin::new(&s, MetricDetail::Basic);
+            if impulse {
+                let mut state = twin.controller().learning_state();
+                state.feedforward.channels[channel][at] = size[channel];
+                twin.controller_mut().restore(state).unwrap();
+            }
+            let mut trace = Trace(Vec::new());
+            twin.fly_iteration_observed(&mut trace);
+            trace.0
+        };
+        let (base, kicked) = (run(false), run(true));
+        let h = &model.markov[channel];
+        let peak = h.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (j, &hj) in h.iter().enumerate().take(base.len() - at) {
+            // e = p_d - y: the error moves opposite to the position.
+            let measured = -(kicked[at + j][axis] - base[at + j][axis]) / size[channel];
+            assert!((measured - hj).abs() < 0.01 * peak, "channel {channel}, sample {j}: {measured} vs {hj}");
+        }
+    }
 }
 
 /// A unit impulse in the thrust feedforward first moves z two samples later, by -dt^2/m.

@@ -1,0 +1,159 @@
+//! The controller's internal model of its own closed loop: how a unit of feedforward on each
+//! channel moves the tracking error, sample by sample (the Markov parameters h_c(j)).
+//!
+//! The model-based learning law and the convergence certificate are built on it. It is computed,
+//! not measured: the controller's own feedback law ([`Pid`] and [`AttitudeLoop`], the same code
+//! that flies) closed around the vehicle linearized at hover (small angles, yaw 0, thrust m g),
+//! integrated with the plant's forward Euler at the scenario's dt. The controller never sees the
+//! plant's code: what it knows of the vehicle is the scenario's `[vehicle]` section, as a
+//! controller of a real vehicle knows its nominal parameters. `twin/tests/learning.rs` checks
+//! the model against an impulse flown on the nonlinear simulator.
+
+use crate::feedback::{AttitudeLoop, LoopInput, Pid};
+use rlilc_contract::config::Scenario;
+
+/// The longest impulse response kept [s]: the slowest default loop (horizontal, zeta 0.9,
+/// omega 1 rad/s) has decayed below 1e-6 of its peak well before.
+const MAX_RESPONSE_S: f64 = 15.0;
+
+/// Responses are cut where every later sample is below this fraction of the peak.
+const TAIL_FRACTION: f64 = 1e-7;
+
+/// The closed loop's impulse responses, one per feedforward channel (thrust, pitch, roll).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClosedLoopModel {
+    /// `markov[c][j]`: the error on channel c's axis j samples after a unit feedforward impulse on
+    /// channel c [m per N for thrust, m per rad for pitch and roll]. `markov[c][0]` is 0: no input
+    /// moves the position it is computed from.
+    pub markov: [Vec<f64>; 3],
+    /// Sample period [s].
+    pub dt_s: f64,
+}
+
+impl ClosedLoopModel {
+    /// The model of `scenario`'s PID loop (the feedback every learning law flies on).
+    pub fn new(scenario: &Scenario) -> Self {
+        let dt = scenario.timing.dt_s;
+        let max_len = ((MAX_RESPONSE_S / dt).round() as usize).min(scenario.horizon_samples() + 1).max(1);
+        let markov = std::array::from_fn(|c| {
+            let mut h = impulse_response(scenario, c, max_len);
+            let peak = h.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let keep = h.iter().rposition(|v| v.abs() > TAIL_FRACTION * peak).map_or(1, |i| i + 1);
+            h.truncate(keep.max(1));
+            h
+        });
+        Self { markov, dt_s: dt }
+    }
+
+    /// The first sample a feedforward impulse reaches (the channel's relative degree).
+    pub fn relative_degree(&self, channel: usize) -> usize {
+        self.markov[channel].iter().position(|&v| v != 0.0).unwrap_or(self.markov[channel].len())
+    }
+
+    /// The steady-state error per unit of constant feedforward (the sum of the Markov
+    /// parameters; 0 when the loop integrates).
+    pub fn dc_gain(&self, channel: usize) -> f64 {
+        self.markov[channel].iter().sum()
+    }
+}
+
+/// Deviation from hover of the linearized vehicle: position, velocity, attitude (roll, pitch)
+/// and their rates.
+#[derive(Debug, Clone, Copy, Default)]
+struct Deviation {
+    position_m: [f64; 3],
+    velocity_m_s: [f64; 3],
+    attitude_rad: [f64; 2],
+    rate_rad_s: [f64; 2],
+}
+
+/// Error e = -position on `channel`'s axis after a unit impulse of feedforward `channel` at
+/// sample 0, through the controller's own loop, for `len` samples.
+fn impulse_response(scenario: &Scenario, channel: usize, len: usize) -> Vec<f64> {
+    let v = &scenario.vehicle;
+    let (m, g, dt) = (v.mass_kg, v.gravity_m_s2, scenario.timing.dt_s);
+    let mut pid = Pid::new(scenario);
+    let attitude = AttitudeLoop::new(scenario);
+    let bias = scenario.u1_bias_n();
+    let delay = scenario.pid.feedback_delay_samples == 1;
+    let axis = [2, 0, 1][channel];
+    let mut s = Deviation::default();
+    let mut delayed: Option<LoopInput> = None;
+    let mut out = Vec::with_capacity(len);
+    for n in 0..len {
+        out.push(-s.position_m[axis]);
+        // The controller's step (`Controller::step`), with reference 0 and exact measurements.
+        let mut now = LoopInput { tilt_cos: 1.0, ..LoopInput::default() };
+        for i in 0..3 {
+            now.error_m[i] = -s.position_m[i];
+            now.error_rate_m_s[i] = -s.velocity_m_s[i];
+        }
+        let input = if delay { delayed.unwrap_or(now) } else { now };
+        delayed = Some(now);
+        let sp = pid.step(&input);
+        let mut ff = [0.0; 3];
+        if n == 0 {
+            ff[channel] = 1.0;
+        }
+        // Deviations from hover: the thrust the loop adds to its bias, the set-points as flown.
+        let thrust_n = sp.thrust_n - bias + ff[0];
+        let (pitch_sp, roll_sp) = (sp.pitch_rad + ff[1], sp.roll_rad + ff[2]);
+        let attitude_rad = [s.attitude_rad[0], s.attitude_rad[1], 0.0];
+        let rate = [s.rate_rad_s[0], s.rate_rad_s[1], 0.0];
+        let [u2, u3, _] = attitude.torques(roll_sp, pitch_sp, &attitude_rad, &rate);
+        // The plant's equations (`plant::model::derivative`) linearized at hover, forward Euler.
+        let [roll, pitch] = s.attitude_rad;
+        let accel = [-g * pitch, g * roll, -thrust_n / m];
+        let angular = [v.arm_length_m * u2 / v.jxx_kg_m2, v.arm_length_m * u3 / v.jyy_kg_m2];
+        for i in 0..3 {
+            s.position_m[i] += dt * s.velocity_m_s[i];
+            s.velocity_m_s[i] += dt * accel[i];
+        }
+        for i in 0..2 {
+            s.attitude_rad[i] += dt * s.rate_rad_s[i];
+            s.rate_rad_s[i] += dt * angular[i];
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_abs_diff_eq;
+
+    #[test]
+    fn relative_degrees_follow_forward_euler() {
+        let model = ClosedLoopModel::new(&Scenario::default());
+        // Thrust -> velocity -> position: 2 samples; pitch set-point -> rate -> angle -> velocity
+        // -> position: 4.
+        assert_eq!(model.relative_degree(0), 2);
+        assert_eq!(model.relative_degree(1), 4);
+        assert_eq!(model.relative_degree(2), 4);
+    }
+
+    #[test]
+    fn first_markov_parameters_are_the_integrator_chain() {
+        let s = Scenario::default();
+        let model = ClosedLoopModel::new(&s);
+        let (dt, m, g) = (s.timing.dt_s, s.vehicle.mass_kg, s.vehicle.gravity_m_s2);
+        // +1 N lifts the vehicle (-z in NED), so the error p_d - y grows by dt^2/m.
+        assert_abs_diff_eq!(model.markov[0][2], dt * dt / m, epsilon = 1e-15);
+        // +1 rad of pitch set-point tilts the nose up: toward -x, the error grows.
+        let ka = s.pid.attitude_kp;
+        assert_abs_diff_eq!(model.markov[1][4], g * ka * dt.powi(4), epsilon = 1e-15);
+        // +1 rad of roll moves toward +y: the error falls.
+        assert_abs_diff_eq!(model.markov[2][4], -g * ka * dt.powi(4), epsilon = 1e-15);
+    }
+
+    #[test]
+    fn a_proportional_loop_holds_the_dc_inverse() {
+        // No integrator by default: a constant feedforward F leaves a steady error F / (m kpz) on
+        // z and theta g / kpxy on x, the inverses of the normalized law's DC scale.
+        let s = Scenario::default();
+        let model = ClosedLoopModel::new(&s);
+        assert_abs_diff_eq!(model.dc_gain(0), 1.0 / (s.vehicle.mass_kg * s.pid.kpz), epsilon = 1e-6);
+        assert_abs_diff_eq!(model.dc_gain(1), s.vehicle.gravity_m_s2 / s.pid.kpxy, epsilon = 1e-5);
+        assert!(model.markov.iter().all(|h| h.len() < 1501), "responses decay within 15 s");
+    }
+}

@@ -76,6 +76,7 @@ const KEYS: &[(&str, &str, Kind)] = &[
     ("ilc", "lead_z", U(100)),
     ("ilc", "lead_xy", U(100)),
     ("ilc", "q_cutoff_hz", F(0.0, 5000.0)),
+    ("ilc", "q_cutoff_xy_hz", F(0.0, 5000.0)),
     ("ilc", "divergence_factor", F(1.0, 1e6)),
     ("ilc", "basis_spacing_samples", U(1000)),
     ("ilc", "averaging_after", U(1000)),

@@ -368,6 +368,11 @@ pub struct Ilc {
     /// Cut-off of the zero-phase Q-filter (normalized mode; 0 disables it) [Hz]: 0, or from
     /// [`MIN_Q_CUTOFF_HZ`] up to below the Nyquist frequency 0.5 / `timing.dt_s`.
     pub q_cutoff_hz: f64,
+    /// Cut-off of the Q-filter of the pitch and roll channels [Hz], the same rule; unset: the
+    /// same as `q_cutoff_hz`. The horizontal loops are slower than the vertical one, and a filter
+    /// set for thrust leaves their start-up transient (`docs/CONTROL.md`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_cutoff_xy_hz: Option<f64>,
     /// An iteration whose total error exceeds this factor times the first's marks the run diverged;
     /// in (1, 1e6].
     pub divergence_factor: f64,
@@ -394,6 +399,7 @@ impl Default for Ilc {
             lead_z: 2,
             lead_xy: 2,
             q_cutoff_hz: 0.2,
+            q_cutoff_xy_hz: None,
             divergence_factor: 20.0,
             basis_spacing_samples: 20,
             averaging_after: None,
@@ -402,6 +408,11 @@ impl Default for Ilc {
 }
 
 impl Ilc {
+    /// The Q-filter cut-off of the pitch and roll channels [Hz].
+    pub fn q_cutoff_xy_hz(&self) -> f64 {
+        self.q_cutoff_xy_hz.unwrap_or(self.q_cutoff_hz)
+    }
+
     /// Updates after which the learning gain decays: `averaging_after` if set, else 2 for the
     /// norm-optimal law (it lands in one step, so averaging from the third keeps the noise out)
     /// and 0 (constant gain) for the PD laws, whose slower convergence a decaying gain would
@@ -970,16 +981,19 @@ impl Scenario {
             return Err(value("ilc.lead_xy", format!("at most 100 samples, got {}", i.lead_xy)));
         }
         let nyquist = 0.5 / tm.dt_s;
-        if !(i.q_cutoff_hz == 0.0 || (i.q_cutoff_hz >= MIN_Q_CUTOFF_HZ && i.q_cutoff_hz < nyquist)) {
-            return Err(value(
-                "ilc.q_cutoff_hz",
-                format!(
-                    "must be 0 (no filter) or lie in [{MIN_Q_CUTOFF_HZ}, {nyquist}) Hz (below the Nyquist \
-                     frequency of timing.dt_s = {} s), got {}",
-                    Num(tm.dt_s),
-                    Num(i.q_cutoff_hz)
-                ),
-            ));
+        for (key, cutoff) in [("ilc.q_cutoff_hz", i.q_cutoff_hz), ("ilc.q_cutoff_xy_hz", i.q_cutoff_xy_hz())]
+        {
+            if !(cutoff == 0.0 || (cutoff >= MIN_Q_CUTOFF_HZ && cutoff < nyquist)) {
+                return Err(value(
+                    key,
+                    format!(
+                        "must be 0 (no filter) or lie in [{MIN_Q_CUTOFF_HZ}, {nyquist}) Hz (below the Nyquist \
+                         frequency of timing.dt_s = {} s), got {}",
+                        Num(tm.dt_s),
+                        Num(cutoff)
+                    ),
+                ));
+            }
         }
         if !(1..=MAX_BASIS_SPACING).contains(&i.basis_spacing_samples) {
             return Err(value(

@@ -141,7 +141,7 @@ fn iteration_matrix(
         }
     }
     let mut t = DMatrix::<f64>::identity(window, window) + l * p;
-    let cutoff = scenario.ilc.q_cutoff_hz;
+    let cutoff = if channel == 0 { scenario.ilc.q_cutoff_hz } else { scenario.ilc.q_cutoff_xy_hz() };
     if scenario.ilc.mode == IlcMode::Normalized && cutoff > 0.0 {
         let mut filter = ZeroPhaseFilter::<1>::new(cutoff, 1.0 / scenario.timing.dt_s, window);
         let mut column = vec![0.0; window];

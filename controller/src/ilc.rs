@@ -85,8 +85,8 @@ pub struct Ilc {
     kp: f64,
     kd: f64,
     dt_s: f64,
-    /// The Q-filter, all three channels in one pass.
-    filter: Option<ZeroPhaseFilter<3>>,
+    /// The Q-filters of the PD law (normalized mode).
+    filter: QFilter,
     /// `correction[n][c]`: the channels' updated feedforward before the Q-filter.
     correction: Vec<[f64; 3]>,
     /// The model-based law (norm-optimal mode) and one axis of the error for it.
@@ -110,11 +110,10 @@ impl Ilc {
                 [scenario.vehicle.mass_kg * scenario.pid.kpz, xy, xy]
             }
         };
-        let filter = match ilc.mode {
-            IlcMode::Normalized if ilc.q_cutoff_hz > 0.0 => {
-                Some(ZeroPhaseFilter::new(ilc.q_cutoff_hz, 1.0 / scenario.timing.dt_s, horizon + 1))
-            }
-            _ => None,
+        let filter = if ilc.mode == IlcMode::Normalized {
+            QFilter::new(ilc.q_cutoff_hz, ilc.q_cutoff_xy_hz(), 1.0 / scenario.timing.dt_s, horizon + 1)
+        } else {
+            QFilter::None
         };
         Self {
             mode: ilc.mode,
@@ -228,12 +227,67 @@ impl Ilc {
                 corrected[c] = ff.channels[c][n] + CHANNEL_SIGN[c] * (lp * ebar + ld * dbar);
             }
         }
-        if let Some(filter) = &mut self.filter {
-            filter.apply_lanes(&mut self.correction);
-        }
+        self.filter.apply(&mut self.correction);
         for (c, channel) in ff.channels.iter_mut().enumerate() {
             for (v, corrected) in channel.iter_mut().zip(&self.correction) {
                 *v = corrected[c];
+            }
+        }
+    }
+}
+
+/// The PD law's zero-phase Q-filters: none, one cut-off for all three channels (filtered in one
+/// interleaved pass), or one for thrust and another for pitch and roll.
+#[derive(Debug, Clone)]
+enum QFilter {
+    None,
+    Shared(ZeroPhaseFilter<3>),
+    Split {
+        z: Option<ZeroPhaseFilter<1>>,
+        xy: Option<ZeroPhaseFilter<2>>,
+        z_lane: Vec<[f64; 1]>,
+        xy_lanes: Vec<[f64; 2]>,
+    },
+}
+
+impl QFilter {
+    /// Cut-offs of 0 disable a channel's filter.
+    fn new(cutoff_z_hz: f64, cutoff_xy_hz: f64, sample_hz: f64, len: usize) -> Self {
+        if cutoff_z_hz == cutoff_xy_hz {
+            return if cutoff_z_hz > 0.0 {
+                Self::Shared(ZeroPhaseFilter::new(cutoff_z_hz, sample_hz, len))
+            } else {
+                Self::None
+            };
+        }
+        Self::Split {
+            z: (cutoff_z_hz > 0.0).then(|| ZeroPhaseFilter::new(cutoff_z_hz, sample_hz, len)),
+            xy: (cutoff_xy_hz > 0.0).then(|| ZeroPhaseFilter::new(cutoff_xy_hz, sample_hz, len)),
+            z_lane: vec![[0.0]; len],
+            xy_lanes: vec![[0.0; 2]; len],
+        }
+    }
+
+    /// Filters `x[n][channel]` in place (no allocation: per lane the arithmetic is that of
+    /// filtering the lane alone, so a split filter with equal cut-offs gives the shared one's
+    /// numbers).
+    fn apply(&mut self, x: &mut [[f64; 3]]) {
+        match self {
+            Self::None => {}
+            Self::Shared(filter) => filter.apply_lanes(x),
+            Self::Split { z, xy, z_lane, xy_lanes } => {
+                if let Some(z) = z {
+                    let lane = &mut z_lane[..x.len()];
+                    lane.iter_mut().zip(x.iter()).for_each(|(l, v)| l[0] = v[THRUST]);
+                    z.apply_lanes(lane);
+                    x.iter_mut().zip(lane.iter()).for_each(|(v, l)| v[THRUST] = l[0]);
+                }
+                if let Some(xy) = xy {
+                    let lanes = &mut xy_lanes[..x.len()];
+                    lanes.iter_mut().zip(x.iter()).for_each(|(l, v)| *l = [v[PITCH], v[ROLL]]);
+                    xy.apply_lanes(lanes);
+                    x.iter_mut().zip(lanes.iter()).for_each(|(v, l)| [v[PITCH], v[ROLL]] = *l);
+                }
             }
         }
     }
@@ -312,6 +366,37 @@ mod tests {
         let ilc = Ilc::new(&s);
         assert_abs_diff_eq!(ilc.channel_gains(THRUST).0, 0.5 * 1.5 * s.pid.kpz, epsilon = 1e-12);
         assert_abs_diff_eq!(ilc.channel_gains(PITCH).0, 0.5 * s.pid.kpxy / 9.81, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn pitch_and_roll_can_have_their_own_cutoff() {
+        let mut s = scenario(IlcMode::Normalized);
+        s.trajectory.duration_s = 20.0;
+        let horizon = s.horizon_samples();
+        let errors: Vec<[f64; 3]> = (0..=horizon)
+            .map(|n| [0.1 * (n as f64 * 0.05).sin(), 0.0, 0.1 * (n as f64 * 0.05).sin()])
+            .collect();
+        let run = |xy: Option<f64>| {
+            let mut s = s.clone();
+            s.ilc.q_cutoff_xy_hz = xy;
+            let mut ff = Feedforward::zeros(horizon);
+            Ilc::new(&s).update(&mut ff, &errors);
+            ff
+        };
+        let (shared, same, wide) = (run(None), run(Some(0.2 + 1e-12)), run(Some(2.0)));
+        // A 0.8 Hz error: the 0.2 Hz filter removes most of it, a 2 Hz one keeps it.
+        let amplitude = |c: &[f64]| c[500..1500].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(amplitude(&wide.channels[PITCH]) > 5.0 * amplitude(&shared.channels[PITCH]));
+        assert_eq!(wide.channels[THRUST], shared.channels[THRUST], "thrust keeps q_cutoff_hz");
+        // Split filters with (almost) the same cut-off give the shared pass's numbers.
+        for c in [THRUST, PITCH] {
+            let diff = same.channels[c]
+                .iter()
+                .zip(&shared.channels[c])
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(diff < 1e-9, "channel {c}: {diff}");
+        }
     }
 
     #[test]

@@ -93,11 +93,6 @@ impl NormOptimalModel {
         self.channels[0].knots
     }
 
-    /// Eigenvalues of A for a channel, ascending.
-    pub fn eigenvalues(&self, channel: usize) -> &DVector<f64> {
-        &self.channels[channel].eigenvalues
-    }
-
     /// The weight r of a relative weight w: w^2 lambda_max(A).
     pub fn weight(&self, channel: usize, relative: f64) -> f64 {
         relative * relative * self.channels[channel].eigenvalues.max()

@@ -23,7 +23,7 @@ use crate::ilc::Ilc;
 use crate::model::ClosedLoopModel;
 use crate::qfilter::ZeroPhaseFilter;
 use nalgebra::DMatrix;
-use rlilc_contract::config::{IlcForm, IlcMode, Scenario};
+use rlilc_contract::config::Scenario;
 use rlilc_contract::wire::Method;
 
 /// The window of the horizon the PD-type laws' matrices are formed on [s]: far longer than the
@@ -65,7 +65,7 @@ impl Certificate {
         }
         let model = ClosedLoopModel::new(scenario);
         let dt = scenario.timing.dt_s;
-        let window = ((WINDOW_S / dt).round() as usize).clamp(8, scenario.horizon_samples() + 1);
+        let window = ((WINDOW_S / dt).round() as usize).min(scenario.horizon_samples() + 1).max(1);
         let channels = std::array::from_fn(|c| {
             let t = iteration_matrix(scenario, &ilc, &model, c, window);
             let spectral_norm = t.singular_values().max();
@@ -125,10 +125,7 @@ fn iteration_matrix(
     );
     let (lp, ld) = ilc.channel_gains(channel);
     let lead = ilc.lead(channel);
-    let d_scale = match scenario.ilc.form {
-        IlcForm::Difference => 1.0,
-        IlcForm::Derivative => 1.0 / scenario.timing.dt_s,
-    };
+    let d_scale = ilc.difference_scale();
     let sign = Ilc::correction_sign(channel);
     // (L e)(n) = sign (lp e(n + lead) + ld d_scale (e(n + lead) - e(n + lead - 1))).
     let mut l = DMatrix::<f64>::zeros(window, window);
@@ -141,8 +138,8 @@ fn iteration_matrix(
         }
     }
     let mut t = DMatrix::<f64>::identity(window, window) + l * p;
-    let cutoff = if channel == 0 { scenario.ilc.q_cutoff_hz } else { scenario.ilc.q_cutoff_xy_hz() };
-    if scenario.ilc.mode == IlcMode::Normalized && cutoff > 0.0 {
+    let cutoff = crate::ilc::q_cutoff_hz(&scenario.ilc, channel);
+    if cutoff > 0.0 {
         let mut filter = ZeroPhaseFilter::<1>::new(cutoff, 1.0 / scenario.timing.dt_s, window);
         let mut column = vec![0.0; window];
         for j in 0..window {
@@ -157,6 +154,7 @@ fn iteration_matrix(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rlilc_contract::config::IlcMode;
 
     fn with(mode: IlcMode, kp: f64, kd: f64) -> Scenario {
         let mut s = Scenario::default();
@@ -173,6 +171,15 @@ mod tests {
         let c = Certificate::of(&with(IlcMode::Faithful, 0.6, 0.9));
         assert!(!c.monotone(), "{c:?}");
         assert!(c.channels[1].spectral_norm > 2.0, "{c:?}");
+    }
+
+    #[test]
+    fn a_horizon_shorter_than_the_window_is_certified_on_what_there_is() {
+        let mut s = with(IlcMode::Normalized, 1.0, 0.0);
+        s.trajectory.duration_s = 0.05;
+        let c = Certificate::of(&s);
+        assert_eq!(c.window_samples, 6);
+        assert!(c.norm().is_finite(), "{c:?}");
     }
 
     #[test]

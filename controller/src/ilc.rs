@@ -19,7 +19,7 @@
 
 use crate::norm_optimal::NormOptimal;
 use crate::qfilter::ZeroPhaseFilter;
-use rlilc_contract::config::{IlcForm, IlcMode, Scenario};
+use rlilc_contract::config::{Ilc as IlcConfig, IlcForm, IlcMode, Scenario};
 use rlilc_contract::wire::Method;
 
 /// Channel index of the thrust feedforward.
@@ -110,11 +110,12 @@ impl Ilc {
                 [scenario.vehicle.mass_kg * scenario.pid.kpz, xy, xy]
             }
         };
-        let filter = if ilc.mode == IlcMode::Normalized {
-            QFilter::new(ilc.q_cutoff_hz, ilc.q_cutoff_xy_hz(), 1.0 / scenario.timing.dt_s, horizon + 1)
-        } else {
-            QFilter::None
-        };
+        let filter = QFilter::new(
+            q_cutoff_hz(ilc, THRUST),
+            q_cutoff_hz(ilc, PITCH),
+            1.0 / scenario.timing.dt_s,
+            horizon + 1,
+        );
         Self {
             mode: ilc.mode,
             form: ilc.form,
@@ -182,6 +183,15 @@ impl Ilc {
         self.lead[channel]
     }
 
+    /// What the PD law's difference e(n + lead) - e(n + lead - 1) is multiplied by: 1, or 1/dt in
+    /// the derivative form.
+    pub fn difference_scale(&self) -> f64 {
+        match self.form {
+            IlcForm::Difference => 1.0,
+            IlcForm::Derivative => 1.0 / self.dt_s,
+        }
+    }
+
     /// The sign of a channel's PD correction (NED, e = p_d - y).
     pub fn correction_sign(channel: usize) -> f64 {
         CHANNEL_SIGN[channel]
@@ -208,10 +218,7 @@ impl Ilc {
             }
             return;
         }
-        let d_scale = match self.form {
-            IlcForm::Difference => 1.0,
-            IlcForm::Derivative => 1.0 / self.dt_s,
-        };
+        let d_scale = self.difference_scale();
         let gains: [(f64, f64); 3] = std::array::from_fn(|c| {
             let (lp, ld) = self.channel_gains(c);
             (scale * lp, scale * ld)
@@ -233,6 +240,16 @@ impl Ilc {
                 *v = corrected[c];
             }
         }
+    }
+}
+
+/// The Q-filter cut-off of a channel [Hz]: `q_cutoff_hz` for thrust, `q_cutoff_xy_hz` for pitch
+/// and roll, in the one mode that filters (normalized); 0 (no filter) otherwise.
+pub fn q_cutoff_hz(ilc: &IlcConfig, channel: usize) -> f64 {
+    match (ilc.mode, channel) {
+        (IlcMode::Normalized, THRUST) => ilc.q_cutoff_hz,
+        (IlcMode::Normalized, _) => ilc.q_cutoff_xy_hz(),
+        _ => 0.0,
     }
 }
 

@@ -46,8 +46,6 @@ struct ChannelBasis {
 /// scenario's loop, not on the gains), read-only.
 #[derive(Debug)]
 pub struct NormOptimalModel {
-    spacing: usize,
-    horizon: usize,
     channels: [ChannelBasis; 3],
 }
 
@@ -59,7 +57,7 @@ impl NormOptimalModel {
         let horizon = scenario.horizon_samples();
         let spacing = scenario.basis_spacing();
         let channels = std::array::from_fn(|c| ChannelBasis::new(&model.markov[c], horizon, spacing));
-        Self { spacing, horizon, channels }
+        Self { channels }
     }
 
     /// The model of `scenario`, built once per distinct loop and horizon and shared: the learner
@@ -194,13 +192,13 @@ impl NormOptimal {
         &self.model
     }
 
-    /// Adds `scale` times the norm-optimal step for `errors` (the error on channel `channel`'s
-    /// axis, samples 0..=N) to `feedforward`, with step fraction `beta` and relative weight `w`.
+    /// Adds the norm-optimal step for `errors` (the error on channel `channel`'s axis, samples
+    /// 0..=N) to `feedforward`, scaled by the step fraction `beta`, with relative weight `w`.
     /// No allocation.
     pub fn update(&mut self, channel: usize, feedforward: &mut [f64], errors: &[f64], beta: f64, w: f64) {
         let model = &*self.model;
         let basis = &model.channels[channel];
-        debug_assert_eq!(errors.len(), model.horizon + 1);
+        debug_assert_eq!(errors.len(), basis.horizon + 1);
         for (j, b) in self.projected.iter_mut().enumerate() {
             let (start, column) = basis.column(j);
             *b = dot(column, &errors[start..]);
@@ -213,7 +211,7 @@ impl NormOptimal {
         }
         self.step.gemv(1.0, &basis.eigenvectors, &self.modal, 0.0);
         // u += Phi dtheta: linear between knots.
-        let d = model.spacing;
+        let d = basis.spacing;
         for (n, u) in feedforward.iter_mut().enumerate() {
             let (j, offset) = (n / d, n % d);
             let t = offset as f64 / d as f64;

@@ -13,12 +13,13 @@
 use crate::summary::{ProcessUse, Status, Summary};
 use crate::supervise::{Child, Exit, Program, available_cpus};
 use anyhow::{Context, Result, bail};
-use rlilc_contract::cli::{ProcessArgs, WaitArg};
-use rlilc_contract::config::{Clock, Scenario};
+use rlilc_contract::cli::{Override, ProcessArgs};
+use rlilc_contract::config::{Clock, Scenario, WaitStrategy};
 use rlilc_contract::log_line;
-use rlilc_contract::services::{DEEP_BUFFER, Endpoint, IpcContext, Services};
+use rlilc_contract::services::{Depth, Endpoint, IpcContext, Services, Subscriber};
 use rlilc_contract::signals;
 use rlilc_contract::wire::{IterationReport, LoopStats, Method};
+use rlilc_learner::process::{LearnerArgs, LearnerEnv};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -43,15 +44,15 @@ pub struct LaunchArgs {
 
     /// Control law (overrides `run.method`).
     #[arg(long, value_enum, value_name = "METHOD")]
-    pub method: Option<MethodArg>,
+    pub method: Option<Method>,
 
     /// How the plant waits for commands (overrides `timing.plant_wait`).
     #[arg(long, value_enum, value_name = "STRATEGY")]
-    pub plant_wait: Option<WaitArg>,
+    pub plant_wait: Option<WaitStrategy>,
 
     /// How the controller waits for states (overrides `timing.controller_wait`).
     #[arg(long, value_enum, value_name = "STRATEGY")]
-    pub controller_wait: Option<WaitArg>,
+    pub controller_wait: Option<WaitStrategy>,
 
     /// Directory for this run's files (effective scenario, controller state). Default:
     /// runs/<date>-<time>-<pid>.
@@ -130,15 +131,6 @@ pub struct LaunchArgs {
     pub no_recorder: bool,
 }
 
-/// `--learner-env` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum LearnerEnv {
-    /// In-process plant model and controller.
-    Twin,
-    /// The pipeline being launched.
-    Live,
-}
-
 /// `--plant` values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum PlantKind {
@@ -157,27 +149,6 @@ pub enum Pinning {
     Off,
 }
 
-/// `--method` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum MethodArg {
-    /// PID feedback only.
-    Pid,
-    /// PID plus the iterative-learning feedforward.
-    Ilc,
-    /// Sliding-mode control.
-    Smc,
-}
-
-impl From<MethodArg> for Method {
-    fn from(m: MethodArg) -> Self {
-        match m {
-            MethodArg::Pid => Method::Pid,
-            MethodArg::Ilc => Method::Ilc,
-            MethodArg::Smc => Method::Smc,
-        }
-    }
-}
-
 /// A launch that could not start: bad input (exit 2) or anything else (exit 1).
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
@@ -192,30 +163,14 @@ pub enum LaunchError {
 impl LaunchArgs {
     /// The effective scenario: file or built-in, with every command-line override applied.
     pub fn scenario(&self) -> Result<Scenario, LaunchError> {
-        let usage = |e: &dyn std::fmt::Display| LaunchError::Usage(e.to_string());
-        let mut scenario = self.common.scenario().map_err(|e| usage(&e))?;
-        if let Some(n) = self.iterations {
-            scenario.run.iterations = n;
-        }
-        if let Some(m) = self.method {
-            scenario.run.method = m.into();
-        }
-        if let Some(w) = self.plant_wait {
-            scenario.timing.plant_wait = w.into();
-        }
-        if let Some(w) = self.controller_wait {
-            scenario.timing.controller_wait = w.into();
-        }
-        scenario.validate().map_err(|e| match e {
-            // Name the option that set it, not only the key.
-            rlilc_contract::config::ConfigError::Value { key: "run.iterations", message }
-                if self.iterations.is_some() =>
-            {
-                LaunchError::Usage(format!("invalid value for --iterations (run.iterations): {message}"))
-            }
-            e => usage(&e),
-        })?;
-        Ok(scenario)
+        self.common
+            .scenario_with(&[
+                ("--iterations", self.iterations.map(Override::Iterations)),
+                ("--method", self.method.map(Override::Method)),
+                ("--plant-wait", self.plant_wait.map(Override::PlantWait)),
+                ("--controller-wait", self.controller_wait.map(Override::ControllerWait)),
+            ])
+            .map_err(|e| LaunchError::Usage(e.to_string()))
     }
 }
 
@@ -328,18 +283,8 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
 
     let node = endpoint.node("launcher")?;
     let services = Services::open(&node, endpoint)?;
-    let reports_sub = services
-        .iteration_report
-        .subscriber_builder()
-        .buffer_size(256.min(DEEP_BUFFER))
-        .create()
-        .ipc(|| "subscribe to iteration reports".into())?;
-    let stats_sub = services
-        .loop_stats
-        .subscriber_builder()
-        .buffer_size(64)
-        .create()
-        .ipc(|| "subscribe to loop stats".into())?;
+    let reports_sub = services.iteration_report.subscriber(Depth::Every)?;
+    let stats_sub = services.loop_stats.subscriber(Depth::Every)?;
 
     let state_file = run_dir.join("controller-state.bin");
     if !args.resume && state_file.exists() {
@@ -362,65 +307,82 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         );
     }
     let me = std::env::current_exe().context("locate the rlilc executable")?;
-    let child_args = args.common.to_child_args(&scenario_file);
+    let common = args.common.for_child(&scenario_file);
     let cpus = available_cpus();
     let pin = |k: usize| (args.pin == Pinning::Auto && cpus >= 2).then(|| cpus - 1 - k);
-    let subcommand_program = |subcommand: &[&str], cpu: Option<usize>| Program {
-        exe: me.clone(),
-        args: subcommand.iter().map(Into::into).chain(child_args.iter().cloned()).collect(),
-        cpu,
-        background: false,
-        fifo_priority: None,
-    };
-    let role_program = |role: &str, cpu: Option<usize>| subcommand_program(&[role], cpu);
-    let mut plant_program = match (&args.plant_exe, args.plant) {
-        (Some(exe), _) => Program {
-            exe: exe.clone(),
-            args: child_args.clone(),
-            cpu: pin(0),
-            background: false,
-            fifo_priority: None,
+    // Plant and controller run at SCHED_FIFO in realtime; the learner's training and grid search
+    // use every CPU but, beside a realtime plant that ticks while they run, only the time the
+    // loop leaves: the loop's processes preempt it the moment they wake.
+    let realtime = scenario.timing.clock == Clock::Realtime;
+    let fifo = (realtime && args.realtime_priority > 0).then_some(i32::from(args.realtime_priority));
+    let program = |role: Role, exe: &std::path::Path, args: Vec<std::ffi::OsString>| Program {
+        exe: exe.to_path_buf(),
+        args,
+        cpu: match role {
+            Role::Plant => pin(0),
+            Role::Controller => pin(1),
+            // The recorder sleeps between polls and takes whichever CPU is free.
+            Role::Recorder | Role::Learner => None,
         },
-        (None, PlantKind::Sim) => role_program("plant", pin(0)),
-        (None, PlantKind::Mavlink) => subcommand_program(&["bridge", "mavlink"], pin(0)),
+        background: role == Role::Learner && realtime,
+        fifo_priority: fifo.filter(|_| matches!(role, Role::Plant | Role::Controller)),
     };
-    plant_program.args.extend(args.plant_args.iter().cloned());
-    let mut controller_program = role_program("controller", pin(1));
-    let fifo = (scenario.timing.clock == Clock::Realtime && args.realtime_priority > 0)
-        .then_some(i32::from(args.realtime_priority));
-    plant_program.fifo_priority = fifo;
-    controller_program.fifo_priority = fifo;
-    controller_program.args.extend(["--state-file".into(), state_file.into()]);
+    let subcommand = |role: Role, child_args: Vec<std::ffi::OsString>| {
+        let words = role.subcommand(args.plant).iter().map(Into::into);
+        program(role, &me, words.chain(child_args).collect())
+    };
+    let mut plant_args = match (&args.plant_exe, args.plant) {
+        (Some(_), _) | (None, PlantKind::Mavlink) => common.to_args(),
+        (None, PlantKind::Sim) => {
+            rlilc_plant::process::PlantArgs { common: common.clone(), wait: None, break_contract: None }
+                .to_args()
+        }
+    };
+    plant_args.extend(args.plant_args.iter().cloned());
+    let plant_program = match &args.plant_exe {
+        Some(exe) => program(Role::Plant, exe, plant_args),
+        None => subcommand(Role::Plant, plant_args),
+    };
     // The main job: an ILC run trains the learner first (unless told otherwise); the controller
     // waits for the learned gains and flies them.
     let learning = scenario.run.method == rlilc_contract::wire::Method::Ilc
         && !args.no_learner
         && args.gains.is_none()
         && resumed.is_none();
-    if let Some(gains) = &args.gains {
-        controller_program.args.extend(["--gains".into(), gains.into()]);
-    }
-    let mut learner_program = role_program("learner", None);
-    // Training and grid search use every CPU; beside a realtime plant, which ticks while they
-    // run, only the time the loop leaves: the loop's processes preempt it the moment they wake.
-    learner_program.background = scenario.timing.clock == Clock::Realtime;
-    if learning {
-        controller_program.args.push("--await-gains".into());
-        learner_program.args.extend(["--out".into(), run_dir.clone().into(), "--deploy".into()]);
-        if args.resume {
+    let controller_program = subcommand(
+        Role::Controller,
+        rlilc_controller::process::ControllerArgs {
+            common: common.clone(),
+            wait: None,
+            state_file: Some(state_file),
+            gains: args.gains.clone(),
+            await_gains: learning,
+        }
+        .to_args(),
+    );
+    let learner_program = subcommand(
+        Role::Learner,
+        LearnerArgs {
+            common: common.clone(),
+            env: args.learner_env,
+            out: Some(run_dir.clone()),
             // Training interrupted, or done but not yet flown: continue from learner-state.json.
-            learner_program.args.push("--resume".into());
+            resume: args.resume,
+            deploy: true,
+            no_grid_search: false,
+            threads: None,
+            evaluate: None,
         }
-        if args.learner_env == LearnerEnv::Live {
-            learner_program.args.extend(["--env".into(), "live".into()]);
-        }
-    }
-    // The recorder is not pinned: it sleeps between polls and takes whichever CPU is free.
+        .to_args(),
+    );
     let recording = (!args.no_recorder).then(|| unused_path(&run_dir, "run", "mcap"));
     let recorder_program = recording.as_ref().map(|path| {
-        let mut p = role_program("recorder", None);
-        p.args.extend(["--output".into(), path.into()]);
-        p
+        let recorder = rlilc_recorder::process::RecorderArgs {
+            common: common.clone(),
+            output: path.clone(),
+            poll_ms: None,
+        };
+        subcommand(Role::Recorder, recorder.to_args())
     });
 
     let mut run = Supervisor {
@@ -436,17 +398,17 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     };
     // The recorder first, so it records from the first sample; then the plant: it owns the
     // clock; the controller starts flying as soon as it is up; the learner trains last.
-    let mut steps: Vec<(&'static str, &Program, ReadyCheck)> = Vec::new();
+    let mut steps: Vec<(Role, &Program)> = Vec::new();
     if let Some(recorder) = &recorder_program {
-        steps.push(("recorder", recorder, ReadyCheck::StateSubscriber));
+        steps.push((Role::Recorder, recorder));
     }
-    steps.push(("plant", &plant_program, ReadyCheck::StatePublisher));
-    steps.push(("controller", &controller_program, ReadyCheck::CommandPublisher));
+    steps.push((Role::Plant, &plant_program));
+    steps.push((Role::Controller, &controller_program));
     if learning {
-        steps.push(("learner", &learner_program, ReadyCheck::Started));
+        steps.push((Role::Learner, &learner_program));
     }
-    for (role, program, check) in steps {
-        if let Some(outcome) = run.start(role, program, check, &services)? {
+    for (role, program) in steps {
+        if let Some(outcome) = run.start(role, program, &services)? {
             return Ok(outcome);
         }
     }
@@ -455,8 +417,8 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
 
 /// Subscriptions of the launcher and what came through them.
 struct Inbox {
-    reports_sub: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, IterationReport, ()>,
-    stats_sub: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, LoopStats, ()>,
+    reports_sub: Subscriber<IterationReport>,
+    stats_sub: Subscriber<LoopStats>,
     reports: Vec<IterationReport>,
     last_stats: Option<LoopStats>,
 }
@@ -479,7 +441,7 @@ struct Supervisor<'a> {
     run_dir: PathBuf,
     scenario: &'a Scenario,
     started: Instant,
-    children: Vec<Child>,
+    children: Vec<(Role, Child)>,
     inbox: Inbox,
     /// The recorder's file, when recording.
     recording: Option<PathBuf>,
@@ -491,14 +453,8 @@ struct Supervisor<'a> {
 
 impl Supervisor<'_> {
     /// Starts a child and waits until its services are up; `Some(outcome)` if the launch ends here.
-    fn start(
-        &mut self,
-        role: &'static str,
-        program: &Program,
-        check: ReadyCheck,
-        services: &Services,
-    ) -> Result<Option<Outcome>> {
-        let mut child = Child::spawn(role, program)?;
+    fn start(&mut self, role: Role, program: &Program, services: &Services) -> Result<Option<Outcome>> {
+        let mut child = Child::spawn(role.name(), program)?;
         log_line!("[launch] started {role} (pid {})", child.pid);
         if let Some(priority) = program.fifo_priority {
             match crate::supervise::fifo_priority_of(child.pid) {
@@ -514,15 +470,15 @@ impl Supervisor<'_> {
             if let Some(exit) = child.poll() {
                 log_line!("[launch] {role} {exit} before it came up");
                 self.why_failed = Some(format!("the {role} {exit} before it came up"));
-                self.children.push(child);
+                self.children.push((role, child));
                 return self.finish(End::Failed).map(Some);
             }
-            if check.is_ready(services) {
-                self.children.push(child);
+            if role.is_ready(services) {
+                self.children.push((role, child));
                 return Ok(None);
             }
             if signals::stop_requested() {
-                self.children.push(child);
+                self.children.push((role, child));
                 return self.finish(End::Interrupted).map(Some);
             }
             if Instant::now() > deadline {
@@ -530,7 +486,7 @@ impl Supervisor<'_> {
                     format!("the {role} did not bring its services up within {} s", self.args.ready_timeout);
                 log_line!("[launch] {why}");
                 self.why_failed = Some(why);
-                self.children.push(child);
+                self.children.push((role, child));
                 return self.finish(End::Failed).map(Some);
             }
             std::thread::sleep(Duration::from_millis(2));
@@ -551,15 +507,15 @@ impl Supervisor<'_> {
             let ended = self
                 .children
                 .iter_mut()
-                .filter(|c| !(lost && c.role == "recorder"))
-                .filter(|c| !(c.role == "learner" && c.exit.is_some_and(Exit::success)))
-                .find_map(|c| c.poll().map(|exit| (c.role, c.pid, exit)))
-                .filter(|&(role, _, exit)| !(role == "learner" && exit.success()));
+                .filter(|(role, _)| !(lost && *role == Role::Recorder))
+                .filter(|(role, c)| !(*role == Role::Learner && c.exit.is_some_and(Exit::success)))
+                .find_map(|(role, c)| c.poll().map(|exit| (*role, c.pid, exit)))
+                .filter(|&(role, _, exit)| !(role == Role::Learner && exit.success()));
             match ended {
-                Some(("controller", _, exit)) if exit.success() => {
+                Some((Role::Controller, _, exit)) if exit.success() => {
                     return self.finish(End::Completed);
                 }
-                Some(("recorder", pid, exit)) => {
+                Some((Role::Recorder, pid, exit)) => {
                     // An observer died: the flight goes on; the launch reports it at the end.
                     log_line!(
                         "[launch] recorder (pid {pid}) {exit}; the flight goes on, unrecorded from here \
@@ -586,7 +542,7 @@ impl Supervisor<'_> {
     /// Stops what still runs and builds the outcome.
     fn finish(&mut self, end: End) -> Result<Outcome> {
         let already_ended: Vec<i32> =
-            self.children.iter_mut().filter_map(|c| c.poll().map(|_| c.pid)).collect();
+            self.children.iter_mut().filter_map(|(_, c)| c.poll().map(|_| c.pid)).collect();
         match end {
             End::Completed => {
                 // Collect the plant's final statistics before stopping it.
@@ -595,7 +551,7 @@ impl Supervisor<'_> {
                     self.inbox.drain()?;
                     std::thread::sleep(Duration::from_millis(2));
                 }
-                for child in self.children.iter_mut().filter(|c| c.role != "recorder") {
+                for (_, child) in self.children.iter_mut().filter(|(role, _)| *role != Role::Recorder) {
                     child.stop(STOP_GRACE);
                 }
             }
@@ -603,13 +559,14 @@ impl Supervisor<'_> {
                 if end == End::Interrupted {
                     // A terminal's Ctrl-C reached the children already; a `kill` of the launcher
                     // did not: forward it.
-                    for child in &mut self.children {
+                    for (_, child) in &mut self.children {
                         child.signal(libc::SIGINT);
                     }
                 }
                 // Everyone but the plant first; the plant keeps flying (its failsafe once commands
                 // stop) for the grace period, then stops too.
-                for child in self.children.iter_mut().filter(|c| c.role != "plant" && c.role != "recorder") {
+                let loop_or_observer = |role: Role| matches!(role, Role::Plant | Role::Recorder);
+                for (_, child) in self.children.iter_mut().filter(|(role, _)| !loop_or_observer(*role)) {
                     child.stop(STOP_GRACE);
                 }
                 // A lockstep plant engages its failsafe only after waiting lockstep_timeout_s for
@@ -617,7 +574,7 @@ impl Supervisor<'_> {
                 let timing = &self.scenario.timing;
                 let grace = self.args.failsafe_grace
                     + if timing.clock == Clock::Lockstep { timing.lockstep_timeout_s } else { 0.0 };
-                if let Some(plant) = self.children.iter_mut().find(|c| c.role == "plant")
+                if let Some((_, plant)) = self.children.iter_mut().find(|(role, _)| *role == Role::Plant)
                     && plant.poll().is_none()
                 {
                     std::thread::sleep(Duration::from_secs_f64(grace));
@@ -627,12 +584,12 @@ impl Supervisor<'_> {
         }
         // The recorder last, once everything it records has stopped publishing; it may still be
         // writing out a backlog (lockstep runs faster than JSON encoding).
-        if let Some(recorder) = self.children.iter_mut().find(|c| c.role == "recorder") {
+        if let Some((_, recorder)) = self.children.iter_mut().find(|(role, _)| *role == Role::Recorder) {
             recorder.stop(RECORDER_STOP_GRACE);
         }
         self.inbox.drain()?;
         let mut failed = end == End::Failed || self.recorder_lost;
-        for child in self.children.iter().filter(|c| !already_ended.contains(&c.pid)) {
+        for (_, child) in self.children.iter().filter(|(_, c)| !already_ended.contains(&c.pid)) {
             if let Some(exit) = child.exit
                 && !exit.success()
                 && exit != Exit::Signal(libc::SIGTERM)
@@ -665,8 +622,8 @@ impl Supervisor<'_> {
         let processes = self
             .children
             .iter()
-            .map(|c| ProcessUse {
-                role: c.role.to_string(),
+            .map(|(role, c)| ProcessUse {
+                role: role.name().to_string(),
                 cpu_s: c.cpu.as_secs_f64(),
                 wall_s: c.ran.as_secs_f64(),
                 exit: c.exit.map(|e| e.to_string()).unwrap_or_else(|| "running".into()),
@@ -714,34 +671,81 @@ fn unused_path(dir: &std::path::Path, stem: &str, ext: &str) -> PathBuf {
         .expect("an unbounded sequence has an unused name")
 }
 
-/// How the launcher knows a child is up: the ports it opens.
-#[derive(Debug, Clone, Copy)]
-enum ReadyCheck {
-    /// The plant publishes state.
-    StatePublisher,
-    /// The controller publishes commands.
-    CommandPublisher,
-    /// Nothing waits for it (the learner trains first).
-    Started,
-    /// The recorder subscribes to states (its last port).
-    StateSubscriber,
+/// The processes a launch starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// Records every service (first, so it records from the first sample).
+    Recorder,
+    /// The simulator or a bridge to a vehicle: it owns the clock.
+    Plant,
+    /// Flies the control law; its end is the run's end.
+    Controller,
+    /// Trains and deploys the ILC gains, then ends.
+    Learner,
 }
 
-impl ReadyCheck {
-    fn is_ready(self, services: &Services) -> bool {
-        use iceoryx2::prelude::PortFactory;
+impl Role {
+    /// The name in log lines and the summary.
+    pub fn name(self) -> &'static str {
         match self {
-            ReadyCheck::StatePublisher => services.state.dynamic_config().number_of_publishers() > 0,
-            ReadyCheck::CommandPublisher => services.command.dynamic_config().number_of_publishers() > 0,
-            ReadyCheck::Started => true,
-            ReadyCheck::StateSubscriber => services.state.dynamic_config().number_of_subscribers() > 0,
+            Role::Recorder => "recorder",
+            Role::Plant => "plant",
+            Role::Controller => "controller",
+            Role::Learner => "learner",
         }
+    }
+
+    /// The `rlilc` subcommand that runs it (a test parses each with [`crate::cli::Cli`]).
+    pub fn subcommand(self, plant: PlantKind) -> &'static [&'static str] {
+        match (self, plant) {
+            (Role::Recorder, _) => &["recorder"],
+            (Role::Plant, PlantKind::Sim) => &["plant"],
+            (Role::Plant, PlantKind::Mavlink) => &["bridge", "mavlink"],
+            (Role::Controller, _) => &["controller"],
+            (Role::Learner, _) => &["learner"],
+        }
+    }
+
+    /// Whether a child of this role is up: the ports it opens last.
+    fn is_ready(self, services: &Services) -> bool {
+        match self {
+            Role::Recorder => services.state.subscribers() > 0,
+            Role::Plant => services.state.publishers() > 0,
+            Role::Controller => services.command.publishers() > 0,
+            // Nothing waits for it: it trains first.
+            Role::Learner => true,
+        }
+    }
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::unused_path;
+    use super::{PlantKind, Role, unused_path};
+    use clap::Parser;
+
+    /// Each role's subcommand is one the `rlilc` binary runs.
+    #[test]
+    fn every_role_runs_an_rlilc_subcommand() {
+        use crate::cli::{BridgeKind, Cli, Command};
+        let parse = |role: Role, plant: PlantKind| {
+            let words = std::iter::once("rlilc").chain(role.subcommand(plant).iter().copied());
+            Cli::try_parse_from(words).map(|cli| cli.command).unwrap_or_else(|e| panic!("{role}: {e}"))
+        };
+        assert!(matches!(parse(Role::Recorder, PlantKind::Sim), Some(Command::Recorder(_))));
+        assert!(matches!(parse(Role::Plant, PlantKind::Sim), Some(Command::Plant(_))));
+        assert!(matches!(
+            parse(Role::Plant, PlantKind::Mavlink),
+            Some(Command::Bridge { kind: BridgeKind::Mavlink(_) })
+        ));
+        assert!(matches!(parse(Role::Controller, PlantKind::Sim), Some(Command::Controller(_))));
+        assert!(matches!(parse(Role::Learner, PlantKind::Sim), Some(Command::Learner(_))));
+    }
 
     #[test]
     fn recordings_get_unused_names() {

@@ -3,6 +3,8 @@
 
 use crate::config::{Clock, ConfigError, Scenario, WaitStrategy};
 use crate::services::{DEFAULT_DOMAIN, DEFAULT_VEHICLE, Endpoint};
+use crate::wire::Method;
+use std::ffi::OsString;
 use std::path::PathBuf;
 
 /// Exit code of a bad command line or scenario (clap uses 2 for usage errors too).
@@ -29,50 +31,11 @@ pub struct ProcessArgs {
 
     /// Override `timing.clock`: lockstep (as fast as possible) or realtime (100 Hz).
     #[arg(long, value_enum, value_name = "CLOCK")]
-    pub clock: Option<ClockArg>,
+    pub clock: Option<Clock>,
 
     /// Override `seed`.
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
-}
-
-/// `--clock` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ClockArg {
-    /// The plant waits for each command: deterministic, as fast as the CPUs allow.
-    Lockstep,
-    /// 100 Hz on absolute deadlines, zero-order hold of the newest command.
-    Realtime,
-}
-
-impl From<ClockArg> for Clock {
-    fn from(c: ClockArg) -> Self {
-        match c {
-            ClockArg::Lockstep => Clock::Lockstep,
-            ClockArg::Realtime => Clock::Realtime,
-        }
-    }
-}
-
-/// `--wait` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum WaitArg {
-    /// Busy-poll (a whole core).
-    Spin,
-    /// Block on an iceoryx2 event.
-    Event,
-    /// Spin for the budget, then block.
-    Hybrid,
-}
-
-impl From<WaitArg> for WaitStrategy {
-    fn from(w: WaitArg) -> Self {
-        match w {
-            WaitArg::Spin => WaitStrategy::Spin,
-            WaitArg::Event => WaitStrategy::Event,
-            WaitArg::Hybrid => WaitStrategy::Hybrid,
-        }
-    }
 }
 
 /// Where a run's files go when no directory is given: `runs/<yyyymmdd>-<hhmmss>-<pid>` (UTC).
@@ -115,20 +78,81 @@ pub enum SetupError {
     Endpoint(String),
 }
 
+/// A scenario key set on the command line. Every process applies its options this one way,
+/// through [`ProcessArgs::scenario_with`], so each override is validated with the rest of the
+/// scenario (two spinners are refused however they were asked for) and an error names the
+/// option.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Override {
+    /// `timing.clock`.
+    Clock(Clock),
+    /// `seed`.
+    Seed(u64),
+    /// `run.iterations`.
+    Iterations(u32),
+    /// `run.method`.
+    Method(Method),
+    /// `timing.plant_wait`.
+    PlantWait(WaitStrategy),
+    /// `timing.controller_wait`.
+    ControllerWait(WaitStrategy),
+}
+
+impl Override {
+    /// The scenario key it sets.
+    pub fn key(self) -> &'static str {
+        match self {
+            Self::Clock(_) => "timing.clock",
+            Self::Seed(_) => "seed",
+            Self::Iterations(_) => "run.iterations",
+            Self::Method(_) => "run.method",
+            Self::PlantWait(_) => "timing.plant_wait",
+            Self::ControllerWait(_) => "timing.controller_wait",
+        }
+    }
+
+    fn apply(self, scenario: &mut Scenario) {
+        match self {
+            Self::Clock(c) => scenario.timing.clock = c,
+            Self::Seed(s) => scenario.seed = s,
+            Self::Iterations(n) => scenario.run.iterations = n,
+            Self::Method(m) => scenario.run.method = m,
+            Self::PlantWait(w) => scenario.timing.plant_wait = w,
+            Self::ControllerWait(w) => scenario.timing.controller_wait = w,
+        }
+    }
+}
+
+/// An option and the override it asks for; `None` when the option was not given.
+pub type OptionOverride = (&'static str, Option<Override>);
+
 impl ProcessArgs {
-    /// Reads the scenario (file or built-in), applies the overrides, validates.
+    /// Reads the scenario (file or built-in), applies `--clock` and `--seed`, validates.
     pub fn scenario(&self) -> Result<Scenario, ConfigError> {
+        self.scenario_with(&[])
+    }
+
+    /// Reads the scenario, applies `--clock`, `--seed` and the process's own `options`, and
+    /// validates the result once; a value refused because of an option names the option.
+    pub fn scenario_with(&self, options: &[OptionOverride]) -> Result<Scenario, ConfigError> {
         let mut scenario = match &self.scenario {
             Some(path) => Scenario::from_file(path)?,
             None => Scenario::default(),
         };
-        if let Some(clock) = self.clock {
-            scenario.timing.clock = clock.into();
+        let common =
+            [("--clock", self.clock.map(Override::Clock)), ("--seed", self.seed.map(Override::Seed))];
+        let given: Vec<(&'static str, Override)> =
+            common.iter().chain(options).filter_map(|&(flag, o)| Some((flag, o?))).collect();
+        for &(_, o) in &given {
+            o.apply(&mut scenario);
         }
-        if let Some(seed) = self.seed {
-            scenario.seed = seed;
-        }
-        scenario.validate()?;
+        scenario.validate().map_err(|e| match e {
+            ConfigError::Value { key, message } => match given.iter().find(|(_, o)| o.key() == key) {
+                Some(&(flag, _)) => ConfigError::Flag { flag, key, message },
+                None => ConfigError::Value { key, message },
+            },
+            e => e,
+        })?;
         Ok(scenario)
     }
 
@@ -141,25 +165,157 @@ impl ProcessArgs {
 
     /// Both, as a process needs them at start.
     pub fn load(&self) -> Result<(Scenario, Endpoint), SetupError> {
-        Ok((self.scenario()?, self.endpoint()?))
+        self.load_with(&[])
     }
 
-    /// The arguments that hand the same scenario and endpoint to a child process.
-    pub fn to_child_args(&self, scenario_file: &std::path::Path) -> Vec<std::ffi::OsString> {
-        let mut args: Vec<std::ffi::OsString> = vec!["--scenario".into(), scenario_file.into()];
-        args.extend([
-            "--domain".into(),
-            self.domain.clone().into(),
-            "--vehicle".into(),
-            self.vehicle.clone().into(),
-        ]);
-        args
+    /// Both, with the process's own overrides ([`ProcessArgs::scenario_with`]).
+    pub fn load_with(&self, options: &[OptionOverride]) -> Result<(Scenario, Endpoint), SetupError> {
+        Ok((self.scenario_with(options)?, self.endpoint()?))
+    }
+
+    /// What every process does first: install the SIGINT/SIGTERM handlers, then load its scenario
+    /// (with `options`) and endpoint. What is wrong with them is logged as `[role] error: ...`
+    /// and comes back as the exit code to end with ([`EXIT_USAGE`]).
+    pub fn start_process(
+        &self,
+        role: &str,
+        options: &[OptionOverride],
+    ) -> Result<(Scenario, Endpoint), std::process::ExitCode> {
+        crate::signals::install();
+        self.load_with(options).map_err(|e| {
+            crate::log_line!("[{role}] error: {e}");
+            std::process::ExitCode::from(EXIT_USAGE)
+        })
+    }
+
+    /// The same endpoint with the scenario read from `scenario_file` (the effective scenario a
+    /// launcher wrote, overrides included): what a child process gets.
+    pub fn for_child(&self, scenario_file: &std::path::Path) -> Self {
+        Self {
+            scenario: Some(scenario_file.to_path_buf()),
+            domain: self.domain.clone(),
+            vehicle: self.vehicle.clone(),
+            clock: None,
+            seed: None,
+        }
+    }
+
+    /// The command line that parses back into these options (an external plant gets exactly
+    /// this: `--scenario FILE --domain D --vehicle V`).
+    pub fn to_args(&self) -> Vec<OsString> {
+        Argv::of::<Self>().common(self).into_args()
+    }
+}
+
+/// A child process's command line, built from the options struct it will parse. Each option's
+/// spelling is looked up in the struct's clap definition by field name, so it is written once,
+/// in its `#[arg]`; each `to_args` has a test that parses its output back.
+#[derive(Debug)]
+pub struct Argv {
+    command: clap::Command,
+    args: Vec<OsString>,
+}
+
+impl Argv {
+    /// An empty command line for the options struct `T`.
+    pub fn of<T: clap::Args>() -> Self {
+        Self { command: T::augment_args(clap::Command::new("child")), args: Vec::new() }
+    }
+
+    fn push_option(&mut self, id: &str) {
+        let long = self
+            .command
+            .get_arguments()
+            .find(|a| a.get_id() == id)
+            .and_then(|a| a.get_long())
+            .unwrap_or_else(|| panic!("`{id}` is not a long option of {}", self.command.get_name()));
+        self.args.push(format!("--{long}").into());
+    }
+
+    /// `--flag` when `on`.
+    pub fn flag(mut self, id: &str, on: bool) -> Self {
+        if on {
+            self.push_option(id);
+        }
+        self
+    }
+
+    /// `--option VALUE` when given.
+    pub fn value(mut self, id: &str, value: Option<impl Into<OsString>>) -> Self {
+        if let Some(value) = value {
+            self.push_option(id);
+            self.args.push(value.into());
+        }
+        self
+    }
+
+    /// `--option NAME` for a value-enum option, when given.
+    pub fn choice<V: clap::ValueEnum>(self, id: &str, value: Option<V>) -> Self {
+        let name = value.and_then(|v| v.to_possible_value()).map(|p| p.get_name().to_string());
+        self.value(id, name)
+    }
+
+    /// The options every process shares ([`ProcessArgs`], flattened into `T`).
+    pub fn common(self, common: &ProcessArgs) -> Self {
+        let ProcessArgs { scenario, domain, vehicle, clock, seed } = common;
+        self.value("scenario", scenario.as_ref())
+            .value("domain", Some(domain))
+            .value("vehicle", Some(vehicle))
+            .choice("clock", *clock)
+            .value("seed", seed.map(|s| s.to_string()))
+    }
+
+    /// The arguments.
+    pub fn into_args(self) -> Vec<OsString> {
+        self.args
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::civil_from_days;
+    use crate::config::{Clock, WaitStrategy};
+    use crate::wire::Method;
+
+    /// `name()` is each enum's one table of names; clap (`--clock`, `--wait`, `--method`) and
+    /// serde (scenario files) derive theirs from the variants: they must agree.
+    fn assert_names_agree<T: clap::ValueEnum + serde::Serialize + std::fmt::Debug>(
+        name: impl Fn(&T) -> &'static str,
+    ) {
+        for value in T::value_variants() {
+            let clap_name = value.to_possible_value().map(|v| v.get_name().to_string());
+            assert_eq!(clap_name.as_deref(), Some(name(value)), "clap name of {value:?}");
+            let serde_name = toml::Value::try_from(value).expect("a unit variant serializes");
+            assert_eq!(serde_name.as_str(), Some(name(value)), "serde name of {value:?}");
+        }
+    }
+
+    #[derive(Debug, clap::Parser)]
+    struct Process {
+        #[command(flatten)]
+        common: super::ProcessArgs,
+    }
+
+    #[test]
+    fn common_options_parse_back() {
+        use clap::Parser;
+        let parsed = Process::parse_from(["p", "--domain", "d", "--clock", "realtime", "--seed", "7"]).common;
+        let again = Process::parse_from(std::iter::once("p".into()).chain(parsed.to_args())).common;
+        assert_eq!(format!("{parsed:?}"), format!("{again:?}"));
+        let child = parsed.for_child(std::path::Path::new("/r/scenario.toml"));
+        assert_eq!(
+            child.to_args(),
+            ["--scenario", "/r/scenario.toml", "--domain", "d", "--vehicle", super::DEFAULT_VEHICLE]
+                .map(std::ffi::OsString::from)
+        );
+    }
+
+    #[test]
+    fn enum_names_have_one_source() {
+        assert_names_agree::<Clock>(|c| c.name());
+        assert_names_agree::<WaitStrategy>(|w| w.name());
+        assert_names_agree::<Method>(|m| m.name());
+    }
 
     #[test]
     fn civil_dates() {

@@ -44,6 +44,16 @@ pub enum ConfigError {
         /// What is wrong and what is allowed.
         message: String,
     },
+    /// A value out of its allowed range, set by a command-line option.
+    #[error("invalid value for {flag} (`{key}`): {message}")]
+    Flag {
+        /// The option, e.g. `--iterations`.
+        flag: &'static str,
+        /// The key it sets.
+        key: &'static str,
+        /// What is wrong and what is allowed.
+        message: String,
+    },
 }
 
 /// The whole scenario. Every section has defaults; an empty file is the default scenario.
@@ -548,8 +558,9 @@ impl Default for Rl {
     }
 }
 
-/// How time advances.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// How time advances. Its names (scenario files, `--clock`, summaries) are [`Clock::name`]'s;
+/// serde and clap derive the same from the variants (a test checks they agree).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Clock {
     /// 100 Hz on absolute deadlines; the newest command is held (zero-order hold).
@@ -568,8 +579,8 @@ impl Clock {
     }
 }
 
-/// How a process waits for its peer's next message.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// How a process waits for its peer's next message. Named like [`Clock`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitStrategy {
     /// Busy-poll: lowest latency, a whole core. At most one process may spin on 2 cores.
@@ -578,6 +589,18 @@ pub enum WaitStrategy {
     Event,
     /// Spin for `spin_budget_us`, then block on the event.
     Hybrid,
+}
+
+impl std::fmt::Display for Clock {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::fmt::Display for WaitStrategy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 impl WaitStrategy {

@@ -13,6 +13,9 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use std::fmt::Debug;
 
+/// The iceoryx2 version every process links (the workspace pins it exactly), for metadata.
+pub const ICEORYX2_VERSION: &str = "0.10.0";
+
 /// Version segment of every service name; bump with any incompatible contract change.
 pub const CONTRACT_VERSION: &str = "v1";
 
@@ -22,13 +25,149 @@ pub const DEFAULT_DOMAIN: &str = "rlilc_";
 /// Vehicle id of a normal single-vehicle run.
 pub const DEFAULT_VEHICLE: &str = "quad0";
 
-/// A publish-subscribe service of `T`.
-pub type PubSub<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
-/// A request-response service.
-pub type ReqRes<Req, Res> =
+/// The iceoryx2 types of the contract's ports, named once. Outside the contract crate, code
+/// opens and holds ports only through these and [`Services`]: no other module imports iceoryx2
+/// (a test checks it), so the transport's API is confined to this crate.
+pub type IpcNode = Node<ipc::Service>;
+/// A publisher of `T`.
+pub type Publisher<T> = iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>;
+/// A subscriber of `T`.
+pub type Subscriber<T> = iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>;
+/// A request-response client.
+pub type Client<Req, Res> = iceoryx2::port::client::Client<ipc::Service, Req, (), Res, ()>;
+/// A request-response server.
+pub type Server<Req, Res> = iceoryx2::port::server::Server<ipc::Service, Req, (), Res, ()>;
+/// A request a client sent, awaiting its response.
+pub type PendingResponse<Req, Res> =
+    iceoryx2::pending_response::PendingResponse<ipc::Service, Req, (), Res, ()>;
+/// A request a server received, to be answered.
+pub type ActiveRequest<Req, Res> = iceoryx2::active_request::ActiveRequest<ipc::Service, Req, (), Res, ()>;
+/// Wakes a waiting peer.
+pub type WakeNotifier = Notifier<ipc::Service>;
+/// Waits for a peer's wake-up.
+pub type WakeListener = Listener<ipc::Service>;
+/// What a contract service can carry: a shared-memory-safe wire type.
+pub trait Payload: Debug + ZeroCopySend + 'static {}
+impl<T: Debug + ZeroCopySend + 'static> Payload for T {}
+
+type PubSubFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+type ReqResFactory<Req, Res> =
     iceoryx2::service::port_factory::request_response::PortFactory<ipc::Service, Req, (), Res, ()>;
-/// An event service (wake-ups).
-pub type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// How many samples a subscriber queues.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Depth {
+    /// The newest few ([`SHALLOW_BUFFER`]): loop processes and monitors act on the latest sample.
+    Newest,
+    /// As many as the service admits (its [`StreamQos::max_buffer`]): observers that must see
+    /// every sample (recorder, launcher, learner).
+    Every,
+}
+
+/// A publish-subscribe service of `T`, opened with the contract's QoS: its ports come from here.
+#[derive(Debug)]
+pub struct Stream<T: Payload> {
+    factory: PubSubFactory<T>,
+    name: String,
+    qos: StreamQos,
+}
+
+impl<T: Payload> Stream<T> {
+    /// The full service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// A publisher.
+    pub fn publisher(&self) -> Result<Publisher<T>, IpcError> {
+        self.factory.publisher_builder().create().ipc(|| format!("create a publisher of {}", self.name))
+    }
+
+    /// A subscriber queueing `depth` samples.
+    pub fn subscriber(&self, depth: Depth) -> Result<Subscriber<T>, IpcError> {
+        let buffer = match depth {
+            Depth::Newest => SHALLOW_BUFFER,
+            Depth::Every => self.qos.max_buffer,
+        };
+        self.factory
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .ipc(|| format!("subscribe to {}", self.name))
+    }
+
+    /// Publishers connected now (a process that exits removes its ports; one killed is swept by
+    /// the next node created in the domain).
+    pub fn publishers(&self) -> usize {
+        self.factory.dynamic_config().number_of_publishers()
+    }
+
+    /// Subscribers connected now.
+    pub fn subscribers(&self) -> usize {
+        self.factory.dynamic_config().number_of_subscribers()
+    }
+
+    /// The payload's type name, size and alignment as the service records them (a peer that
+    /// created it with another layout is seen here).
+    pub fn payload_layout(&self) -> (String, usize, usize) {
+        let payload = &self.factory.static_config().message_type_details().payload;
+        (payload.type_name().to_string(), payload.size(), payload.alignment())
+    }
+}
+
+/// A request-response service, opened with the contract's QoS.
+#[derive(Debug)]
+pub struct Rpc<Req: Payload, Res: Payload> {
+    factory: ReqResFactory<Req, Res>,
+    name: String,
+}
+
+impl<Req: Payload, Res: Payload> Rpc<Req, Res> {
+    /// A client.
+    pub fn client(&self) -> Result<Client<Req, Res>, IpcError> {
+        self.factory.client_builder().create().ipc(|| format!("create a client of {}", self.name))
+    }
+
+    /// A server.
+    pub fn server(&self) -> Result<Server<Req, Res>, IpcError> {
+        self.factory.server_builder().create().ipc(|| format!("create a server of {}", self.name))
+    }
+
+    /// Servers connected now.
+    pub fn servers(&self) -> usize {
+        self.factory.dynamic_config().number_of_servers()
+    }
+}
+
+/// An event service (wake-ups), opened with the contract's QoS.
+#[derive(Debug)]
+pub struct Wake {
+    factory: EventFactory,
+    name: String,
+}
+
+impl Wake {
+    /// A listener, to wait on.
+    pub fn listener(&self) -> Result<WakeListener, IpcError> {
+        self.factory.listener_builder().create().ipc(|| format!("listen on {}", self.name))
+    }
+
+    /// A notifier, to wake the listeners.
+    pub fn notifier(&self) -> Result<WakeNotifier, IpcError> {
+        self.factory.notifier_builder().create().ipc(|| format!("notify on {}", self.name))
+    }
+
+    /// Listeners connected now.
+    pub fn listeners(&self) -> usize {
+        self.factory.dynamic_config().number_of_listeners()
+    }
+
+    /// Notifiers connected now.
+    pub fn notifiers(&self) -> usize {
+        self.factory.dynamic_config().number_of_notifiers()
+    }
+}
 
 /// An iceoryx2 operation that failed, with what was being done.
 #[derive(Debug, thiserror::Error)]
@@ -101,7 +240,7 @@ impl Endpoint {
     /// Creates this process's node. Signals are left to [`crate::signals`], so every loop
     /// decides itself how to stop. Creating a node also sweeps resources that dead processes
     /// of this domain left behind (iceoryx2's `cleanup_dead_nodes_on_creation`).
-    pub fn node(&self, role: &str) -> Result<Node<ipc::Service>, IpcError> {
+    pub fn node(&self, role: &str) -> Result<IpcNode, IpcError> {
         quiet_iceoryx_logs();
         let config = self.iceoryx_config()?;
         let name = NodeName::new(&format!("rlilc-{role}")).ipc(|| format!("name node for {role}"))?;
@@ -159,27 +298,27 @@ fn quiet_iceoryx_logs() {
 #[derive(Debug)]
 pub struct Services {
     /// Plant -> all: vehicle state, 100 Hz.
-    pub state: PubSub<State>,
+    pub state: Stream<State>,
     /// Controller -> plant: control inputs, one per state.
-    pub command: PubSub<Command>,
+    pub command: Stream<Command>,
     /// Controller -> plant: reset / end of run.
-    pub reset: ReqRes<ResetRequest, ResetResponse>,
+    pub reset: Rpc<ResetRequest, ResetResponse>,
     /// Plant -> all: loop timing at each iteration boundary.
-    pub loop_stats: PubSub<LoopStats>,
+    pub loop_stats: Stream<LoopStats>,
     /// Controller -> all: metrics per iteration.
-    pub iteration_report: PubSub<IterationReport>,
+    pub iteration_report: Stream<IterationReport>,
     /// Learner -> controller: new ILC gains.
-    pub gains: ReqRes<GainsRequest, GainsResponse>,
+    pub gains: Rpc<GainsRequest, GainsResponse>,
     /// Controller -> all: the gains in force.
-    pub current_gains: PubSub<CurrentGains>,
+    pub current_gains: Stream<CurrentGains>,
     /// Learner -> all: training progress.
-    pub learner_progress: PubSub<LearnerProgress>,
+    pub learner_progress: Stream<LearnerProgress>,
     /// Recorder -> lockstep plant: how far the recorder has read (see [`RecorderProgress`]).
-    pub recorder_progress: PubSub<RecorderProgress>,
+    pub recorder_progress: Stream<RecorderProgress>,
     /// Wakes the controller: notified after each state.
-    pub wake_controller: EventService,
+    pub wake_controller: Wake,
     /// Wakes the plant: notified after each command and reset request.
-    pub wake_plant: EventService,
+    pub wake_plant: Wake,
 }
 
 /// Buffer of a subscriber that must see every sample at full lockstep speed (the recorder,
@@ -337,13 +476,14 @@ pub fn specs() -> Vec<ServiceSpec> {
     ]
 }
 
-fn stream<T: Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
+fn stream<T: Payload>(
+    node: &IpcNode,
     endpoint: &Endpoint,
     (service, settings): (&str, StreamQos),
-) -> Result<PubSub<T>, IpcError> {
+) -> Result<Stream<T>, IpcError> {
     let name = endpoint.service_name(service);
-    node.service_builder(&name.as_str().try_into().ipc(|| format!("service name {name}"))?)
+    let factory = node
+        .service_builder(&name.as_str().try_into().ipc(|| format!("service name {name}"))?)
         .publish_subscribe::<T>()
         .history_size(settings.history)
         .subscriber_max_buffer_size(settings.max_buffer)
@@ -353,16 +493,18 @@ fn stream<T: Debug + ZeroCopySend + 'static>(
         .max_nodes(qos::MAX_NODES)
         .enable_safe_overflow(qos::SAFE_OVERFLOW)
         .open_or_create()
-        .ipc(|| format!("open service {name} (another rlilc version running in this domain?)"))
+        .ipc(|| format!("open service {name} (another rlilc version running in this domain?)"))?;
+    Ok(Stream { factory, name, qos: settings })
 }
 
-fn request_response<Req: Debug + ZeroCopySend + 'static, Res: Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
+fn request_response<Req: Payload, Res: Payload>(
+    node: &IpcNode,
     endpoint: &Endpoint,
     service: &str,
-) -> Result<ReqRes<Req, Res>, IpcError> {
+) -> Result<Rpc<Req, Res>, IpcError> {
     let name = endpoint.service_name(service);
-    node.service_builder(&name.as_str().try_into().ipc(|| format!("service name {name}"))?)
+    let factory = node
+        .service_builder(&name.as_str().try_into().ipc(|| format!("service name {name}"))?)
         .request_response::<Req, Res>()
         .max_clients(qos::MAX_CLIENTS)
         .max_servers(qos::MAX_SERVERS)
@@ -371,23 +513,26 @@ fn request_response<Req: Debug + ZeroCopySend + 'static, Res: Debug + ZeroCopySe
         .max_response_buffer_size(qos::MAX_RESPONSE_BUFFER_SIZE)
         .enable_fire_and_forget_requests(qos::FIRE_AND_FORGET)
         .open_or_create()
-        .ipc(|| format!("open service {name} (another rlilc version running in this domain?)"))
+        .ipc(|| format!("open service {name} (another rlilc version running in this domain?)"))?;
+    Ok(Rpc { factory, name })
 }
 
-fn event(node: &Node<ipc::Service>, endpoint: &Endpoint, service: &str) -> Result<EventService, IpcError> {
+fn event(node: &IpcNode, endpoint: &Endpoint, service: &str) -> Result<Wake, IpcError> {
     let name = endpoint.service_name(service);
-    node.service_builder(&name.as_str().try_into().ipc(|| format!("service name {name}"))?)
+    let factory = node
+        .service_builder(&name.as_str().try_into().ipc(|| format!("service name {name}"))?)
         .event()
         .max_notifiers(qos::MAX_NOTIFIERS)
         .max_listeners(qos::MAX_LISTENERS)
         .max_nodes(qos::MAX_NODES)
         .open_or_create()
-        .ipc(|| format!("open event service {name}"))
+        .ipc(|| format!("open event service {name}"))?;
+    Ok(Wake { factory, name })
 }
 
 impl Services {
     /// Opens (creating where needed) every service of `endpoint`.
-    pub fn open(node: &Node<ipc::Service>, endpoint: &Endpoint) -> Result<Self, IpcError> {
+    pub fn open(node: &IpcNode, endpoint: &Endpoint) -> Result<Self, IpcError> {
         Ok(Self {
             state: stream(node, endpoint, STATE)?,
             command: stream(node, endpoint, COMMAND)?,
@@ -413,24 +558,60 @@ impl Services {
 /// give it back), so the next real send runs on warm caches. After 10 ms without a send, the
 /// first one costs 5-10 us of cache misses on a small VM; a process about to send calls this
 /// while it waits.
-pub fn warm_up<T: Debug + ZeroCopySend>(
-    publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
-) {
-    use iceoryx2::port::update_connections::UpdateConnections;
-    let _ = publisher.update_connections();
+pub fn warm_up<T: Payload>(publisher: &Publisher<T>) {
+    let _ = update_connections(publisher);
     drop(publisher.loan_uninit());
+}
+
+/// Connects a publisher to subscribers that appeared since its last send (a publisher that
+/// sends rarely calls it, so a new subscriber gets its history at once).
+pub fn update_connections<T: Payload>(publisher: &Publisher<T>) -> Result<(), IpcError> {
+    use iceoryx2::port::update_connections::UpdateConnections;
+    publisher.update_connections().ipc(|| "update a publisher's connections".into())
 }
 
 /// Polls of a spinning wait between two [`warm_up`]s of the publisher that answers it (about
 /// every 50-100 us: cheap, and often enough that the send path never goes cold).
 pub const WARM_UP_EVERY_POLLS: u32 = 1024;
 
-/// A listener on an event service, or an error with context.
-pub fn listener(service: &EventService) -> Result<Listener<ipc::Service>, IpcError> {
-    service.listener_builder().create().ipc(|| "create event listener".into())
-}
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
 
-/// A notifier on an event service, or an error with context.
-pub fn notifier(service: &EventService) -> Result<Notifier<ipc::Service>, IpcError> {
-    service.notifier_builder().create().ipc(|| "create event notifier".into())
+    fn manifest(path: &Path) -> toml::Table {
+        let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        text.parse().unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    }
+
+    /// The ARCHITECTURE invariant "only the contract crate talks to iceoryx2", checked: no other
+    /// package of the workspace (nor the fuzz crate) may depend on it, so the compiler refuses an
+    /// import anywhere else. Ports are opened through [`super::Services`] and its typed streams.
+    #[test]
+    fn only_the_contract_crate_depends_on_iceoryx2() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("the workspace root");
+        let workspace = manifest(&root.join("Cargo.toml"));
+        let members = workspace["workspace"]["members"].as_array().expect("workspace.members");
+        let packages = std::iter::once(".").chain(["fuzz"]).chain(members.iter().filter_map(|m| m.as_str()));
+        let mut checked = 0;
+        for package in packages {
+            let table = manifest(&root.join(package).join("Cargo.toml"));
+            for section in ["dependencies", "dev-dependencies", "build-dependencies"] {
+                let uses =
+                    table.get(section).and_then(|d| d.as_table()).is_some_and(|d| d.contains_key("iceoryx2"));
+                assert_eq!(
+                    uses,
+                    package == "contract" && section == "dependencies",
+                    "{package}/Cargo.toml [{section}] and iceoryx2"
+                );
+            }
+            checked += 1;
+        }
+        assert!(checked >= 8, "found only {checked} packages");
+        let pin = workspace["workspace"]["dependencies"]["iceoryx2"].as_str();
+        assert_eq!(
+            pin,
+            Some(format!("={}", super::ICEORYX2_VERSION).as_str()),
+            "the workspace pins iceoryx2"
+        );
+    }
 }

@@ -121,8 +121,10 @@ impl State {
     }
 }
 
-/// Which control law produced a command (wire code of [`Command::method`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+/// Which control law produced a command (wire code of [`Command::method`]). Its names (scenario
+/// files, `--method`, tables) are [`Method::name`]'s; serde and clap derive the same from the
+/// variants (a test checks they agree).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 #[repr(u32)]
 pub enum Method {
@@ -133,6 +135,7 @@ pub enum Method {
     /// Sliding-mode control with the reference-acceleration feedforward.
     Smc = 3,
     /// The controller holds (stale state or end of run): level attitude, hover thrust.
+    #[value(skip)]
     Hold = 4,
 }
 
@@ -159,6 +162,12 @@ impl Method {
             Self::Smc => "smc",
             Self::Hold => "hold",
         }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 

@@ -9,13 +9,12 @@
 use crate::controller::Controller;
 use crate::persist;
 use anyhow::{Context, Result};
-use iceoryx2::prelude::ipc;
-use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs, WaitArg};
+use rlilc_contract::cli::{Argv, EXIT_FAILURE, EXIT_USAGE, Override, ProcessArgs};
 use rlilc_contract::clock::now_ns;
 use rlilc_contract::config::Scenario;
 use rlilc_contract::log_line;
 use rlilc_contract::metrics::MetricDetail;
-use rlilc_contract::services::{self, Endpoint, IpcContext, IpcError, Services};
+use rlilc_contract::services::{self, Depth, Endpoint, IpcContext, IpcError, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wait::Waiter;
 use rlilc_contract::wire::*;
@@ -32,7 +31,7 @@ pub struct ControllerArgs {
 
     /// How to wait for each state (overrides `timing.controller_wait`).
     #[arg(long, value_enum, value_name = "STRATEGY")]
-    pub wait: Option<WaitArg>,
+    pub wait: Option<rlilc_contract::config::WaitStrategy>,
 
     /// Learning state file: saved after every iteration and, if present at start, resumed from
     /// (the feedforward survives a controller crash). Without it nothing is saved.
@@ -49,24 +48,30 @@ pub struct ControllerArgs {
     pub await_gains: bool,
 }
 
+impl ControllerArgs {
+    /// The command line that parses back into these options (the launcher starts the
+    /// controller with it).
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        let Self { common, wait, state_file, gains, await_gains } = self;
+        Argv::of::<Self>()
+            .common(common)
+            .choice("wait", *wait)
+            .value("state_file", state_file.as_ref())
+            .value("gains", gains.as_ref())
+            .flag("await_gains", *await_gains)
+            .into_args()
+    }
+}
+
 /// Entry point; maps failures to exit codes.
 pub fn main(args: ControllerArgs) -> ExitCode {
-    signals::install();
+    let (mut scenario, endpoint) =
+        match args.common.start_process("controller", &[("--wait", args.wait.map(Override::ControllerWait))])
+        {
+            Ok(v) => v,
+            Err(code) => return code,
+        };
     rlilc_contract::clock::tighten_timer_slack();
-    let (mut scenario, endpoint) = match args.common.load() {
-        Ok(v) => v,
-        Err(e) => {
-            log_line!("[controller] error: {e}");
-            return ExitCode::from(EXIT_USAGE);
-        }
-    };
-    if let Some(w) = args.wait {
-        scenario.timing.controller_wait = w.into();
-        if let Err(e) = scenario.validate() {
-            log_line!("[controller] error: {e}");
-            return ExitCode::from(EXIT_USAGE);
-        }
-    }
     if let Some(path) = &args.gains {
         // Learned for this mode and inside the scenario's [rl] bounds: what the gains service
         // would accept.
@@ -90,8 +95,8 @@ pub fn main(args: ControllerArgs) -> ExitCode {
     }
 }
 
-type Client = iceoryx2::port::client::Client<ipc::Service, ResetRequest, (), ResetResponse, ()>;
-type Pending = iceoryx2::pending_response::PendingResponse<ipc::Service, ResetRequest, (), ResetResponse, ()>;
+type Client = services::Client<ResetRequest, ResetResponse>;
+type Pending = services::PendingResponse<ResetRequest, ResetResponse>;
 
 /// Where the controller is in the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -148,28 +153,19 @@ pub fn run(
         return Ok(());
     }
 
-    let state_sub = services
-        .state
-        .subscriber_builder()
-        .buffer_size(services::SHALLOW_BUFFER)
-        .create()
-        .ipc(|| "create state subscriber".into())?;
-    let command_pub =
-        services.command.publisher_builder().create().ipc(|| "create command publisher".into())?;
-    let reset_client: Client =
-        services.reset.client_builder().create().ipc(|| "create reset client".into())?;
-    let report_pub =
-        services.iteration_report.publisher_builder().create().ipc(|| "create report publisher".into())?;
-    let gains_server = services.gains.server_builder().create().ipc(|| "create gains server".into())?;
-    let gains_pub =
-        services.current_gains.publisher_builder().create().ipc(|| "create gains publisher".into())?;
-    let wake_plant = services::notifier(&services.wake_plant)?;
+    let state_sub = services.state.subscriber(Depth::Newest)?;
+    let command_pub = services.command.publisher()?;
+    let reset_client: Client = services.reset.client()?;
+    let report_pub = services.iteration_report.publisher()?;
+    let gains_server = services.gains.server()?;
+    let gains_pub = services.current_gains.publisher()?;
+    let wake_plant = services.wake_plant.notifier()?;
     let notify_plant = scenario.timing.plant_wait.needs_notification();
     let waiter = Waiter::new(
         scenario.timing.controller_wait,
         Duration::from_micros(scenario.timing.spin_budget_us),
         scenario.timing.period(),
-        services::listener(&services.wake_controller)?,
+        services.wake_controller.listener()?,
     );
     let publish_gains = |controller: &Controller, from_iteration: u32| -> Result<(), IpcError> {
         let (kp, kd) = controller.gains();
@@ -449,4 +445,28 @@ fn request_reset(client: &Client, request: ResetRequest) -> Result<Pending, IpcE
         .write_payload(request)
         .send()
         .ipc(|| "send reset request".into())
+}
+
+#[cfg(test)]
+mod argv_tests {
+    use super::ControllerArgs;
+    use clap::Parser;
+
+    #[test]
+    fn the_command_line_parses_back() {
+        let parsed = ControllerArgs::parse_from([
+            "x",
+            "--wait",
+            "spin",
+            "--state-file",
+            "st.bin",
+            "--gains",
+            "g.toml",
+            "--await-gains",
+            "--vehicle",
+            "v2",
+        ]);
+        let again = ControllerArgs::parse_from(std::iter::once("x".into()).chain(parsed.to_args()));
+        assert_eq!(format!("{parsed:?}"), format!("{again:?}"));
+    }
 }

@@ -7,21 +7,20 @@
 
 use crate::env::{Environment, Evaluation};
 use anyhow::{Context, Result, bail};
-use iceoryx2::prelude::ipc;
 use rlilc_contract::config::{Clock, Scenario};
-use rlilc_contract::services::{Endpoint, IpcContext, Services};
+use rlilc_contract::services::{self, Depth, Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wire::{GainsRequest, GainsResponse, IterationReport, refusal};
 use std::time::{Duration, Instant};
 
-type GainsClient = iceoryx2::port::client::Client<ipc::Service, GainsRequest, (), GainsResponse, ()>;
-type ReportSub = iceoryx2::port::subscriber::Subscriber<ipc::Service, IterationReport, ()>;
+type GainsClient = services::Client<GainsRequest, GainsResponse>;
+type ReportSub = services::Subscriber<IterationReport>;
 
 /// Evaluations through the running pipeline.
 #[derive(Debug)]
 pub struct LiveEnv {
     // The node must outlive the ports.
-    _node: iceoryx2::node::Node<ipc::Service>,
+    _node: services::IpcNode,
     client: GainsClient,
     reports: ReportSub,
     iterations: u32,
@@ -36,13 +35,8 @@ impl LiveEnv {
     pub fn connect(endpoint: &Endpoint, scenario: &Scenario) -> Result<Self> {
         let node = endpoint.node("learner-live")?;
         let services = Services::open(&node, endpoint)?;
-        let client = services.gains.client_builder().create().ipc(|| "create gains client".into())?;
-        let reports = services
-            .iteration_report
-            .subscriber_builder()
-            .buffer_size(256)
-            .create()
-            .ipc(|| "subscribe to reports".into())?;
+        let client = services.gains.client()?;
+        let reports = services.iteration_report.subscriber(Depth::Every)?;
         let per_iteration = match scenario.timing.clock {
             Clock::Realtime => Duration::from_secs_f64(scenario.trajectory.duration_s * 1.5 + 5.0),
             Clock::Lockstep => Duration::from_secs(30),
@@ -102,7 +96,7 @@ pub fn request_gains(client: &GainsClient, request: GainsRequest) -> Result<Gain
 pub fn deploy(endpoint: &Endpoint, kp: f64, kd: f64) -> Result<GainsResponse> {
     let node = endpoint.node("learner-deploy")?;
     let services = Services::open(&node, endpoint)?;
-    let client = services.gains.client_builder().create().ipc(|| "create gains client".into())?;
+    let client = services.gains.client()?;
     request_gains(&client, GainsRequest { kp, kd, reset_feedforward: 1, reserved: 0 })
         .context("deploy learned gains")
 }

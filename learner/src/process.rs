@@ -8,7 +8,7 @@ use crate::output;
 use crate::progress::Progress;
 use crate::qlearning::Learner;
 use anyhow::{Context, Result};
-use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::cli::{Argv, EXIT_FAILURE, ProcessArgs};
 use rlilc_contract::config::Scenario;
 use rlilc_contract::gains_file::{GridOptimum, LearnedGains};
 use rlilc_contract::log_line;
@@ -31,8 +31,8 @@ pub struct LearnerArgs {
 
     /// Where evaluations are flown: `twin` (in-process, parallel, fast) or `live` (through the
     /// running controller and plant of --domain/--vehicle).
-    #[arg(long, value_enum, default_value_t = EnvArg::Twin, value_name = "ENV")]
-    pub env: EnvArg,
+    #[arg(long, value_enum, default_value_t = LearnerEnv::Twin, value_name = "ENV")]
+    pub env: LearnerEnv,
 
     /// Output directory. Default: runs/<date>-<time>-<pid>.
     #[arg(long, value_name = "DIR")]
@@ -60,9 +60,28 @@ pub struct LearnerArgs {
     pub evaluate: Option<(f64, f64)>,
 }
 
-/// `--env` values.
+impl LearnerArgs {
+    /// The command line that parses back into these options (the launcher starts the learner
+    /// with it).
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        let Self { common, env, out, resume, deploy, no_grid_search, threads, evaluate } = self;
+        Argv::of::<Self>()
+            .common(common)
+            .choice("env", Some(*env))
+            .value("out", out.as_ref())
+            .flag("resume", *resume)
+            .flag("deploy", *deploy)
+            .flag("no_grid_search", *no_grid_search)
+            .value("threads", threads.map(|n| n.to_string()))
+            // `{:?}` writes the shortest digits that read back as the same f64.
+            .value("evaluate", evaluate.map(|(kp, kd)| format!("{kp:?},{kd:?}")))
+            .into_args()
+    }
+}
+
+/// `--env` values (also the launcher's `--learner-env`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum EnvArg {
+pub enum LearnerEnv {
     /// Plant model and controller in-process.
     Twin,
     /// The running pipeline over iceoryx2.
@@ -77,13 +96,9 @@ fn parse_pair(s: &str) -> Result<(f64, f64), String> {
 
 /// Entry point; maps failures to exit codes.
 pub fn main(args: LearnerArgs) -> ExitCode {
-    signals::install();
-    let (scenario, endpoint) = match args.common.load() {
+    let (scenario, endpoint) = match args.common.start_process("learner", &[]) {
         Ok(v) => v,
-        Err(e) => {
-            log_line!("[learner] error: {e}");
-            return ExitCode::from(EXIT_USAGE);
-        }
+        Err(code) => return code,
     };
     match run(&args, &scenario, &endpoint) {
         Ok(()) => ExitCode::SUCCESS,
@@ -98,8 +113,8 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
     let threads =
         args.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     let mut env: Box<dyn Environment> = match args.env {
-        EnvArg::Twin => Box::new(TwinEnv::new(scenario, threads)),
-        EnvArg::Live => Box::new(LiveEnv::connect(endpoint, scenario)?),
+        LearnerEnv::Twin => Box::new(TwinEnv::new(scenario, threads)),
+        LearnerEnv::Live => Box::new(LiveEnv::connect(endpoint, scenario)?),
     };
     if let Some((kp, kd)) = args.evaluate {
         let evaluation = env.evaluate(&[(kp, kd)])?.remove(0);
@@ -127,11 +142,7 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
     // Progress goes on the pipeline's bus too (the recorder logs it, `rlilc report` plots it).
     let node = endpoint.node("learner")?;
     let services = Services::open(&node, endpoint)?;
-    let progress_pub = services
-        .learner_progress
-        .publisher_builder()
-        .create()
-        .ipc(|| "create learner-progress publisher".into())?;
+    let progress_pub = services.learner_progress.publisher()?;
     let publish = |learner: &Learner, kp: f64, kd: f64, reward: f64, done: bool| -> Result<()> {
         let (best_p, best_r) = learner.best().unwrap_or((learner.start(), f64::NAN));
         let (best_kp, best_kd) = learner.grid().gains(best_p);
@@ -170,7 +181,7 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
         rl.start_kp,
         rl.start_kd
     );
-    let parallel = if args.env == EnvArg::Twin { threads } else { 1 };
+    let parallel = if args.env == LearnerEnv::Twin { threads } else { 1 };
     let mut progress = Progress::new(learner.episode(), rl.episodes);
     while !learner.done() {
         if signals::stop_requested() {
@@ -280,3 +291,29 @@ fn write_results(out: &Path, learner: &Learner, gains: &LearnedGains, iterations
 
 /// Name of the learned-gains file in a learner's output directory.
 pub const LEARNED_GAINS_FILE: &str = "learned-gains.toml";
+
+#[cfg(test)]
+mod argv_tests {
+    use super::LearnerArgs;
+    use clap::Parser;
+
+    #[test]
+    fn the_command_line_parses_back() {
+        let parsed = LearnerArgs::parse_from([
+            "x",
+            "--env",
+            "live",
+            "--out",
+            "o",
+            "--resume",
+            "--deploy",
+            "--no-grid-search",
+            "--threads",
+            "3",
+            "--evaluate",
+            "0.1,2.5e-3",
+        ]);
+        let again = LearnerArgs::parse_from(std::iter::once("x".into()).chain(parsed.to_args()));
+        assert_eq!(format!("{parsed:?}"), format!("{again:?}"));
+    }
+}

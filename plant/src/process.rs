@@ -20,12 +20,12 @@
 use crate::vehicle::{Control, SimVehicle, Vehicle};
 use anyhow::Result;
 use hdrhistogram::Histogram;
-use rlilc_contract::cli::{EXIT_USAGE, ProcessArgs, WaitArg};
+use rlilc_contract::cli::{Argv, Override, ProcessArgs};
 use rlilc_contract::clock::{now_ns, sleep_until_ns};
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::log_line;
 use rlilc_contract::services::IpcError;
-use rlilc_contract::services::{self, Endpoint, IpcContext, Services};
+use rlilc_contract::services::{self, Depth, Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wait::Waiter;
 use rlilc_contract::wire::*;
@@ -41,12 +41,24 @@ pub struct PlantArgs {
 
     /// How to wait for each command (overrides `timing.plant_wait`).
     #[arg(long, value_enum, value_name = "STRATEGY")]
-    pub wait: Option<WaitArg>,
+    pub wait: Option<rlilc_contract::config::WaitStrategy>,
 
     /// Break the plant contract on purpose, so tests can show that `rlilc plant-check` catches
     /// it. Never for flying.
     #[arg(long, value_enum, value_name = "FAULT", hide = true)]
     pub break_contract: Option<ContractFault>,
+}
+
+impl PlantArgs {
+    /// The command line that parses back into these options (the launcher starts the plant with it).
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        let Self { common, wait, break_contract } = self;
+        Argv::of::<Self>()
+            .common(common)
+            .choice("wait", *wait)
+            .choice("break_contract", *break_contract)
+            .into_args()
+    }
 }
 
 /// Deliberate contract violations (`--break-contract`), one per case `rlilc plant-check` must
@@ -63,23 +75,12 @@ pub enum ContractFault {
 
 /// Entry point: parses nothing itself (the caller did), maps failures to exit codes.
 pub fn main(args: PlantArgs) -> ExitCode {
-    signals::install();
+    let (scenario, endpoint) =
+        match args.common.start_process("plant", &[("--wait", args.wait.map(Override::PlantWait))]) {
+            Ok(v) => v,
+            Err(code) => return code,
+        };
     rlilc_contract::clock::tighten_timer_slack();
-    let (mut scenario, endpoint) = match args.common.load() {
-        Ok(v) => v,
-        Err(e) => {
-            log_line!("[plant] error: {e}");
-            return ExitCode::from(EXIT_USAGE);
-        }
-    };
-    if let Some(w) = args.wait {
-        scenario.timing.plant_wait = w.into();
-        // The override is checked like the file: two spinners on one machine are refused.
-        if let Err(e) = scenario.validate() {
-            log_line!("[plant] error: --wait: {e}");
-            return ExitCode::from(EXIT_USAGE);
-        }
-    }
     if let Some(fault) = args.break_contract {
         log_line!("[plant] WARNING: breaking the plant contract on purpose ({fault:?}), for tests only");
     }
@@ -196,13 +197,7 @@ enum Answer {
     Rejected,
 }
 
-type ActiveReset = iceoryx2::active_request::ActiveRequest<
-    iceoryx2::prelude::ipc::Service,
-    ResetRequest,
-    (),
-    ResetResponse,
-    (),
->;
+type ActiveReset = services::ActiveRequest<ResetRequest, ResetResponse>;
 
 /// The plant's ports and state.
 struct Plant<'a, V: Vehicle> {
@@ -223,12 +218,11 @@ struct Plant<'a, V: Vehicle> {
     foreign_since_publish: bool,
     stale_periods: u32,
     timing: Timing,
-    state_pub: iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, State, ()>,
-    command_sub: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, Command, ()>,
-    reset_server:
-        iceoryx2::port::server::Server<iceoryx2::prelude::ipc::Service, ResetRequest, (), ResetResponse, ()>,
-    stats_pub: iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, LoopStats, ()>,
-    wake_controller: iceoryx2::port::notifier::Notifier<iceoryx2::prelude::ipc::Service>,
+    state_pub: services::Publisher<State>,
+    command_sub: services::Subscriber<Command>,
+    reset_server: services::Server<ResetRequest, ResetResponse>,
+    stats_pub: services::Publisher<LoopStats>,
+    wake_controller: services::WakeNotifier,
     notify_controller: bool,
     /// Lockstep only: waits for a lagging recorder.
     pacer: Option<Pacer>,
@@ -265,7 +259,7 @@ pub fn run_vehicle<V: Vehicle>(
         scenario.timing.plant_wait,
         Duration::from_micros(scenario.timing.spin_budget_us),
         scenario.timing.period(),
-        services::listener(&services.wake_plant)?,
+        services.wake_plant.listener()?,
     )
     .without_alarm();
     let mut plant = Plant {
@@ -281,19 +275,10 @@ pub fn run_vehicle<V: Vehicle>(
         foreign_since_publish: false,
         stale_periods: 0,
         timing: Timing::new(),
-        command_sub: services
-            .command
-            .subscriber_builder()
-            .buffer_size(services::SHALLOW_BUFFER)
-            .create()
-            .ipc(|| "create command subscriber".into())?,
-        reset_server: services.reset.server_builder().create().ipc(|| "create reset server".into())?,
-        stats_pub: services
-            .loop_stats
-            .publisher_builder()
-            .create()
-            .ipc(|| "create loop-stats publisher".into())?,
-        wake_controller: services::notifier(&services.wake_controller)?,
+        command_sub: services.command.subscriber(Depth::Newest)?,
+        reset_server: services.reset.server()?,
+        stats_pub: services.loop_stats.publisher()?,
+        wake_controller: services.wake_controller.notifier()?,
         notify_controller: scenario.timing.controller_wait.needs_notification(),
         pacer: match scenario.timing.clock {
             Clock::Lockstep => Some(Pacer::new(&services, endpoint)?),
@@ -301,7 +286,7 @@ pub fn run_vehicle<V: Vehicle>(
         },
         fault,
         // The state publisher last: the launcher takes it as the sign that the plant is up.
-        state_pub: services.state.publisher_builder().create().ipc(|| "create state publisher".into())?,
+        state_pub: services.state.publisher()?,
     };
     log_line!(
         "[plant] up: {} clock, waiting with {}, services {}",
@@ -637,7 +622,7 @@ impl<V: Vehicle> Plant<'_, V> {
 /// when the recorder really lags. A recorder that is gone (or makes no progress for
 /// [`PACE_STALL_LIMIT`]) is not waited for again; its file then shows the gap.
 struct Pacer {
-    progress: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, RecorderProgress, ()>,
+    progress: services::Subscriber<RecorderProgress>,
     endpoint: Endpoint,
     /// The last state seq the recorder confirmed, once a recorder announced itself.
     confirmed: Option<u64>,
@@ -655,12 +640,7 @@ const PACE_STALL_LIMIT: Duration = Duration::from_secs(5);
 impl Pacer {
     fn new(services: &Services, endpoint: &Endpoint) -> Result<Self, IpcError> {
         Ok(Self {
-            progress: services
-                .recorder_progress
-                .subscriber_builder()
-                .buffer_size(services::SHALLOW_BUFFER)
-                .create()
-                .ipc(|| "subscribe to recorder progress".into())?,
+            progress: services.recorder_progress.subscriber(Depth::Newest)?,
             endpoint: endpoint.clone(),
             confirmed: None,
             next_look: 0,
@@ -716,5 +696,28 @@ impl Pacer {
         // Read again when half the window is used up: by then the recorder has usually moved on.
         self.next_look = self.confirmed.map_or(seq + window / 2, |c| (c + window / 2).max(seq + 1));
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod argv_tests {
+    use super::PlantArgs;
+    use clap::Parser;
+
+    #[test]
+    fn the_command_line_parses_back() {
+        let parsed = PlantArgs::parse_from([
+            "x",
+            "--scenario",
+            "s.toml",
+            "--wait",
+            "event",
+            "--break-contract",
+            "skip-seq",
+            "--seed",
+            "3",
+        ]);
+        let again = PlantArgs::parse_from(std::iter::once("x".into()).chain(parsed.to_args()));
+        assert_eq!(format!("{parsed:?}"), format!("{again:?}"));
     }
 }

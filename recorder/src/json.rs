@@ -230,7 +230,7 @@ macro_rules! record {
 }
 
 /// The iceoryx2 type name of a wire type.
-fn wire_name<T: iceoryx2::prelude::ZeroCopySend>() -> &'static str {
+fn wire_name<T: rlilc_contract::services::Payload>() -> &'static str {
     rlilc_contract::layout::type_name_of::<T>()
 }
 

@@ -39,15 +39,3 @@ pub mod read;
 pub mod report;
 pub mod tools;
 pub mod writer;
-
-/// The iceoryx2 version every process links (the workspace pins it exactly), for the metadata.
-pub const ICEORYX2_VERSION: &str = "0.10.0";
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn the_iceoryx2_version_constant_matches_the_workspace_pin() {
-        let manifest = include_str!("../../Cargo.toml");
-        assert!(manifest.contains(&format!("iceoryx2 = \"={}\"", super::ICEORYX2_VERSION)));
-    }
-}

@@ -30,15 +30,13 @@
 
 use crate::writer::{RecordingWriter, RunInfo, Totals, WriteError, WriterOptions};
 use anyhow::{Context, Result};
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::ipc;
-use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::cli::{Argv, EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::clock::now_ns;
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::log_line;
-use rlilc_contract::services::{self, DEEP_BUFFER, Endpoint, IpcContext, IpcError, PubSub, Services};
+use rlilc_contract::services::{
+    self, Depth, Endpoint, IpcContext, IpcError, Payload, Publisher, Services, Subscriber,
+};
 use rlilc_contract::signals;
 use rlilc_contract::wire::*;
 use std::collections::{BTreeMap, VecDeque};
@@ -96,23 +94,32 @@ pub struct RecorderArgs {
     pub poll_ms: Option<f64>,
 }
 
+impl RecorderArgs {
+    /// The command line that parses back into these options (the launcher starts the recorder
+    /// with it).
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        let Self { common, output, poll_ms } = self;
+        Argv::of::<Self>()
+            .common(common)
+            .value("output", Some(output))
+            .value("poll_ms", poll_ms.map(|ms| format!("{ms:?}")))
+            .into_args()
+    }
+}
+
 /// The recorder's scheduling niceness (the loop runs at 0).
 const RECORDER_NICE: libc::c_int = 10;
 
 /// Entry point: maps failures to exit codes.
 pub fn main(args: RecorderArgs) -> ExitCode {
-    signals::install();
     // An observer yields to the loop: at nice 10 a plant or controller waking on the CPU the
     // recorder occupies preempts it at once, instead of queueing behind its encoding and
     // writing (a 16 ms loop stall was measured at nice 0 in realtime mode).
     // SAFETY: setpriority on this process; no memory is passed.
     unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, RECORDER_NICE) };
-    let (scenario, endpoint) = match args.common.load() {
+    let (scenario, endpoint) = match args.common.start_process("recorder", &[]) {
         Ok(v) => v,
-        Err(e) => {
-            log_line!("[recorder] error: {e}");
-            return ExitCode::from(EXIT_USAGE);
-        }
+        Err(code) => return code,
     };
     let poll_ms = args.poll_ms.unwrap_or(match scenario.timing.clock {
         Clock::Lockstep => LOCKSTEP_POLL_MS,
@@ -156,25 +163,15 @@ struct Received {
     item: Item,
 }
 
-type Sub<T> = Subscriber<ipc::Service, T, ()>;
-
-fn subscribe<T: Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
-    service: &PubSub<T>,
-    buffer: usize,
-    name: &str,
-) -> Result<Sub<T>, IpcError> {
-    service.subscriber_builder().buffer_size(buffer).create().ipc(|| format!("subscribe to {name}"))
-}
-
 /// The receiver's ports: one subscriber per recorded service, and the progress publisher.
 struct Inbox {
-    loop_stats: Sub<LoopStats>,
-    iteration_report: Sub<IterationReport>,
-    current_gains: Sub<CurrentGains>,
-    learner_progress: Sub<LearnerProgress>,
-    command: Sub<Command>,
-    state: Sub<State>,
-    progress: Publisher<ipc::Service, RecorderProgress, ()>,
+    loop_stats: Subscriber<LoopStats>,
+    iteration_report: Subscriber<IterationReport>,
+    current_gains: Subscriber<CurrentGains>,
+    learner_progress: Subscriber<LearnerProgress>,
+    command: Subscriber<Command>,
+    state: Subscriber<State>,
+    progress: Publisher<RecorderProgress>,
     /// The last state and command seq taken off the wire.
     last_state: u64,
     last_command: u64,
@@ -182,23 +179,19 @@ struct Inbox {
 
 impl Inbox {
     fn open(services: &Services) -> Result<Self, IpcError> {
-        let progress = services
-            .recorder_progress
-            .publisher_builder()
-            .create()
-            .ipc(|| "create progress publisher".into())?;
+        let progress = services.recorder_progress.publisher()?;
         // "Nothing received yet": a plant that subscribes later gets it as history and knows a
         // recorder is there before its first state.
         progress.send_copy(RecorderProgress::default()).ipc(|| "publish recorder progress".into())?;
-        // The buffers are each service's maximum. The state subscriber comes last: the launcher
-        // takes its appearance as "the recorder is up", so every other port exists by then.
+        // Every sample of every service. The state subscriber comes last: the launcher takes its
+        // appearance as "the recorder is up", so every other port exists by then.
         Ok(Self {
-            loop_stats: subscribe(&services.loop_stats, 64, "loop stats")?,
-            iteration_report: subscribe(&services.iteration_report, 256, "iteration reports")?,
-            current_gains: subscribe(&services.current_gains, 16, "current gains")?,
-            learner_progress: subscribe(&services.learner_progress, DEEP_BUFFER, "learner progress")?,
-            command: subscribe(&services.command, DEEP_BUFFER, "commands")?,
-            state: subscribe(&services.state, DEEP_BUFFER, "states")?,
+            loop_stats: services.loop_stats.subscriber(Depth::Every)?,
+            iteration_report: services.iteration_report.subscriber(Depth::Every)?,
+            current_gains: services.current_gains.subscriber(Depth::Every)?,
+            learner_progress: services.learner_progress.subscriber(Depth::Every)?,
+            command: services.command.subscriber(Depth::Every)?,
+            state: services.state.subscriber(Depth::Every)?,
             progress,
             last_state: 0,
             last_command: 0,
@@ -207,8 +200,8 @@ impl Inbox {
 
     /// Takes every queued sample, appending to `batch`; then says how far it got.
     fn drain(&mut self, batch: &mut Vec<Received>, backlog: usize) -> Result<(), IpcError> {
-        fn take<T: Debug + Copy + iceoryx2::prelude::ZeroCopySend>(
-            sub: &Sub<T>,
+        fn take<T: Payload + Copy>(
+            sub: &Subscriber<T>,
             batch: &mut Vec<Received>,
             wrap: fn(T) -> Item,
             what: &str,
@@ -248,7 +241,7 @@ impl Inbox {
             self.progress.send_copy(progress).ipc(|| "publish recorder progress".into())?;
         } else {
             // Hands the history to a plant that subscribed since.
-            self.progress.update_connections().ipc(|| "update progress connections".into())?;
+            services::update_connections(&self.progress)?;
         }
         Ok(())
     }
@@ -257,9 +250,7 @@ impl Inbox {
 /// True while the plant or the controller still has its publisher (a process that exits
 /// removes its ports; one killed is swept by the next node created in the domain).
 fn publishers_alive(services: &Services) -> bool {
-    use iceoryx2::prelude::PortFactory;
-    services.state.dynamic_config().number_of_publishers() > 0
-        || services.command.dynamic_config().number_of_publishers() > 0
+    services.state.publishers() > 0 || services.command.publishers() > 0
 }
 
 /// What the run metadata says.
@@ -272,7 +263,7 @@ fn run_info(scenario: &Scenario, endpoint: &Endpoint) -> RunInfo {
     let m: BTreeMap<String, String> = [
         ("rlilc_version", env!("CARGO_PKG_VERSION").to_string()),
         ("contract_version", services::CONTRACT_VERSION.to_string()),
-        ("iceoryx2_version", crate::ICEORYX2_VERSION.to_string()),
+        ("iceoryx2_version", services::ICEORYX2_VERSION.to_string()),
         ("mcap_version", mcap::VERSION.to_string()),
         ("domain", endpoint.domain.clone()),
         ("vehicle", endpoint.vehicle.clone()),
@@ -497,4 +488,18 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
         end.max_backlog
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod argv_tests {
+    use super::RecorderArgs;
+    use clap::Parser;
+
+    #[test]
+    fn the_command_line_parses_back() {
+        let parsed =
+            RecorderArgs::parse_from(["x", "--output", "r.mcap", "--poll-ms", "2.5", "--domain", "d"]);
+        let again = RecorderArgs::parse_from(std::iter::once("x".into()).chain(parsed.to_args()));
+        assert_eq!(format!("{parsed:?}"), format!("{again:?}"));
+    }
 }

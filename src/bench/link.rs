@@ -4,10 +4,11 @@
 //! call returned it.
 
 use anyhow::{Context, Result, bail};
-use iceoryx2::prelude::ipc;
 use rlilc_contract::clock::now_ns;
 use rlilc_contract::config::WaitStrategy;
-use rlilc_contract::services::{self, Endpoint, IpcContext, SHALLOW_BUFFER, Services};
+use rlilc_contract::services::{
+    self, Depth, Endpoint, IpcContext, IpcNode, Publisher, Services, Subscriber, WakeNotifier,
+};
 use rlilc_contract::signals;
 use rlilc_contract::wait::Waiter;
 use rlilc_contract::wire::{Command, State};
@@ -56,10 +57,6 @@ unsafe impl Plain for Command {}
 // ---------------------------------------------------------------------------------------------
 // iceoryx2
 
-type Publisher<T> = iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>;
-type Subscriber<T> = iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>;
-type Notifier = iceoryx2::port::notifier::Notifier<ipc::Service>;
-
 /// Spin budget and period of the contract's [`Waiter`].
 #[derive(Debug, Clone, Copy)]
 pub struct WaiterTiming {
@@ -75,11 +72,11 @@ pub struct IoxDriver {
     // Ports first: fields drop in order, and ports must go before their services and node.
     state_pub: Publisher<State>,
     command_sub: Subscriber<Command>,
-    wake_peer: Notifier,
+    wake_peer: WakeNotifier,
     notify_peer: bool,
     waiter: Waiter,
     _services: Services,
-    _node: iceoryx2::node::Node<ipc::Service>,
+    _node: IpcNode,
 }
 
 impl IoxDriver {
@@ -93,22 +90,12 @@ impl IoxDriver {
         let node = endpoint.node("bench-driver")?;
         let services = Services::open(&node, endpoint)?;
         Ok(Self {
-            state_pub: services.state.publisher_builder().create().ipc(|| "create state publisher".into())?,
-            command_sub: services
-                .command
-                .subscriber_builder()
-                .buffer_size(SHALLOW_BUFFER)
-                .create()
-                .ipc(|| "create command subscriber".into())?,
-            wake_peer: services::notifier(&services.wake_controller)?,
+            state_pub: services.state.publisher()?,
+            command_sub: services.command.subscriber(Depth::Newest)?,
+            wake_peer: services.wake_controller.notifier()?,
             notify_peer: peer.needs_notification(),
-            waiter: Waiter::new(
-                driver,
-                timing.spin_budget,
-                timing.period,
-                services::listener(&services.wake_plant)?,
-            )
-            .without_alarm(),
+            waiter: Waiter::new(driver, timing.spin_budget, timing.period, services.wake_plant.listener()?)
+                .without_alarm(),
             _services: services,
             _node: node,
         })
@@ -135,10 +122,8 @@ impl DriverLink for IoxDriver {
     }
 
     fn warm_up(&mut self) {
-        // The plant's warm-up, word for word (`plant::process`).
-        use iceoryx2::port::update_connections::UpdateConnections;
-        let _ = self.state_pub.update_connections();
-        drop(self.state_pub.loan_uninit());
+        // The plant's warm-up (`plant::process`).
+        services::warm_up(&self.state_pub);
         let _ = self.command_sub.has_samples();
     }
 }
@@ -148,11 +133,11 @@ impl DriverLink for IoxDriver {
 pub struct IoxPeer {
     state_sub: Subscriber<State>,
     command_pub: Publisher<Command>,
-    wake_driver: Notifier,
+    wake_driver: WakeNotifier,
     notify_driver: bool,
     waiter: Waiter,
     _services: Services,
-    _node: iceoryx2::node::Node<ipc::Service>,
+    _node: IpcNode,
 }
 
 impl IoxPeer {
@@ -166,24 +151,15 @@ impl IoxPeer {
         let node = endpoint.node("bench-peer")?;
         let services = Services::open(&node, endpoint)?;
         Ok(Self {
-            state_sub: services
-                .state
-                .subscriber_builder()
-                .buffer_size(SHALLOW_BUFFER)
-                .create()
-                .ipc(|| "create state subscriber".into())?,
-            command_pub: services
-                .command
-                .publisher_builder()
-                .create()
-                .ipc(|| "create command publisher".into())?,
-            wake_driver: services::notifier(&services.wake_plant)?,
+            state_sub: services.state.subscriber(Depth::Newest)?,
+            command_pub: services.command.publisher()?,
+            wake_driver: services.wake_plant.notifier()?,
             notify_driver: driver.needs_notification(),
             waiter: Waiter::new(
                 peer,
                 timing.spin_budget,
                 timing.period,
-                services::listener(&services.wake_controller)?,
+                services.wake_controller.listener()?,
             ),
             _services: services,
             _node: node,

@@ -13,16 +13,15 @@
 //! | end of run | `Ended`: 20 states, unanswered |
 
 use super::judge::{PortLine, Probe, ResetRecord, Seen, Segment, Trace};
-use iceoryx2::prelude::{PortFactory, ipc};
 use rlilc_contract::clock::now_ns;
 use rlilc_contract::config::{Clock, Scenario};
-use rlilc_contract::services::{self, DEEP_BUFFER, IpcContext, IpcError, Services};
+use rlilc_contract::services::{self, Depth, IpcContext, IpcError, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wait::Waiter;
 use rlilc_contract::wire::*;
 use std::time::{Duration, Instant};
 
-type Client = iceoryx2::port::client::Client<ipc::Service, ResetRequest, (), ResetResponse, ()>;
+type Client = services::Client<ResetRequest, ResetResponse>;
 
 /// Why the script stopped early.
 type Abort = String;
@@ -31,13 +30,13 @@ type Abort = String;
 pub struct Driver<'a> {
     scenario: &'a Scenario,
     probe: Probe,
-    state_sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, State, ()>,
-    stats_sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, LoopStats, ()>,
-    command_pub: iceoryx2::port::publisher::Publisher<ipc::Service, Command, ()>,
+    state_sub: services::Subscriber<State>,
+    stats_sub: services::Subscriber<LoopStats>,
+    command_pub: services::Publisher<Command>,
     /// A second command publisher: the foreign sender the plant must ignore.
-    foreign_pub: iceoryx2::port::publisher::Publisher<ipc::Service, Command, ()>,
+    foreign_pub: services::Publisher<Command>,
     reset_client: Client,
-    wake_plant: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    wake_plant: services::WakeNotifier,
     waiter: Waiter,
     /// What was seen so far.
     pub trace: Trace,
@@ -66,7 +65,7 @@ impl<'a> Driver<'a> {
         plant_gone: &'a mut dyn FnMut() -> Option<String>,
     ) -> Result<Self, Abort> {
         let mut trace = Trace { ports: census(services, scenario), ..Trace::default() };
-        let commanders = services.command.dynamic_config().number_of_publishers();
+        let commanders = services.command.publishers();
         if commanders > 0 {
             return Err(format!(
                 "{commanders} other process(es) already publish commands to this plant (a controller?); \
@@ -82,44 +81,17 @@ impl<'a> Driver<'a> {
         let driver = Self {
             scenario,
             probe,
-            state_sub: services
-                .state
-                .subscriber_builder()
-                .buffer_size(DEEP_BUFFER)
-                .create()
-                .ipc(|| "subscribe to states".into())
-                .map_err(ipc)?,
-            stats_sub: services
-                .loop_stats
-                .subscriber_builder()
-                .buffer_size(64)
-                .create()
-                .ipc(|| "subscribe to loop stats".into())
-                .map_err(ipc)?,
-            command_pub: services
-                .command
-                .publisher_builder()
-                .create()
-                .ipc(|| "create command publisher".into())
-                .map_err(ipc)?,
-            foreign_pub: services
-                .command
-                .publisher_builder()
-                .create()
-                .ipc(|| "create the foreign command publisher".into())
-                .map_err(ipc)?,
-            reset_client: services
-                .reset
-                .client_builder()
-                .create()
-                .ipc(|| "create reset client".into())
-                .map_err(ipc)?,
-            wake_plant: services::notifier(&services.wake_plant).map_err(ipc)?,
+            state_sub: services.state.subscriber(Depth::Every).map_err(ipc)?,
+            stats_sub: services.loop_stats.subscriber(Depth::Every).map_err(ipc)?,
+            command_pub: services.command.publisher().map_err(ipc)?,
+            foreign_pub: services.command.publisher().map_err(ipc)?,
+            reset_client: services.reset.client().map_err(ipc)?,
+            wake_plant: services.wake_plant.notifier().map_err(ipc)?,
             waiter: Waiter::new(
                 timing.controller_wait,
                 Duration::from_micros(timing.spin_budget_us),
                 timing.period(),
-                services::listener(&services.wake_controller).map_err(ipc)?,
+                services.wake_controller.listener().map_err(ipc)?,
             ),
             trace: {
                 trace.states.reserve(4096);
@@ -395,34 +367,29 @@ pub fn plant_ports_up(services: &Services, scenario: &Scenario) -> bool {
 /// The plant's side of every service, as the contract asks for it.
 fn census(services: &Services, scenario: &Scenario) -> Vec<PortLine> {
     let timing = &scenario.timing;
-    let pubsub = |name: &str,
-                  details: &iceoryx2::service::static_config::message_type_details::MessageTypeDetails,
-                  count: usize,
-                  role: &str| PortLine {
-        text: format!(
-            "{name}: {} ({} B, align {}), {count} {role}",
-            details.payload.type_name(),
-            details.payload.size(),
-            details.payload.alignment()
-        ),
-        ok: count >= 1,
-    };
-    let state = services.state.static_config().message_type_details();
-    let stats = services.loop_stats.static_config().message_type_details();
-    let command = services.command.static_config().message_type_details();
+    let pubsub =
+        |name: &str, (type_name, size, align): (String, usize, usize), count: usize, role: &str| PortLine {
+            text: format!("{name}: {type_name} ({size} B, align {align}), {count} {role}"),
+            ok: count >= 1,
+        };
     let mut lines = vec![
-        pubsub("state", state, services.state.dynamic_config().number_of_publishers(), "publisher"),
-        pubsub("command", command, services.command.dynamic_config().number_of_subscribers(), "subscriber"),
-        pubsub("loop_stats", stats, services.loop_stats.dynamic_config().number_of_publishers(), "publisher"),
+        pubsub("state", services.state.payload_layout(), services.state.publishers(), "publisher"),
+        pubsub("command", services.command.payload_layout(), services.command.subscribers(), "subscriber"),
+        pubsub(
+            "loop_stats",
+            services.loop_stats.payload_layout(),
+            services.loop_stats.publishers(),
+            "publisher",
+        ),
     ];
-    let servers = services.reset.dynamic_config().number_of_servers();
+    let servers = services.reset.servers();
     lines.push(PortLine { text: format!("reset: {servers} server"), ok: servers >= 1 });
     if timing.plant_wait.needs_notification() {
-        let listeners = services.wake_plant.dynamic_config().number_of_listeners();
+        let listeners = services.wake_plant.listeners();
         lines.push(PortLine { text: format!("wake_plant: {listeners} listener"), ok: listeners >= 1 });
     }
     if timing.controller_wait.needs_notification() {
-        let notifiers = services.wake_controller.dynamic_config().number_of_notifiers();
+        let notifiers = services.wake_controller.notifiers();
         lines.push(PortLine { text: format!("wake_controller: {notifiers} notifier"), ok: notifiers >= 1 });
     }
     lines

@@ -298,7 +298,7 @@ fn start_plant(
     let scenario_file = dir.join("scenario.toml");
     std::fs::write(&scenario_file, scenario.to_toml())
         .with_context(|| format!("write {}", scenario_file.display()))?;
-    let mut plant_args = args.common.to_child_args(&scenario_file);
+    let mut plant_args = args.common.for_child(&scenario_file).to_args();
     plant_args.extend(args.plant_args.iter().cloned());
     // The launcher's placement: the plant on the last CPU, its controller (here: the check) on the
     // one before.
@@ -326,9 +326,8 @@ fn wait_for_plant(
     timeout: Duration,
     gone: &mut dyn FnMut() -> Option<String>,
 ) -> Result<(), String> {
-    use iceoryx2::prelude::PortFactory;
     let deadline = Instant::now() + timeout;
-    while services.state.dynamic_config().number_of_publishers() == 0 {
+    while services.state.publishers() == 0 {
         if let Some(why) = gone() {
             return Err(format!("the plant {why} before it published states"));
         }

@@ -5,16 +5,7 @@ use crate::util::*;
 #[test]
 fn lockstep_flies_three_iterations_through_the_processes() {
     let sandbox = Sandbox::new("lockstep");
-    let json = sandbox.dir.join("summary.json");
-    let run = sandbox.launch(&[
-        "--no-learner",
-        "--clock",
-        "lockstep",
-        "--iterations",
-        "3",
-        "--summary-json",
-        json.to_str().unwrap(),
-    ]);
+    let (run, json) = sandbox.fly(3, &["--clock", "lockstep"]);
     assert_eq!(run.code, Some(0), "{}", run.log());
     assert!(run.stdout.contains("loop latency"), "{}", run.log());
     let s = read_json(&json);
@@ -43,16 +34,7 @@ fn lockstep_flies_three_iterations_through_the_processes() {
 #[test]
 fn processes_match_the_in_process_twin_exactly() {
     let sandbox = Sandbox::new("twin");
-    let json = sandbox.dir.join("summary.json");
-    let run = sandbox.launch(&[
-        "--no-learner",
-        "--iterations",
-        "3",
-        "--seed",
-        "7",
-        "--summary-json",
-        json.to_str().unwrap(),
-    ]);
+    let (run, json) = sandbox.fly(3, &["--seed", "7"]);
     assert_eq!(run.code, Some(0), "{}", run.log());
     let through_processes: Vec<f64> = read_json(&json)["iterations"]
         .as_array()

@@ -135,17 +135,7 @@ fn a_state_file_that_cannot_be_written_does_not_stop_the_flight() {
     let sandbox = Sandbox::new("unwritable-state");
     let run_dir = sandbox.dir.join("run");
     std::fs::create_dir_all(run_dir.join("controller-state.tmp")).unwrap();
-    let json = sandbox.dir.join("summary.json");
-    let run = sandbox.launch(&[
-        "--no-learner",
-        "--no-recorder",
-        "--iterations",
-        "3",
-        "--run-dir",
-        run_dir.to_str().unwrap(),
-        "--summary-json",
-        json.to_str().unwrap(),
-    ]);
+    let (run, json) = sandbox.fly(3, &["--no-recorder", "--run-dir", run_dir.to_str().unwrap()]);
     assert_eq!(run.code, Some(0), "{}", run.log());
     assert_eq!(read_json(&json)["iterations"].as_array().unwrap().len(), 3);
     let said = run.stderr.iter().filter(|l| l.contains("cannot save the learning state")).count();

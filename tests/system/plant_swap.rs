@@ -2,7 +2,7 @@
 //! the Python plant; the Python plant flying the default run like the Rust one; replay.
 
 use crate::util::*;
-use rlilc_contract::services::{Endpoint, IpcContext, Services};
+use rlilc_contract::services::{Depth, Endpoint, IpcContext, Services};
 use rlilc_contract::wire::{Command, LoopStats, ResetRequest, State, port_id_halves, state_flags};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -135,14 +135,13 @@ fn nan_commands_in(clock: &str) {
     let endpoint = Endpoint { domain: sandbox.domain.clone(), vehicle: "quad0".into() };
     let node = endpoint.node("test-nan").unwrap();
     let services = Services::open(&node, &endpoint).unwrap();
-    let states = services.state.subscriber_builder().buffer_size(64).create().unwrap();
-    let stats = services.loop_stats.subscriber_builder().buffer_size(16).create().unwrap();
-    let commands = services.command.publisher_builder().create().unwrap();
-    let reset = services.reset.client_builder().create().unwrap();
-    let wake_plant = rlilc_contract::services::notifier(&services.wake_plant).unwrap();
-    use iceoryx2::prelude::PortFactory;
+    let states = services.state.subscriber(Depth::Every).unwrap();
+    let stats = services.loop_stats.subscriber(Depth::Every).unwrap();
+    let commands = services.command.publisher().unwrap();
+    let reset = services.reset.client().unwrap();
+    let wake_plant = services.wake_plant.notifier().unwrap();
     let deadline = Instant::now() + Duration::from_secs(30);
-    while services.state.dynamic_config().number_of_publishers() == 0 {
+    while services.state.publishers() == 0 {
         assert!(Instant::now() < deadline, "the plant did not come up:\n{}", plant.lines().join("\n"));
         std::thread::sleep(Duration::from_millis(5));
     }

@@ -43,16 +43,7 @@ fn assert_consecutive(seqs: &[u64], what: &str) {
 #[test]
 fn ten_lockstep_iterations_are_recorded_without_a_gap() {
     let sandbox = Sandbox::new("record-lockstep");
-    let json = sandbox.dir.join("summary.json");
-    let run = sandbox.launch(&[
-        "--no-learner",
-        "--clock",
-        "lockstep",
-        "--iterations",
-        "10",
-        "--summary-json",
-        json.to_str().unwrap(),
-    ]);
+    let (run, json) = sandbox.fly(10, &["--clock", "lockstep"]);
     assert_eq!(run.code, Some(0), "{}", run.log());
     let path = recording_of(&json);
     assert!(run.stdout.contains(&format!("recording: {}", path.display())), "{}", run.log());
@@ -260,9 +251,7 @@ fn an_interrupted_launch_leaves_a_finished_recording() {
 #[test]
 fn report_and_export_read_what_the_launcher_records() {
     let sandbox = Sandbox::new("record-report");
-    let json = sandbox.dir.join("summary.json");
-    let run =
-        sandbox.launch(&["--no-learner", "--iterations", "2", "--summary-json", json.to_str().unwrap()]);
+    let (run, json) = sandbox.fly(2, &[]);
     assert_eq!(run.code, Some(0), "{}", run.log());
     let path = recording_of(&json);
     let out_dir = sandbox.dir.join("report");
@@ -314,15 +303,7 @@ fn report_and_export_read_what_the_launcher_records() {
 #[test]
 fn no_recorder_and_no_overwrite() {
     let sandbox = Sandbox::new("record-none");
-    let json = sandbox.dir.join("summary.json");
-    let run = sandbox.launch(&[
-        "--no-learner",
-        "--iterations",
-        "1",
-        "--no-recorder",
-        "--summary-json",
-        json.to_str().unwrap(),
-    ]);
+    let (run, json) = sandbox.fly(1, &["--no-recorder"]);
     assert_eq!(run.code, Some(0), "{}", run.log());
     assert!(read_json(&json)["recording"].is_null());
     assert!(!run.stderr.iter().any(|l| l.contains("[recorder]")), "{}", run.log());

@@ -44,6 +44,17 @@ impl Sandbox {
         self.start_launch(args).wait(Duration::from_secs(180))
     }
 
+    /// The flight most tests make: `rlilc launch --no-learner --iterations N` with `args`, the
+    /// summary written into the sandbox; the run and the summary's path.
+    pub fn fly(&self, iterations: u32, args: &[&str]) -> (Finished, PathBuf) {
+        let json = self.dir.join("summary.json");
+        let iterations = iterations.to_string();
+        let mut all =
+            vec!["--no-learner", "--iterations", &iterations, "--summary-json", json.to_str().unwrap()];
+        all.extend_from_slice(args);
+        (self.launch(&all), json)
+    }
+
     /// Starts `rlilc launch` with a run directory inside the sandbox (unless `args` names one).
     pub fn start_launch(&self, args: &[&str]) -> Running {
         let run_dir = self.dir.join(format!("run{}", NEXT.fetch_add(1, Ordering::SeqCst)));

@@ -98,15 +98,11 @@ pub struct BridgeArgs {
 
 /// Entry point: exit 0 stopped by a signal; 1 the vehicle or its link failed; 2 bad arguments.
 pub fn main(args: BridgeArgs) -> ExitCode {
-    signals::install();
-    rlilc_contract::clock::tighten_timer_slack();
-    let (scenario, endpoint) = match args.common.load() {
+    let (scenario, endpoint) = match args.common.start_process("plant", &[]) {
         Ok(v) => v,
-        Err(e) => {
-            log_line!("[plant] error: {e}");
-            return ExitCode::from(EXIT_USAGE);
-        }
+        Err(code) => return code,
     };
+    rlilc_contract::clock::tighten_timer_slack();
     if let Err(e) = validate(&args, &scenario) {
         log_line!("[plant] error: {e}");
         return ExitCode::from(EXIT_USAGE);

@@ -644,51 +644,75 @@ impl Comparison {
         out
     }
 
-    /// The table as CSV (one row per method and noise multiple).
-    pub fn csv(&self) -> String {
-        let mut out = String::from(
-            "key,label,noise_multiple,seeds,first_error_mean,first_error_std,last_error_mean,last_error_std,floor_mean,floor_std,\
-             reduction_vs_pid_mean,reduction_vs_pid_std,k_1pct_median,k_1pct_seeds,k_02pct_median,k_02pct_seeds,\
-             settling_mean,chattering_u1_mean,chattering_u3_mean,lag_first_s,lag_last_s,diverged_seeds,\
-             certificate_norm,certificate_radius\n",
-        );
+    /// The table as CSV (one row per method and noise multiple; the header is [`CsvRow`]'s
+    /// field names).
+    pub fn csv(&self) -> Result<String> {
+        let mut writer = csv::Writer::from_writer(Vec::new());
         for (r, s) in self.summaries.iter().enumerate() {
-            for (n, m) in self.noise.iter().enumerate() {
+            for (n, &noise_multiple) in self.noise.iter().enumerate() {
                 let runs = &self.errors[r][n];
                 let first = Stat::of(&runs.iter().map(|e| e[0]).collect::<Vec<_>>());
                 let last = Stat::of(&runs.iter().map(|e| e[e.len() - 1]).collect::<Vec<_>>());
-                let opt = |k: Option<usize>| k.map(|k| k.to_string()).unwrap_or_default();
-                let _ = writeln!(
-                    out,
-                    "{},\"{}\",{m},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                    s.key,
-                    s.label,
-                    self.seeds.len(),
-                    first.mean,
-                    first.std,
-                    last.mean,
-                    last.std,
-                    s.floor_by_noise[n].mean,
-                    s.floor_by_noise[n].std,
-                    s.reduction_vs_pid.mean,
-                    s.reduction_vs_pid.std,
-                    opt(s.converged_1pct.median_iteration),
-                    s.converged_1pct.seeds,
-                    opt(s.converged_02pct.median_iteration),
-                    s.converged_02pct.seeds,
-                    s.settling_time.mean,
-                    s.chattering_u1.mean,
-                    s.chattering_u3.mean,
-                    s.lag_first.mean,
-                    s.lag_last.mean,
-                    s.diverged,
-                    s.certificate.as_ref().map(|c| c.spectral_norm.to_string()).unwrap_or_default(),
-                    s.certificate.as_ref().map(|c| c.spectral_radius.to_string()).unwrap_or_default()
-                );
+                writer.serialize(CsvRow {
+                    key: &s.key,
+                    label: &s.label,
+                    noise_multiple,
+                    seeds: self.seeds.len(),
+                    first_error_mean: first.mean,
+                    first_error_std: first.std,
+                    last_error_mean: last.mean,
+                    last_error_std: last.std,
+                    floor_mean: s.floor_by_noise[n].mean,
+                    floor_std: s.floor_by_noise[n].std,
+                    reduction_vs_pid_mean: s.reduction_vs_pid.mean,
+                    reduction_vs_pid_std: s.reduction_vs_pid.std,
+                    k_1pct_median: s.converged_1pct.median_iteration,
+                    k_1pct_seeds: s.converged_1pct.seeds,
+                    k_02pct_median: s.converged_02pct.median_iteration,
+                    k_02pct_seeds: s.converged_02pct.seeds,
+                    settling_mean: s.settling_time.mean,
+                    chattering_u1_mean: s.chattering_u1.mean,
+                    chattering_u3_mean: s.chattering_u3.mean,
+                    lag_first_s: s.lag_first.mean,
+                    lag_last_s: s.lag_last.mean,
+                    diverged_seeds: s.diverged,
+                    certificate_norm: s.certificate.as_ref().map(|c| c.spectral_norm),
+                    certificate_radius: s.certificate.as_ref().map(|c| c.spectral_radius),
+                })?;
             }
         }
-        out
+        Ok(String::from_utf8(writer.into_inner()?)?)
     }
+}
+
+/// One line of `rlilc compare --csv`: a row of the table at one noise multiple (columns:
+/// docs/RESULTS.md). Empty cells: never converged, or no certificate for the law.
+#[derive(Debug, Serialize)]
+struct CsvRow<'a> {
+    key: &'a str,
+    label: &'a str,
+    noise_multiple: f64,
+    seeds: usize,
+    first_error_mean: f64,
+    first_error_std: f64,
+    last_error_mean: f64,
+    last_error_std: f64,
+    floor_mean: f64,
+    floor_std: f64,
+    reduction_vs_pid_mean: f64,
+    reduction_vs_pid_std: f64,
+    k_1pct_median: Option<usize>,
+    k_1pct_seeds: u64,
+    k_02pct_median: Option<usize>,
+    k_02pct_seeds: u64,
+    settling_mean: f64,
+    chattering_u1_mean: f64,
+    chattering_u3_mean: f64,
+    lag_first_s: f64,
+    lag_last_s: f64,
+    diverged_seeds: u64,
+    certificate_norm: Option<f64>,
+    certificate_radius: Option<f64>,
 }
 
 /// `--live`: flies each row's first seed through `rlilc launch` and compares per-iteration
@@ -735,7 +759,7 @@ pub fn check_live(comparison: &mut Comparison, args: &CompareArgs) -> Result<()>
 /// Writes the optional outputs.
 pub fn write_outputs(comparison: &Comparison, args: &CompareArgs) -> Result<()> {
     if let Some(path) = &args.csv {
-        write(path, &comparison.csv())?;
+        write(path, &comparison.csv()?)?;
     }
     if let Some(path) = &args.json {
         write(path, &(serde_json::to_string_pretty(comparison)? + "\n"))?;

@@ -107,21 +107,35 @@ pub fn evaluations_csv(learner: &Learner, iterations: u32) -> String {
     out
 }
 
-/// `grid.csv`: every evaluated grid point: gains, reward, diverged, last and smallest E_k.
-pub fn grid_csv(learner: &Learner) -> String {
-    let mut out = String::from("kp,kd,reward,diverged,final_error_m_s,min_error_m_s,first_error_m_s\n");
+/// `grid.csv`: every evaluated grid point: gains, reward, diverged, last, smallest and first
+/// E_k (the header is [`GridRow`]'s field names).
+pub fn grid_csv(learner: &Learner) -> anyhow::Result<String> {
+    let mut writer = csv::Writer::from_writer(Vec::new());
     for scored in learner.cache().values() {
         let e = &scored.evaluation;
-        let last = e.errors.last().copied().unwrap_or(f64::NAN);
-        let min = e.errors.iter().copied().fold(f64::INFINITY, f64::min);
-        let first = e.errors.first().copied().unwrap_or(f64::NAN);
-        let _ = writeln!(
-            out,
-            "{:.6},{:.6},{},{},{last},{min},{first}",
-            e.kp, e.kd, scored.reward, e.diverged as u8
-        );
+        writer.serialize(GridRow {
+            kp: e.kp,
+            kd: e.kd,
+            reward: scored.reward,
+            diverged: e.diverged as u8,
+            final_error_m_s: e.errors.last().copied(),
+            min_error_m_s: e.errors.iter().copied().reduce(f64::min),
+            first_error_m_s: e.errors.first().copied(),
+        })?;
     }
-    out
+    Ok(String::from_utf8(writer.into_inner()?)?)
+}
+
+/// One line of `grid.csv` (empty errors: no iteration was flown).
+#[derive(Debug, serde::Serialize)]
+struct GridRow {
+    kp: f64,
+    kd: f64,
+    reward: f64,
+    diverged: u8,
+    final_error_m_s: Option<f64>,
+    min_error_m_s: Option<f64>,
+    first_error_m_s: Option<f64>,
 }
 
 /// Values, padded with empty cells up to `n` (a diverged run stops early).

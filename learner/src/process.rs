@@ -279,7 +279,7 @@ fn write_results(out: &Path, learner: &Learner, gains: &LearnedGains, iterations
     let files = [
         ("q-table.csv", output::q_table_csv(learner)),
         ("evaluations.csv", output::evaluations_csv(learner, iterations)),
-        ("grid.csv", output::grid_csv(learner)),
+        ("grid.csv", output::grid_csv(learner)?),
     ];
     for (name, text) in files {
         let path = out.join(name);

@@ -1,8 +1,8 @@
 //! The `rlilc` command line: one binary for every role, so a fresh `cargo run` has everything.
 
-use crate::launch::{self, EXIT_CHILD_FAILED, EXIT_INTERRUPTED, LaunchArgs, LaunchError, Outcome};
+use crate::launch::{self, EXIT_CHILD_FAILED, LaunchArgs, LaunchError, Outcome};
 use clap::{Parser, Subcommand};
-use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::log_line;
 use std::process::ExitCode;
 
@@ -47,7 +47,7 @@ pub enum Command {
     /// learned feedforward).
     Bench {
         #[command(subcommand)]
-        action: crate::bench::BenchAction,
+        action: rlilc_bench::BenchAction,
     },
     /// Judge a plant against the plant contract (docs/PLANT_CONTRACT.md).
     ///
@@ -185,7 +185,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Some(Command::PlantCheck(args)) => crate::plant_check::main(args),
         Some(Command::Controller(args)) => rlilc_controller::process::main(args),
         Some(Command::Learner(args)) => rlilc_learner::process::main(args),
-        Some(Command::Bench { action }) => crate::bench::run(action),
+        Some(Command::Bench { action }) => rlilc_bench::run(action),
         Some(Command::Recorder(args)) => rlilc_recorder::process::main(args),
         Some(Command::Report(args)) => rlilc_recorder::tools::report_main(args),
         Some(Command::Replay(args)) => crate::replay::main(args),

@@ -383,7 +383,7 @@ pub fn compare(args: &CompareArgs) -> Result<Comparison> {
         .filter(|&r| flown_as[r] == r)
         .flat_map(|r| (0..n_noise).flat_map(move |n| (0..n_seeds).map(move |s| (r, n, s))))
         .collect();
-    let threads = args.threads.unwrap_or_else(crate::supervise::available_cpus).max(1);
+    let threads = args.threads.unwrap_or_else(rlilc_contract::supervise::available_cpus).max(1);
     let next = AtomicUsize::new(0);
     let mut results: Vec<Option<Vec<IterationReport>>> = vec![None; jobs.len()];
     let chunks: Vec<Vec<(usize, Vec<IterationReport>)>> = std::thread::scope(|scope| {

@@ -11,13 +11,13 @@
 //! printed.
 
 use crate::summary::{ProcessUse, Status, Summary};
-use crate::supervise::{Child, Exit, Program, available_cpus};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{ProcessArgs, WaitArg};
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::log_line;
 use rlilc_contract::services::{DEEP_BUFFER, Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
+use rlilc_contract::supervise::{Child, Exit, Program, available_cpus};
 use rlilc_contract::wire::{IterationReport, LoopStats, Method};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -27,8 +27,6 @@ const SUPERVISION_PERIOD: Duration = Duration::from_millis(50);
 
 /// Exit code when a child process failed.
 pub const EXIT_CHILD_FAILED: u8 = 3;
-/// Exit code when interrupted by SIGINT/SIGTERM (128 + SIGINT).
-pub const EXIT_INTERRUPTED: u8 = 130;
 
 /// Options of `rlilc launch` (documented on the subcommand in [`crate::cli`]).
 #[derive(Debug, Clone, clap::Args)]
@@ -369,18 +367,13 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         exe: me.clone(),
         args: subcommand.iter().map(Into::into).chain(child_args.iter().cloned()).collect(),
         cpu,
-        background: false,
-        fifo_priority: None,
+        ..Program::default()
     };
     let role_program = |role: &str, cpu: Option<usize>| subcommand_program(&[role], cpu);
     let mut plant_program = match (&args.plant_exe, args.plant) {
-        (Some(exe), _) => Program {
-            exe: exe.clone(),
-            args: child_args.clone(),
-            cpu: pin(0),
-            background: false,
-            fifo_priority: None,
-        },
+        (Some(exe), _) => {
+            Program { exe: exe.clone(), args: child_args.clone(), cpu: pin(0), ..Program::default() }
+        }
         (None, PlantKind::Sim) => role_program("plant", pin(0)),
         (None, PlantKind::Mavlink) => subcommand_program(&["bridge", "mavlink"], pin(0)),
     };
@@ -501,7 +494,7 @@ impl Supervisor<'_> {
         let mut child = Child::spawn(role, program)?;
         log_line!("[launch] started {role} (pid {})", child.pid);
         if let Some(priority) = program.fifo_priority {
-            match crate::supervise::fifo_priority_of(child.pid) {
+            match rlilc_contract::supervise::fifo_priority_of(child.pid) {
                 Some(p) if p == priority => log_line!("[launch] {role} runs at SCHED_FIFO {p}"),
                 _ => log_line!(
                     "[launch] {role} could not get SCHED_FIFO {priority} (needs root, CAP_SYS_NICE or an \

@@ -2,9 +2,9 @@
 //!
 //! The control logic lives in the workspace's libraries (`rlilc-plant`, `rlilc-controller`,
 //! ...); this crate starts and supervises their processes ([`launch`]), and hosts the
-//! subcommands that analyse runs. [`cli`] is the whole command line.
+//! subcommands that analyse runs. [`cli`] is the whole command line; `rlilc bench` runs the
+//! `rlilc-bench` library.
 
-pub mod bench;
 pub mod cli;
 pub mod compare;
 pub mod contract_export;
@@ -12,4 +12,3 @@ pub mod launch;
 pub mod plant_check;
 pub mod replay;
 pub mod summary;
-pub mod supervise;

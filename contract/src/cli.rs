@@ -9,6 +9,8 @@ use std::path::PathBuf;
 pub const EXIT_USAGE: u8 = 2;
 /// Exit code of a failure at run time.
 pub const EXIT_FAILURE: u8 = 1;
+/// Exit code when interrupted by SIGINT/SIGTERM (128 + SIGINT).
+pub const EXIT_INTERRUPTED: u8 = 130;
 
 /// Options shared by every rlilc process.
 #[derive(Debug, Clone, clap::Args)]

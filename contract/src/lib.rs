@@ -7,6 +7,8 @@
 //! - [`trajectory`], [`metrics`]: the reference and how tracking is scored, for everyone alike.
 //! - [`random`]: counter-based seeded noise, identical in every process.
 //! - [`clock`], [`signals`], [`wait`]: time stamps, clean stops, waiting strategies.
+//! - [`supervise`]: child processes tied to their parent, and CPU placement, for whoever starts
+//!   others (the launcher, plant-check, the benchmarks).
 //! - [`log`]: status lines on the stderr the launcher's children share, never interleaved.
 //! - [`checksum`]: scenario fingerprints and file checksums for the state files.
 //!
@@ -30,6 +32,7 @@ pub mod metrics;
 pub mod random;
 pub mod services;
 pub mod signals;
+pub mod supervise;
 pub mod trajectory;
 pub mod wait;
 pub mod wire;

@@ -1,9 +1,14 @@
-//! Tracking metrics (`SPEC.md` section 8), one definition for every process and table.
+//! Tracking metrics (`SPEC.md` section 8) and loop-latency statistics, one definition for every
+//! process and table.
 //!
 //! Errors are e(n) = p_d(n) - p(n) on the **true** position, n = 0..=N, in metres. Functions take
 //! plain slices so each is tested against a signal with a known answer.
+//!
+//! Latencies go into HdrHistograms ([`LoopLatency`]): the plant keeps them for
+//! [`LoopStats`](crate::wire::LoopStats), `rlilc bench latency` for each row of its table.
 
-use crate::wire::AXES;
+use crate::wire::{AXES, Command, LatencyPercentiles};
+use hdrhistogram::Histogram;
 
 /// Error-norm threshold of settling time and time above [m].
 pub const SETTLING_THRESHOLD_M: f64 = 0.05;
@@ -262,10 +267,117 @@ pub fn convergence(errors: &[f64]) -> Convergence {
     }
 }
 
+/// A latency histogram [ns]: 1 ns to 100 s at 3 significant digits. Its counts are allocated
+/// here, once; recording allocates only if a freak sample beyond 100 s makes it grow (auto-resize),
+/// rather than fail.
+pub fn latency_histogram() -> Histogram<u64> {
+    let mut h = Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid histogram bounds");
+    h.auto(true);
+    h
+}
+
+/// The percentiles of `h` that the wire carries (all zero when it is empty).
+pub fn percentiles(h: &Histogram<u64>) -> LatencyPercentiles {
+    if h.is_empty() {
+        return LatencyPercentiles::default();
+    }
+    LatencyPercentiles {
+        count: h.len(),
+        p50: h.value_at_quantile(0.5),
+        p90: h.value_at_quantile(0.9),
+        p99: h.value_at_quantile(0.99),
+        p999: h.value_at_quantile(0.999),
+        max: h.max(),
+    }
+}
+
+/// The loop's latency and its three hops, recorded from each command's stamps [ns]. The side that
+/// publishes states (the plant; the driver of `rlilc bench latency`) records the commands it
+/// receives; the answering side plays the controller.
+#[derive(Debug)]
+pub struct LoopLatency {
+    /// State published -> command received.
+    pub loop_latency: Histogram<u64>,
+    /// State published -> state received by the controller.
+    pub plant_to_controller: Histogram<u64>,
+    /// State received -> command published, inside the controller.
+    pub controller_compute: Histogram<u64>,
+    /// Command published -> command received.
+    pub controller_to_plant: Histogram<u64>,
+}
+
+impl Default for LoopLatency {
+    fn default() -> Self {
+        Self {
+            loop_latency: latency_histogram(),
+            plant_to_controller: latency_histogram(),
+            controller_compute: latency_histogram(),
+            controller_to_plant: latency_histogram(),
+        }
+    }
+}
+
+impl LoopLatency {
+    /// Records command `c`, received at `received_ns`. A hop of 0 ns (two stamps in the same
+    /// clock tick) is recorded as 1 ns, the histogram's floor; stamps out of order count as 0.
+    pub fn record(&mut self, c: &Command, received_ns: u64) {
+        let hop = |later: u64, earlier: u64| later.saturating_sub(earlier).max(1);
+        // A sample beyond the auto-resizing histogram's reach cannot occur; nothing to report.
+        let _ = self.loop_latency.record(hop(received_ns, c.state_published_ns));
+        let _ = self.plant_to_controller.record(hop(c.received_ns, c.state_published_ns));
+        let _ = self.controller_compute.record(hop(c.published_ns, c.received_ns));
+        let _ = self.controller_to_plant.record(hop(received_ns, c.published_ns));
+    }
+
+    /// Commands recorded.
+    pub fn len(&self) -> u64 {
+        self.loop_latency.len()
+    }
+
+    /// True before the first command.
+    pub fn is_empty(&self) -> bool {
+        self.loop_latency.is_empty()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use approx::assert_abs_diff_eq;
+
+    #[test]
+    fn loop_latency_splits_the_loop_into_hops() {
+        let mut hops = LoopLatency::default();
+        assert!(hops.is_empty());
+        assert_eq!(percentiles(&hops.loop_latency), LatencyPercentiles::default());
+        // Below 2048 ns the histogram is exact to the nanosecond.
+        let c = Command {
+            state_published_ns: 100,
+            received_ns: 1_100,
+            published_ns: 1_150,
+            ..Command::default()
+        };
+        hops.record(&c, 2_100);
+        let p50 = |h: &Histogram<u64>| percentiles(h).p50;
+        assert_eq!(
+            [
+                &hops.loop_latency,
+                &hops.plant_to_controller,
+                &hops.controller_compute,
+                &hops.controller_to_plant
+            ]
+            .map(p50),
+            [2_000, 1_000, 50, 950]
+        );
+        // Stamps in the same clock tick, or a peer clock a hair behind: 1 ns, never an underflow.
+        hops.record(&Command::default(), 0);
+        assert_eq!(hops.len(), 2);
+        assert_eq!(hops.loop_latency.min(), 1);
+        assert_eq!(
+            percentiles(&hops.loop_latency),
+            LatencyPercentiles { count: 2, p50: 1, p90: 2_000, p99: 2_000, p999: 2_000, max: 2_000 }
+        );
+    }
 
     const DT: f64 = 0.01;
 

@@ -24,6 +24,7 @@ use rlilc_contract::cli::{EXIT_USAGE, ProcessArgs, WaitArg};
 use rlilc_contract::clock::{now_ns, sleep_until_ns};
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::log_line;
+use rlilc_contract::metrics::{self, LoopLatency};
 use rlilc_contract::services::IpcError;
 use rlilc_contract::services::{self, Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
@@ -108,10 +109,7 @@ enum Mode {
 
 /// Loop-timing statistics.
 struct Timing {
-    loop_latency: Histogram<u64>,
-    plant_to_controller: Histogram<u64>,
-    controller_compute: Histogram<u64>,
-    controller_to_plant: Histogram<u64>,
+    hops: LoopLatency,
     jitter: Histogram<u64>,
     deadline_misses: u64,
     missed_ticks: u64,
@@ -120,35 +118,11 @@ struct Timing {
     foreign_commands: u64,
 }
 
-fn histogram() -> Histogram<u64> {
-    // 1 ns to 100 s at 3 significant digits; auto-resize keeps a freak sample from failing.
-    let mut h = Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid histogram bounds");
-    h.auto(true);
-    h
-}
-
-fn percentiles(h: &Histogram<u64>) -> LatencyPercentiles {
-    if h.is_empty() {
-        return LatencyPercentiles::default();
-    }
-    LatencyPercentiles {
-        count: h.len(),
-        p50: h.value_at_quantile(0.5),
-        p90: h.value_at_quantile(0.9),
-        p99: h.value_at_quantile(0.99),
-        p999: h.value_at_quantile(0.999),
-        max: h.max(),
-    }
-}
-
 impl Timing {
     fn new() -> Self {
         Self {
-            loop_latency: histogram(),
-            plant_to_controller: histogram(),
-            controller_compute: histogram(),
-            controller_to_plant: histogram(),
-            jitter: histogram(),
+            hops: LoopLatency::default(),
+            jitter: metrics::latency_histogram(),
             deadline_misses: 0,
             missed_ticks: 0,
             failsafe_entries: 0,
@@ -156,23 +130,15 @@ impl Timing {
         }
     }
 
-    /// Records the hops of a command that arrived at `received_ns`.
-    fn record(&mut self, c: &Command, received_ns: u64) {
-        let _ = self.loop_latency.record(received_ns.saturating_sub(c.state_published_ns).max(1));
-        let _ = self.plant_to_controller.record(c.received_ns.saturating_sub(c.state_published_ns).max(1));
-        let _ = self.controller_compute.record(c.published_ns.saturating_sub(c.received_ns).max(1));
-        let _ = self.controller_to_plant.record(received_ns.saturating_sub(c.published_ns).max(1));
-    }
-
     fn stats(&self, vehicle: &dyn Vehicle, clock: Clock, end_of_run: bool) -> LoopStats {
         LoopStats {
             iteration: vehicle.iteration(),
             realtime: (clock == Clock::Realtime) as u32,
-            loop_latency: percentiles(&self.loop_latency),
-            plant_to_controller: percentiles(&self.plant_to_controller),
-            controller_compute: percentiles(&self.controller_compute),
-            controller_to_plant: percentiles(&self.controller_to_plant),
-            period_jitter: percentiles(&self.jitter),
+            loop_latency: metrics::percentiles(&self.hops.loop_latency),
+            plant_to_controller: metrics::percentiles(&self.hops.plant_to_controller),
+            controller_compute: metrics::percentiles(&self.hops.controller_compute),
+            controller_to_plant: metrics::percentiles(&self.hops.controller_to_plant),
+            period_jitter: metrics::percentiles(&self.jitter),
             deadline_misses: self.deadline_misses,
             missed_ticks: self.missed_ticks,
             failsafe_entries: self.failsafe_entries,
@@ -483,7 +449,7 @@ impl<V: Vehicle> Plant<'_, V> {
                 }
                 continue;
             }
-            self.timing.record(&c, received);
+            self.timing.hops.record(&c, received);
             self.vehicle.forward(&c);
             self.held = Some(c);
             if answers_last {

@@ -16,6 +16,7 @@ use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::config::Scenario;
 use rlilc_contract::log_line;
 use rlilc_contract::services::{Endpoint, Services};
+use rlilc_contract::supervise::{self, Child, Program};
 use rlilc_contract::{signals, trajectory};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -193,7 +194,7 @@ fn expect(args: &PlantCheckArgs, scenario: &Scenario) -> Expect {
 
 /// A plant the check started: its process and the directory holding its scenario file.
 struct Started {
-    child: crate::supervise::Child,
+    child: Child,
     dir: PathBuf,
 }
 
@@ -302,19 +303,18 @@ fn start_plant(
     plant_args.extend(args.plant_args.iter().cloned());
     // The launcher's placement: the plant on the last CPU, its controller (here: the check) on the
     // one before.
-    let cpus = crate::supervise::available_cpus();
+    let cpus = supervise::available_cpus();
     let pinned = args.pin == crate::launch::Pinning::Auto && cpus >= 2;
     if pinned {
-        crate::bench::sys::pin_current_thread(&[cpus - 2])?;
+        supervise::pin_current_thread(&[cpus - 2])?;
     }
-    let program = crate::supervise::Program {
+    let program = Program {
         exe: exe.to_path_buf(),
         args: plant_args,
         cpu: pinned.then_some(cpus - 1),
-        background: false,
-        fifo_priority: None,
+        ..Program::default()
     };
-    let child = crate::supervise::Child::spawn("plant", &program)?;
+    let child = Child::spawn("plant", &program)?;
     log_line!("[plant-check] started {} (pid {})", exe.display(), child.pid);
     Ok(Started { child, dir })
 }

@@ -5,11 +5,12 @@
 //! the launcher's summary, prints the goals met or missed, appends a CSV line and plots the
 //! recording (`rlilc report`).
 
-use crate::bench::sys::{self, Load};
+use crate::sys::{self, Load};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::config::MAX_ITERATIONS;
 use rlilc_contract::log_line;
+use rlilc_contract::supervise;
 use std::ffi::OsString;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -108,7 +109,7 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
         f64::from(iterations) * per_iteration_s / 60.0,
         args.load
     );
-    let cpus = sys::allowed_cpus();
+    let cpus = supervise::allowed_cpus();
     let load = Load::start(args.load, &cpus)?;
     let status = launch.status().context("start rlilc launch")?;
     drop(load);

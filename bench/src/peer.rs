@@ -5,11 +5,11 @@
 //! measures the transport and the wake-ups, not the PID. It prints [`READY_LINE`] once its ports
 //! are open, and a [`PeerReport`] after answering the end marker.
 
-use crate::bench::floor::{Floor, FloorPeer};
-use crate::bench::link::{IoxPeer, PeerLink, SocketLink, WaiterTiming};
-use crate::bench::phase;
-use crate::bench::plan::{Transport, WaitMode};
-use crate::bench::sys::{PeerReport, READY_LINE};
+use crate::floor::{Floor, FloorPeer};
+use crate::link::{IoxPeer, PeerLink, SocketLink, WaiterTiming};
+use crate::phase;
+use crate::plan::{Transport, WaitMode};
+use crate::sys::{PeerReport, READY_LINE};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::EXIT_FAILURE;
 use rlilc_contract::clock::{self, now_ns, process_cpu_ns};

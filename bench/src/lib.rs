@@ -7,6 +7,10 @@
 //! without added delay in the command path. `rlilc bench soak` ([`soak`]) runs the realtime
 //! pipeline for minutes and judges it against the realtime goals. `docs/BENCHMARKS.md` explains
 //! how to read them.
+//!
+//! The `rlilc` binary dispatches its `bench` subcommand here ([`run`]). The harness runs other
+//! processes by re-executing that binary: `latency` its hidden `bench latency-peer` (one peer per
+//! row, started through `rlilc_contract::supervise`), `soak` its `launch` and `report`.
 
 pub mod figures;
 pub mod floor;

@@ -1,5 +1,5 @@
-//! What a `bench latency` run measured, and how it is shown: the histograms of one row, the
-//! human table, the CSV file and the goals. Pure: no clocks, no processes.
+//! What a `bench latency` run measured, and how it is shown: the summary of one row's histograms
+//! (the plant's [`LoopLatency`]), the human table, the CSV file and the goals. Pure: no clocks, no processes.
 //!
 //! CSV columns, one line per measured row (times in microseconds with ns resolution):
 //!
@@ -24,17 +24,10 @@
 //! | `driver_cpu_pct`, `peer_cpu_pct` | CPU time of each side over the measured window, % of a core |
 //! | `window_s` | length of the measured window at the driver [s] |
 
-use crate::bench::plan::{Pacing, Placement, Row, Transport};
+use crate::plan::{Pacing, Placement, Row, Transport};
 use hdrhistogram::Histogram;
-use rlilc_contract::wire::Command;
+use rlilc_contract::metrics::{self, LoopLatency};
 use std::fmt::Write as _;
-
-/// A latency histogram: 1 ns to 100 s at 3 significant digits, as the plant keeps them.
-pub fn histogram() -> Histogram<u64> {
-    let mut h = Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid histogram bounds");
-    h.auto(true);
-    h
-}
 
 /// Summary of one distribution [ns].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -58,58 +51,23 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    /// Reads a histogram (all zero when it is empty).
+    /// Reads a histogram: the percentiles the plant publishes, with the minimum and mean the
+    /// table adds (all zero when it is empty).
     pub fn of(h: &Histogram<u64>) -> Self {
         if h.is_empty() {
             return Self::default();
         }
+        let p = metrics::percentiles(h);
         Self {
-            count: h.len(),
+            count: p.count,
             min_ns: h.min(),
             mean_ns: h.mean(),
-            p50_ns: h.value_at_quantile(0.5),
-            p90_ns: h.value_at_quantile(0.9),
-            p99_ns: h.value_at_quantile(0.99),
-            p999_ns: h.value_at_quantile(0.999),
-            max_ns: h.max(),
+            p50_ns: p.p50,
+            p90_ns: p.p90,
+            p99_ns: p.p99,
+            p999_ns: p.p999,
+            max_ns: p.max,
         }
-    }
-}
-
-/// The loop and its three hops, recorded from a command's stamps as the plant records them.
-#[derive(Debug)]
-pub struct Hops {
-    loop_ns: Histogram<u64>,
-    out_ns: Histogram<u64>,
-    compute_ns: Histogram<u64>,
-    back_ns: Histogram<u64>,
-}
-
-impl Default for Hops {
-    fn default() -> Self {
-        Self { loop_ns: histogram(), out_ns: histogram(), compute_ns: histogram(), back_ns: histogram() }
-    }
-}
-
-impl Hops {
-    /// Records a command that the driver received at `received_ns`. A hop of 0 ns (two stamps in
-    /// the same clock tick) is recorded as 1 ns, the histogram's floor.
-    pub fn record(&mut self, c: &Command, received_ns: u64) {
-        let hop = |later: u64, earlier: u64| later.saturating_sub(earlier).max(1);
-        let _ = self.loop_ns.record(hop(received_ns, c.state_published_ns));
-        let _ = self.out_ns.record(hop(c.received_ns, c.state_published_ns));
-        let _ = self.compute_ns.record(hop(c.published_ns, c.received_ns));
-        let _ = self.back_ns.record(hop(received_ns, c.published_ns));
-    }
-
-    /// Samples recorded.
-    pub fn len(&self) -> u64 {
-        self.loop_ns.len()
-    }
-
-    /// True before the first sample.
-    pub fn is_empty(&self) -> bool {
-        self.loop_ns.is_empty()
     }
 }
 
@@ -140,13 +98,19 @@ pub struct RowResult {
 
 impl RowResult {
     /// Builds a row from its hops and CPU accounting.
-    pub fn new(row: Row, hops: &Hops, deadline_misses: u64, driver: (u64, u64), peer: (u64, u64)) -> Self {
+    pub fn new(
+        row: Row,
+        hops: &LoopLatency,
+        deadline_misses: u64,
+        driver: (u64, u64),
+        peer: (u64, u64),
+    ) -> Self {
         Self {
             row,
-            latency: Percentiles::of(&hops.loop_ns),
-            out: Percentiles::of(&hops.out_ns),
-            compute: Percentiles::of(&hops.compute_ns),
-            back: Percentiles::of(&hops.back_ns),
+            latency: Percentiles::of(&hops.loop_latency),
+            out: Percentiles::of(&hops.plant_to_controller),
+            compute: Percentiles::of(&hops.controller_compute),
+            back: Percentiles::of(&hops.controller_to_plant),
             deadline_misses,
             driver_cpu_ns: driver.0,
             driver_window_ns: driver.1,
@@ -512,7 +476,8 @@ fn csv_field(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bench::plan::{WaitMode, WaitPair};
+    use crate::plan::{WaitMode, WaitPair};
+    use rlilc_contract::wire::Command;
 
     fn row(transport: Transport, pacing: Pacing, driver: WaitMode, peer: WaitMode) -> Row {
         Row { transport, pacing, waits: WaitPair { driver, peer }, placement: Placement::Split }
@@ -525,7 +490,7 @@ mod tests {
     /// A row of 100 samples whose loop latency is `p50_ns` for 98 and `p99_ns` for two, so these
     /// are its p50 and p99 (to the histogram's 3 significant digits).
     fn measured(row: Row, p50_ns: u64, p99_ns: u64) -> Outcome {
-        let mut hops = Hops::default();
+        let mut hops = LoopLatency::default();
         for k in 0..100u64 {
             let total = if k >= 98 { p99_ns } else { p50_ns };
             let c = Command {
@@ -572,16 +537,17 @@ mod tests {
     }
 
     #[test]
-    fn hops_split_the_loop() {
-        let mut hops = Hops::default();
+    fn a_row_reads_each_hop_and_both_cpu_shares() {
+        let mut hops = LoopLatency::default();
         // Below 2048 ns the histogram is exact to the nanosecond.
-        let c = Command {
-            state_published_ns: 100,
-            received_ns: 1_100,
-            published_ns: 1_150,
-            ..Command::default()
-        };
-        hops.record(&c, 2_100);
+        for (h, ns) in [
+            (&mut hops.loop_latency, 2_000),
+            (&mut hops.plant_to_controller, 1_000),
+            (&mut hops.controller_compute, 50),
+            (&mut hops.controller_to_plant, 950),
+        ] {
+            h.record(ns).unwrap();
+        }
         let r = RowResult::new(
             row(Transport::Udp, Pacing::BackToBack, WaitMode::Block, WaitMode::Block),
             &hops,
@@ -594,10 +560,6 @@ mod tests {
             (2_000, 1_000, 50, 950)
         );
         assert_eq!((r.driver_cpu_pct(), r.peer_cpu_pct()), (50.0, 25.0));
-        assert_eq!(hops.len(), 1);
-        // Stamps in the same clock tick, or a peer clock a hair behind: 1 ns, never an underflow.
-        hops.record(&Command::default(), 0);
-        assert_eq!(Percentiles::of(&hops.loop_ns).min_ns, 1);
     }
 
     #[test]

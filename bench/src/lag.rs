@@ -12,6 +12,7 @@ use rlilc_contract::config::{Scenario, TrajectoryKind};
 use rlilc_contract::log_line;
 use rlilc_contract::metrics::MetricDetail;
 use rlilc_contract::wire::{IterationReport, Method};
+use rlilc_recorder::plot::{self, Figure, Panel, Scale, Series, Style};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -107,7 +108,7 @@ pub fn run(args: &LagArgs) -> Result<Vec<LagRun>> {
             diverged: reports.iter().any(|r| r.diverged != 0),
         }
     };
-    let threads = crate::supervise::available_cpus();
+    let threads = rlilc_contract::supervise::available_cpus();
     let chunk = jobs.len().div_ceil(threads).max(1);
     let runs = std::thread::scope(|scope| {
         let workers: Vec<_> = jobs
@@ -198,6 +199,80 @@ pub fn csv(runs: &[LagRun]) -> String {
     out
 }
 
+/// The lag benchmark as a figure: per trajectory, total error and lag per iteration (PID and
+/// PID + ILC without added delay), and the last iteration's error against the added delay.
+pub fn figure(runs: &[LagRun]) -> Figure {
+    let mut trajectories: Vec<&str> = Vec::new();
+    for r in runs {
+        if !trajectories.contains(&r.trajectory.as_str()) {
+            trajectories.push(&r.trajectory);
+        }
+    }
+    let mut panels = Vec::new();
+    for t in &trajectories {
+        let of = |method: &'static str| runs.iter().filter(move |r| r.trajectory == *t && r.method == method);
+        let undelayed = |method: &'static str| of(method).min_by(|a, b| a.delay_ms.total_cmp(&b.delay_ms));
+        let per_iteration = |values: &dyn Fn(&LagRun) -> Vec<f64>| -> Vec<Series> {
+            ["pid", "ilc"]
+                .into_iter()
+                .enumerate()
+                .filter_map(|(i, m)| {
+                    let r = undelayed(m)?;
+                    let points = values(r).into_iter().enumerate().map(|(k, v)| (k as f64, v)).collect();
+                    Some(Series::new(
+                        if m == "pid" { "PID" } else { "PID + ILC" },
+                        plot::color(i),
+                        Style::Line,
+                        points,
+                    ))
+                })
+                .collect()
+        };
+        panels.push(Panel {
+            title: format!("{t}: total error per iteration"),
+            x_label: "iteration".into(),
+            y_label: "total error [m s]".into(),
+            y_scale: Scale::Log,
+            series: per_iteration(&|r| r.errors.clone()),
+            legend: true,
+            ..Panel::default()
+        });
+        panels.push(Panel {
+            title: format!("{t}: feedback lag per iteration (velocity cross-correlation)"),
+            x_label: "iteration".into(),
+            y_label: "lag [ms]".into(),
+            series: per_iteration(&|r| r.lag_xcorr.iter().map(|l| l * 1e3).collect()),
+            legend: true,
+            ..Panel::default()
+        });
+        let sweep = ["pid", "ilc"]
+            .into_iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let mut points: Vec<(f64, f64)> =
+                    of(m).map(|r| (r.delay_ms, *r.errors.last().expect("iterations >= 2"))).collect();
+                points.sort_by(|a, b| a.0.total_cmp(&b.0));
+                Series::new(if m == "pid" { "PID" } else { "PID + ILC" }, plot::color(i), Style::Line, points)
+            })
+            .collect();
+        panels.push(Panel {
+            title: format!("{t}: last iteration against added command delay"),
+            x_label: "added delay [ms]".into(),
+            y_label: "total error [m s]".into(),
+            y_scale: Scale::Log,
+            series: sweep,
+            legend: true,
+            ..Panel::default()
+        });
+    }
+    Figure {
+        title: "Feedback lag and learned feedforward".into(),
+        panels,
+        columns: 3,
+        size: (1500, 450 * trajectories.len().max(1) as u32),
+    }
+}
+
 /// Entry point of `rlilc bench lag`.
 pub fn main(args: &LagArgs) -> ExitCode {
     let runs = match run(args) {
@@ -208,7 +283,7 @@ pub fn main(args: &LagArgs) -> ExitCode {
         }
     };
     print!("{}", render(&runs));
-    match crate::bench::figures::save(&crate::bench::figures::lag(&runs), &args.plot) {
+    match crate::figures::save(&figure(&runs), &args.plot) {
         Ok([png, svg]) => println!("\nplot: {} and {}", png.display(), svg.display()),
         Err(e) => {
             log_line!("rlilc: cannot write the plot: {e:#}");

@@ -1,5 +1,5 @@
 //! `rlilc bench latency`: the driver. It plays the plant, starts one peer process per row (the
-//! controller's role), measures the loop, and prints the table (see [`crate::bench::report`]).
+//! controller's role), measures the loop, and prints the table (see [`crate::report`]).
 //!
 //! One row, step by step: open the transport (iceoryx2 ports through the contract's services in
 //! the bench's own domain; a socket pair; or the shared cache line), start the peer with its end,
@@ -17,20 +17,21 @@
 //! pairs where neither side spins), so that every transport is compared in its best placement.
 //! CPU time: the driver's thread and the peer's process, each over its measured window.
 
-use crate::bench::floor::{Floor, FloorDriver};
-use crate::bench::link::{self, DriverLink, IoxDriver, SocketLink, WaiterTiming};
-use crate::bench::phase;
-use crate::bench::plan::{self, Pacing, Placement, Row, Selection, Transport, WaitMode, WaitPair};
-use crate::bench::report::{self, Hops, Outcome, RowResult, RunInfo};
-use crate::bench::sys::{self, Load, Peer};
-use crate::launch::EXIT_INTERRUPTED;
+use crate::floor::{Floor, FloorDriver};
+use crate::link::{self, DriverLink, IoxDriver, SocketLink, WaiterTiming};
+use crate::phase;
+use crate::plan::{self, Pacing, Placement, Row, Selection, Transport, WaitMode, WaitPair};
+use crate::report::{self, Outcome, RowResult, RunInfo};
+use crate::sys::{self, Load, Peer};
 use anyhow::{Context, Result, bail};
-use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE};
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_USAGE};
 use rlilc_contract::clock::{self, now_ns, sleep_until_ns};
 use rlilc_contract::config::Timing;
 use rlilc_contract::log_line;
+use rlilc_contract::metrics::LoopLatency;
 use rlilc_contract::services::Endpoint;
 use rlilc_contract::signals;
+use rlilc_contract::supervise;
 use rlilc_contract::wire::{Command, State};
 use std::ffi::OsString;
 use std::os::fd::{AsRawFd, OwnedFd};
@@ -50,7 +51,7 @@ const PEER_EXIT_TIMEOUT: Duration = Duration::from_secs(5);
 /// Vehicle id of the bench's services (inside its own domain).
 const BENCH_VEHICLE: &str = "bench";
 
-/// Options of `rlilc bench latency` (documented on the subcommand in [`crate::bench`]).
+/// Options of `rlilc bench latency` (documented on the subcommand in [`crate`]).
 #[derive(Debug, Clone, clap::Args)]
 pub struct LatencyArgs {
     /// Transports to measure, comma-separated: iceoryx2, uds (Unix SOCK_SEQPACKET), udp
@@ -142,7 +143,7 @@ struct Settings {
 
 impl Plan {
     fn new(args: &LatencyArgs) -> Result<Self, String> {
-        let cpus = sys::allowed_cpus();
+        let cpus = supervise::allowed_cpus();
         let rows = plan::rows(Selection {
             transports: &args.transport,
             pacings: &args.pacing,
@@ -282,8 +283,7 @@ fn run(args: &LatencyArgs, mut plan: Plan) -> Result<Vec<Outcome>> {
     std::fs::write(&path, report::csv(&info, &outcomes))
         .with_context(|| format!("write {}", path.display()))?;
     println!("\nCSV: {}", path.display());
-    let [png, svg] =
-        crate::bench::figures::save(&crate::bench::figures::latency(&outcomes), &path.with_extension(""))?;
+    let [png, svg] = crate::figures::save(&crate::figures::latency(&outcomes), &path.with_extension(""))?;
     println!("plot: {} and {}", png.display(), svg.display());
     Ok(outcomes)
 }
@@ -303,15 +303,15 @@ fn place(placement: Placement, cpus: &[usize]) -> Result<Option<usize>> {
     match placement {
         Placement::Split => {
             let (driver, peer) = split_cpus(cpus).context("split placement needs two CPUs")?;
-            sys::pin_current_thread(&[driver])?;
+            supervise::pin_current_thread(&[driver])?;
             Ok(Some(peer))
         }
         Placement::Free => {
-            sys::pin_current_thread(cpus)?;
+            supervise::pin_current_thread(cpus)?;
             Ok(None)
         }
         Placement::Same => {
-            sys::pin_current_thread(&[last])?;
+            supervise::pin_current_thread(&[last])?;
             Ok(Some(last))
         }
     }
@@ -393,7 +393,7 @@ fn exchange<L: DriverLink>(mut link: L, mut peer: Peer, row: Row, s: &Settings) 
     let periodic = row.pacing == Pacing::Periodic;
     let samples = if periodic { s.samples } else { s.b2b_samples };
     let total = s.warmup + samples + 1;
-    let mut hops = Hops::default();
+    let mut hops = LoopLatency::default();
     let mut misses = 0u64;
     let mut window = (0, 0);
     let mut next_tick = now_ns() + s.period_ns;

@@ -1,12 +1,13 @@
-//! Operating-system pieces of the harness: CPU placement and accounting, the machine's
-//! description, background load, and the peer process.
+//! Operating-system pieces of the harness: CPU accounting, the machine's description,
+//! background load, and the peer process (CPU placement and child processes are
+//! `rlilc_contract::supervise`'s).
 
 use anyhow::{Context, Result, bail};
+use rlilc_contract::supervise::{Child, Program, pin_current_thread};
 use std::ffi::OsString;
 use std::io::{BufRead, BufReader};
 use std::os::fd::{AsRawFd, OwnedFd};
 use std::path::Path;
-use std::process::{Child, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
@@ -19,33 +20,6 @@ pub fn thread_cpu_ns() -> u64 {
     // SAFETY: `ts` is a valid, writable timespec; the clock exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// The CPUs this process may run on (its affinity mask), in ascending order.
-pub fn allowed_cpus() -> Vec<usize> {
-    // SAFETY: a zeroed cpu_set_t is an empty set; sched_getaffinity fills it.
-    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    // SAFETY: valid pointer to a set of the size passed; pid 0 is this thread.
-    if unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) } != 0 {
-        return (0..crate::supervise::available_cpus()).collect();
-    }
-    // SAFETY: CPU_ISSET reads the set in bounds (CPU_SETSIZE).
-    (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) }).collect()
-}
-
-/// Restricts the calling thread to `cpus`.
-pub fn pin_current_thread(cpus: &[usize]) -> Result<()> {
-    // SAFETY: a zeroed cpu_set_t is an empty set.
-    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    for &c in cpus.iter().filter(|&&c| c < libc::CPU_SETSIZE as usize) {
-        // SAFETY: `c` is within the set (checked above).
-        unsafe { libc::CPU_SET(c, &mut set) };
-    }
-    // SAFETY: valid pointer to a set of the size passed; pid 0 is the calling thread.
-    if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) } != 0 {
-        return Err(std::io::Error::last_os_error()).with_context(|| format!("pin to CPUs {cpus:?}"));
-    }
-    Ok(())
 }
 
 /// The host name (empty if unknown).
@@ -153,7 +127,8 @@ impl PeerReport {
 pub const READY_LINE: &str = "ready";
 
 /// The running peer process: its stdout lines arrive through a channel, so every wait on it has
-/// a timeout. Killed and reaped on drop if it still runs.
+/// a timeout. Stopped and reaped on drop if it still runs (its row failed or was interrupted):
+/// SIGTERM first, so it closes its iceoryx2 node cleanly.
 #[derive(Debug)]
 pub struct Peer {
     child: Child,
@@ -164,11 +139,16 @@ impl Peer {
     /// Starts `exe args`, pinned to `cpu` if given, inheriting `fd` (whose number is in `args`).
     /// It gets SIGTERM if the driver dies (`PR_SET_PDEATHSIG`), as the launcher's children do.
     pub fn spawn(exe: &Path, args: &[OsString], cpu: Option<usize>, fd: Option<&OwnedFd>) -> Result<Self> {
-        let mut command = std::process::Command::new(exe);
-        command.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit());
-        crate::supervise::tie_to_parent(&mut command, cpu, fd.map(|f| f.as_raw_fd()));
-        let mut child = command.spawn().with_context(|| format!("start the peer ({})", exe.display()))?;
-        let stdout = child.stdout.take().context("the peer's stdout")?;
+        let program = Program {
+            exe: exe.to_path_buf(),
+            args: args.to_vec(),
+            cpu,
+            inherit_fd: fd.map(|f| f.as_raw_fd()),
+            pipe_stdout: true,
+            ..Program::default()
+        };
+        let mut child = Child::spawn("peer", &program)?;
+        let stdout = child.take_stdout().context("the peer's stdout")?;
         let (tx, lines) = mpsc::channel();
         std::thread::Builder::new()
             .name("bench-peer-stdout".into())
@@ -200,10 +180,10 @@ impl Peer {
                     }
                 }
                 Err(mpsc::RecvTimeoutError::Timeout) => bail!("the peer did not {what} within {timeout:?}"),
-                Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    let status = self.child.wait().context("reap the peer")?;
-                    bail!("the peer {status} before it could {what} (its error is above)");
-                }
+                Err(mpsc::RecvTimeoutError::Disconnected) => match self.child.wait_timeout(timeout) {
+                    Some(exit) => bail!("the peer {exit} before it could {what} (its error is above)"),
+                    None => bail!("the peer closed its stdout before it could {what}"),
+                },
             }
         }
     }
@@ -215,8 +195,8 @@ impl Peer {
 
     /// Fails if the peer has exited.
     pub fn check_alive(&mut self) -> Result<()> {
-        if let Some(status) = self.child.try_wait().context("poll the peer")? {
-            bail!("the peer {status} (its error is above)");
+        if let Some(exit) = self.child.poll() {
+            bail!("the peer {exit} (its error is above)");
         }
         Ok(())
     }
@@ -224,40 +204,11 @@ impl Peer {
     /// Waits for the peer's report and its successful exit.
     pub fn finish(mut self, timeout: Duration) -> Result<PeerReport> {
         let report = self.wait_line("report", timeout, PeerReport::parse)?;
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Some(status) = self.child.try_wait().context("reap the peer")? {
-                if !status.success() {
-                    bail!("the peer {status} after its report");
-                }
-                return Ok(report);
-            }
-            if Instant::now() > deadline {
-                bail!("the peer did not exit within {timeout:?} of its report");
-            }
-            std::thread::sleep(Duration::from_millis(2));
+        match self.child.wait_timeout(timeout) {
+            Some(exit) if exit.success() => Ok(report),
+            Some(exit) => bail!("the peer {exit} after its report"),
+            None => bail!("the peer did not exit within {timeout:?} of its report"),
         }
-    }
-}
-
-impl Drop for Peer {
-    /// A peer still running here is abandoned (its row failed or was interrupted): SIGTERM, so
-    /// it closes its iceoryx2 node cleanly, then SIGKILL if it does not stop within a second.
-    fn drop(&mut self) {
-        if self.child.try_wait().ok().flatten().is_some() {
-            return;
-        }
-        // SAFETY: kill(2) on our own unreaped child: its pid cannot have been recycled.
-        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
-        let deadline = Instant::now() + Duration::from_secs(1);
-        while Instant::now() < deadline {
-            if self.child.try_wait().ok().flatten().is_some() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(2));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
     }
 }
 
@@ -285,9 +236,7 @@ mod tests {
     }
 
     #[test]
-    fn this_thread_runs_on_an_allowed_cpu() {
-        let cpus = allowed_cpus();
-        assert!(!cpus.is_empty());
+    fn thread_cpu_time_grows_with_work() {
         let before = thread_cpu_ns();
         let mut x = 0u64;
         for k in 0..1_000_000u64 {

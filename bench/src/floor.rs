@@ -9,7 +9,7 @@
 //! [`State`] and the peer its [`Command`] as everywhere else, and only the sequence numbers and
 //! the stamps cross, so the row costs exactly the line transfers plus the clock reads.
 
-use crate::bench::link::{DriverLink, PeerLink};
+use crate::link::{DriverLink, PeerLink};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::clock::now_ns;
 use rlilc_contract::signals;

@@ -11,13 +11,13 @@
 //! printed.
 
 use crate::summary::{ProcessUse, Status, Summary};
-use crate::supervise::{Child, Exit, Program, available_cpus};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{Override, ProcessArgs};
 use rlilc_contract::config::{Clock, Scenario, WaitStrategy};
 use rlilc_contract::log_line;
 use rlilc_contract::services::{Depth, Endpoint, IpcContext, Services, Subscriber};
 use rlilc_contract::signals;
+use rlilc_contract::supervise::{Child, Exit, Program, available_cpus};
 use rlilc_contract::wire::{IterationReport, LoopStats, Method};
 use rlilc_learner::process::{LearnerArgs, LearnerEnv};
 use std::path::PathBuf;
@@ -28,8 +28,6 @@ const SUPERVISION_PERIOD: Duration = Duration::from_millis(50);
 
 /// Exit code when a child process failed.
 pub const EXIT_CHILD_FAILED: u8 = 3;
-/// Exit code when interrupted by SIGINT/SIGTERM (128 + SIGINT).
-pub const EXIT_INTERRUPTED: u8 = 130;
 
 /// Options of `rlilc launch` (documented on the subcommand in [`crate::cli`]).
 #[derive(Debug, Clone, clap::Args)]
@@ -326,6 +324,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         },
         background: role == Role::Learner && realtime,
         fifo_priority: fifo.filter(|_| matches!(role, Role::Plant | Role::Controller)),
+        ..Program::default()
     };
     let subcommand = |role: Role, child_args: Vec<std::ffi::OsString>| {
         let words = role.subcommand(args.plant).iter().map(Into::into);
@@ -457,7 +456,7 @@ impl Supervisor<'_> {
         let mut child = Child::spawn(role.name(), program)?;
         log_line!("[launch] started {role} (pid {})", child.pid);
         if let Some(priority) = program.fifo_priority {
-            match crate::supervise::fifo_priority_of(child.pid) {
+            match rlilc_contract::supervise::fifo_priority_of(child.pid) {
                 Some(p) if p == priority => log_line!("[launch] {role} runs at SCHED_FIFO {p}"),
                 _ => log_line!(
                     "[launch] {role} could not get SCHED_FIFO {priority} (needs root, CAP_SYS_NICE or an \

@@ -177,26 +177,37 @@ pub fn render(runs: &[LagRun]) -> String {
     out
 }
 
-/// Every run's per-iteration numbers as CSV.
-pub fn csv(runs: &[LagRun]) -> String {
-    let mut out =
-        String::from("trajectory,method,delay_ms,iteration,total_error_m_s,lag_ls_s,lag_xcorr_s,diverged\n");
+/// Every run's per-iteration numbers as CSV (the header is [`LagCsvRow`]'s field names).
+pub fn csv(runs: &[LagRun]) -> Result<String> {
+    let mut writer = csv::Writer::from_writer(Vec::new());
     for r in runs {
-        for k in 0..r.errors.len() {
-            let _ = writeln!(
-                out,
-                "{},{},{},{k},{},{},{},{}",
-                r.trajectory,
-                r.method,
-                r.delay_ms,
-                r.errors[k],
-                r.lag_ls[k],
-                r.lag_xcorr[k],
-                r.diverged as u8
-            );
+        for iteration in 0..r.errors.len() {
+            writer.serialize(LagCsvRow {
+                trajectory: &r.trajectory,
+                method: &r.method,
+                delay_ms: r.delay_ms,
+                iteration,
+                total_error_m_s: r.errors[iteration],
+                lag_ls_s: r.lag_ls[iteration],
+                lag_xcorr_s: r.lag_xcorr[iteration],
+                diverged: r.diverged as u8,
+            })?;
         }
     }
-    out
+    Ok(String::from_utf8(writer.into_inner()?)?)
+}
+
+/// One iteration of one run, a line of `bench lag --csv`.
+#[derive(Debug, Serialize)]
+struct LagCsvRow<'a> {
+    trajectory: &'a str,
+    method: &'a str,
+    delay_ms: f64,
+    iteration: usize,
+    total_error_m_s: f64,
+    lag_ls_s: f64,
+    lag_xcorr_s: f64,
+    diverged: u8,
 }
 
 /// The lag benchmark as a figure: per trajectory, total error and lag per iteration (PID and
@@ -291,7 +302,7 @@ pub fn main(args: &LagArgs) -> ExitCode {
         }
     }
     if let Some(path) = &args.csv
-        && let Err(e) = std::fs::write(path, csv(&runs))
+        && let Err(e) = csv(&runs).and_then(|text| Ok(std::fs::write(path, text)?))
     {
         log_line!("rlilc: cannot write {}: {e}", path.display());
         return ExitCode::from(EXIT_FAILURE);

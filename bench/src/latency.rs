@@ -280,7 +280,7 @@ fn run(args: &LatencyArgs, mut plan: Plan) -> Result<Vec<Outcome>> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
     }
-    std::fs::write(&path, report::csv(&info, &outcomes))
+    std::fs::write(&path, report::csv(&info, &outcomes)?)
         .with_context(|| format!("write {}", path.display()))?;
     println!("\nCSV: {}", path.display());
     let [png, svg] = crate::figures::save(&crate::figures::latency(&outcomes), &path.with_extension(""))?;

@@ -401,76 +401,100 @@ fn render_goals((subjects, goals): &(Vec<(&'static str, Row)>, Vec<Goal>)) -> St
     s
 }
 
-/// The CSV header line (see the module docs for each column).
-pub const CSV_HEADER: &str = "date_utc,host,cpu_model,cpus,placement,pinned,load_threads,transport,pacing,wait_driver,\
-wait_peer,both_spin,n,warmup,period_us,spin_budget_us,tick_spin_us,min_us,mean_us,p50_us,p90_us,p99_us,\
-p999_us,max_us,out_p50_us,out_p99_us,compute_p50_us,back_p50_us,back_p99_us,deadline_misses,\
-driver_cpu_pct,peer_cpu_pct,window_s";
-
-/// The CSV file: header plus one line per measured row (failed rows are left out; the table
-/// names them).
-pub fn csv(info: &RunInfo, outcomes: &[Outcome]) -> String {
-    let mut s = String::from(CSV_HEADER);
-    s.push('\n');
+/// The CSV file: a header (the field names of [`CsvRow`], described in the module docs) and one
+/// line per measured row (failed rows are left out; the table names them).
+pub fn csv(info: &RunInfo, outcomes: &[Outcome]) -> anyhow::Result<String> {
+    let mut writer = csv::Writer::from_writer(Vec::new());
     for o in outcomes {
         if let Outcome::Measured(r) = o {
-            s.push_str(&csv_line(info, r));
-            s.push('\n');
+            writer.serialize(CsvRow::of(info, r))?;
         }
     }
-    s
+    Ok(String::from_utf8(writer.into_inner()?)?)
 }
 
-/// One CSV line.
-pub fn csv_line(info: &RunInfo, r: &RowResult) -> String {
-    let us = |ns: u64| format!("{:.3}", ns as f64 / 1000.0);
-    let pinned = match (r.row.placement, info.split_cpus) {
-        (Placement::Split, Some((d, p))) => format!("driver={d} peer={p}"),
-        (Placement::Same, Some((d, _))) => format!("driver={d} peer={d}"),
-        _ => "no".into(),
-    };
-    let l = &r.latency;
-    [
-        csv_field(&info.date_utc),
-        csv_field(&info.host),
-        csv_field(&info.cpu_model),
-        info.cpus.to_string(),
-        r.row.placement.name().into(),
-        pinned,
-        info.load_threads.to_string(),
-        r.row.transport.name().into(),
-        r.row.pacing.name().into(),
-        r.row.waits.driver.name().into(),
-        r.row.waits.peer.name().into(),
-        (r.row.waits.both_spin() as u8).to_string(),
-        l.count.to_string(),
-        info.warmup.to_string(),
-        info.period_us.to_string(),
-        info.spin_budget_us.to_string(),
-        info.tick_spin_us.to_string(),
-        us(l.min_ns),
-        format!("{:.3}", l.mean_ns / 1000.0),
-        us(l.p50_ns),
-        us(l.p90_ns),
-        us(l.p99_ns),
-        us(l.p999_ns),
-        us(l.max_ns),
-        us(r.out.p50_ns),
-        us(r.out.p99_ns),
-        us(r.compute.p50_ns),
-        us(r.back.p50_ns),
-        us(r.back.p99_ns),
-        r.deadline_misses.to_string(),
-        format!("{:.2}", r.driver_cpu_pct()),
-        format!("{:.2}", r.peer_cpu_pct()),
-        format!("{:.3}", r.driver_window_ns as f64 / 1e9),
-    ]
-    .join(",")
+/// One line of the CSV: times in microseconds with ns resolution, CPU in percent of a core.
+#[derive(Debug, serde::Serialize)]
+struct CsvRow<'a> {
+    date_utc: &'a str,
+    host: &'a str,
+    cpu_model: &'a str,
+    cpus: usize,
+    placement: &'static str,
+    pinned: String,
+    load_threads: usize,
+    transport: &'static str,
+    pacing: &'static str,
+    wait_driver: &'static str,
+    wait_peer: &'static str,
+    both_spin: u8,
+    n: u64,
+    warmup: u64,
+    period_us: u64,
+    spin_budget_us: u64,
+    tick_spin_us: u64,
+    min_us: String,
+    mean_us: String,
+    p50_us: String,
+    p90_us: String,
+    p99_us: String,
+    p999_us: String,
+    max_us: String,
+    out_p50_us: String,
+    out_p99_us: String,
+    compute_p50_us: String,
+    back_p50_us: String,
+    back_p99_us: String,
+    deadline_misses: u64,
+    driver_cpu_pct: String,
+    peer_cpu_pct: String,
+    window_s: String,
 }
 
-/// Quotes a field that holds a comma, quote or line break (RFC 4180).
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+impl<'a> CsvRow<'a> {
+    fn of(info: &'a RunInfo, r: &RowResult) -> Self {
+        let us = |ns: u64| format!("{:.3}", ns as f64 / 1000.0);
+        let l = &r.latency;
+        Self {
+            date_utc: &info.date_utc,
+            host: &info.host,
+            cpu_model: &info.cpu_model,
+            cpus: info.cpus,
+            placement: r.row.placement.name(),
+            pinned: match (r.row.placement, info.split_cpus) {
+                (Placement::Split, Some((d, p))) => format!("driver={d} peer={p}"),
+                (Placement::Same, Some((d, _))) => format!("driver={d} peer={d}"),
+                _ => "no".into(),
+            },
+            load_threads: info.load_threads,
+            transport: r.row.transport.name(),
+            pacing: r.row.pacing.name(),
+            wait_driver: r.row.waits.driver.name(),
+            wait_peer: r.row.waits.peer.name(),
+            both_spin: r.row.waits.both_spin() as u8,
+            n: l.count,
+            warmup: info.warmup,
+            period_us: info.period_us,
+            spin_budget_us: info.spin_budget_us,
+            tick_spin_us: info.tick_spin_us,
+            min_us: us(l.min_ns),
+            mean_us: format!("{:.3}", l.mean_ns / 1000.0),
+            p50_us: us(l.p50_ns),
+            p90_us: us(l.p90_ns),
+            p99_us: us(l.p99_ns),
+            p999_us: us(l.p999_ns),
+            max_us: us(l.max_ns),
+            out_p50_us: us(r.out.p50_ns),
+            out_p99_us: us(r.out.p99_ns),
+            compute_p50_us: us(r.compute.p50_ns),
+            back_p50_us: us(r.back.p50_ns),
+            back_p99_us: us(r.back.p99_ns),
+            deadline_misses: r.deadline_misses,
+            driver_cpu_pct: format!("{:.2}", r.driver_cpu_pct()),
+            peer_cpu_pct: format!("{:.2}", r.peer_cpu_pct()),
+            window_s: format!("{:.3}", r.driver_window_ns as f64 / 1e9),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -615,10 +639,11 @@ mod tests {
     fn csv_has_a_header_and_one_line_per_measured_row() {
         let ok = row(Transport::Iceoryx2, Pacing::Periodic, WaitMode::Hybrid, WaitMode::Spin);
         let outcomes = vec![measured(ok, 1_000, 2_000), Outcome::Failed(ok, "peer died".into())];
-        let text = csv(&info(), &outcomes);
+        let text = csv(&info(), &outcomes).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 2, "{text}");
-        let columns = CSV_HEADER.split(',').count();
+        let header = lines[0];
+        let columns = header.split(',').count();
         assert_eq!(columns, 33);
         // The quoted CPU model holds a comma: split on the unquoted ones.
         let line = lines[1];
@@ -632,7 +657,7 @@ mod tests {
         let fields: Vec<&str> = rest.split(',').collect();
         assert_eq!(fields.len(), columns - 3);
         let field = |name: &str| {
-            let i = CSV_HEADER.split(',').position(|c| c == name).unwrap();
+            let i = header.split(',').position(|c| c == name).unwrap();
             fields[i - 3]
         };
         assert_eq!(

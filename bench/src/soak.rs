@@ -44,10 +44,6 @@ pub struct SoakArgs {
     pub launch_args: Vec<OsString>,
 }
 
-/// The CSV header (one line per soak; the conditions first).
-const CSV_HEADER: &str = "date_utc,host,cpus,minutes,load_threads,launch_args,samples,p50_us,p99_us,p999_us,\
-max_us,jitter_p99_us,jitter_max_us,deadline_misses,missed_ticks,plant_cpu_pct,controller_cpu_pct,goals_met";
-
 /// One realtime goal, judged on a summary.
 struct Goal {
     what: String,
@@ -138,7 +134,7 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
         }
     }
     let csv = args.csv.clone().unwrap_or_else(|| PathBuf::from("runs").join("soak.csv"));
-    append_csv(&csv, &csv_line(&summary, args, &date_utc, cpus.len(), goals.iter().all(|g| g.met))?)?;
+    append_csv(&csv, &SoakCsvRow::of(&summary, args, &date_utc, cpus.len(), goals.iter().all(|g| g.met))?)?;
 
     let mut out = String::new();
     let _ = writeln!(out, "\nsoak goals ({} min, {} busy thread(s)):", args.minutes, args.load);
@@ -219,55 +215,81 @@ fn judge(summary: &serde_json::Value, loaded: bool) -> Result<Vec<Goal>> {
     Ok(goals)
 }
 
-fn csv_line(
-    summary: &serde_json::Value,
-    args: &SoakArgs,
-    date_utc: &str,
+/// One soak, a line of the soak CSV (the conditions first; times in microseconds, CPU in
+/// percent of a core). The header is the field names.
+#[derive(Debug, serde::Serialize)]
+struct SoakCsvRow {
+    date_utc: String,
+    host: String,
     cpus: usize,
-    met: bool,
-) -> Result<String> {
-    let us = |path: &[&str]| -> Result<String> { Ok(format!("{:.3}", u64_at(summary, path)? as f64 / 1e3)) };
-    let launch_args: Vec<String> =
-        args.launch_args.iter().map(|a| a.to_string_lossy().into_owned()).collect();
-    Ok([
-        date_utc.to_string(),
-        sys::host_name().replace(',', " "),
-        cpus.to_string(),
-        args.minutes.to_string(),
-        args.load.to_string(),
-        launch_args.join(" ").replace(',', " "),
-        u64_at(summary, &["latency_ns", "count"])?.to_string(),
-        us(&["latency_ns", "p50"])?,
-        us(&["latency_ns", "p99"])?,
-        us(&["latency_ns", "p999"])?,
-        us(&["latency_ns", "max"])?,
-        us(&["period_jitter_ns", "p99"])?,
-        us(&["period_jitter_ns", "max"])?,
-        u64_at(summary, &["deadline_misses"])?.to_string(),
-        u64_at(summary, &["missed_ticks"])?.to_string(),
-        format!("{:.2}", cpu_pct(summary, "plant")?),
-        format!("{:.2}", cpu_pct(summary, "controller")?),
-        (met as u8).to_string(),
-    ]
-    .join(","))
+    minutes: u32,
+    load_threads: usize,
+    launch_args: String,
+    samples: u64,
+    p50_us: String,
+    p99_us: String,
+    p999_us: String,
+    max_us: String,
+    jitter_p99_us: String,
+    jitter_max_us: String,
+    deadline_misses: u64,
+    missed_ticks: u64,
+    plant_cpu_pct: String,
+    controller_cpu_pct: String,
+    goals_met: u8,
 }
 
-/// Appends `line` to `path`, writing the header first when the file is new.
-fn append_csv(path: &Path, line: &str) -> Result<()> {
-    use std::io::Write as _;
+impl SoakCsvRow {
+    fn of(
+        summary: &serde_json::Value,
+        args: &SoakArgs,
+        date_utc: &str,
+        cpus: usize,
+        met: bool,
+    ) -> Result<Self> {
+        let us =
+            |path: &[&str]| -> Result<String> { Ok(format!("{:.3}", u64_at(summary, path)? as f64 / 1e3)) };
+        let launch_args: Vec<String> =
+            args.launch_args.iter().map(|a| a.to_string_lossy().into_owned()).collect();
+        Ok(Self {
+            date_utc: date_utc.to_string(),
+            host: sys::host_name(),
+            cpus,
+            minutes: args.minutes,
+            load_threads: args.load,
+            launch_args: launch_args.join(" "),
+            samples: u64_at(summary, &["latency_ns", "count"])?,
+            p50_us: us(&["latency_ns", "p50"])?,
+            p99_us: us(&["latency_ns", "p99"])?,
+            p999_us: us(&["latency_ns", "p999"])?,
+            max_us: us(&["latency_ns", "max"])?,
+            jitter_p99_us: us(&["period_jitter_ns", "p99"])?,
+            jitter_max_us: us(&["period_jitter_ns", "max"])?,
+            deadline_misses: u64_at(summary, &["deadline_misses"])?,
+            missed_ticks: u64_at(summary, &["missed_ticks"])?,
+            plant_cpu_pct: format!("{:.2}", cpu_pct(summary, "plant")?),
+            controller_cpu_pct: format!("{:.2}", cpu_pct(summary, "controller")?),
+            goals_met: met as u8,
+        })
+    }
+}
+
+/// Appends `row` to `path`, writing the header first when the file is new.
+fn append_csv(path: &Path, row: &SoakCsvRow) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
     }
     let new = !path.exists();
-    let mut file = std::fs::OpenOptions::new()
+    let file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(path)
         .with_context(|| format!("open {}", path.display()))?;
-    if new {
-        writeln!(file, "{CSV_HEADER}").with_context(|| format!("write {}", path.display()))?;
-    }
-    writeln!(file, "{line}").with_context(|| format!("write {}", path.display()))
+    let mut writer = csv::WriterBuilder::new().has_headers(new).from_writer(file);
+    writer
+        .serialize(row)
+        .and_then(|()| Ok(writer.flush()?))
+        .with_context(|| format!("write {}", path.display()))
 }
 
 #[cfg(test)]
@@ -308,7 +330,7 @@ mod tests {
     }
 
     #[test]
-    fn csv_line_has_a_field_per_header_column() {
+    fn the_csv_has_one_header_and_a_field_per_column() {
         let args = SoakArgs {
             common: <ProcessArgs as clap::FromArgMatches>::from_arg_matches(
                 &<ProcessArgs as clap::Args>::augment_args(clap::Command::new("t")).get_matches_from(["t"]),
@@ -320,8 +342,17 @@ mod tests {
             csv: None,
             launch_args: vec!["--realtime-priority=0".into()],
         };
-        let line = csv_line(&summary(30_300, 5), &args, "2026-12-15T09:00:00Z", 2, false).unwrap();
-        assert_eq!(line.split(',').count(), CSV_HEADER.split(',').count(), "{line}");
-        assert!(line.contains(",30.300,"), "{line}");
+        let row = SoakCsvRow::of(&summary(30_300, 5), &args, "2026-12-15T09:00:00Z", 2, false).unwrap();
+        let path = std::env::temp_dir().join(format!("rlilc-soak-csv-{}.csv", std::process::id()));
+        let _ = std::fs::remove_file(&path);
+        append_csv(&path, &row).unwrap();
+        append_csv(&path, &row).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 3, "one header, then one line per soak:\n{text}");
+        assert!(lines[0].starts_with("date_utc,host,cpus,minutes,"), "{text}");
+        assert_eq!(lines[1].split(',').count(), lines[0].split(',').count(), "{text}");
+        assert!(lines[1].contains(",30.300,"), "{text}");
     }
 }

@@ -209,6 +209,17 @@ impl ProcessArgs {
     }
 }
 
+/// Asserts that `argv` parses into options whose `to_args` parses back into the same options:
+/// the unit test of each process's `to_args`. Panics with both when they differ.
+pub fn assert_parses_back<T: clap::Parser + std::fmt::Debug>(
+    argv: &[&str],
+    to_args: fn(&T) -> Vec<OsString>,
+) {
+    let parsed = T::parse_from(std::iter::once("x").chain(argv.iter().copied()));
+    let again = T::parse_from(std::iter::once(OsString::from("x")).chain(to_args(&parsed)));
+    assert_eq!(format!("{parsed:?}"), format!("{again:?}"), "{argv:?} -> {:?}", to_args(&parsed));
+}
+
 /// A child process's command line, built from the options struct it will parse. Each option's
 /// spelling is looked up in the struct's clap definition by field name, so it is written once,
 /// in its `#[arg]`; each `to_args` has a test that parses its output back.

@@ -449,24 +449,21 @@ fn request_reset(client: &Client, request: ResetRequest) -> Result<Pending, IpcE
 
 #[cfg(test)]
 mod argv_tests {
-    use super::ControllerArgs;
-    use clap::Parser;
-
     #[test]
     fn the_command_line_parses_back() {
-        let parsed = ControllerArgs::parse_from([
-            "x",
-            "--wait",
-            "spin",
-            "--state-file",
-            "st.bin",
-            "--gains",
-            "g.toml",
-            "--await-gains",
-            "--vehicle",
-            "v2",
-        ]);
-        let again = ControllerArgs::parse_from(std::iter::once("x".into()).chain(parsed.to_args()));
-        assert_eq!(format!("{parsed:?}"), format!("{again:?}"));
+        rlilc_contract::cli::assert_parses_back(
+            &[
+                "--wait",
+                "spin",
+                "--state-file",
+                "st.bin",
+                "--gains",
+                "g.toml",
+                "--await-gains",
+                "--vehicle",
+                "v2",
+            ],
+            super::ControllerArgs::to_args,
+        );
     }
 }

@@ -294,26 +294,23 @@ pub const LEARNED_GAINS_FILE: &str = "learned-gains.toml";
 
 #[cfg(test)]
 mod argv_tests {
-    use super::LearnerArgs;
-    use clap::Parser;
-
     #[test]
     fn the_command_line_parses_back() {
-        let parsed = LearnerArgs::parse_from([
-            "x",
-            "--env",
-            "live",
-            "--out",
-            "o",
-            "--resume",
-            "--deploy",
-            "--no-grid-search",
-            "--threads",
-            "3",
-            "--evaluate",
-            "0.1,2.5e-3",
-        ]);
-        let again = LearnerArgs::parse_from(std::iter::once("x".into()).chain(parsed.to_args()));
-        assert_eq!(format!("{parsed:?}"), format!("{again:?}"));
+        rlilc_contract::cli::assert_parses_back(
+            &[
+                "--env",
+                "live",
+                "--out",
+                "o",
+                "--resume",
+                "--deploy",
+                "--no-grid-search",
+                "--threads",
+                "3",
+                "--evaluate",
+                "0.1,2.5e-3",
+            ],
+            super::LearnerArgs::to_args,
+        );
     }
 }

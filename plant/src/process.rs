@@ -667,23 +667,11 @@ impl Pacer {
 
 #[cfg(test)]
 mod argv_tests {
-    use super::PlantArgs;
-    use clap::Parser;
-
     #[test]
     fn the_command_line_parses_back() {
-        let parsed = PlantArgs::parse_from([
-            "x",
-            "--scenario",
-            "s.toml",
-            "--wait",
-            "event",
-            "--break-contract",
-            "skip-seq",
-            "--seed",
-            "3",
-        ]);
-        let again = PlantArgs::parse_from(std::iter::once("x".into()).chain(parsed.to_args()));
-        assert_eq!(format!("{parsed:?}"), format!("{again:?}"));
+        rlilc_contract::cli::assert_parses_back(
+            &["--scenario", "s.toml", "--wait", "event", "--break-contract", "skip-seq", "--seed", "3"],
+            super::PlantArgs::to_args,
+        );
     }
 }

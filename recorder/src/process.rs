@@ -492,14 +492,11 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
 
 #[cfg(test)]
 mod argv_tests {
-    use super::RecorderArgs;
-    use clap::Parser;
-
     #[test]
     fn the_command_line_parses_back() {
-        let parsed =
-            RecorderArgs::parse_from(["x", "--output", "r.mcap", "--poll-ms", "2.5", "--domain", "d"]);
-        let again = RecorderArgs::parse_from(std::iter::once("x".into()).chain(parsed.to_args()));
-        assert_eq!(format!("{parsed:?}"), format!("{again:?}"));
+        rlilc_contract::cli::assert_parses_back(
+            &["--output", "r.mcap", "--poll-ms", "2.5", "--domain", "d"],
+            super::RecorderArgs::to_args,
+        );
     }
 }

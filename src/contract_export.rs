@@ -85,7 +85,15 @@ NO_COMMAND = {no_command}
 
 def service_name(vehicle: str, service: str) -> str:
     """The full iceoryx2 service name, `rlilc/{version}/<vehicle>/<service>`."""
-    return f"rlilc/{{CONTRACT_VERSION}}/{{vehicle}}/{{service}}""#,
+    return f"rlilc/{{CONTRACT_VERSION}}/{{vehicle}}/{{service}}"
+
+
+def node_name(vehicle: str, role: str) -> str:
+    """The iceoryx2 node name of a process: launchers tell the vehicles of one domain apart by it."""
+    return f"{node_name}""#,
+        // The Rust definition, spelled with the Python parameters in place of the values.
+        node_name =
+            services::Endpoint { domain: String::new(), vehicle: "{vehicle}".into() }.node_name("{role}"),
         version = services::CONTRACT_VERSION,
         domain = services::DEFAULT_DOMAIN,
         vehicle = services::DEFAULT_VEHICLE,

@@ -254,15 +254,7 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
 fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<Outcome> {
     let started = Instant::now();
     signals::install();
-    let live = endpoint.live_nodes()?;
-    if !live.is_empty() {
-        let who: Vec<String> = live.iter().map(|(name, pid)| format!("{name} (pid {pid})")).collect();
-        bail!(
-            "another pipeline is running in domain {:?}: {}; stop it or pass another --domain",
-            endpoint.domain,
-            who.join(", ")
-        );
-    }
+    endpoint.ensure_vacant("pipeline")?;
     let swept = endpoint.remove_stale_resources()?;
     if swept > 0 {
         log_line!(

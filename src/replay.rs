@@ -307,37 +307,50 @@ impl Replay {
     /// Writes residuals.csv, summary.csv and the residual plot into `dir`; returns the files.
     pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>> {
         std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
-        let mut residuals = String::from(
-            "iteration,sample,time_s,dx_m,dy_m,dz_m,dvx_m_s,dvy_m_s,dvz_m_s,droll_rad,dpitch_rad,dyaw_rad\n",
-        );
-        let mut summary = String::from("iteration,samples,quantity,axis,max_abs,rms,exact\n");
+        let residuals_path = dir.join("residuals.csv");
+        let summary_path = dir.join("summary.csv");
+        let open =
+            |path: &Path| csv::Writer::from_path(path).with_context(|| format!("write {}", path.display()));
+        let (mut residuals, mut summary) = (open(&residuals_path)?, open(&summary_path)?);
         for f in &self.flights {
             for r in &f.residuals {
                 let (p, v, a) = (r.position_m, r.velocity_m_s, r.attitude_rad);
-                let _ = writeln!(
-                    residuals,
-                    "{},{},{},{},{},{},{},{},{},{},{},{}",
-                    f.iteration, r.sample, r.time_s, p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2]
-                );
+                residuals.serialize(ResidualRow {
+                    iteration: f.iteration,
+                    sample: r.sample,
+                    time_s: r.time_s,
+                    dx_m: p[0],
+                    dy_m: p[1],
+                    dz_m: p[2],
+                    dvx_m_s: v[0],
+                    dvy_m_s: v[1],
+                    dvz_m_s: v[2],
+                    droll_rad: a[0],
+                    dpitch_rad: a[1],
+                    dyaw_rad: a[2],
+                })?;
             }
-            for (quantity, stats) in
-                [("position_m", f.position), ("velocity_m_s", f.velocity), ("attitude_rad", f.attitude)]
-            {
-                for (axis, name) in ["x", "y", "z"].iter().enumerate() {
-                    let name = if quantity == "attitude_rad" { ["roll", "pitch", "yaw"][axis] } else { name };
-                    let _ = writeln!(
-                        summary,
-                        "{},{},{quantity},{name},{},{},{}",
-                        f.iteration, f.samples, stats.max[axis], stats.rms[axis], f.exact
-                    );
+            for (quantity, stats, axes) in [
+                ("position_m", f.position, ["x", "y", "z"]),
+                ("velocity_m_s", f.velocity, ["x", "y", "z"]),
+                ("attitude_rad", f.attitude, ["roll", "pitch", "yaw"]),
+            ] {
+                for (i, axis) in axes.into_iter().enumerate() {
+                    summary.serialize(SummaryRow {
+                        iteration: f.iteration,
+                        samples: f.samples,
+                        quantity,
+                        axis,
+                        max_abs: stats.max[i],
+                        rms: stats.rms[i],
+                        exact: f.exact,
+                    })?;
                 }
             }
         }
-        let files = [(dir.join("residuals.csv"), residuals), (dir.join("summary.csv"), summary)];
-        for (path, text) in &files {
-            std::fs::write(path, text).with_context(|| format!("write {}", path.display()))?;
-        }
-        let mut written: Vec<PathBuf> = files.into_iter().map(|(p, _)| p).collect();
+        residuals.flush().with_context(|| format!("write {}", residuals_path.display()))?;
+        summary.flush().with_context(|| format!("write {}", summary_path.display()))?;
+        let mut written = vec![residuals_path, summary_path];
         written.extend(plot::save(&self.figure(), &dir.join("residual"))?);
         Ok(written)
     }
@@ -425,6 +438,35 @@ pub fn main(args: ReplayArgs) -> ExitCode {
             ExitCode::from(EXIT_FAILURE)
         }
     }
+}
+
+/// One line of residuals.csv: replayed minus recorded, per sample.
+#[derive(Debug, serde::Serialize)]
+struct ResidualRow {
+    iteration: u32,
+    sample: u32,
+    time_s: f64,
+    dx_m: f64,
+    dy_m: f64,
+    dz_m: f64,
+    dvx_m_s: f64,
+    dvy_m_s: f64,
+    dvz_m_s: f64,
+    droll_rad: f64,
+    dpitch_rad: f64,
+    dyaw_rad: f64,
+}
+
+/// One line of summary.csv: a quantity's axis over one flight.
+#[derive(Debug, serde::Serialize)]
+struct SummaryRow {
+    iteration: u32,
+    samples: usize,
+    quantity: &'static str,
+    axis: &'static str,
+    max_abs: f64,
+    rms: f64,
+    exact: bool,
 }
 
 #[cfg(test)]

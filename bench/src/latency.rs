@@ -219,15 +219,7 @@ pub fn main(args: &LatencyArgs) -> ExitCode {
 fn run(args: &LatencyArgs, mut plan: Plan) -> Result<Vec<Outcome>> {
     if plan.rows.iter().any(|r| r.transport == Transport::Iceoryx2) {
         let endpoint = &plan.settings.endpoint;
-        let live = endpoint.live_nodes()?;
-        if !live.is_empty() {
-            let who: Vec<String> = live.iter().map(|(name, pid)| format!("{name} (pid {pid})")).collect();
-            bail!(
-                "another bench is running in domain {:?}: {}; wait for it or pass another --domain",
-                endpoint.domain,
-                who.join(", ")
-            );
-        }
+        endpoint.ensure_vacant("bench")?;
         endpoint.remove_stale_resources()?;
     }
     plan.settings.exe = std::env::current_exe().context("locate the rlilc executable")?;

@@ -208,7 +208,7 @@ class Plant:
         config.global_cfg.prefix = iox2.FileName.new(domain)
         self.node = (
             iox2.NodeBuilder.new()
-            .name(iox2.NodeName.new("rlilc-plant"))
+            .name(iox2.NodeName.new(wire.node_name(vehicle, "plant")))
             .config(config)
             .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
             .create(iox2.ServiceType.Ipc)

@@ -21,6 +21,11 @@ def service_name(vehicle: str, service: str) -> str:
     return f"rlilc/{CONTRACT_VERSION}/{vehicle}/{service}"
 
 
+def node_name(vehicle: str, role: str) -> str:
+    """The iceoryx2 node name of a process: launchers tell the vehicles of one domain apart by it."""
+    return f"rlilc-{role}@{vehicle}"
+
+
 class StateFlags:
     """Bit flags."""
 

@@ -237,13 +237,20 @@ impl Endpoint {
         Ok(config)
     }
 
-    /// Creates this process's node. Signals are left to [`crate::signals`], so every loop
-    /// decides itself how to stop. Creating a node also sweeps resources that dead processes
-    /// of this domain left behind (iceoryx2's `cleanup_dead_nodes_on_creation`).
+    /// The iceoryx2 node name of this vehicle's process `role`: `rlilc-<role>@<vehicle>`, so the
+    /// processes of several vehicles in one domain tell apart.
+    pub fn node_name(&self, role: &str) -> String {
+        format!("rlilc-{role}@{}", self.vehicle)
+    }
+
+    /// Creates this process's node ([`Endpoint::node_name`]). Signals are left to
+    /// [`crate::signals`], so every loop decides itself how to stop. Creating a node also sweeps
+    /// resources that dead processes of this domain left behind (iceoryx2's
+    /// `cleanup_dead_nodes_on_creation`).
     pub fn node(&self, role: &str) -> Result<IpcNode, IpcError> {
         quiet_iceoryx_logs();
         let config = self.iceoryx_config()?;
-        let name = NodeName::new(&format!("rlilc-{role}")).ipc(|| format!("name node for {role}"))?;
+        let name = NodeName::new(&self.node_name(role)).ipc(|| format!("name node for {role}"))?;
         NodeBuilder::new()
             .name(&name)
             .config(&config)
@@ -270,21 +277,50 @@ impl Endpoint {
         Ok(cleaned)
     }
 
-    /// Process ids of live rlilc nodes in this domain (used to refuse a second launch).
+    /// The live nodes of this vehicle, as (node name, pid). A node whose name says no vehicle (a
+    /// plant of an older build, or another program) counts for every vehicle of the domain.
     pub fn live_nodes(&self) -> Result<Vec<(String, u32)>, IpcError> {
         let config = self.iceoryx_config()?;
+        let suffix = format!("@{}", self.vehicle);
         let mut alive = Vec::new();
         Node::<ipc::Service>::list(&config, |state| {
             if let NodeState::Alive(view) = state
                 && let Some(details) = view.details()
             {
-                let pid = view.id().pid::<ipc::Service>().map(|p| p.value() as u32).unwrap_or(0);
-                alive.push((details.name().to_string(), pid));
+                let name = details.name().to_string();
+                if name.ends_with(&suffix) || !name.contains('@') {
+                    let pid = view.id().pid::<ipc::Service>().map(|p| p.value() as u32).unwrap_or(0);
+                    alive.push((name, pid));
+                }
             }
             CallbackProgression::Continue
         })
         .ipc(|| format!("list iceoryx2 nodes of domain {}", self.domain))?;
         Ok(alive)
+    }
+
+    /// Refuses to start beside other live processes of this vehicle (this process excepted):
+    /// two pipelines of one vehicle would fly each other's states. Names them, and what to do.
+    pub fn ensure_vacant(&self, what: &str) -> Result<(), IpcError> {
+        let me = std::process::id();
+        let others: Vec<String> = self
+            .live_nodes()?
+            .into_iter()
+            .filter(|&(_, pid)| pid != me)
+            .map(|(name, pid)| format!("{name} (pid {pid})"))
+            .collect();
+        if others.is_empty() {
+            return Ok(());
+        }
+        Err(IpcError {
+            what: format!(
+                "another {what} is running for vehicle {:?} in domain {:?}: {}",
+                self.vehicle,
+                self.domain,
+                others.join(", ")
+            ),
+            detail: "stop it, or pass another --vehicle or --domain".into(),
+        })
     }
 }
 

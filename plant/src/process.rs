@@ -642,7 +642,10 @@ impl Pacer {
             }
             let gone = checked.elapsed() >= Duration::from_millis(50) && {
                 checked = std::time::Instant::now();
-                !self.endpoint.live_nodes()?.iter().any(|(name, _)| name == "rlilc-recorder")
+                {
+                    let recorder = self.endpoint.node_name("recorder");
+                    !self.endpoint.live_nodes()?.iter().any(|(name, _)| *name == recorder)
+                }
             };
             if gone || since.elapsed() >= PACE_STALL_LIMIT {
                 log_line!(

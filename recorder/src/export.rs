@@ -9,7 +9,6 @@
 
 use crate::read::Recording;
 use serde_json::Value;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// An export that failed.
@@ -107,20 +106,17 @@ fn flatten(schema: &Value, name: String, path: Vec<Step>, out: &mut Vec<Column>)
     Ok(())
 }
 
+/// A cell's text: numbers as JSON wrote them, booleans as 1 and 0, nothing for `null`.
 fn cell(value: Option<&Value>, out: &mut String) {
+    out.clear();
     match value {
         None | Some(Value::Null) => {}
-        Some(Value::String(s)) => {
-            if s.contains([',', '"', '\n', '\r']) {
-                out.push('"');
-                out.push_str(&s.replace('"', "\"\""));
-                out.push('"');
-            } else {
-                out.push_str(s);
-            }
-        }
+        Some(Value::String(s)) => out.push_str(s),
         Some(Value::Bool(b)) => out.push_str(if *b { "1" } else { "0" }),
-        Some(v) => out.push_str(&v.to_string()),
+        Some(v) => {
+            use std::fmt::Write as _;
+            let _ = write!(out, "{v}");
+        }
     }
 }
 
@@ -149,28 +145,26 @@ pub fn export_csv(recording: &Recording, dir: &Path) -> Result<Vec<Exported>, Ex
         let cols = columns(&schema).map_err(content)?;
         let path = dir.join(file_name(&channel.topic));
         let io = |source| ExportError::Io { path: path.display().to_string(), source };
-        let mut out = std::io::BufWriter::new(std::fs::File::create(&path).map_err(io)?);
-        let mut line = String::from("log_time_ns,publish_time_ns");
-        for c in &cols {
-            line.push(',');
-            line.push_str(&c.name);
-        }
-        line.push('\n');
-        out.write_all(line.as_bytes()).map_err(io)?;
+        let csv_io = |e: csv::Error| io(e.into());
+        let mut out = csv::Writer::from_writer(std::fs::File::create(&path).map_err(io)?);
+        let header =
+            ["log_time_ns", "publish_time_ns"].into_iter().chain(cols.iter().map(|c| c.name.as_str()));
+        out.write_record(header).map_err(csv_io)?;
+        // One record and one cell buffer, reused for every message.
+        let mut record = csv::StringRecord::new();
+        let mut text = String::new();
         let mut rows = 0;
         for m in recording.messages.iter().filter(|m| m.channel == *id) {
             let message: Value = serde_json::from_slice(&m.data)
                 .map_err(|e| content(format!("message {rows} is not JSON: {e}")))?;
-            line.clear();
-            line.push_str(itoa::Buffer::new().format(m.log_time));
-            line.push(',');
-            line.push_str(itoa::Buffer::new().format(m.publish_time));
+            record.clear();
+            record.push_field(itoa::Buffer::new().format(m.log_time));
+            record.push_field(itoa::Buffer::new().format(m.publish_time));
             for c in &cols {
-                line.push(',');
-                cell(lookup(&message, &c.path), &mut line);
+                cell(lookup(&message, &c.path), &mut text);
+                record.push_field(&text);
             }
-            line.push('\n');
-            out.write_all(line.as_bytes()).map_err(io)?;
+            out.write_record(&record).map_err(csv_io)?;
             rows += 1;
         }
         out.flush().map_err(io)?;
@@ -209,14 +203,17 @@ mod tests {
 
     #[test]
     fn cells_quote_strings_and_leave_nulls_empty() {
-        let mut s = String::new();
-        for v in
-            [Value::Null, Value::from("a,b"), Value::from("say \"hi\""), Value::from(1.5), Value::from(7u64)]
-        {
-            cell(Some(&v), &mut s);
-            s.push('|');
+        let mut writer = csv::Writer::from_writer(Vec::new());
+        let mut text = String::new();
+        let mut record = csv::StringRecord::new();
+        let values = [Value::Null, "a,b".into(), "say \"hi\"".into(), 1.5.into(), 7u64.into(), true.into()];
+        for v in &values {
+            cell(Some(v), &mut text);
+            record.push_field(&text);
         }
-        assert_eq!(s, "|\"a,b\"|\"say \"\"hi\"\"\"|1.5|7|");
+        writer.write_record(&record).unwrap();
+        let line = String::from_utf8(writer.into_inner().unwrap()).unwrap();
+        assert_eq!(line, ",\"a,b\",\"say \"\"hi\"\"\",1.5,7,1\n");
     }
 
     /// The CSV columns are documented: every field of every channel appears in its section of

@@ -245,7 +245,7 @@ pub fn check(args: &PlantCheckArgs, scenario: &Scenario, endpoint: &Endpoint) ->
         log_line!("[plant-check] stopped early: {why}");
     }
     if let Some(path) = &args.trace_csv {
-        std::fs::write(path, trace_csv(&trace)).with_context(|| format!("write {}", path.display()))?;
+        std::fs::write(path, trace_csv(&trace)?).with_context(|| format!("write {}", path.display()))?;
     }
     let mut cases = judge::judge(&trace, &e);
     let mut plant_cpu_fraction = None;
@@ -280,19 +280,7 @@ fn start_plant(
     endpoint: &Endpoint,
     exe: &Path,
 ) -> Result<Started> {
-    let others: Vec<String> = endpoint
-        .live_nodes()?
-        .into_iter()
-        .filter(|(name, pid)| name != "rlilc-plant-check" || *pid != std::process::id())
-        .map(|(name, pid)| format!("{name} (pid {pid})"))
-        .collect();
-    if !others.is_empty() {
-        bail!(
-            "domain {:?} is busy: {}; pass another --domain to check a plant of your own",
-            endpoint.domain,
-            others.join(", ")
-        );
-    }
+    endpoint.ensure_vacant("pipeline")?;
     endpoint.remove_stale_resources()?;
     let dir = std::env::temp_dir().join(format!("rlilc-plant-check-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("create {}", dir.display()))?;
@@ -373,13 +361,10 @@ fn stop_plant(s: &mut Started) -> (Case, Option<f64>) {
     (case, cpu)
 }
 
-/// The trace as CSV: one row per state, with the segment and the answer's inputs.
-fn trace_csv(trace: &Trace) -> String {
-    let mut out = String::from(
-        "seq,iteration,sample,published_ns,received_ns,segment,flags,stale_periods,applied_command_seq,\
-         x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,roll_rad,pitch_rad,yaw_rad,roll_rate_rad_s,pitch_rate_rad_s,yaw_rate_rad_s,\
-         answer_seq,u1_n,u2_n,u3_n,u4_n_m\n",
-    );
+/// The trace as CSV: one row per state, with the segment and the answer's inputs (the header is
+/// [`TraceRow`]'s field names).
+fn trace_csv(trace: &Trace) -> Result<String> {
+    let mut writer = csv::Writer::from_writer(Vec::new());
     for seen in &trace.states {
         let s = &seen.state;
         let (p, v) = if s.flags & rlilc_contract::wire::state_flags::GROUND_TRUTH != 0 {
@@ -387,32 +372,68 @@ fn trace_csv(trace: &Trace) -> String {
         } else {
             (s.measured_position_m, s.measured_velocity_m_s)
         };
-        let applied = match s.applied_command_seq {
-            rlilc_contract::wire::NO_COMMAND => String::new(),
-            seq => seq.to_string(),
-        };
-        let mut row = format!(
-            "{},{},{},{},{},{:?},{},{},{applied}",
-            s.seq,
-            s.iteration,
-            s.sample,
-            s.published_ns,
-            seen.received_ns,
-            seen.segment,
-            s.flags,
-            s.stale_periods
-        );
-        for x in p.iter().chain(&v).chain(&s.attitude_rad).chain(&s.attitude_rate_rad_s) {
-            row += &format!(",{x}");
-        }
-        match seen.answer {
-            Some(c) => {
-                row += &format!(",{},{},{},{},{}", c.seq, c.inputs[0], c.inputs[1], c.inputs[2], c.inputs[3])
-            }
-            None => row += ",,,,,",
-        }
-        out += &row;
-        out.push('\n');
+        let (a, w) = (s.attitude_rad, s.attitude_rate_rad_s);
+        let u = seen.answer.map(|c| c.inputs);
+        writer.serialize(TraceRow {
+            seq: s.seq,
+            iteration: s.iteration,
+            sample: s.sample,
+            published_ns: s.published_ns,
+            received_ns: seen.received_ns,
+            segment: format!("{:?}", seen.segment),
+            flags: s.flags,
+            stale_periods: s.stale_periods,
+            applied_command_seq: (s.applied_command_seq != rlilc_contract::wire::NO_COMMAND)
+                .then_some(s.applied_command_seq),
+            x_m: p[0],
+            y_m: p[1],
+            z_m: p[2],
+            vx_m_s: v[0],
+            vy_m_s: v[1],
+            vz_m_s: v[2],
+            roll_rad: a[0],
+            pitch_rad: a[1],
+            yaw_rad: a[2],
+            roll_rate_rad_s: w[0],
+            pitch_rate_rad_s: w[1],
+            yaw_rate_rad_s: w[2],
+            answer_seq: seen.answer.map(|c| c.seq),
+            u1_n: u.map(|u| u[0]),
+            u2_n: u.map(|u| u[1]),
+            u3_n: u.map(|u| u[2]),
+            u4_n_m: u.map(|u| u[3]),
+        })?;
     }
-    out
+    Ok(String::from_utf8(writer.into_inner()?)?)
+}
+
+/// One state of the trace and the command that answered it (empty cells: none did).
+#[derive(Debug, serde::Serialize)]
+struct TraceRow {
+    seq: u64,
+    iteration: u32,
+    sample: u32,
+    published_ns: u64,
+    received_ns: u64,
+    segment: String,
+    flags: u32,
+    stale_periods: u32,
+    applied_command_seq: Option<u64>,
+    x_m: f64,
+    y_m: f64,
+    z_m: f64,
+    vx_m_s: f64,
+    vy_m_s: f64,
+    vz_m_s: f64,
+    roll_rad: f64,
+    pitch_rad: f64,
+    yaw_rad: f64,
+    roll_rate_rad_s: f64,
+    pitch_rate_rad_s: f64,
+    yaw_rate_rad_s: f64,
+    answer_seq: Option<u64>,
+    u1_n: Option<f64>,
+    u2_n: Option<f64>,
+    u3_n: Option<f64>,
+    u4_n_m: Option<f64>,
 }

@@ -70,6 +70,51 @@ fn second_launch_in_a_busy_domain_is_refused() {
     assert_eq!(first.code, Some(130), "an interrupted launch exits 130:\n{}", first.log());
 }
 
+/// The busy check is per vehicle: a pipeline of another vehicle flies beside a running one in
+/// the same domain, each on its own services (the same vehicle is refused, above).
+#[test]
+fn a_second_vehicle_flies_beside_the_first_in_one_domain() {
+    let sandbox = Sandbox::new("two-vehicles");
+    let scenario =
+        sandbox.file("short.toml", "[trajectory]\nduration_s = 4.0\n[timing]\nclock = \"realtime\"\n");
+    let start = |vehicle: &str| {
+        let run_dir = sandbox.dir.join(vehicle);
+        let json = sandbox.dir.join(format!("{vehicle}.json"));
+        // Normal priority: two realtime pipelines at SCHED_FIFO pinned to the same two CPUs once
+        // held the parallel suite up (this test timed out and a lockstep controller of another
+        // test stalled for 18 s); what the busy check is tested for does not need it.
+        let scenario = scenario.to_str().unwrap();
+        let args = [
+            "--no-learner",
+            "--no-recorder",
+            "--iterations",
+            "2",
+            "--realtime-priority",
+            "0",
+            "--scenario",
+            scenario,
+        ];
+        let paths = [
+            "--vehicle",
+            vehicle,
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+            "--summary-json",
+            json.to_str().unwrap(),
+        ];
+        (Running::start(sandbox.command("launch", &[&args[..], &paths[..]].concat())), json)
+    };
+    let (first, first_json) = start("alpha");
+    first.wait_for_line("[plant] flying", Duration::from_secs(60));
+    let (second, second_json) = start("beta");
+    let (second, first) = (second.wait(Duration::from_secs(120)), first.wait(Duration::from_secs(120)));
+    for (run, json, vehicle) in [(&first, &first_json, "alpha"), (&second, &second_json, "beta")] {
+        assert_eq!(run.code, Some(0), "{vehicle}:\n{}", run.log());
+        let summary = read_json(json);
+        assert_eq!(summary["iterations"].as_array().map(Vec::len), Some(2), "{vehicle}: {summary}");
+    }
+}
+
 /// In lockstep too, a controller that dies leaves the plant flying its failsafe: it engages after
 /// `timing.lockstep_timeout_s` without a command, and the launcher's grace counts from there.
 #[test]

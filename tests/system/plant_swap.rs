@@ -344,7 +344,8 @@ fn replay_reproduces_a_simulated_run_exactly() {
     assert_eq!(rows.len(), 2 * 9, "{summary}");
     for row in rows {
         let f: Vec<&str> = row.split(',').collect();
-        assert_eq!((f[4], f[5], f[6]), ("0", "0", "true"), "{row}");
+        let zero = |x: &str| x.parse::<f64>().is_ok_and(|v| v == 0.0);
+        assert!(zero(f[4]) && zero(f[5]) && f[6] == "true", "{row}");
     }
     for file in ["residuals.csv", "residual.png", "residual.svg"] {
         assert!(out_dir.join(file).metadata().unwrap().len() > 100, "{file}");

@@ -305,9 +305,9 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     // loop leaves: the loop's processes preempt it the moment they wake.
     let realtime = scenario.timing.clock == Clock::Realtime;
     let fifo = (realtime && args.realtime_priority > 0).then_some(i32::from(args.realtime_priority));
-    let program = |role: Role, exe: &std::path::Path, args: Vec<std::ffi::OsString>| Program {
+    let program = |role: Role, exe: &std::path::Path, argv: Vec<std::ffi::OsString>| Program {
         exe: exe.to_path_buf(),
-        args,
+        args: argv,
         cpu: match role {
             Role::Plant => pin(0),
             Role::Controller => pin(1),

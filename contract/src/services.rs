@@ -74,11 +74,6 @@ pub struct Stream<T: Payload> {
 }
 
 impl<T: Payload> Stream<T> {
-    /// The full service name.
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-
     /// A publisher.
     pub fn publisher(&self) -> Result<Publisher<T>, IpcError> {
         self.factory.publisher_builder().create().ipc(|| format!("create a publisher of {}", self.name))

@@ -6,7 +6,9 @@
 //!   [`model`]: the lifted model of the closed loop; [`norm_optimal`]: the model-based law on it;
 //!   [`certificate`]: the convergence bound of a law and its gains.
 //! - [`controller`]: the task: reference, law, feedforward memory, iterations, metrics.
-//! - [`process`]: the controller process around it.
+//! - [`sequencer`]: the run around it: iterations, the reset handshake, holding, whose states
+//!   count.
+//! - [`process`]: the controller process: the ports around the sequencer.
 
 pub mod certificate;
 pub mod controller;
@@ -17,5 +19,6 @@ pub mod norm_optimal;
 pub mod persist;
 pub mod process;
 pub mod qfilter;
+pub mod sequencer;
 
 pub use controller::{Controller, GainsRefused, LearningState};

@@ -4,10 +4,13 @@
 //! - [`sim`]: the simulated vehicle with seeded noise, shared by the process and the twin.
 //! - [`failsafe`]: what the plant flies when commands go stale.
 //! - [`vehicle`]: what the process flies: the simulator, or a bridge's vehicle.
-//! - [`process`]: the plant process (realtime and lockstep clocks, reset service, latency).
+//! - [`sequencer`]: the contract around a vehicle: which commands count, failsafe, the states
+//!   published, the reset handshake, loop statistics.
+//! - [`process`]: the plant process: clocks, waiting and the ports around the sequencer.
 
 pub mod failsafe;
 pub mod model;
 pub mod process;
+pub mod sequencer;
 pub mod sim;
 pub mod vehicle;

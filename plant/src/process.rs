@@ -17,14 +17,14 @@
 //! commands return. Before the first reset request the plant idles: it holds
 //! the initial state and publishes it, flagged idle, at 100 Hz.
 
-use crate::vehicle::{Control, SimVehicle, Vehicle};
+pub use crate::sequencer::ContractFault;
+use crate::sequencer::{Answer, Mode, ResetStep, Sequencer, Transition};
+use crate::vehicle::{SimVehicle, Vehicle};
 use anyhow::Result;
-use hdrhistogram::Histogram;
 use rlilc_contract::cli::{Argv, Override, ProcessArgs};
 use rlilc_contract::clock::{now_ns, sleep_until_ns};
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::log_line;
-use rlilc_contract::metrics::{self, LoopLatency};
 use rlilc_contract::services::IpcError;
 use rlilc_contract::services::{self, Depth, Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
@@ -62,18 +62,6 @@ impl PlantArgs {
     }
 }
 
-/// Deliberate contract violations (`--break-contract`), one per case `rlilc plant-check` must
-/// catch.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ContractFault {
-    /// Thrust acts the wrong way: U1 above hover accelerates down.
-    FlipThrust,
-    /// Never fly the failsafe: hold the last valid command forever.
-    NoFailsafe,
-    /// Skip a sequence number every 200 states.
-    SkipSeq,
-}
-
 /// Entry point: parses nothing itself (the caller did), maps failures to exit codes.
 pub fn main(args: PlantArgs) -> ExitCode {
     let (scenario, endpoint) =
@@ -94,96 +82,13 @@ pub fn main(args: PlantArgs) -> ExitCode {
     }
 }
 
-/// Where the plant is in its life.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Mode {
-    /// Holding the initial state until the first reset request.
-    Idle,
-    /// Flying commands.
-    Flying,
-    /// Flying the failsafe: commands are stale.
-    Failsafe,
-    /// Flying back to the start for a reset (a real vehicle): states are flagged idle, the
-    /// request is answered once the vehicle has settled.
-    Resetting,
-}
-
-/// Loop-timing statistics.
-struct Timing {
-    hops: LoopLatency,
-    jitter: Histogram<u64>,
-    deadline_misses: u64,
-    missed_ticks: u64,
-    failsafe_entries: u64,
-    /// Commands ignored because another publisher than the commander sent them.
-    foreign_commands: u64,
-}
-
-impl Timing {
-    fn new() -> Self {
-        Self {
-            hops: LoopLatency::default(),
-            jitter: metrics::latency_histogram(),
-            deadline_misses: 0,
-            missed_ticks: 0,
-            failsafe_entries: 0,
-            foreign_commands: 0,
-        }
-    }
-
-    fn stats(&self, vehicle: &dyn Vehicle, clock: Clock, end_of_run: bool) -> LoopStats {
-        LoopStats {
-            iteration: vehicle.iteration(),
-            realtime: (clock == Clock::Realtime) as u32,
-            loop_latency: metrics::percentiles(&self.hops.loop_latency),
-            plant_to_controller: metrics::percentiles(&self.hops.plant_to_controller),
-            controller_compute: metrics::percentiles(&self.hops.controller_compute),
-            controller_to_plant: metrics::percentiles(&self.hops.controller_to_plant),
-            period_jitter: metrics::percentiles(&self.jitter),
-            deadline_misses: self.deadline_misses,
-            missed_ticks: self.missed_ticks,
-            failsafe_entries: self.failsafe_entries,
-            rejected_commands: vehicle.rejected_count(),
-            foreign_commands: self.foreign_commands,
-            saturation_count: vehicle.saturation_count(),
-            end_of_run: end_of_run as u32,
-            reserved: 0,
-        }
-    }
-}
-
-/// What came back for the state last published.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Answer {
-    /// Nothing yet.
-    None,
-    /// A valid command: applied from the next step on.
-    Valid,
-    /// A command with a NaN or infinite input: refused, and the period counts as stale.
-    Rejected,
-}
-
 type ActiveReset = services::ActiveRequest<ResetRequest, ResetResponse>;
 
-/// The plant's ports and state.
-struct Plant<'a, V: Vehicle> {
-    scenario: &'a Scenario,
-    vehicle: V,
+/// The plant's ports around its [`Sequencer`].
+struct Plant<V: Vehicle> {
+    core: Sequencer<V>,
     /// A reset the vehicle is still flying back for, answered once it has settled.
     resetting: Option<ActiveReset>,
-    mode: Mode,
-    state: State,
-    seq: u64,
-    /// The newest valid command (applied until a newer one comes: zero-order hold).
-    held: Option<Command>,
-    /// What answered the state last published.
-    answer: Answer,
-    /// The publisher the last reset request introduced: the only one whose commands count.
-    commander: Option<u128>,
-    /// A foreign command arrived since the last state (flagged in the next).
-    foreign_since_publish: bool,
-    stale_periods: u32,
-    timing: Timing,
     state_pub: services::Publisher<State>,
     command_sub: services::Subscriber<Command>,
     reset_server: services::Server<ResetRequest, ResetResponse>,
@@ -192,8 +97,6 @@ struct Plant<'a, V: Vehicle> {
     notify_controller: bool,
     /// Lockstep only: waits for a lagging recorder.
     pacer: Option<Pacer>,
-    /// Tests only: the contract violation to commit.
-    fault: Option<ContractFault>,
 }
 
 /// What arrived while waiting for a command.
@@ -229,18 +132,8 @@ pub fn run_vehicle<V: Vehicle>(
     )
     .without_alarm();
     let mut plant = Plant {
-        scenario,
-        vehicle,
+        core: Sequencer::new(scenario, vehicle, fault),
         resetting: None,
-        mode: Mode::Idle,
-        state: State::default(),
-        seq: 0,
-        held: None,
-        answer: Answer::None,
-        commander: None,
-        foreign_since_publish: false,
-        stale_periods: 0,
-        timing: Timing::new(),
         command_sub: services.command.subscriber(Depth::Newest)?,
         reset_server: services.reset.server()?,
         stats_pub: services.loop_stats.publisher()?,
@@ -250,7 +143,6 @@ pub fn run_vehicle<V: Vehicle>(
             Clock::Lockstep => Some(Pacer::new(&services, endpoint)?),
             Clock::Realtime => None,
         },
-        fault,
         // The state publisher last: the launcher takes it as the sign that the plant is up.
         state_pub: services.state.publisher()?,
     };
@@ -264,7 +156,7 @@ pub fn run_vehicle<V: Vehicle>(
     let mut next_tick = now_ns() + period_ns;
     plant.publish()?;
     while !signals::stop_requested() {
-        match (plant.mode, scenario.timing.clock) {
+        match (plant.core.mode(), scenario.timing.clock) {
             (Mode::Flying, Clock::Lockstep) => {
                 // Lockstep has no deadline, only a watchdog: a controller descheduled on a loaded
                 // machine must not change the physics, so the plant waits far longer than a
@@ -272,11 +164,7 @@ pub fn run_vehicle<V: Vehicle>(
                 let timeout = Duration::from_secs_f64(scenario.timing.lockstep_timeout_s);
                 match plant.wait_for_command(&waiter, timeout)? {
                     Some(Inbox::Answer(_)) => {
-                        // A rejected answer is a period without a command, as in realtime.
-                        if plant.answer == Answer::Rejected {
-                            plant.stale_periods += 1;
-                        }
-                        plant.integrate();
+                        log_transition(plant.core.answered());
                         plant.publish()?;
                     }
                     Some(Inbox::Reset) => {
@@ -285,8 +173,7 @@ pub fn run_vehicle<V: Vehicle>(
                     None if signals::stop_requested() => break,
                     None => {
                         // No answer for the stale limit: fail safe, and from now on keep time.
-                        plant.stale_periods = scenario.timing.stale_command_periods;
-                        plant.integrate();
+                        log_transition(plant.core.watchdog_expired());
                         plant.publish()?;
                         next_tick = now_ns() + period_ns;
                     }
@@ -296,7 +183,7 @@ pub fn run_vehicle<V: Vehicle>(
                 // Realtime, idle or failsafe: one tick per period on absolute deadlines. Until the
                 // tick, wait for the answer to the state just published (and stamp it).
                 let remaining = next_tick.saturating_sub(now_ns());
-                if plant.flying() && plant.answer == Answer::None {
+                if plant.core.flying() && plant.core.answer() == Answer::None {
                     plant.wait_for_command(&waiter, Duration::from_nanos(remaining))?;
                 }
                 let lead_ns = scenario.timing.tick_spin_us * 1000;
@@ -311,43 +198,26 @@ pub fn run_vehicle<V: Vehicle>(
                     rlilc_contract::wait::spin_until_warm(next_tick, || plant.warm_up());
                 }
                 let woke = now_ns();
-                if scenario.timing.clock == Clock::Realtime && plant.flying() {
-                    let _ = plant.timing.jitter.record(woke.abs_diff(next_tick).max(1));
-                }
+                let late_by = woke.abs_diff(next_tick);
                 next_tick += period_ns;
-                if woke > next_tick {
-                    // Overslept a whole period or more (descheduled, stopped, a debugger): count
-                    // the ticks slept through and re-anchor on now.
-                    if scenario.timing.clock == Clock::Realtime && plant.flying() {
-                        plant.timing.missed_ticks += (woke - next_tick) / period_ns + 1;
-                    }
+                // Overslept a whole period or more (descheduled, stopped, a debugger): count
+                // the ticks slept through and re-anchor on now.
+                let missed = if woke > next_tick { (woke - next_tick) / period_ns + 1 } else { 0 };
+                if missed > 0 {
                     next_tick = woke + period_ns;
                 }
-                plant.vehicle.health()?;
+                plant.core.woke(late_by, missed);
+                plant.core.vehicle_mut().health()?;
                 plant.drain_commands()?;
                 if plant.serve_resets()? {
                     continue;
                 }
-                if plant.mode == Mode::Idle {
-                    plant.vehicle.idle();
-                }
-                if plant.flying() {
-                    // No valid answer by the tick: a stale period. A missing one is also a
-                    // deadline miss (flying or in the failsafe: the controller is late either
-                    // way); a rejected one is counted as rejected instead.
-                    if plant.answer != Answer::Valid {
-                        plant.stale_periods += 1;
-                        if plant.answer == Answer::None && scenario.timing.clock == Clock::Realtime {
-                            plant.timing.deadline_misses += 1;
-                        }
-                    }
-                    plant.integrate();
-                }
+                log_transition(plant.core.tick());
                 plant.publish()?;
             }
         }
     }
-    let stats = plant.timing.stats(&plant.vehicle, scenario.timing.clock, false);
+    let stats = plant.core.stats(false);
     plant.stats_pub.send_copy(stats).ipc(|| "publish final loop stats".into())?;
     if let Some(p) = plant.pacer.as_ref().filter(|p| p.waits > 0) {
         log_line!(
@@ -360,37 +230,31 @@ pub fn run_vehicle<V: Vehicle>(
     Ok(())
 }
 
-impl<V: Vehicle> Plant<'_, V> {
-    /// Flying an iteration, with commands or the failsafe (not idle, not flying back).
-    fn flying(&self) -> bool {
-        matches!(self.mode, Mode::Flying | Mode::Failsafe)
+/// Logs a change of the plant's mode.
+fn log_transition(transition: Option<Transition>) {
+    match transition {
+        None => {}
+        Some(Transition::FailsafeReleased { iteration, sample }) => {
+            log_line!("[plant] commands back at iteration {iteration} sample {sample}: failsafe released")
+        }
+        Some(Transition::FailsafeEngaged { iteration, sample, stale_periods, last_answered, action }) => {
+            log_line!(
+                "[plant] FAILSAFE engaged at iteration {iteration} sample {sample}: no command for {stale_periods} periods \
+             (last valid command answered sample {}); {action}",
+                last_answered.map_or(-1, i64::from)
+            )
+        }
     }
+}
 
-    /// Publishes the current state and wakes the controller.
+impl<V: Vehicle> Plant<V> {
+    /// Publishes the next state and wakes the controller.
     fn publish(&mut self) -> Result<(), IpcError> {
         if let Some(pacer) = &mut self.pacer {
-            pacer.before_publish(self.seq + 1)?;
+            pacer.before_publish(self.core.next_seq())?;
         }
-        self.vehicle.observe(&mut self.state);
-        self.seq += 1;
-        if self.fault == Some(ContractFault::SkipSeq) && self.seq.is_multiple_of(200) {
-            self.seq += 1;
-        }
-        self.state.seq = self.seq;
-        self.state.stale_periods = self.stale_periods;
-        self.state.applied_command_seq = match (&self.held, self.mode) {
-            (Some(c), Mode::Flying) => c.seq,
-            _ => NO_COMMAND,
-        };
-        self.state.flags |= match self.mode {
-            Mode::Idle | Mode::Resetting => state_flags::IDLE,
-            Mode::Failsafe => state_flags::FAILSAFE,
-            Mode::Flying => 0,
-        } | if self.foreign_since_publish { state_flags::FOREIGN_COMMAND } else { 0 };
-        self.foreign_since_publish = false;
-        self.answer = Answer::None;
-        self.state.published_ns = now_ns();
-        self.state_pub.send_copy(self.state).ipc(|| "publish state".into())?;
+        let state = self.core.next_state(now_ns());
+        self.state_pub.send_copy(state).ipc(|| "publish state".into())?;
         if self.notify_controller {
             self.wake_controller.notify().ipc(|| "notify controller".into())?;
         }
@@ -403,56 +267,15 @@ impl<V: Vehicle> Plant<'_, V> {
         let _ = self.command_sub.has_samples();
     }
 
-    /// Takes every pending command and keeps the newest valid one (a late answer to an older
-    /// state is still the newest command we have); returns what answered the last state. Only
-    /// the commander's commands count: others are ignored, counted and flagged, never timed.
+    /// Hands every pending command to the sequencer; returns what answered the last state.
     fn drain_commands(&mut self) -> Result<Answer, IpcError> {
         while let Some(sample) = self.command_sub.receive().ipc(|| "receive command".into())? {
             let received = now_ns();
             let (c, from) = (*sample, sample.origin().value());
             drop(sample);
-            if !self.flying() {
-                continue;
-            }
-            if self.commander != Some(from) {
-                self.timing.foreign_commands += 1;
-                self.foreign_since_publish = true;
-                continue;
-            }
-            let answers_last = c.state_seq == self.seq;
-            if !(answers_last || self.held.is_none_or(|h| c.state_seq > h.state_seq)) {
-                continue;
-            }
-            // Never held, never timed: the period it answers counts as stale.
-            let stamps_fit = self.stamps_fit(&c, received);
-            if !stamps_fit {
-                self.vehicle.refuse();
-            }
-            if !(stamps_fit && self.vehicle.admit(&c)) {
-                if answers_last && self.answer == Answer::None {
-                    self.answer = Answer::Rejected;
-                }
-                continue;
-            }
-            self.timing.hops.record(&c, received);
-            self.vehicle.forward(&c);
-            self.held = Some(c);
-            if answers_last {
-                self.answer = Answer::Valid;
-            }
+            self.core.command(&c, from, received);
         }
-        Ok(self.answer)
-    }
-
-    /// A command's stamps tell a possible story: it answers a state already published (the
-    /// last one with that state's very stamp), and was received and sent in order, before it
-    /// arrived here at `arrived_ns`. Stamps that do not fit would falsify the loop statistics.
-    fn stamps_fit(&self, c: &Command, arrived_ns: u64) -> bool {
-        c.state_seq <= self.seq
-            && (c.state_seq != self.seq || c.state_published_ns == self.state.published_ns)
-            && c.state_published_ns <= c.received_ns
-            && c.received_ns <= c.published_ns
-            && c.published_ns <= arrived_ns
+        Ok(self.core.answer())
     }
 
     /// Waits until the answer to the last state arrives, a reset request is pending, or timeout.
@@ -462,7 +285,7 @@ impl<V: Vehicle> Plant<'_, V> {
             || {
                 match self.drain_commands()? {
                     Answer::None => {}
-                    Answer::Valid => return Ok(Some(Inbox::Answer(self.held.map(|c| c.published_ns)))),
+                    Answer::Valid => return Ok(Some(Inbox::Answer(self.core.held_published_ns()))),
                     Answer::Rejected => return Ok(Some(Inbox::Answer(None))),
                 }
                 if self.reset_server.has_requests().ipc(|| "poll reset server".into())? {
@@ -477,81 +300,38 @@ impl<V: Vehicle> Plant<'_, V> {
         )
     }
 
-    /// Integrates one period with the held command, or the failsafe when commands are stale.
-    fn integrate(&mut self) {
-        let limit = self.scenario.timing.stale_command_periods;
-        if self.answer == Answer::Valid {
-            if self.mode == Mode::Failsafe {
-                log_line!(
-                    "[plant] commands back at iteration {} sample {}: failsafe released",
-                    self.vehicle.iteration(),
-                    self.vehicle.sample()
-                );
-                self.mode = Mode::Flying;
-            }
-            self.stale_periods = 0;
-        } else if self.stale_periods >= limit
-            && self.mode == Mode::Flying
-            && self.fault != Some(ContractFault::NoFailsafe)
-        {
-            self.mode = Mode::Failsafe;
-            self.timing.failsafe_entries += 1;
-            log_line!(
-                "[plant] FAILSAFE engaged at iteration {} sample {}: no command for {} periods \
-                 (last valid command answered sample {}); {}",
-                self.vehicle.iteration(),
-                self.vehicle.sample(),
-                self.stale_periods,
-                self.held.map(|c| c.sample as i64).unwrap_or(-1),
-                self.vehicle.failsafe_action()
-            );
-        }
-        match (self.mode, self.held) {
-            (Mode::Failsafe, _) | (_, None) => self.vehicle.step(Control::Failsafe),
-            (_, Some(c)) => self.vehicle.step(Control::Command(&c)),
-        }
-    }
-
     /// Answers pending reset requests; true if one started a new iteration or ended the run
     /// (then the new state is already published). A vehicle that has to fly back first keeps
     /// the request until it has settled, one period per call.
     fn serve_resets(&mut self) -> Result<bool, IpcError> {
-        if self.resetting.is_some() {
-            if !self.vehicle.continue_reset() {
+        if let Some(active) = self.resetting.take() {
+            if !self.core.continue_reset() {
+                self.resetting = Some(active);
                 return Ok(false);
             }
-            log_line!("[plant] at the start of iteration {}", self.vehicle.iteration());
-            let active = self.resetting.take().expect("a reset in progress");
-            self.mode = Mode::Flying;
+            log_line!("[plant] at the start of iteration {}", self.core.vehicle().iteration());
             self.answer_reset(active)?;
             self.publish()?;
             return Ok(true);
         }
         let mut acted = false;
         while let Some(active) = self.reset_server.receive().ipc(|| "receive reset request".into())? {
-            let request = *active.payload();
-            self.commander = Some(port_id_of(request.commander));
-            let stats = self.timing.stats(&self.vehicle, self.scenario.timing.clock, request.end_of_run != 0);
+            let (stats, step) = self.core.reset(active.payload());
             self.stats_pub.send_copy(stats).ipc(|| "publish loop stats".into())?;
-            self.held = None;
-            self.answer = Answer::None;
-            self.stale_periods = 0;
-            if request.end_of_run != 0 {
-                self.mode = Mode::Idle;
-                self.vehicle.end_run();
-                log_line!("[plant] end of run after iteration {}; idle", self.vehicle.iteration());
-            } else {
-                let was_idle = self.mode == Mode::Idle;
-                if !self.vehicle.begin_reset(request.next_iteration) {
-                    log_line!("[plant] flying back to the start for iteration {}", request.next_iteration);
-                    self.mode = Mode::Resetting;
+            match step {
+                ResetStep::Ended { after_iteration } => {
+                    log_line!("[plant] end of run after iteration {after_iteration}; idle")
+                }
+                ResetStep::FlyingBack { iteration } => {
+                    log_line!("[plant] flying back to the start for iteration {iteration}");
                     self.resetting = Some(active);
                     break;
                 }
-                if was_idle {
-                    log_line!("[plant] flying from iteration {}", request.next_iteration);
+                ResetStep::Started { iteration, from_idle } => {
+                    if from_idle {
+                        log_line!("[plant] flying from iteration {iteration}");
+                    }
                 }
-                self.mode = Mode::Flying;
             }
             self.answer_reset(active)?;
             acted = true;
@@ -562,15 +342,9 @@ impl<V: Vehicle> Plant<'_, V> {
         Ok(acted)
     }
 
-    /// Answers a reset request: the iteration now flown, the seq its first state carries, and
-    /// the publisher whose states the controller shall take.
+    /// Answers a reset request (see [`Sequencer::reset_response`]).
     fn answer_reset(&mut self, active: ActiveReset) -> Result<(), IpcError> {
-        let response = ResetResponse {
-            iteration: self.vehicle.iteration(),
-            accepted: 1,
-            first_state_seq: self.seq + 1,
-            state_publisher: port_id_halves(self.state_pub.id().value()),
-        };
+        let response = self.core.reset_response(port_id_halves(self.state_pub.id().value()));
         active
             .loan_uninit()
             .ipc(|| "loan reset response".into())?

@@ -157,10 +157,10 @@ pub fn replay_flight(
     sim.reset_to(
         first.iteration,
         BodyState {
-            position_m,
-            velocity_m_s,
-            attitude_rad: first.attitude_rad,
-            rate_rad_s: first.attitude_rate_rad_s,
+            position_m: position_m.into(),
+            velocity_m_s: velocity_m_s.into(),
+            attitude_rad: first.attitude_rad.into(),
+            rate_rad_s: first.attitude_rate_rad_s.into(),
         },
     );
     let (mut sums, mut out) = (

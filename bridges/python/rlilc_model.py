@@ -10,11 +10,12 @@ same operations, and math.sin/math.cos call the C library that Rust's f64::sin/c
 """
 
 import math
+import struct
 
 import numpy as np
 
+MASK32 = (1 << 32) - 1
 MASK64 = (1 << 64) - 1
-GOLDEN = 0x9E3779B97F4A7C15
 EVERY_ITERATION = MASK64
 """Iteration index of the draws that repeat in every iteration."""
 
@@ -26,36 +27,97 @@ FLAG_SATURATED = 8
 FLAG_COMMAND_REJECTED = 16
 
 
-def mix64(z: int) -> int:
-    """SplitMix64's finaliser: one 64-bit mixing round."""
-    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & MASK64
-    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & MASK64
-    return z ^ (z >> 31)
+# Noise (contract/src/random.rs): sample n of a stream is the 64-bit word at position 2 n of the
+# ChaCha8 keystream whose key holds (seed, iteration) and whose 64-bit stream id is the stream,
+# mapped to [-bound, bound) as rand's Uniform<f64> maps it.
+_CHACHA_CONSTANTS = (0x61707865, 0x3320646E, 0x79622D32, 0x6B206574)
+_BLOCK_WORDS = 16
 
 
-def unit_f64(bits: int) -> float:
-    """64 random bits to [0, 1) with 53 bits of precision."""
-    return float(bits >> 11) * (1.0 / float(1 << 53))
+def _rotl32(x: int, n: int) -> int:
+    return ((x << n) | (x >> (32 - n))) & MASK32
 
 
-def stream_key(seed: int, stream: int, iteration: int) -> int:
-    """The key of one (seed, stream, iteration); every draw of it derives from this."""
-    rotated = ((iteration << 32) | (iteration >> 32)) & MASK64
-    return mix64(mix64(mix64(seed ^ GOLDEN) ^ stream) ^ rotated)
+def chacha8_block(key_words, counter: int, stream: int) -> list:
+    """One 16-word block of the ChaCha8 keystream (64-bit block counter, 64-bit stream id)."""
+    s = [*_CHACHA_CONSTANTS, *key_words, counter & MASK32, counter >> 32, stream & MASK32, stream >> 32]
+    x = s[:]
+
+    def quarter(a, b, c, d):
+        x[a] = (x[a] + x[b]) & MASK32
+        x[d] = _rotl32(x[d] ^ x[a], 16)
+        x[c] = (x[c] + x[d]) & MASK32
+        x[b] = _rotl32(x[b] ^ x[c], 12)
+        x[a] = (x[a] + x[b]) & MASK32
+        x[d] = _rotl32(x[d] ^ x[a], 8)
+        x[c] = (x[c] + x[d]) & MASK32
+        x[b] = _rotl32(x[b] ^ x[c], 7)
+
+    for _ in range(4):  # 8 rounds: 4 double rounds
+        quarter(0, 4, 8, 12)
+        quarter(1, 5, 9, 13)
+        quarter(2, 6, 10, 14)
+        quarter(3, 7, 11, 15)
+        quarter(0, 5, 10, 15)
+        quarter(1, 6, 11, 12)
+        quarter(2, 7, 8, 13)
+        quarter(3, 4, 9, 14)
+    return [(x[i] + s[i]) & MASK32 for i in range(_BLOCK_WORDS)]
 
 
-def uniform_from_key(key: int, sample: int, bound: float) -> float:
-    """Uniform in [-bound, bound) for one sample of a stream: a pure function of its arguments."""
-    if bound == 0.0:
-        return 0.0
-    return (2.0 * unit_f64(mix64(key ^ sample)) - 1.0) * bound
+def _f64(bits: int) -> float:
+    return struct.unpack("<d", struct.pack("<Q", bits))[0]
 
 
-def stream_keys(seed: int, iteration: int) -> list:
-    """The twelve stream keys of an iteration (the repeating disturbance uses one key always)."""
-    return [
-        stream_key(seed, k, EVERY_ITERATION if k >= REPEATING_ACCEL else iteration) for k in range(12)
-    ]
+def _bits(x: float) -> int:
+    return struct.unpack("<Q", struct.pack("<d", x))[0]
+
+
+class NoiseStream:
+    """The uniform draws in [-bound, bound) of one (seed, stream, iteration), for any sample:
+    a pure function of the four. Keeps the last keystream block, so drawing in sample order
+    costs one block per 8 samples."""
+
+    def __init__(self, seed: int, stream: int, iteration: int, bound: float):
+        self.key_words = struct.unpack("<8I", struct.pack("<QQ", seed, iteration) + bytes(16))
+        self.stream = stream
+        self.block_index, self.block = -1, None
+        # rand's Uniform::new(-bound, bound): scale = high - low, lowered until the largest
+        # draw stays below high; a zero (or invalid) bound draws zeros.
+        self.low, self.scale = -bound, None
+        if bound > 0.0 and math.isfinite(bound):
+            scale, max_rand = bound - (-bound), 1.0 - 2.220446049250313e-16
+            while scale * max_rand + self.low > bound:
+                scale = _f64(_bits(scale) - 1)
+            self.scale = scale
+
+    def draw(self, sample: int) -> float:
+        if self.scale is None:
+            return 0.0
+        block_index, offset = divmod(2 * sample, _BLOCK_WORDS)
+        if block_index != self.block_index:
+            self.block_index, self.block = block_index, chacha8_block(self.key_words, block_index, self.stream)
+        word = self.block[offset] | (self.block[offset + 1] << 32)
+        value0_1 = _f64((word >> 12) | 0x3FF0000000000000) - 1.0
+        return value0_1 * self.scale + self.low
+
+
+def noise_streams(seed: int, bounds, iteration: int) -> list:
+    """The twelve noise streams of an iteration, indexed like the stream constants (the
+    repeating disturbance draws the same in every iteration). `bounds`: position, velocity,
+    fresh and repeating acceleration."""
+    position, velocity, accel, repeating = bounds
+    streams = []
+    for k in range(12):
+        if k >= REPEATING_ACCEL:
+            streams.append(NoiseStream(seed, k, EVERY_ITERATION, repeating))
+        elif k >= ACCEL:
+            streams.append(NoiseStream(seed, k, iteration, accel))
+        elif k >= VELOCITY:
+            streams.append(NoiseStream(seed, k, iteration, velocity))
+        else:
+            streams.append(NoiseStream(seed, k, iteration, position))
+    return streams
 
 
 class Params:
@@ -120,23 +182,30 @@ def clip_rotors(f: list, max_n: float) -> int:
 
 def derivative(p: Params, body: np.ndarray, u, w) -> np.ndarray:
     """d/dt of the body state (rows: position, velocity, attitude, Euler rates) under clipped
-    inputs `u` and the acceleration disturbance `w` [m/s^2]; NED, ZYX Euler (SPEC section 2)."""
+    inputs `u` and the acceleration disturbance `w` [m/s^2]; NED, ZYX Euler (SPEC section 2).
+    The operations are nalgebra's, in its order: the body z axis is the third column of
+    Rotation3::from_euler_angles, and J rate' = torque - rate x (J rate) with J diagonal."""
     phi, theta, psi = body[2].tolist()
-    dphi, dtheta, dpsi = body[3].tolist()
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    stheta, ctheta = math.sin(theta), math.cos(theta)
-    spsi, cpsi = math.sin(psi), math.cos(psi)
+    r0, r1, r2 = body[3].tolist()
+    sr, cr = math.sin(phi), math.cos(phi)
+    sp, cp = math.sin(theta), math.cos(theta)
+    sy, cy = math.sin(psi), math.cos(psi)
+    body_z = (cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr)
     thrust_per_mass = u[0] / p.mass_kg
-    jxx, jyy, jzz = p.inertia_kg_m2
+    g = p.gravity_m_s2
     accel = [
-        -(cphi * stheta * cpsi + sphi * spsi) * thrust_per_mass + w[0],
-        -(cphi * stheta * spsi - sphi * cpsi) * thrust_per_mass + w[1],
-        p.gravity_m_s2 - cphi * ctheta * thrust_per_mass + w[2],
+        0.0 * g - body_z[0] * thrust_per_mass + w[0],
+        0.0 * g - body_z[1] * thrust_per_mass + w[1],
+        1.0 * g - body_z[2] * thrust_per_mass + w[2],
     ]
+    jxx, jyy, jzz = p.inertia_kg_m2
+    j0, j1, j2 = jxx * r0, jyy * r1, jzz * r2
+    gyro = (r1 * j2 - r2 * j1, r2 * j0 - r0 * j2, r0 * j1 - r1 * j0)
+    torque = (p.arm_m * u[1], p.arm_m * u[2], u[3])
     angular = [
-        dtheta * dpsi * (jyy - jzz) / jxx + p.arm_m * u[1] / jxx,
-        dphi * dpsi * (jzz - jxx) / jyy + p.arm_m * u[2] / jyy,
-        dphi * dtheta * (jxx - jyy) / jzz + u[3] / jzz,
+        (1.0 / jxx) * (torque[0] - gyro[0]),
+        (1.0 / jyy) * (torque[1] - gyro[1]),
+        (1.0 / jzz) * (torque[2] - gyro[2]),
     ]
     return np.array([body[1], accel, body[3], angular], dtype=np.float64)
 
@@ -163,12 +232,9 @@ def failsafe_inputs(p: Params, pid: dict, body: np.ndarray) -> list:
     jxx, jyy, jzz = p.inertia_kg_m2
     kp, kd = float(pid["attitude_kp"]), float(pid["attitude_kd"])
     ykp, ykd = float(pid["yaw_kp"]), float(pid["yaw_kd"])
-    return [
-        p.mass_kg * p.gravity_m_s2 / tilt,
-        jxx / p.arm_m * (-kp * phi - kd * dphi),
-        jyy / p.arm_m * (-kp * theta - kd * dtheta),
-        jzz * (-ykp * psi - ykd * dpsi),
-    ]
+    # The angular acceleration of a PD law on each angle, times the inertia: the torque.
+    torque = (jxx * (-kp * phi - kd * dphi), jyy * (-kp * theta - kd * dtheta), jzz * (-ykp * psi - ykd * dpsi))
+    return [p.mass_kg * p.gravity_m_s2 / tilt, torque[0] / p.arm_m, torque[1] / p.arm_m, torque[2]]
 
 
 class Simulator:
@@ -195,7 +261,13 @@ class Simulator:
         self.rejection_pending = False
         self.saturation_count = 0
         self.rejected_count = 0
-        self.keys = stream_keys(self.seed, 0)
+        self.noise_bounds = (
+            self.noise_position_m,
+            self.noise_velocity_m_s,
+            self.noise_accel_m_s2,
+            self.noise_repeating_m_s2,
+        )
+        self.noise = noise_streams(self.seed, self.noise_bounds, 0)
 
     def reset(self, iteration: int) -> None:
         """Back to the initial state, sample 0 of `iteration`."""
@@ -205,7 +277,7 @@ class Simulator:
         self.last_valid_inputs = hover
         self.last_rotor_force_n = mix(hover, self.params.yaw_coeff_m)
         self.iteration = iteration
-        self.keys = stream_keys(self.seed, iteration)
+        self.noise = noise_streams(self.seed, self.noise_bounds, iteration)
         self.sample = 0
         self.last_flags = 0
         self.rejection_pending = False
@@ -229,8 +301,8 @@ class Simulator:
         n = self.sample
         position, velocity = self.body[0].tolist(), self.body[1].tolist()
         for i in range(3):
-            pos_noise = uniform_from_key(self.keys[POSITION + i], n, self.noise_position_m)
-            vel_noise = uniform_from_key(self.keys[VELOCITY + i], n, self.noise_velocity_m_s)
+            pos_noise = self.noise[POSITION + i].draw(n)
+            vel_noise = self.noise[VELOCITY + i].draw(n)
             state.measured_position_m[i] = position[i] + pos_noise
             state.measured_velocity_m_s[i] = velocity[i] + vel_noise
             state.true_position_m[i] = position[i]
@@ -257,8 +329,7 @@ class Simulator:
         applied = unmix(forces, kappa)
         n = self.sample
         w = [
-            uniform_from_key(self.keys[ACCEL + i], n, self.noise_accel_m_s2)
-            + uniform_from_key(self.keys[REPEATING_ACCEL + i], n, self.noise_repeating_m_s2)
+            self.noise[ACCEL + i].draw(n) + self.noise[REPEATING_ACCEL + i].draw(n)
             for i in range(3)
         ]
         self.body = euler_step(self.params, self.body, applied, w, self.dt_s)

@@ -1,9 +1,19 @@
 //! Seeded randomness that is identical in every process and every build.
 //!
-//! Noise is *counter-based*: each draw is a hash of (seed, stream, iteration, sample), not the next
-//! value of a sequence. So a draw does not depend on how many draws came before, which makes the
-//! in-process twin and the separate processes bit-identical, and gives every method the same
-//! draws for the same seed (common random numbers) whatever it does with them.
+//! Noise is *counter-based*: each draw is a pure function of (seed, stream, iteration, sample),
+//! not the next value of a sequence. So a draw does not depend on how many draws came before,
+//! which makes the in-process twin and the separate processes bit-identical, and gives every
+//! method the same draws for the same seed (common random numbers) whatever it does with them.
+//!
+//! The generator is ChaCha8 (`rand`'s `ChaCha8Rng`), which is seekable by construction: the key
+//! holds (seed, iteration), the 64-bit stream id the noise stream, and sample `n`'s draw is the
+//! 64-bit word at position `2 n` of that keystream, mapped to the bound by `rand`'s
+//! [`Uniform`]. A [`NoiseStream`] drawn in sample order walks its keystream and costs a ChaCha
+//! block per 8 samples; a seek happens only when a sample is skipped or repeated.
+
+use rand::SeedableRng;
+use rand::distr::{Distribution, Uniform};
+use rand::rngs::ChaCha8Rng;
 
 /// One 64-bit mixing round (the SplitMix64 finaliser): a bijection with full avalanche.
 #[inline]
@@ -34,27 +44,54 @@ pub mod stream {
 /// Iteration index used for draws that repeat in every iteration.
 pub const EVERY_ITERATION: u64 = u64::MAX;
 
-/// The key of one (seed, stream, iteration): every draw of that stream in that iteration is
-/// derived from it. Compute it once per iteration; [`uniform_from_key`] then costs one mixing
-/// round per sample.
-#[inline]
-pub fn stream_key(seed: u64, stream: u64, iteration: u64) -> u64 {
-    mix64(mix64(mix64(seed ^ 0x9e37_79b9_7f4a_7c15) ^ stream) ^ iteration.rotate_left(32))
+/// The uniform draws in [-bound, bound) of one (seed, stream, iteration), for any sample.
+#[derive(Debug)]
+pub struct NoiseStream {
+    keystream: ChaCha8Rng,
+    /// None for a zero bound: every draw is 0 and no keystream is generated.
+    uniform: Option<Uniform<f64>>,
 }
 
-/// Uniform draw in [-bound, bound) for sample `sample` of the stream with key `key`.
-#[inline]
-pub fn uniform_from_key(key: u64, sample: u64, bound: f64) -> f64 {
-    if bound == 0.0 {
-        return 0.0;
+impl NoiseStream {
+    /// The stream `stream` of (`seed`, `iteration`), drawing in [-bound, bound). A bound that is
+    /// zero, negative or not finite (the scenario refuses the last two) draws zeros.
+    pub fn new(seed: u64, stream: u64, iteration: u64, bound: f64) -> Self {
+        let mut key = [0u8; 32];
+        key[..8].copy_from_slice(&seed.to_le_bytes());
+        key[8..16].copy_from_slice(&iteration.to_le_bytes());
+        let mut keystream = ChaCha8Rng::from_seed(key);
+        keystream.set_stream(stream);
+        Self { keystream, uniform: Uniform::new(-bound, bound).ok() }
     }
-    (2.0 * unit_f64(mix64(key ^ sample)) - 1.0) * bound
+
+    /// The draw of sample `sample`: a pure function of (seed, stream, iteration, sample).
+    #[inline]
+    pub fn draw(&mut self, sample: u64) -> f64 {
+        let Some(uniform) = &self.uniform else { return 0.0 };
+        // One 64-bit draw per sample: the sample's word, whatever was drawn before.
+        let word = 2 * u128::from(sample);
+        if self.keystream.get_word_pos() != word {
+            self.keystream.set_word_pos(word);
+        }
+        uniform.sample(&mut self.keystream)
+    }
 }
 
-/// Uniform draw in [-bound, bound) for (seed, stream, iteration, sample).
-#[inline]
+/// The generator does not derive `Clone` (a copied keystream is a cryptographic mistake); a
+/// noise stream is no secret, and a cloned simulator must draw what the original draws.
+impl Clone for NoiseStream {
+    fn clone(&self) -> Self {
+        let mut keystream = ChaCha8Rng::from_seed(self.keystream.get_seed());
+        keystream.set_stream(self.keystream.get_stream());
+        keystream.set_word_pos(self.keystream.get_word_pos());
+        Self { keystream, uniform: self.uniform }
+    }
+}
+
+/// Uniform draw in [-bound, bound) for (seed, stream, iteration, sample). Sets a generator up
+/// for the one draw: a loop draws through a [`NoiseStream`].
 pub fn uniform_symmetric(seed: u64, stream: u64, iteration: u64, sample: u64, bound: f64) -> f64 {
-    uniform_from_key(stream_key(seed, stream, iteration), sample, bound)
+    NoiseStream::new(seed, stream, iteration, bound).draw(sample)
 }
 
 /// A small sequential generator (SplitMix64) for decisions such as epsilon-greedy exploration.
@@ -100,6 +137,39 @@ mod tests {
             sum += x;
         }
         assert!((sum / n as f64).abs() < 0.01, "mean {}", sum / n as f64);
+    }
+
+    #[test]
+    fn a_stream_draws_the_same_in_any_order() {
+        let mut forward = NoiseStream::new(11, stream::POSITION, 2, 0.3);
+        let in_order: Vec<f64> = (0..40).map(|n| forward.draw(n)).collect();
+        let mut jumping = NoiseStream::new(11, stream::POSITION, 2, 0.3);
+        for n in [39, 0, 17, 17, 5, 38, 1] {
+            assert_eq!(jumping.draw(n).to_bits(), in_order[n as usize].to_bits(), "sample {n}");
+        }
+        assert_eq!(uniform_symmetric(11, stream::POSITION, 2, 17, 0.3), in_order[17]);
+        assert_eq!(NoiseStream::new(11, 0, 2, 0.0).draw(3), 0.0, "a zero bound draws zeros");
+        let mut clone = jumping.clone();
+        assert_eq!(clone.draw(2).to_bits(), jumping.draw(2).to_bits(), "a clone draws the same");
+    }
+
+    /// The draws of a seed are part of the contract (a plant in another language draws them
+    /// too: `bridges/python/rlilc_model.py`, checked against these bits).
+    #[test]
+    fn the_draws_of_a_seed_never_change() {
+        let mut s = NoiseStream::new(42, 3, 7, 0.25);
+        let pinned = [
+            (0, 4596468865883369148),
+            (1, 4597557465141106560),
+            (2, 13808921426200790288),
+            (8, 4583535826698673152),
+            (33, 13816204267575667160),
+            (1000, 4590369705075454688),
+        ];
+        for (n, bits) in pinned {
+            assert_eq!(s.draw(n).to_bits(), bits, "sample {n}");
+        }
+        assert_eq!(NoiseStream::new(42, 9, EVERY_ITERATION, 0.05).draw(5).to_bits(), 13809220102242525018);
     }
 
     #[test]

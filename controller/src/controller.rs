@@ -4,6 +4,7 @@
 
 use crate::feedback::{AttitudeLoop, LoopInput, Pid, Setpoints, SlidingMode};
 use crate::ilc::{Feedforward, Ilc};
+use nalgebra::Vector3;
 use rlilc_contract::config::Scenario;
 use rlilc_contract::gains_file::{GainBounds, GainsOutside};
 use rlilc_contract::metrics::{self, IterationMetrics, MetricDetail};
@@ -263,12 +264,12 @@ impl Controller {
         let n = state.sample as usize;
         let in_iteration = self.flying && state.iteration == self.iteration && n <= self.horizon;
         let r = *self.reference.at(n);
-        let mut now = LoopInput::default();
-        for i in 0..3 {
-            now.error_m[i] = r.position_m[i] - state.measured_position_m[i];
-            now.error_rate_m_s[i] = r.velocity_m_s[i] - state.measured_velocity_m_s[i];
-        }
-        now.ref_accel_m_s2 = r.accel_m_s2;
+        let now = LoopInput {
+            error_m: Vector3::from(r.position_m) - Vector3::from(state.measured_position_m),
+            error_rate_m_s: Vector3::from(r.velocity_m_s) - Vector3::from(state.measured_velocity_m_s),
+            ref_accel_m_s2: r.accel_m_s2.into(),
+            tilt_cos: 0.0,
+        };
         // One sample of delay on the position loop (the paper's e(t-1)); the first sample of an
         // iteration has no predecessor and uses itself.
         let mut input = if self.delay == 1 { self.delayed.unwrap_or(now) } else { now };
@@ -288,8 +289,12 @@ impl Controller {
         let thrust = feedback.thrust_n + ff[0];
         let pitch_sp = self.attitude.limit(feedback.pitch_rad + ff[1]);
         let roll_sp = self.attitude.limit(feedback.roll_rad + ff[2]);
-        let [u2, u3, u4] =
-            self.attitude.torques(roll_sp, pitch_sp, &state.attitude_rad, &state.attitude_rate_rad_s);
+        let [u2, u3, u4] = self.attitude.torques(
+            roll_sp,
+            pitch_sp,
+            &state.attitude_rad.into(),
+            &state.attitude_rate_rad_s.into(),
+        );
         let inputs = [thrust, u2, u3, u4];
 
         let mut flags = 0;
@@ -300,7 +305,7 @@ impl Controller {
             flags |= command_flags::DIVERGED;
         }
         if in_iteration {
-            self.record(n, state, &r.position_m, &r.velocity_m_s, &now.error_m, &inputs);
+            self.record(n, state, &r.position_m, &r.velocity_m_s, &now.error_m.into(), &inputs);
         } else {
             flags |= command_flags::PAST_HORIZON;
         }

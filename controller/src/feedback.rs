@@ -2,18 +2,19 @@
 //! attitude loop (`SPEC.md` sections 4 and 6). Signs follow NED with e = p_d - y: more thrust
 //! moves the vehicle up (-z), nose-up pitch moves it toward -x, right roll toward +y.
 
+use nalgebra::{Matrix3, Vector3};
 use rlilc_contract::config::{Pid as PidGains, Scenario, Smc as SmcGains, Switching};
 
 /// What the position loop sees at one sample (already delayed if the scenario says so).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct LoopInput {
     /// Position error p_d - y [m].
-    pub error_m: [f64; 3],
+    pub error_m: Vector3<f64>,
     /// Velocity error v_d - v_measured [m/s] (the derivative term; never a raw difference of
     /// noisy positions).
-    pub error_rate_m_s: [f64; 3],
+    pub error_rate_m_s: Vector3<f64>,
     /// Reference acceleration [m/s^2] (used by SMC only).
-    pub ref_accel_m_s2: [f64; 3],
+    pub ref_accel_m_s2: Vector3<f64>,
     /// cos(roll) cos(pitch), the tilt compensation of thrust (floored at 0.5).
     pub tilt_cos: f64,
 }
@@ -32,45 +33,48 @@ pub struct Setpoints {
 /// The PID position loop with its integrator state.
 #[derive(Debug, Clone)]
 pub struct Pid {
-    gains: PidGains,
+    /// Per-axis gains (x, y, z): the horizontal axes share theirs.
+    kp: Vector3<f64>,
+    ki: Vector3<f64>,
+    kd: Vector3<f64>,
     mass_kg: f64,
     gravity_m_s2: f64,
     bias_n: f64,
     dt_s: f64,
-    integral_m_s: [f64; 3],
+    integral_m_s: Vector3<f64>,
 }
 
 impl Pid {
     /// From the scenario.
     pub fn new(scenario: &Scenario) -> Self {
+        let g: &PidGains = &scenario.pid;
         Self {
-            gains: scenario.pid.clone(),
+            kp: Vector3::new(g.kpxy, g.kpxy, g.kpz),
+            ki: Vector3::new(g.kixy, g.kixy, g.kiz),
+            kd: Vector3::new(g.kdxy, g.kdxy, g.kdz),
             mass_kg: scenario.vehicle.mass_kg,
             gravity_m_s2: scenario.vehicle.gravity_m_s2,
             bias_n: scenario.u1_bias_n(),
             dt_s: scenario.timing.dt_s,
-            integral_m_s: [0.0; 3],
+            integral_m_s: Vector3::zeros(),
         }
     }
 
     /// Clears the integrators (start of an iteration).
     pub fn reset(&mut self) {
-        self.integral_m_s = [0.0; 3];
+        self.integral_m_s = Vector3::zeros();
     }
 
     /// One step of the position loop.
     #[inline]
     pub fn step(&mut self, input: &LoopInput) -> Setpoints {
-        let g = &self.gains;
         let e = &input.error_m;
-        let de = &input.error_rate_m_s;
-        for i in 0..3 {
-            self.integral_m_s[i] += e[i] * self.dt_s;
-        }
-        let int = &self.integral_m_s;
-        let z = g.kpz * e[2] + g.kiz * int[2] + g.kdz * de[2];
-        let x = g.kpxy * e[0] + g.kixy * int[0] + g.kdxy * de[0];
-        let y = g.kpxy * e[1] + g.kixy * int[1] + g.kdxy * de[1];
+        self.integral_m_s += e * self.dt_s;
+        // The desired acceleration, per axis.
+        let u = self.kp.component_mul(e)
+            + self.ki.component_mul(&self.integral_m_s)
+            + self.kd.component_mul(&input.error_rate_m_s);
+        let (x, y, z) = (u.x, u.y, u.z);
         Setpoints {
             thrust_n: (self.bias_n - self.mass_kg * z) / input.tilt_cos,
             pitch_rad: -x / self.gravity_m_s2,
@@ -117,20 +121,15 @@ impl SlidingMode {
     #[inline]
     pub fn step(&self, input: &LoopInput) -> Setpoints {
         let (lam, k, c) = (self.gains.lambda, self.gains.k, self.gains.c);
-        let e = &input.error_m;
         let de = &input.error_rate_m_s;
-        let a = &input.ref_accel_m_s2;
+        let surface = de + input.error_m * lam;
         // Desired acceleration along each axis: a_d + lambda de + k sw(s) + c s.
-        let mut acc = [0.0; 3];
-        for i in 0..3 {
-            let s = de[i] + lam * e[i];
-            acc[i] = a[i] + lam * de[i] + k * self.switch(s) + c * s;
-        }
+        let acc = input.ref_accel_m_s2 + de * lam + surface.map(|s| k * self.switch(s)) + surface * c;
         let g = self.gravity_m_s2;
         Setpoints {
-            thrust_n: self.mass_kg * (g - acc[2]) / input.tilt_cos,
-            pitch_rad: -acc[0] / g,
-            roll_rad: acc[1] / g,
+            thrust_n: self.mass_kg * (g - acc.z) / input.tilt_cos,
+            pitch_rad: -acc.x / g,
+            roll_rad: acc.y / g,
         }
     }
 }
@@ -138,13 +137,14 @@ impl SlidingMode {
 /// The attitude loop shared by every method: PD on angle and rate, scaled by inertia.
 #[derive(Debug, Clone, Copy)]
 pub struct AttitudeLoop {
-    kp: f64,
-    kd: f64,
-    yaw_kp: f64,
-    yaw_kd: f64,
+    /// PD gains per angle (roll, pitch, yaw).
+    kp: Vector3<f64>,
+    kd: Vector3<f64>,
     max_tilt_rad: f64,
-    /// J/d for roll and pitch, Jzz for yaw.
-    scale: [f64; 3],
+    /// The nominal vehicle's inertia tensor [kg m^2] and arm [m]: torque = J angular
+    /// acceleration, U2 and U3 = torque / arm.
+    inertia_kg_m2: Matrix3<f64>,
+    arm_m: f64,
 }
 
 impl AttitudeLoop {
@@ -153,12 +153,11 @@ impl AttitudeLoop {
         let v = &scenario.vehicle;
         let g = &scenario.pid;
         Self {
-            kp: g.attitude_kp,
-            kd: g.attitude_kd,
-            yaw_kp: g.yaw_kp,
-            yaw_kd: g.yaw_kd,
+            kp: Vector3::new(g.attitude_kp, g.attitude_kp, g.yaw_kp),
+            kd: Vector3::new(g.attitude_kd, g.attitude_kd, g.yaw_kd),
             max_tilt_rad: g.max_tilt_rad,
-            scale: [v.jxx_kg_m2 / v.arm_length_m, v.jyy_kg_m2 / v.arm_length_m, v.jzz_kg_m2],
+            inertia_kg_m2: Matrix3::from_diagonal(&Vector3::new(v.jxx_kg_m2, v.jyy_kg_m2, v.jzz_kg_m2)),
+            arm_m: v.arm_length_m,
         }
     }
 
@@ -170,12 +169,17 @@ impl AttitudeLoop {
 
     /// U2, U3, U4 for the (already limited) roll and pitch set-points; yaw is held at 0.
     #[inline]
-    pub fn torques(&self, roll_sp: f64, pitch_sp: f64, attitude: &[f64; 3], rate: &[f64; 3]) -> [f64; 3] {
-        [
-            self.scale[0] * (self.kp * (roll_sp - attitude[0]) - self.kd * rate[0]),
-            self.scale[1] * (self.kp * (pitch_sp - attitude[1]) - self.kd * rate[1]),
-            self.scale[2] * (self.yaw_kp * (0.0 - attitude[2]) - self.yaw_kd * rate[2]),
-        ]
+    pub fn torques(
+        &self,
+        roll_sp: f64,
+        pitch_sp: f64,
+        attitude: &Vector3<f64>,
+        rate: &Vector3<f64>,
+    ) -> [f64; 3] {
+        let setpoint = Vector3::new(roll_sp, pitch_sp, 0.0);
+        let angular_accel = self.kp.component_mul(&(setpoint - attitude)) - self.kd.component_mul(rate);
+        let torque_n_m = self.inertia_kg_m2 * angular_accel;
+        [torque_n_m.x / self.arm_m, torque_n_m.y / self.arm_m, torque_n_m.z]
     }
 }
 
@@ -184,7 +188,7 @@ mod tests {
     use super::*;
 
     fn input(e: [f64; 3]) -> LoopInput {
-        LoopInput { error_m: e, tilt_cos: 1.0, ..LoopInput::default() }
+        LoopInput { error_m: e.into(), tilt_cos: 1.0, ..LoopInput::default() }
     }
 
     /// The NED sign conventions of SPEC section 4, on each axis.
@@ -212,7 +216,8 @@ mod tests {
         assert!(smc.step(&input([1.0, 0.0, 0.0])).pitch_rad < 0.0);
         assert!(smc.step(&input([0.0, 1.0, 0.0])).roll_rad > 0.0);
         // On the surface with no error, the command is the reference acceleration's inverse.
-        let on = LoopInput { ref_accel_m_s2: [0.5, -0.2, 0.0], tilt_cos: 1.0, ..LoopInput::default() };
+        let on =
+            LoopInput { ref_accel_m_s2: Vector3::new(0.5, -0.2, 0.0), tilt_cos: 1.0, ..LoopInput::default() };
         let sp = smc.step(&on);
         assert!((sp.pitch_rad + 0.5 / g).abs() < 1e-12 && (sp.roll_rad + 0.2 / g).abs() < 1e-12);
         scenario.smc.switching = Switching::BoundaryLayer;
@@ -228,7 +233,7 @@ mod tests {
     #[test]
     fn attitude_loop_corrects_and_limits() {
         let att = AttitudeLoop::new(&Scenario::default());
-        let t = att.torques(0.1, -0.1, &[0.0; 3], &[0.0; 3]);
+        let t = att.torques(0.1, -0.1, &Vector3::zeros(), &Vector3::zeros());
         assert!(t[0] > 0.0 && t[1] < 0.0 && t[2] == 0.0);
         assert_eq!(att.limit(2.0), 0.6);
         assert_eq!(att.limit(-2.0), -0.6);

@@ -10,6 +10,7 @@
 //! the model against an impulse flown on the nonlinear simulator.
 
 use crate::feedback::{AttitudeLoop, LoopInput, Pid};
+use nalgebra::Vector3;
 use rlilc_contract::config::Scenario;
 
 /// The longest impulse response kept [s]: the slowest default loop (horizontal, zeta 0.9,
@@ -61,8 +62,8 @@ impl ClosedLoopModel {
 /// and their rates.
 #[derive(Debug, Clone, Copy, Default)]
 struct Deviation {
-    position_m: [f64; 3],
-    velocity_m_s: [f64; 3],
+    position_m: Vector3<f64>,
+    velocity_m_s: Vector3<f64>,
     attitude_rad: [f64; 2],
     rate_rad_s: [f64; 2],
 }
@@ -83,11 +84,12 @@ fn impulse_response(scenario: &Scenario, channel: usize, len: usize) -> Vec<f64>
     for n in 0..len {
         out.push(-s.position_m[axis]);
         // The controller's step (`Controller::step`), with reference 0 and exact measurements.
-        let mut now = LoopInput { tilt_cos: 1.0, ..LoopInput::default() };
-        for i in 0..3 {
-            now.error_m[i] = -s.position_m[i];
-            now.error_rate_m_s[i] = -s.velocity_m_s[i];
-        }
+        let now = LoopInput {
+            error_m: -s.position_m,
+            error_rate_m_s: -s.velocity_m_s,
+            tilt_cos: 1.0,
+            ..LoopInput::default()
+        };
         let input = if delay { delayed.unwrap_or(now) } else { now };
         delayed = Some(now);
         let sp = pid.step(&input);
@@ -98,17 +100,15 @@ fn impulse_response(scenario: &Scenario, channel: usize, len: usize) -> Vec<f64>
         // Deviations from hover: the thrust the loop adds to its bias, the set-points as flown.
         let thrust_n = sp.thrust_n - bias + ff[0];
         let (pitch_sp, roll_sp) = (sp.pitch_rad + ff[1], sp.roll_rad + ff[2]);
-        let attitude_rad = [s.attitude_rad[0], s.attitude_rad[1], 0.0];
-        let rate = [s.rate_rad_s[0], s.rate_rad_s[1], 0.0];
+        let attitude_rad = Vector3::new(s.attitude_rad[0], s.attitude_rad[1], 0.0);
+        let rate = Vector3::new(s.rate_rad_s[0], s.rate_rad_s[1], 0.0);
         let [u2, u3, _] = attitude.torques(roll_sp, pitch_sp, &attitude_rad, &rate);
         // The plant's equations (`plant::model::derivative`) linearized at hover, forward Euler.
         let [roll, pitch] = s.attitude_rad;
-        let accel = [-g * pitch, g * roll, -thrust_n / m];
+        let accel = Vector3::new(-g * pitch, g * roll, -thrust_n / m);
         let angular = [v.arm_length_m * u2 / v.jxx_kg_m2, v.arm_length_m * u3 / v.jyy_kg_m2];
-        for i in 0..3 {
-            s.position_m[i] += dt * s.velocity_m_s[i];
-            s.velocity_m_s[i] += dt * accel[i];
-        }
+        s.position_m += s.velocity_m_s * dt;
+        s.velocity_m_s += accel * dt;
         for i in 0..2 {
             s.attitude_rad[i] += dt * s.rate_rad_s[i];
             s.rate_rad_s[i] += dt * angular[i];

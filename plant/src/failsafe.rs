@@ -2,20 +2,22 @@
 //! hover thrust, like a flight controller that has lost its offboard link.
 
 use crate::model::{BodyState, Params};
+use nalgebra::Vector3;
 use rlilc_contract::config::Pid;
 
 /// Inputs that level the attitude (the scenario's attitude gains) and cancel gravity.
 pub fn inputs(p: &Params, gains: &Pid, s: &BodyState) -> [f64; 4] {
-    let [phi, theta, psi] = s.attitude_rad;
-    let [dphi, dtheta, dpsi] = s.rate_rad_s;
+    let [phi, theta, psi] = s.attitude_rad.into();
+    let [dphi, dtheta, dpsi] = s.rate_rad_s.into();
     let tilt = (phi.cos() * theta.cos()).max(0.5);
-    let [jxx, jyy, jzz] = p.inertia_kg_m2;
-    [
-        p.mass_kg * p.gravity_m_s2 / tilt,
-        jxx / p.arm_m * (-gains.attitude_kp * phi - gains.attitude_kd * dphi),
-        jyy / p.arm_m * (-gains.attitude_kp * theta - gains.attitude_kd * dtheta),
-        jzz * (-gains.yaw_kp * psi - gains.yaw_kd * dpsi),
-    ]
+    // A PD law on each angle gives the angular acceleration; the inertia makes it a torque.
+    let angular_accel = Vector3::new(
+        -gains.attitude_kp * phi - gains.attitude_kd * dphi,
+        -gains.attitude_kp * theta - gains.attitude_kd * dtheta,
+        -gains.yaw_kp * psi - gains.yaw_kd * dpsi,
+    );
+    let torque_n_m = p.inertia_kg_m2 * angular_accel;
+    [p.mass_kg * p.gravity_m_s2 / tilt, torque_n_m.x / p.arm_m, torque_n_m.y / p.arm_m, torque_n_m.z]
 }
 
 #[cfg(test)]
@@ -28,12 +30,15 @@ mod tests {
     fn failsafe_levels_a_tilted_vehicle() {
         let scenario = Scenario::default();
         let p = Params::from_vehicle(&scenario.vehicle);
-        let mut s =
-            BodyState { attitude_rad: [0.3, -0.2, 0.1], rate_rad_s: [1.0, 0.5, 0.0], ..BodyState::default() };
+        let mut s = BodyState {
+            attitude_rad: Vector3::new(0.3, -0.2, 0.1),
+            rate_rad_s: Vector3::new(1.0, 0.5, 0.0),
+            ..BodyState::default()
+        };
         for _ in 0..300 {
-            s = euler_step(&p, &s, &inputs(&p, &scenario.pid, &s), &[0.0; 3], 0.01);
+            s = euler_step(&p, &s, &inputs(&p, &scenario.pid, &s), &Vector3::zeros(), 0.01);
         }
-        for a in s.attitude_rad {
+        for a in s.attitude_rad.iter() {
             assert!(a.abs() < 1e-3, "{:?}", s.attitude_rad);
         }
         assert!(s.velocity_m_s[2].abs() < 1.0);

@@ -1,6 +1,9 @@
 //! The rigid-body model of `SPEC.md` section 2: NED world frame, ZYX Euler angles, the "+" rotor
 //! mixer with clipping, and the paper's forward-Euler step. Pure functions of (state, input, dt).
+//! Vectors, the attitude's rotation and the inertia tensor are nalgebra's fixed-size types (on
+//! the stack; a step allocates nothing).
 
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use rlilc_contract::config::Vehicle;
 
 /// Physical parameters in the form the equations use.
@@ -8,8 +11,10 @@ use rlilc_contract::config::Vehicle;
 pub struct Params {
     /// Mass m [kg].
     pub mass_kg: f64,
-    /// Inertias Jxx, Jyy, Jzz [kg m^2].
-    pub inertia_kg_m2: [f64; 3],
+    /// Inertia tensor J [kg m^2]: diagonal (Jxx, Jyy, Jzz), the "+" frame's symmetry axes.
+    pub inertia_kg_m2: Matrix3<f64>,
+    /// Its inverse [1/(kg m^2)], computed once.
+    pub inverse_inertia: Matrix3<f64>,
     /// Arm length d [m].
     pub arm_m: f64,
     /// Yaw coefficient kappa = C_m / C_T [m].
@@ -25,7 +30,12 @@ impl Params {
     pub fn from_vehicle(v: &Vehicle) -> Self {
         Self {
             mass_kg: v.mass_kg,
-            inertia_kg_m2: [v.jxx_kg_m2, v.jyy_kg_m2, v.jzz_kg_m2],
+            inertia_kg_m2: Matrix3::from_diagonal(&Vector3::new(v.jxx_kg_m2, v.jyy_kg_m2, v.jzz_kg_m2)),
+            inverse_inertia: Matrix3::from_diagonal(&Vector3::new(
+                1.0 / v.jxx_kg_m2,
+                1.0 / v.jyy_kg_m2,
+                1.0 / v.jzz_kg_m2,
+            )),
             arm_m: v.arm_length_m,
             yaw_coeff_m: v.yaw_coeff_m(),
             max_rotor_force_n: v.max_rotor_force_n(),
@@ -39,19 +49,25 @@ impl Params {
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct BodyState {
     /// Position [m, NED].
-    pub position_m: [f64; 3],
+    pub position_m: Vector3<f64>,
     /// Velocity [m/s, NED].
-    pub velocity_m_s: [f64; 3],
+    pub velocity_m_s: Vector3<f64>,
     /// Roll phi, pitch theta, yaw psi [rad].
-    pub attitude_rad: [f64; 3],
+    pub attitude_rad: Vector3<f64>,
     /// Their rates [rad/s].
-    pub rate_rad_s: [f64; 3],
+    pub rate_rad_s: Vector3<f64>,
 }
 
 impl BodyState {
     /// At rest at `position_m`, level.
     pub fn at_rest(position_m: [f64; 3]) -> Self {
-        Self { position_m, ..Self::default() }
+        Self { position_m: position_m.into(), ..Self::default() }
+    }
+
+    /// The body-to-NED rotation of the attitude (ZYX: yaw, then pitch, then roll).
+    pub fn rotation(&self) -> Rotation3<f64> {
+        let [phi, theta, psi] = self.attitude_rad.into();
+        Rotation3::from_euler_angles(phi, theta, psi)
     }
 }
 
@@ -101,43 +117,32 @@ pub fn clip_rotors(f: &mut [f64; 4], max_n: f64) -> u32 {
 }
 
 /// Time derivative of the state under (already clipped) inputs `u` and an acceleration
-/// disturbance `w` [m/s^2]: `SPEC.md` section 2.
+/// disturbance `w` [m/s^2]: `SPEC.md` section 2. Thrust acts along the body's -z axis; the
+/// rotational model is Euler's equation on the Euler-angle rates (the paper's simplification):
+/// J rate' = torque - rate x (J rate).
 #[inline]
-pub fn derivative(p: &Params, s: &BodyState, u: &[f64; 4], w: &[f64; 3]) -> BodyState {
-    let [phi, theta, psi] = s.attitude_rad;
-    let (sphi, cphi) = phi.sin_cos();
-    let (stheta, ctheta) = theta.sin_cos();
-    let (spsi, cpsi) = psi.sin_cos();
-    let thrust_per_mass = u[0] / p.mass_kg;
-    let [jxx, jyy, jzz] = p.inertia_kg_m2;
-    let [dphi, dtheta, dpsi] = s.rate_rad_s;
+pub fn derivative(p: &Params, s: &BodyState, u: &[f64; 4], w: &Vector3<f64>) -> BodyState {
+    let body_z = s.rotation() * Vector3::z();
+    let torque_n_m = Vector3::new(p.arm_m * u[1], p.arm_m * u[2], u[3]);
+    let rate = &s.rate_rad_s;
     BodyState {
         position_m: s.velocity_m_s,
-        velocity_m_s: [
-            -(cphi * stheta * cpsi + sphi * spsi) * thrust_per_mass + w[0],
-            -(cphi * stheta * spsi - sphi * cpsi) * thrust_per_mass + w[1],
-            p.gravity_m_s2 - cphi * ctheta * thrust_per_mass + w[2],
-        ],
+        velocity_m_s: Vector3::z() * p.gravity_m_s2 - body_z * (u[0] / p.mass_kg) + w,
         attitude_rad: s.rate_rad_s,
-        rate_rad_s: [
-            dtheta * dpsi * (jyy - jzz) / jxx + p.arm_m * u[1] / jxx,
-            dphi * dpsi * (jzz - jxx) / jyy + p.arm_m * u[2] / jyy,
-            dphi * dtheta * (jxx - jyy) / jzz + u[3] / jzz,
-        ],
+        rate_rad_s: p.inverse_inertia * (torque_n_m - rate.cross(&(p.inertia_kg_m2 * rate))),
     }
 }
 
 /// One explicit (forward) Euler step, s[n+1] = s[n] + dt f(s[n], u[n]): the paper's integrator,
 /// which makes thrust -> z a relative degree of exactly 2 samples.
 #[inline]
-pub fn euler_step(p: &Params, s: &BodyState, u: &[f64; 4], w: &[f64; 3], dt_s: f64) -> BodyState {
+pub fn euler_step(p: &Params, s: &BodyState, u: &[f64; 4], w: &Vector3<f64>, dt_s: f64) -> BodyState {
     let d = derivative(p, s, u, w);
-    let add = |a: [f64; 3], b: [f64; 3]| [a[0] + dt_s * b[0], a[1] + dt_s * b[1], a[2] + dt_s * b[2]];
     BodyState {
-        position_m: add(s.position_m, d.position_m),
-        velocity_m_s: add(s.velocity_m_s, d.velocity_m_s),
-        attitude_rad: add(s.attitude_rad, d.attitude_rad),
-        rate_rad_s: add(s.rate_rad_s, d.rate_rad_s),
+        position_m: s.position_m + d.position_m * dt_s,
+        velocity_m_s: s.velocity_m_s + d.velocity_m_s * dt_s,
+        attitude_rad: s.attitude_rad + d.attitude_rad * dt_s,
+        rate_rad_s: s.rate_rad_s + d.rate_rad_s * dt_s,
     }
 }
 
@@ -181,7 +186,7 @@ mod tests {
     fn hover_is_an_equilibrium() {
         let p = params();
         let s = BodyState::at_rest([0.0, 0.0, -120.0]);
-        let d = derivative(&p, &s, &[p.mass_kg * p.gravity_m_s2, 0.0, 0.0, 0.0], &[0.0; 3]);
+        let d = derivative(&p, &s, &[p.mass_kg * p.gravity_m_s2, 0.0, 0.0, 0.0], &Vector3::zeros());
         assert_abs_diff_eq!(d.velocity_m_s[2], 0.0, epsilon = 1e-12);
         assert_abs_diff_eq!((p.mass_kg * p.gravity_m_s2 / (4.0 * 1.105e-5)).sqrt(), 576.99, epsilon = 0.01);
     }
@@ -190,14 +195,14 @@ mod tests {
     fn tilt_directions_in_ned() {
         let p = params();
         let hover = [p.mass_kg * p.gravity_m_s2, 0.0, 0.0, 0.0];
-        let mut s = BodyState { attitude_rad: [0.0, 0.1, 0.0], ..BodyState::default() }; // nose up
+        let mut s = BodyState { attitude_rad: Vector3::new(0.0, 0.1, 0.0), ..BodyState::default() }; // nose up
         assert!(
-            derivative(&p, &s, &hover, &[0.0; 3]).velocity_m_s[0] < 0.0,
+            derivative(&p, &s, &hover, &Vector3::zeros()).velocity_m_s[0] < 0.0,
             "pitch up accelerates toward -x"
         );
-        s.attitude_rad = [0.1, 0.0, 0.0]; // roll right
+        s.attitude_rad = Vector3::new(0.1, 0.0, 0.0); // roll right
         assert!(
-            derivative(&p, &s, &hover, &[0.0; 3]).velocity_m_s[1] > 0.0,
+            derivative(&p, &s, &hover, &Vector3::zeros()).velocity_m_s[1] > 0.0,
             "roll right accelerates toward +y"
         );
     }

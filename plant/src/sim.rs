@@ -3,8 +3,9 @@
 //! drive the same [`Simulator`], which is why they agree bit for bit.
 
 use crate::model::{self, BodyState, Params};
+use nalgebra::Vector3;
 use rlilc_contract::config::{Noise, Scenario};
-use rlilc_contract::random::{self, stream};
+use rlilc_contract::random::{self, NoiseStream, stream};
 use rlilc_contract::trajectory;
 use rlilc_contract::wire::{NO_COMMAND, State, state_flags};
 
@@ -35,9 +36,9 @@ pub struct Simulator {
     rejection_pending: bool,
     saturation_count: u64,
     rejected_count: u64,
-    /// Stream keys of the current iteration: position, velocity, fresh and repeating
-    /// acceleration (x, y, z each), so a draw costs one mixing round.
-    keys: [u64; 12],
+    /// The noise streams of the current iteration: position, velocity, fresh and repeating
+    /// acceleration (x, y, z each, indexed by [`stream`]).
+    noise_streams: [NoiseStream; 12],
 }
 
 impl Simulator {
@@ -61,7 +62,7 @@ impl Simulator {
             rejection_pending: false,
             saturation_count: 0,
             rejected_count: 0,
-            keys: stream_keys(scenario.seed, 0),
+            noise_streams: noise_streams(scenario.seed, &scenario.noise, 0),
         }
     }
 
@@ -74,7 +75,7 @@ impl Simulator {
         self.last_valid_inputs = hover;
         self.last_rotor_force_n = model::mix(&hover, self.params.yaw_coeff_m);
         self.iteration = iteration;
-        self.keys = stream_keys(self.seed, iteration);
+        self.noise_streams = noise_streams(self.seed, &self.noise, iteration);
         self.sample = 0;
         self.last_flags = 0;
         self.rejection_pending = false;
@@ -138,27 +139,22 @@ impl Simulator {
     /// Writes what the sensors see now into `state` (measurement noise drawn for this iteration
     /// and sample). Leaves the transport fields (`seq`, `published_ns`,
     /// `applied_command_seq`, `stale_periods`) and the plant-mode flags to the caller.
-    pub fn observe(&self, state: &mut State) {
+    pub fn observe(&mut self, state: &mut State) {
         let n = self.sample as u64;
         let b = &self.body;
         state.iteration = self.iteration;
         state.sample = self.sample;
         state.time_s = self.sample as f64 * self.dt_s;
         for i in 0..3 {
-            let pos_noise =
-                random::uniform_from_key(self.keys[stream::POSITION as usize + i], n, self.noise.position_m);
-            let vel_noise = random::uniform_from_key(
-                self.keys[stream::VELOCITY as usize + i],
-                n,
-                self.noise.velocity_m_s,
-            );
+            let pos_noise = self.noise_streams[stream::POSITION as usize + i].draw(n);
+            let vel_noise = self.noise_streams[stream::VELOCITY as usize + i].draw(n);
             state.measured_position_m[i] = b.position_m[i] + pos_noise;
             state.measured_velocity_m_s[i] = b.velocity_m_s[i] + vel_noise;
         }
-        state.true_position_m = b.position_m;
-        state.true_velocity_m_s = b.velocity_m_s;
-        state.attitude_rad = b.attitude_rad;
-        state.attitude_rate_rad_s = b.rate_rad_s;
+        state.true_position_m = b.position_m.into();
+        state.true_velocity_m_s = b.velocity_m_s.into();
+        state.attitude_rad = b.attitude_rad.into();
+        state.attitude_rate_rad_s = b.rate_rad_s.into();
         state.rotor_force_n = self.last_rotor_force_n;
         state.saturation_count = self.saturation_count;
         state.flags = state_flags::GROUND_TRUTH | self.last_flags;
@@ -178,15 +174,10 @@ impl Simulator {
         self.saturation_count += clipped_rotors as u64;
         let applied = model::unmix(&forces, self.params.yaw_coeff_m);
         let n = self.sample as u64;
-        let mut w = [0.0; 3];
-        for (i, wi) in w.iter_mut().enumerate() {
-            *wi = random::uniform_from_key(self.keys[stream::ACCEL as usize + i], n, self.noise.accel_m_s2)
-                + random::uniform_from_key(
-                    self.keys[stream::REPEATING_ACCEL as usize + i],
-                    n,
-                    self.noise.repeating_accel_m_s2,
-                );
-        }
+        let w = Vector3::from_fn(|i, _| {
+            self.noise_streams[stream::ACCEL as usize + i].draw(n)
+                + self.noise_streams[stream::REPEATING_ACCEL as usize + i].draw(n)
+        });
         self.body = model::euler_step(&self.params, &self.body, &applied, &w, self.dt_s);
         self.sample += 1;
         self.last_rotor_force_n = forces;
@@ -197,13 +188,18 @@ impl Simulator {
     }
 }
 
-/// The stream keys of iteration `iteration` (the repeating disturbance uses the same key in
+/// The noise streams of iteration `iteration` (the repeating disturbance draws the same in
 /// every iteration).
-fn stream_keys(seed: u64, iteration: u32) -> [u64; 12] {
+fn noise_streams(seed: u64, noise: &Noise, iteration: u32) -> [NoiseStream; 12] {
     std::array::from_fn(|k| {
         let s = k as u64;
-        let it = if s >= stream::REPEATING_ACCEL { random::EVERY_ITERATION } else { iteration as u64 };
-        random::stream_key(seed, s, it)
+        let (bound, it) = match s {
+            _ if s >= stream::REPEATING_ACCEL => (noise.repeating_accel_m_s2, random::EVERY_ITERATION),
+            _ if s >= stream::ACCEL => (noise.accel_m_s2, iteration as u64),
+            _ if s >= stream::VELOCITY => (noise.velocity_m_s, iteration as u64),
+            _ => (noise.position_m, iteration as u64),
+        };
+        NoiseStream::new(seed, s, it, bound)
     })
 }
 

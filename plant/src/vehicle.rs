@@ -23,7 +23,7 @@ pub trait Vehicle {
     /// Writes what the vehicle measures now into `state`: iteration, sample, `time_s`, positions,
     /// velocities, attitude and rates, rotor forces, saturation count, and the flags
     /// `GROUND_TRUTH`, `SATURATED` and `COMMAND_REJECTED`. The process fills in the rest.
-    fn observe(&self, state: &mut State);
+    fn observe(&mut self, state: &mut State);
     /// Screens a command: false (counted, flagged in the next state) for one the vehicle must
     /// never be given.
     fn admit(&mut self, command: &Command) -> bool;
@@ -67,7 +67,7 @@ pub trait Vehicle {
 
 /// A vehicle lent to the process: the caller keeps it (to land it, say) when the process ends.
 impl<V: Vehicle + ?Sized> Vehicle for &mut V {
-    fn observe(&self, state: &mut State) {
+    fn observe(&mut self, state: &mut State) {
         (**self).observe(state)
     }
     fn admit(&mut self, command: &Command) -> bool {
@@ -132,7 +132,7 @@ impl SimVehicle {
 }
 
 impl Vehicle for SimVehicle {
-    fn observe(&self, state: &mut State) {
+    fn observe(&mut self, state: &mut State) {
         self.sim.observe(state);
     }
 

@@ -576,7 +576,7 @@ pub(crate) fn position_target(
 }
 
 impl Vehicle for MavVehicle {
-    fn observe(&self, state: &mut State) {
+    fn observe(&mut self, state: &mut State) {
         // A link lost between two ticks is reported by `health`; meanwhile the last values stand.
         if let Ok(now) = self.current() {
             let world = self.frame.to_world(now.position_m);

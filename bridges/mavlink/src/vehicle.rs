@@ -25,6 +25,7 @@ use crate::convert::{ThrustMap, euler_from_quaternion};
 use hdrhistogram::Histogram;
 use mavlink::MessageData;
 use mavlink::dialects::common::*;
+use nalgebra::Vector3;
 use rlilc_contract::config::{Pid, Scenario};
 use rlilc_contract::log_line;
 use rlilc_contract::random::{self, stream};
@@ -261,7 +262,7 @@ impl Vehicle {
                         // AUTO's other sub modes (takeoff, mission, land, return) are not here.
                         return MavResult::MAV_RESULT_UNSUPPORTED;
                     }
-                    self.hold_m = self.body.position_m;
+                    self.hold_m = self.body.position_m.into();
                     self.set_mode(if c.param2 as u32 == 3 { MainMode::Position } else { MainMode::Hold });
                     MavResult::MAV_RESULT_ACCEPTED
                 }
@@ -279,7 +280,7 @@ impl Vehicle {
                         log_line!("[sim] armed");
                     }
                     self.armed = true;
-                    self.hold_m = self.body.position_m;
+                    self.hold_m = self.body.position_m.into();
                     MavResult::MAV_RESULT_ACCEPTED
                 }
             }
@@ -309,7 +310,7 @@ impl Vehicle {
         if self.mode == MainMode::Offboard && self.armed && !self.fresh(now_ms) {
             // COM_OBL_RC_ACT = 0: position hold where the signal was lost.
             log_line!("[sim] offboard signal lost for {} s: position hold", self.config.offboard_loss_s);
-            self.hold_m = self.body.position_m;
+            self.hold_m = self.body.position_m.into();
             self.set_mode(MainMode::Position);
         }
         if !self.armed {
@@ -329,7 +330,7 @@ impl Vehicle {
         let mut forces = model::mix(&u, self.params.yaw_coeff_m);
         model::clip_rotors(&mut forces, self.params.max_rotor_force_n);
         let applied = model::unmix(&forces, self.params.yaw_coeff_m);
-        let w = std::array::from_fn(|i| {
+        let w = Vector3::from_fn(|i, _| {
             random::uniform_symmetric(
                 self.seed,
                 stream::ACCEL + i as u64,
@@ -345,16 +346,16 @@ impl Vehicle {
     /// PX4's inner loop here: the same attitude law as the controller's (the scenario's gains).
     fn attitude_control(&self, [roll, pitch, yaw]: [f64; 3], thrust_n: f64) -> [f64; 4] {
         let g = &self.gains;
-        let [jxx, jyy, jzz] = self.params.inertia_kg_m2;
         let d = self.params.arm_m;
-        let [phi, theta, psi] = self.body.attitude_rad;
-        let [dphi, dtheta, dpsi] = self.body.rate_rad_s;
-        [
-            thrust_n,
-            jxx / d * (g.attitude_kp * (roll - phi) - g.attitude_kd * dphi),
-            jyy / d * (g.attitude_kp * (pitch - theta) - g.attitude_kd * dtheta),
-            jzz * (g.yaw_kp * (yaw - psi) - g.yaw_kd * dpsi),
-        ]
+        let [phi, theta, psi] = self.body.attitude_rad.into();
+        let [dphi, dtheta, dpsi] = self.body.rate_rad_s.into();
+        let angular_accel = Vector3::new(
+            g.attitude_kp * (roll - phi) - g.attitude_kd * dphi,
+            g.attitude_kp * (pitch - theta) - g.attitude_kd * dtheta,
+            g.yaw_kp * (yaw - psi) - g.yaw_kd * dpsi,
+        );
+        let torque_n_m = self.params.inertia_kg_m2 * angular_accel;
+        [thrust_n, torque_n_m.x / d, torque_n_m.y / d, torque_n_m.z]
     }
 
     /// Position hold: a PD law on the position error (the scenario's position gains) to
@@ -370,7 +371,7 @@ impl Vehicle {
         let gravity = self.params.gravity_m_s2;
         let pitch = (-a[0] / gravity).clamp(-g.max_tilt_rad, g.max_tilt_rad);
         let roll = (a[1] / gravity).clamp(-g.max_tilt_rad, g.max_tilt_rad);
-        let [phi, theta, _] = self.body.attitude_rad;
+        let [phi, theta, _] = self.body.attitude_rad.into();
         let tilt = (phi.cos() * theta.cos()).max(0.5);
         ([roll, pitch, 0.0], self.params.mass_kg * (gravity - a[2]) / tilt)
     }

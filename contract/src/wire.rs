@@ -9,8 +9,14 @@
 //! (roll, pitch, yaw; ZYX Euler), times as `CLOCK_MONOTONIC` nanoseconds (comparable between
 //! processes on one host). Enumerations travel as `u32` codes with conversion helpers, so a code
 //! from a newer peer is an error rather than undefined behaviour.
+//!
+//! The recorded types also derive serde and schemars: the recorder writes them as JSON, and a
+//! field's doc comment is its description in the recordings' JSON Schemas, so each says what a
+//! reader of the file needs (the unit in brackets, codes and bits spelled out).
 
 use iceoryx2::prelude::ZeroCopySend;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// Declares a module of `u32` bit flags and `ALL`, the table of (name, bit, description) that
 /// generated bindings and the contract document are written from.
@@ -66,7 +72,7 @@ bit_flags! {
 }
 
 /// One sample of the vehicle, published by the plant once per period (100 Hz).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
 #[repr(C)]
 #[type_name("rlilc::State.v1")]
 pub struct State {
@@ -101,7 +107,8 @@ pub struct State {
     pub saturation_count: u64,
     /// Consecutive periods without a valid command (missing or rejected).
     pub stale_periods: u32,
-    /// [`state_flags`] bits.
+    /// [`state_flags`] bits: 1 failsafe, 2 idle, 4 ground truth, 8 saturated, 16 command
+    /// rejected, 32 foreign command.
     pub flags: u32,
 }
 
@@ -175,7 +182,7 @@ impl std::fmt::Display for Method {
 ///
 /// The loop-latency stamps travel with it: the plant subtracts `state_published_ns` from its own
 /// receive time, and splits the total with `received_ns` and `published_ns`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
 #[repr(C)]
 #[type_name("rlilc::Command.v1")]
 pub struct Command {
@@ -200,9 +207,9 @@ pub struct Command {
     pub feedback: [f64; 3],
     /// Feedforward part of (U1 [N], pitch set-point [rad], roll set-point [rad]); zero for PID.
     pub feedforward: [f64; 3],
-    /// [`Method`] code of the law that produced the command.
+    /// [`Method`] code of the law that produced the command: 1 pid, 2 ilc, 3 smc, 4 hold.
     pub method: u32,
-    /// [`command_flags`] bits.
+    /// [`command_flags`] bits: 1 feedforward active, 2 diverged, 4 past horizon.
     pub flags: u32,
 }
 
@@ -249,7 +256,7 @@ pub struct ResetResponse {
 }
 
 /// Percentiles of one latency distribution [ns].
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
 #[repr(C)]
 #[type_name("rlilc::LatencyPercentiles.v1")]
 pub struct LatencyPercentiles {
@@ -284,7 +291,7 @@ impl LatencyPercentiles {
 
 /// Plant -> everyone: loop-timing statistics since the plant started, published at every
 /// iteration boundary and at the end of the run.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
 #[repr(C)]
 #[type_name("rlilc::LoopStats.v2")]
 pub struct LoopStats {
@@ -328,13 +335,13 @@ pub const AXES: usize = 3;
 
 /// Controller -> everyone: the metrics of one finished iteration (`SPEC.md` section 8), computed
 /// from ground truth.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
 #[repr(C)]
 #[type_name("rlilc::IterationReport.v1")]
 pub struct IterationReport {
     /// Iteration index (0 = the first, flown with zero feedforward).
     pub iteration: u32,
-    /// [`Method`] code.
+    /// [`Method`] code: 1 pid, 2 ilc, 3 smc, 4 hold.
     pub method: u32,
     /// Learning gain K_P in force during the iteration (0 for PID/SMC).
     pub kp: f64,
@@ -429,7 +436,7 @@ pub struct GainsResponse {
 }
 
 /// Controller -> everyone: the ILC gains currently in force (history 1: late joiners see it).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
 #[repr(C)]
 #[type_name("rlilc::CurrentGains.v1")]
 pub struct CurrentGains {
@@ -439,13 +446,13 @@ pub struct CurrentGains {
     pub kd: f64,
     /// Iteration from which they apply.
     pub from_iteration: u32,
-    /// [`Method`] code the controller flies.
+    /// [`Method`] code the controller flies: 1 pid, 2 ilc, 3 smc, 4 hold.
     pub method: u32,
 }
 
 /// Learner -> everyone: training progress, one message per action taken (its gains and reward),
 /// sent at the end of each episode, and a last one when training is done.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
 #[repr(C)]
 #[type_name("rlilc::LearnerProgress.v1")]
 pub struct LearnerProgress {

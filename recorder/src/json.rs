@@ -1,18 +1,23 @@
 //! JSON encoding of the recorded messages, their JSON Schemas, and decoding back.
 //!
-//! One declaration per message ([`record!`]) produces all three, so the schema cannot disagree
-//! with the encoder: the JSON field names are the Rust field names of the wire structs (their doc
-//! comments in `rlilc_contract::wire` are the full reference), and the encoder destructures each
-//! struct without `..`, so a field added to a wire type fails to compile here until it is
-//! recorded too.
+//! All three come from the serde and schemars derives on the wire structs in
+//! `rlilc_contract::wire`, so the schema cannot disagree with the encoder and a field added to a
+//! wire type is recorded without a line here: the JSON field names are the Rust field names, and
+//! the schemas' descriptions are the fields' doc comments (one source, also rustdoc's).
 //!
 //! Numbers: integers as JSON integers; floats in shortest round-trip form; a float that is not
-//! finite (a NaN command the plant rejected, for instance) becomes `null`, which JSON allows and
-//! the schemas say, and decodes back to NaN.
+//! finite (a NaN command the plant rejected, for instance) becomes `null` (serde_json writes every
+//! non-finite float so), which the schemas permit, and decodes back to NaN ([`Record::from_json`]).
 
-use rlilc_contract::layout::WireLayout;
 use rlilc_contract::wire::*;
-use serde_json::{Map, Value, json};
+use schemars::generate::SchemaSettings;
+use schemars::transform::RecursiveTransform;
+use schemars::{JsonSchema, Schema};
+use serde::de::{
+    self, DeserializeOwned, DeserializeSeed, Error as _, IntoDeserializer, MapAccess, SeqAccess, Visitor,
+};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
 /// The JSON Schema dialect of every schema (what Foxglove and PlotJuggler read).
 pub const SCHEMA_DIALECT: &str = "https://json-schema.org/draft/2020-12/schema";
@@ -26,332 +31,264 @@ pub enum DecodeError {
     /// A field is missing or has the wrong type or range.
     #[error("field `{field}`: {problem}")]
     Field {
-        /// The field's name.
-        field: &'static str,
-        /// What is wrong with it.
-        problem: &'static str,
+        /// The field's path: `kp`, `inputs[2]`, `loop_latency.p50`; `(message)` for the whole.
+        field: String,
+        /// What is wrong with it, in serde's words.
+        problem: String,
     },
 }
 
-fn bad(field: &'static str, problem: &'static str) -> DecodeError {
-    DecodeError::Field { field, problem }
-}
-
-/// A value that can be a field of a recorded message.
-pub trait JsonField: Sized {
-    /// The field's JSON Schema, with `description`.
-    fn field_schema(description: &str) -> Value;
-    /// Appends the field's JSON to `out`.
-    fn encode_field(&self, out: &mut Vec<u8>);
-    /// Reads the field back (`field` names it in errors).
-    fn decode_field(value: &Value, field: &'static str) -> Result<Self, DecodeError>;
-}
-
-impl JsonField for u64 {
-    fn field_schema(description: &str) -> Value {
-        json!({"type": "integer", "minimum": 0, "description": description})
+impl de::Error for DecodeError {
+    fn custom<T: std::fmt::Display>(problem: T) -> Self {
+        DecodeError::Field { field: String::new(), problem: problem.to_string() }
     }
-    fn encode_field(&self, out: &mut Vec<u8>) {
-        out.extend_from_slice(itoa::Buffer::new().format(*self).as_bytes());
-    }
-    fn decode_field(value: &Value, field: &'static str) -> Result<Self, DecodeError> {
-        value.as_u64().ok_or_else(|| bad(field, "expected an unsigned integer"))
+
+    fn missing_field(field: &'static str) -> Self {
+        DecodeError::Field { field: field.into(), problem: "missing".into() }
     }
 }
 
-impl JsonField for u32 {
-    fn field_schema(description: &str) -> Value {
-        json!({"type": "integer", "minimum": 0, "maximum": u32::MAX, "description": description})
-    }
-    fn encode_field(&self, out: &mut Vec<u8>) {
-        out.extend_from_slice(itoa::Buffer::new().format(*self).as_bytes());
-    }
-    fn decode_field(value: &Value, field: &'static str) -> Result<Self, DecodeError> {
-        value
-            .as_u64()
-            .and_then(|v| u32::try_from(v).ok())
-            .ok_or_else(|| bad(field, "expected an unsigned 32-bit integer"))
-    }
-}
-
-impl JsonField for f64 {
-    fn field_schema(description: &str) -> Value {
-        json!({"type": ["number", "null"], "description": description})
-    }
-    fn encode_field(&self, out: &mut Vec<u8>) {
-        if self.is_finite() {
-            out.extend_from_slice(ryu::Buffer::new().format_finite(*self).as_bytes());
-        } else {
-            out.extend_from_slice(b"null");
-        }
-    }
-    fn decode_field(value: &Value, field: &'static str) -> Result<Self, DecodeError> {
-        match value {
-            Value::Null => Ok(f64::NAN),
-            v => v.as_f64().ok_or_else(|| bad(field, "expected a number or null")),
-        }
-    }
-}
-
-impl<const N: usize> JsonField for [f64; N] {
-    fn field_schema(description: &str) -> Value {
-        json!({
-            "type": "array",
-            "items": {"type": ["number", "null"]},
-            "minItems": N,
-            "maxItems": N,
-            "description": description,
-        })
-    }
-    fn encode_field(&self, out: &mut Vec<u8>) {
-        out.push(b'[');
-        for (i, v) in self.iter().enumerate() {
-            if i > 0 {
-                out.push(b',');
+impl DecodeError {
+    /// The error, as seen from the object or array that holds the value: `step` (a field name
+    /// or `[i]`) is prepended to the path.
+    fn within(self, step: &str) -> Self {
+        match self {
+            DecodeError::Field { field, problem } => {
+                let field = match field.chars().next() {
+                    None => step.to_owned(),
+                    Some('[') => format!("{step}{field}"),
+                    Some(_) => format!("{step}.{field}"),
+                };
+                DecodeError::Field { field, problem }
             }
-            v.encode_field(out);
+            syntax => syntax,
         }
-        out.push(b']');
-    }
-    fn decode_field(value: &Value, field: &'static str) -> Result<Self, DecodeError> {
-        let items = value.as_array().ok_or_else(|| bad(field, "expected an array"))?;
-        if items.len() != N {
-            return Err(bad(field, "array of the wrong length"));
-        }
-        let mut out = [0.0; N];
-        for (o, v) in out.iter_mut().zip(items) {
-            *o = f64::decode_field(v, field)?;
-        }
-        Ok(out)
     }
 }
 
-impl JsonField for String {
-    fn field_schema(description: &str) -> Value {
-        json!({"type": "string", "description": description})
-    }
-    fn encode_field(&self, out: &mut Vec<u8>) {
-        // serde_json escapes; writing into a Vec cannot fail.
-        serde_json::to_writer(&mut *out, self).expect("a string serializes");
-    }
-    fn decode_field(value: &Value, field: &'static str) -> Result<Self, DecodeError> {
-        value.as_str().map(str::to_owned).ok_or_else(|| bad(field, "expected a string"))
-    }
-}
-
-/// A struct recorded as one JSON object (a message, or a nested object inside one).
-pub trait Record: Sized {
+/// A struct recorded as one JSON object on a channel.
+pub trait Record: Serialize + DeserializeOwned + JsonSchema {
     /// Name of the schema: the iceoryx2 `type_name` for wire types (`rlilc::State.v1`), so the
     /// file says which contract version produced it.
     fn type_name() -> &'static str;
-    /// One-line description.
-    fn description() -> &'static str;
-    /// The object's schema, without the `$schema` keyword (it also nests).
-    fn object_schema() -> Value;
-    /// Appends the JSON object to `out`.
-    fn encode(&self, out: &mut Vec<u8>);
-    /// Reads the object back.
-    fn decode(value: &Value) -> Result<Self, DecodeError>;
 
-    /// The complete JSON Schema document of a channel carrying this record.
+    /// Appends the JSON object to `out` (the writer reuses one buffer: no allocation once it
+    /// has grown).
+    fn encode(&self, out: &mut Vec<u8>) {
+        // Writing into a Vec cannot fail, nor can serializing numbers, arrays, structs and
+        // strings (serde_json refuses only maps with non-string keys, which no record has).
+        serde_json::to_writer(out, self).expect("a record serializes");
+    }
+
+    /// The complete JSON Schema document of a channel carrying this record: draft 2020-12,
+    /// nested structs inline, `title` the [`Record::type_name`].
     fn schema() -> Value {
-        let mut schema = Self::object_schema();
-        let object = schema.as_object_mut().expect("a record schema is an object");
-        object.insert("$schema".into(), SCHEMA_DIALECT.into());
-        object.insert("title".into(), Self::type_name().into());
-        schema
+        let generator = SchemaSettings::draft2020_12()
+            .with(|s| s.inline_subschemas = true)
+            .with_transform(RecursiveTransform(as_recorded))
+            .into_generator();
+        let mut schema = generator.into_root_schema_for::<Self>();
+        schema.insert("title".into(), Self::type_name().into());
+        schema.to_value()
     }
 
-    /// Parses a message's bytes.
+    /// Parses a message's bytes; `null` where a float belongs reads as NaN. An error names the
+    /// field (its path).
     fn from_json(bytes: &[u8]) -> Result<Self, DecodeError> {
-        Self::decode(&serde_json::from_slice(bytes)?)
+        let value: Value = serde_json::from_slice(bytes)?;
+        Self::deserialize(Json(&value)).map_err(|e| match e {
+            DecodeError::Field { field, problem } if field.is_empty() => {
+                DecodeError::Field { field: "(message)".into(), problem }
+            }
+            e => e,
+        })
     }
 }
 
-/// The schema of the field that `_field` selects (its type drives the schema).
-fn field_schema<R, F: JsonField>(_field: fn(&R) -> &F, description: &str) -> Value {
-    F::field_schema(description)
+/// What schemars derives, as the recorder writes it: a float may be `null` (not finite), an
+/// object has exactly its fields, a `u32` says its maximum, and descriptions are plain text
+/// (rustdoc's line breaks and link brackets dropped). schemars's `format` annotations (`double`,
+/// `uint64`: not formats JSON Schema defines) are left out; the bounds say the same.
+fn as_recorded(schema: &mut Schema) {
+    let Some(object) = schema.as_object_mut() else { return };
+    if object.get("type").and_then(Value::as_str) == Some("number") {
+        object.insert("type".into(), serde_json::json!(["number", "null"]));
+    }
+    if object.remove("format").as_ref().and_then(Value::as_str) == Some("uint32") {
+        object.insert("maximum".into(), u32::MAX.into());
+    }
+    if object.contains_key("properties") {
+        object.insert("additionalProperties".into(), false.into());
+    }
+    if let Some(Value::String(description)) = object.get_mut("description") {
+        *description = plain_text(description);
+    }
 }
 
-/// Declares how a struct is recorded: its description and every field with a one-line
-/// description (the unit in brackets). The list must name every field of the struct.
-macro_rules! record {
-    // A wire type: its name and every description come from its layout in the contract.
-    ($ty:ty { $($field:ident),+ $(,)? }) => {
-        record!($ty, wire_name::<$ty>(), <$ty as WireLayout>::layout().doc, {
-            $($field: field_doc::<$ty>(stringify!($field))),+
-        });
-    };
-    ($ty:ty, $name:expr, $doc:expr, { $($field:ident : $desc:expr),+ $(,)? }) => {
-        impl Record for $ty {
-            fn type_name() -> &'static str {
-                $name
+/// A doc comment as one paragraph per line: rustdoc's wrapped lines joined, intra-doc links
+/// (``[`State`]``) written as code (`` `State` ``); units in brackets (`[m/s]`) stay.
+fn plain_text(doc: &str) -> String {
+    doc.split("\n\n")
+        .map(|paragraph| paragraph.split('\n').map(str::trim).collect::<Vec<_>>().join(" "))
+        .collect::<Vec<_>>()
+        .join("\n")
+        .replace("[`", "`")
+        .replace("`]", "`")
+}
+
+/// Reads a parsed message into a record: serde_json's own reading of a [`Value`], except that
+/// `null` is a float's NaN, and that an error says where it is.
+#[derive(Debug, Clone, Copy)]
+struct Json<'a>(&'a Value);
+
+impl<'de> de::Deserializer<'de> for Json<'de> {
+    type Error = DecodeError;
+
+    fn deserialize_any<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, DecodeError> {
+        match self.0 {
+            Value::Null => visitor.visit_unit(),
+            Value::Bool(b) => visitor.visit_bool(*b),
+            Value::Number(n) => match (n.as_u64(), n.as_i64(), n.as_f64()) {
+                (Some(u), _, _) => visitor.visit_u64(u),
+                (None, Some(i), _) => visitor.visit_i64(i),
+                (None, None, Some(f)) => visitor.visit_f64(f),
+                // Only with serde_json's arbitrary precision, which this crate does not enable.
+                (None, None, None) => Err(DecodeError::custom(format!("unreadable number {n}"))),
+            },
+            Value::String(s) => visitor.visit_borrowed_str(s),
+            Value::Array(items) => {
+                let mut seq = Elements { items: items.iter(), index: 0 };
+                let value = visitor.visit_seq(&mut seq)?;
+                match seq.items.len() {
+                    0 => Ok(value),
+                    _ => Err(DecodeError::invalid_length(items.len(), &"fewer elements in array")),
+                }
             }
-            fn description() -> &'static str {
-                $doc
-            }
-            fn object_schema() -> Value {
-                let mut properties = Map::new();
-                $(properties.insert(
-                    stringify!($field).into(),
-                    field_schema(|r: &$ty| &r.$field, $desc),
-                );)+
-                json!({
-                    "type": "object",
-                    "description": $doc,
-                    "properties": properties,
-                    "required": [$(stringify!($field)),+],
-                    "additionalProperties": false,
-                })
-            }
-            fn encode(&self, out: &mut Vec<u8>) {
-                // No `..`: a field added to the struct is a compile error here.
-                let Self { $($field),+ } = self;
-                out.push(b'{');
-                $(
-                    out.extend_from_slice(concat!("\"", stringify!($field), "\":").as_bytes());
-                    JsonField::encode_field($field, out);
-                    out.push(b',');
-                )+
-                // Every field wrote a trailing comma; the last one closes the object instead.
-                *out.last_mut().expect("at least one field") = b'}';
-            }
-            fn decode(value: &Value) -> Result<Self, DecodeError> {
-                let object = value.as_object().ok_or_else(|| bad("(message)", "expected an object"))?;
-                Ok(Self {
-                    $($field: JsonField::decode_field(
-                        object.get(stringify!($field)).ok_or_else(|| bad(stringify!($field), "missing"))?,
-                        stringify!($field),
-                    )?,)+
-                })
-            }
+            Value::Object(map) => visitor.visit_map(Fields { entries: map.iter(), value: None }),
         }
+    }
+
+    fn deserialize_f64<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, DecodeError> {
+        match self.0 {
+            Value::Null => visitor.visit_f64(f64::NAN),
+            _ => self.deserialize_any(visitor),
+        }
+    }
+
+    fn deserialize_option<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, DecodeError> {
+        match self.0 {
+            Value::Null => visitor.visit_none(),
+            _ => visitor.visit_some(self),
+        }
+    }
+
+    /// A struct only from an object (serde would also take an array, field by field).
+    fn deserialize_struct<V: Visitor<'de>>(
+        self,
+        _name: &'static str,
+        _fields: &'static [&'static str],
+        visitor: V,
+    ) -> Result<V::Value, DecodeError> {
+        match self.0 {
+            Value::Object(_) => self.deserialize_any(visitor),
+            other => Err(DecodeError::invalid_type(unexpected(other), &visitor)),
+        }
+    }
+
+    fn deserialize_newtype_struct<V: Visitor<'de>>(
+        self,
+        _name: &'static str,
+        visitor: V,
+    ) -> Result<V::Value, DecodeError> {
+        visitor.visit_newtype_struct(self)
+    }
+
+    serde::forward_to_deserialize_any! {
+        bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 char str string bytes byte_buf unit
+        unit_struct seq tuple tuple_struct map enum identifier ignored_any
+    }
+}
+
+/// What a value is, for an error message.
+fn unexpected(value: &Value) -> de::Unexpected<'_> {
+    match value {
+        Value::Null => de::Unexpected::Unit,
+        Value::Bool(b) => de::Unexpected::Bool(*b),
+        Value::Number(n) => match (n.as_u64(), n.as_i64()) {
+            (Some(u), _) => de::Unexpected::Unsigned(u),
+            (None, Some(i)) => de::Unexpected::Signed(i),
+            (None, None) => de::Unexpected::Float(n.as_f64().unwrap_or(f64::NAN)),
+        },
+        Value::String(s) => de::Unexpected::Str(s),
+        Value::Array(_) => de::Unexpected::Seq,
+        Value::Object(_) => de::Unexpected::Map,
+    }
+}
+
+/// The elements of a JSON array, each read with [`Json`].
+struct Elements<'a> {
+    items: std::slice::Iter<'a, Value>,
+    index: usize,
+}
+
+impl<'de> SeqAccess<'de> for Elements<'de> {
+    type Error = DecodeError;
+
+    fn next_element_seed<T: DeserializeSeed<'de>>(
+        &mut self,
+        seed: T,
+    ) -> Result<Option<T::Value>, DecodeError> {
+        let Some(item) = self.items.next() else { return Ok(None) };
+        let index = self.index;
+        self.index += 1;
+        seed.deserialize(Json(item)).map(Some).map_err(|e| e.within(&format!("[{index}]")))
+    }
+
+    fn size_hint(&self) -> Option<usize> {
+        Some(self.items.len())
+    }
+}
+
+/// The fields of a JSON object, each value read with [`Json`].
+struct Fields<'a> {
+    entries: serde_json::map::Iter<'a>,
+    value: Option<(&'a str, &'a Value)>,
+}
+
+impl<'de> MapAccess<'de> for Fields<'de> {
+    type Error = DecodeError;
+
+    fn next_key_seed<K: DeserializeSeed<'de>>(&mut self, seed: K) -> Result<Option<K::Value>, DecodeError> {
+        let Some((key, value)) = self.entries.next() else { return Ok(None) };
+        self.value = Some((key, value));
+        seed.deserialize(key.as_str().into_deserializer()).map(Some)
+    }
+
+    fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, DecodeError> {
+        let (key, value) = self.value.take().ok_or_else(|| DecodeError::custom("a value without its key"))?;
+        seed.deserialize(Json(value)).map_err(|e| e.within(key))
+    }
+
+    fn size_hint(&self) -> Option<usize> {
+        Some(self.entries.len())
+    }
+}
+
+/// The wire types recorded on a channel, named by their iceoryx2 type name.
+macro_rules! wire_records {
+    ($($ty:ty),+ $(,)?) => {
+        $(impl Record for $ty {
+            fn type_name() -> &'static str {
+                rlilc_contract::layout::type_name_of::<$ty>()
+            }
+        })+
     };
 }
 
-/// The iceoryx2 type name of a wire type.
-fn wire_name<T: rlilc_contract::services::Payload>() -> &'static str {
-    rlilc_contract::layout::type_name_of::<T>()
-}
+wire_records!(State, Command, LoopStats, IterationReport, CurrentGains, LearnerProgress);
 
-/// The contract's one-line description of a wire type's field.
-fn field_doc<T: WireLayout>(field: &str) -> &'static str {
-    T::layout()
-        .fields
-        .iter()
-        .find(|f| f.name == field)
-        .map(|f| f.doc)
-        .expect("the record lists only fields of the wire type")
-}
-
-impl<T: Record> JsonField for T {
-    fn field_schema(description: &str) -> Value {
-        let mut schema = T::object_schema();
-        schema["description"] = description.into();
-        schema
-    }
-    fn encode_field(&self, out: &mut Vec<u8>) {
-        self.encode(out)
-    }
-    fn decode_field(value: &Value, _field: &'static str) -> Result<Self, DecodeError> {
-        T::decode(value)
-    }
-}
-
-record!(LatencyPercentiles { count, p50, p90, p99, p999, max });
-
-record!(State {
-    seq,
-    iteration,
-    sample,
-    published_ns,
-    time_s,
-    measured_position_m,
-    measured_velocity_m_s,
-    true_position_m,
-    true_velocity_m_s,
-    attitude_rad,
-    attitude_rate_rad_s,
-    rotor_force_n,
-    applied_command_seq,
-    saturation_count,
-    stale_periods,
-    flags,
-});
-
-record!(Command {
-    seq,
-    state_seq,
-    state_published_ns,
-    received_ns,
-    published_ns,
-    iteration,
-    sample,
-    inputs,
-    feedback,
-    feedforward,
-    method,
-    flags,
-});
-
-record!(LoopStats {
-    iteration,
-    realtime,
-    loop_latency,
-    plant_to_controller,
-    controller_compute,
-    controller_to_plant,
-    period_jitter,
-    deadline_misses,
-    missed_ticks,
-    failsafe_entries,
-    rejected_commands,
-    foreign_commands,
-    saturation_count,
-    end_of_run,
-    reserved,
-});
-
-record!(IterationReport {
-    iteration,
-    method,
-    kp,
-    kd,
-    total_error_m_s,
-    axis_error_m_s,
-    rms_m,
-    max_error_m,
-    settling_time_s,
-    time_above_fraction,
-    lag_ls_s,
-    lag_xcorr_s,
-    chattering,
-    samples,
-    diverged,
-    feedforward_active,
-    end_of_run,
-    wall_ns,
-});
-
-record!(CurrentGains { kp, kd, from_iteration, method });
-
-record!(LearnerProgress {
-    episode,
-    episodes,
-    actions,
-    evaluations,
-    kp,
-    kd,
-    reward,
-    best_reward,
-    best_kp,
-    best_kd,
-    done,
-    reserved,
-});
-
-/// What the recorder writes on `/recorder/gaps` whenever a channel's sequence breaks.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// Recorder: a break in a channel's sequence numbers (what it writes on `/recorder/gaps`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub struct GapEvent {
     /// Topic of the channel, e.g. `/state`.
     pub topic: String,
@@ -365,17 +302,16 @@ pub struct GapEvent {
     pub missing: u64,
 }
 
-record!(GapEvent, "rlilc::recorder::GapEvent.v1", "Recorder: a break in a channel's sequence numbers", {
-    topic: "topic of the channel",
-    kind: "gap (samples missing) or restart (sequence went back)",
-    expected: "sequence key expected next (seq, or iteration)",
-    received: "sequence key received instead",
-    missing: "samples (or iterations) missing; 0 for a restart",
-});
+impl Record for GapEvent {
+    fn type_name() -> &'static str {
+        "rlilc::recorder::GapEvent.v1"
+    }
+}
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::json;
 
     fn round_trip<R: Record + PartialEq + std::fmt::Debug>(r: &R) -> Value {
         let mut out = Vec::new();
@@ -406,6 +342,22 @@ mod tests {
         assert_eq!(v.as_object().unwrap().len(), 16);
     }
 
+    /// The encoder writes fields in wire order, floats in shortest round-trip form, no spaces:
+    /// what the hand-written encoder before serde wrote, byte for byte.
+    #[test]
+    fn the_encoding_is_compact_and_in_wire_order() {
+        let gains = CurrentGains { kp: 0.6, kd: -1e-12, from_iteration: 3, method: 2 };
+        let mut out = b"left over".to_vec();
+        out.clear();
+        gains.encode(&mut out);
+        assert_eq!(out, br#"{"kp":0.6,"kd":-1e-12,"from_iteration":3,"method":2}"#);
+        let gap =
+            GapEvent { topic: "/a\"b".into(), kind: "gap".into(), expected: 1, received: 3, missing: 2 };
+        out.clear();
+        gap.encode(&mut out);
+        assert_eq!(out, br#"{"topic":"/a\"b","kind":"gap","expected":1,"received":3,"missing":2}"#);
+    }
+
     #[test]
     fn nested_percentiles_round_trip() {
         let mut s = LoopStats::default();
@@ -432,6 +384,45 @@ mod tests {
         let back = Command::from_json(&out).unwrap();
         assert!(back.inputs[0].is_nan() && back.inputs[1].is_nan());
         assert_eq!(back.inputs[2], 1.0);
+        assert_eq!(back.inputs[3].to_bits(), (-0.0f64).to_bits());
+    }
+
+    /// Every float of every channel may be `null` in a message, and reads back as NaN: a
+    /// float field that would refuse `null` fails here, whichever type it is added to.
+    #[test]
+    fn every_float_of_every_record_reads_null_as_nan() {
+        /// The message's JSON with `null` wherever the schema says a float goes.
+        fn nulled(value: &mut Value, schema: &Value) {
+            match value {
+                Value::Object(fields) => {
+                    for (name, field) in fields.iter_mut() {
+                        nulled(field, &schema["properties"][name]);
+                    }
+                }
+                Value::Array(items) => items.iter_mut().for_each(|item| nulled(item, &schema["items"])),
+                v if schema["type"] == json!(["number", "null"]) => *v = Value::Null,
+                _ => {}
+            }
+        }
+        fn check<R: Record + Default>() -> usize {
+            let mut out = Vec::new();
+            R::default().encode(&mut out);
+            let mut value: Value = serde_json::from_slice(&out).unwrap();
+            nulled(&mut value, &R::schema());
+            let text = value.to_string();
+            let back = R::from_json(text.as_bytes()).unwrap_or_else(|e| panic!("{}: {e}", R::type_name()));
+            out.clear();
+            back.encode(&mut out);
+            // NaN is written as null again, so the round trip is the nulled message itself.
+            assert_eq!(serde_json::from_slice::<Value>(&out).unwrap(), value, "{}", R::type_name());
+            text.matches("null").count()
+        }
+        assert_eq!(check::<State>(), 1 + 6 * 3 + 4);
+        assert_eq!(check::<Command>(), 4 + 3 + 3);
+        assert_eq!(check::<LoopStats>(), 0);
+        assert_eq!(check::<IterationReport>(), 2 + 1 + 3 + 6 + 4);
+        assert_eq!(check::<CurrentGains>(), 2);
+        assert_eq!(check::<LearnerProgress>(), 6);
     }
 
     #[test]
@@ -444,6 +435,7 @@ mod tests {
             x ^= x << 17;
             x
         };
+        let mut out = Vec::new();
         for i in 0..20_000 {
             let v = if i % 2 == 0 {
                 f64::from_bits(next())
@@ -453,25 +445,93 @@ mod tests {
             if !v.is_finite() {
                 continue;
             }
-            let mut out = Vec::new();
-            v.encode_field(&mut out);
-            let back = f64::decode_field(&serde_json::from_slice(&out).unwrap(), "v").unwrap();
+            out.clear();
+            CurrentGains { kp: v, ..CurrentGains::default() }.encode(&mut out);
+            let back = CurrentGains::from_json(&out).unwrap().kp;
             assert_eq!(back.to_bits(), v.to_bits(), "{v:e} -> {}", String::from_utf8_lossy(&out));
         }
     }
 
     #[test]
     fn decoding_names_the_bad_field() {
-        for (json, field) in [
-            (r#"{"kp":1.0,"kd":2.0,"from_iteration":-1,"method":2}"#, "from_iteration"),
-            (r#"{"kp":1.0,"kd":2.0,"method":2}"#, "from_iteration"),
-            (r#"{"kp":"x","kd":2.0,"from_iteration":1,"method":2}"#, "kp"),
-            (r#"{"kp":1.0,"kd":2.0,"from_iteration":4294967296,"method":2}"#, "from_iteration"),
+        fn decode<R: Record>(json: &str) -> Result<(), DecodeError> {
+            R::from_json(json.as_bytes()).map(drop)
+        }
+        let gains = decode::<CurrentGains>;
+        let edited = |value: Value, edit: &dyn Fn(&mut Value)| {
+            let mut value = value;
+            edit(&mut value);
+            value.to_string()
+        };
+        let stats = serde_json::to_value(LoopStats::default()).unwrap();
+        let command = serde_json::to_value(Command::default()).unwrap();
+        for (result, field) in [
+            (gains(r#"{"kp":1.0,"kd":2.0,"from_iteration":-1,"method":2}"#), "from_iteration"),
+            (gains(r#"{"kp":1.0,"kd":2.0,"method":2}"#), "from_iteration"),
+            (gains(r#"{"kp":"x","kd":2.0,"from_iteration":1,"method":2}"#), "kp"),
+            (gains(r#"{"kp":1.0,"kd":2.0,"from_iteration":4294967296,"method":2}"#), "from_iteration"),
+            (gains(r#"{"kp":1.0,"kd":2.0,"from_iteration":1.5,"method":2}"#), "from_iteration"),
+            (gains("[1.0, 2.0, 1, 2]"), "(message)"),
+            (gains("7"), "(message)"),
+            (
+                decode::<LoopStats>(&edited(stats.clone(), &|v| v["loop_latency"]["p50"] = "x".into())),
+                "loop_latency.p50",
+            ),
+            (
+                decode::<LoopStats>(&edited(stats.clone(), &|v| {
+                    v["period_jitter"].as_object_mut().unwrap().remove("max");
+                })),
+                "period_jitter.max",
+            ),
+            (decode::<Command>(&edited(command.clone(), &|v| v["inputs"] = json!([1.0, 2.0]))), "inputs"),
+            (
+                decode::<Command>(&edited(command.clone(), &|v| v["inputs"] = json!([1, 2, 3, 4, 5]))),
+                "inputs",
+            ),
+            (
+                decode::<Command>(&edited(command.clone(), &|v| v["inputs"] = json!([1, 2, true, 4]))),
+                "inputs[2]",
+            ),
+            (
+                decode::<GapEvent>(r#"{"topic":1,"kind":"gap","expected":1,"received":3,"missing":2}"#),
+                "topic",
+            ),
         ] {
-            match CurrentGains::from_json(json.as_bytes()) {
-                Err(DecodeError::Field { field: f, .. }) => assert_eq!(f, field, "{json}"),
-                other => panic!("{json}: {other:?}"),
+            match result {
+                Err(DecodeError::Field { field: f, problem }) => {
+                    assert_eq!(f, field, "{problem}");
+                    assert!(!problem.is_empty());
+                }
+                other => panic!("{field}: {other:?}"),
             }
+        }
+        assert!(matches!(gains(r#"{"kp":"#), Err(DecodeError::Syntax(_))));
+        let e = gains(r#"{"kp":1.0,"kd":2.0,"method":2}"#).unwrap_err();
+        assert_eq!(e.to_string(), "field `from_iteration`: missing");
+    }
+
+    /// Whatever the bytes, decoding answers (an error or a record), never panics.
+    #[test]
+    fn decoding_arbitrary_bytes_does_not_panic() {
+        let good = {
+            let mut out = Vec::new();
+            LoopStats::default().encode(&mut out);
+            out
+        };
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        for _ in 0..20_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let mut bytes = good.clone();
+            let at = (x % bytes.len() as u64) as usize;
+            match x >> 60 {
+                0..=5 => bytes[at] = b"{}[],:\"0-.en"[(x >> 8) as usize % 12],
+                6..=10 => bytes.truncate(at),
+                _ => bytes.insert(at, (x >> 16) as u8),
+            }
+            let _ = LoopStats::from_json(&bytes);
+            let _ = GapEvent::from_json(&bytes);
         }
     }
 
@@ -494,6 +554,65 @@ mod tests {
         assert_eq!(required.last(), Some(&"flags"));
         assert!(properties.values().all(|p| p["description"].as_str().is_some_and(|d| !d.is_empty())));
         assert_eq!(properties["rotor_force_n"]["minItems"], 4);
-        assert_eq!(LoopStats::schema()["properties"]["loop_latency"]["properties"]["p50"]["type"], "integer");
+        assert_eq!(properties["rotor_force_n"]["items"]["type"], json!(["number", "null"]));
+        assert_eq!(properties["iteration"]["maximum"], u32::MAX);
+        assert_eq!(properties["seq"]["minimum"], 0);
+        let nested = &LoopStats::schema()["properties"]["loop_latency"];
+        assert_eq!(nested["properties"]["p50"]["type"], "integer");
+        assert_eq!(nested["additionalProperties"], false);
+        assert_eq!(nested["description"], "State published -> command received at the plant.");
+    }
+
+    /// The descriptions are the wire types' doc comments, as plain text.
+    #[test]
+    fn descriptions_are_the_doc_comments_as_plain_text() {
+        let schema = State::schema();
+        assert_eq!(
+            schema["description"],
+            "One sample of the vehicle, published by the plant once per period (100 Hz)."
+        );
+        assert_eq!(
+            schema["properties"]["true_position_m"]["description"],
+            "Ground-truth position (see `state_flags::GROUND_TRUTH`); metrics use this [m, NED]."
+        );
+        assert_eq!(
+            schema["properties"]["applied_command_seq"]["description"],
+            "Sequence number of the command applied in the step that produced this state (`u64::MAX` when \
+             none was: idle, failsafe or first sample)."
+        );
+        let command = Command::schema();
+        assert_eq!(
+            command["description"],
+            "Control inputs answering one `State`, published by the controller.\nThe loop-latency stamps travel \
+             with it: the plant subtracts `state_published_ns` from its own receive time, and splits the total \
+             with `received_ns` and `published_ns`."
+        );
+        assert_eq!(plain_text("a [`b`] [m/s]\nc\n\nd"), "a `b` [m/s] c\nd");
+    }
+
+    /// The flags and method fields spell out their bits and codes, as the contract's tables have them.
+    #[test]
+    fn flag_and_method_descriptions_follow_the_tables() {
+        let description = |schema: Value, field: &str| {
+            schema["properties"][field]["description"].as_str().unwrap().to_owned()
+        };
+        let words = |name: &str| name.to_lowercase().replace('_', " ");
+        for (text, table) in [
+            (description(State::schema(), "flags"), state_flags::ALL),
+            (description(Command::schema(), "flags"), command_flags::ALL),
+        ] {
+            for &(name, bit, _) in table {
+                assert!(text.contains(&format!("{bit} {}", words(name))), "{text} lacks {name}");
+            }
+        }
+        for text in [
+            description(Command::schema(), "method"),
+            description(IterationReport::schema(), "method"),
+            description(CurrentGains::schema(), "method"),
+        ] {
+            for m in Method::ALL {
+                assert!(text.contains(&format!("{} {m}", m as u32)), "{text} lacks {m}");
+            }
+        }
     }
 }

@@ -1,9 +1,10 @@
 //! What the learner writes: the Q-table, every evaluation, the grid search, its resumable state.
 //! CSV with a header row; columns are documented in `docs/LEARNING.md`.
 
-use crate::grid::ACTIONS;
-use crate::qlearning::Learner;
-use std::fmt::Write as _;
+use crate::env::Evaluation;
+use crate::grid::{ACTIONS, Point};
+use crate::qlearning::{Learner, Step};
+use anyhow::Context as _;
 use std::path::Path;
 
 /// Writes `text` to `path` atomically (temporary file, then rename).
@@ -57,54 +58,47 @@ pub fn decode_state(
 }
 
 /// `q-table.csv`: one row per grid point, `kp,kd,q_<dkp>_<dkd>` for the 9 actions.
-pub fn q_table_csv(learner: &Learner) -> String {
-    let mut out = String::from("kp,kd");
-    for (di, dj) in ACTIONS {
-        let _ = write!(out, ",q_{di:+}_{dj:+}");
+pub fn q_table_csv(learner: &Learner) -> anyhow::Result<String> {
+    let grid = learner.grid();
+    let mut table = Table::new()
+        .column("kp", |p: &Point| format!("{:.6}", grid.gains(*p).0))
+        .column("kd", |p: &Point| format!("{:.6}", grid.gains(*p).1));
+    for (a, (di, dj)) in ACTIONS.into_iter().enumerate() {
+        table = table.column(format!("q_{di:+}_{dj:+}"), move |p: &Point| learner.q(*p)[a].to_string());
     }
-    out.push('\n');
-    for p in learner.grid().points() {
-        let (kp, kd) = learner.grid().gains(p);
-        let _ = write!(out, "{kp:.6},{kd:.6}");
-        for q in learner.q(p) {
-            let _ = write!(out, ",{q}");
-        }
-        out.push('\n');
-    }
-    out
+    table.write(grid.points())
 }
 
 /// `evaluations.csv`: one row per action taken, in order: episode, action, the gains it led to,
-/// reward, diverged, cached (evaluation reused), first iteration flown, then E_k and tau_k.
-pub fn evaluations_csv(learner: &Learner, iterations: u32) -> String {
-    let mut out = String::from("episode,action,kp,kd,reward,diverged,cached,first_iteration");
-    for k in 0..iterations {
-        let _ = write!(out, ",error_{k}_m_s");
+/// reward, diverged, cached (evaluation reused), first iteration flown, then E_k and tau_k for
+/// each of `iterations` (empty past a diverged run's last).
+pub fn evaluations_csv(learner: &Learner, iterations: u32) -> anyhow::Result<String> {
+    type Row<'a> = (&'a Step, &'a Evaluation);
+    let mut table = Table::new()
+        .column("episode", |(s, _): &Row| s.episode.to_string())
+        .column("action", |(s, _): &Row| s.action.to_string())
+        .column("kp", |(_, e): &Row| format!("{:.6}", e.kp))
+        .column("kd", |(_, e): &Row| format!("{:.6}", e.kd))
+        .column("reward", |(s, _): &Row| s.reward.to_string())
+        .column("diverged", |(_, e): &Row| u8::from(e.diverged).to_string())
+        .column("cached", |(s, _): &Row| u8::from(s.cached).to_string())
+        .column("first_iteration", |(_, e): &Row| e.first_iteration.to_string());
+    let padded = |values: fn(&Evaluation) -> &[f64], k: usize| {
+        move |(_, e): &Row| values(e).get(k).map(f64::to_string).unwrap_or_default()
+    };
+    for k in 0..iterations as usize {
+        table = table.column(format!("error_{k}_m_s"), padded(|e| &e.errors, k));
     }
-    for k in 0..iterations {
-        let _ = write!(out, ",settling_{k}_s");
+    for k in 0..iterations as usize {
+        table = table.column(format!("settling_{k}_s"), padded(|e| &e.settling, k));
     }
-    out.push('\n');
-    for step in learner.steps() {
-        let scored = &learner.cache()[&step.to];
-        let e = &scored.evaluation;
-        let _ = write!(
-            out,
-            "{},{},{:.6},{:.6},{},{},{},{}",
-            step.episode,
-            step.action,
-            e.kp,
-            e.kd,
-            step.reward,
-            e.diverged as u8,
-            step.cached as u8,
-            e.first_iteration
-        );
-        append_padded(&mut out, &e.errors, iterations);
-        append_padded(&mut out, &e.settling, iterations);
-        out.push('\n');
-    }
-    out
+    let rows = learner.steps().iter().map(|step| {
+        let scored = learner.cache().get(&step.to).with_context(|| {
+            format!("episode {} action {}: its evaluation is missing", step.episode, step.action)
+        })?;
+        Ok((step, &scored.evaluation))
+    });
+    table.write(rows.collect::<anyhow::Result<Vec<Row>>>()?)
 }
 
 /// `grid.csv`: every evaluated grid point: gains, reward, diverged, last, smallest and first
@@ -138,22 +132,113 @@ struct GridRow {
     first_error_m_s: Option<f64>,
 }
 
-/// Values, padded with empty cells up to `n` (a diverged run stops early).
-fn append_padded(out: &mut String, values: &[f64], n: u32) {
-    for k in 0..n as usize {
-        match values.get(k) {
-            Some(v) => {
-                let _ = write!(out, ",{v}");
-            }
-            None => out.push(','),
+/// A CSV table as a list of columns, each its header and how it writes a row's cell, so that a
+/// header cannot drift from its values (the tables whose columns depend on the run; fixed ones
+/// are `Serialize` rows, as [`GridRow`]).
+struct Table<'a, R> {
+    columns: Vec<(String, Cell<'a, R>)>,
+}
+
+/// How a column writes its cell of a row.
+type Cell<'a, R> = Box<dyn Fn(&R) -> String + 'a>;
+
+impl<'a, R> Table<'a, R> {
+    fn new() -> Self {
+        Self { columns: Vec::new() }
+    }
+
+    fn column(mut self, header: impl Into<String>, cell: impl Fn(&R) -> String + 'a) -> Self {
+        self.columns.push((header.into(), Box::new(cell)));
+        self
+    }
+
+    /// The header row, then a row per item.
+    fn write(&self, rows: impl IntoIterator<Item = R>) -> anyhow::Result<String> {
+        let mut writer = csv::Writer::from_writer(Vec::new());
+        writer.write_record(self.columns.iter().map(|(header, _)| header))?;
+        for row in rows {
+            writer.write_record(self.columns.iter().map(|(_, cell)| cell(&row)))?;
         }
+        Ok(String::from_utf8(writer.into_inner()?)?)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::Environment;
     use rlilc_contract::config::Rl;
+
+    /// Three iterations, except above K_P = 1: those diverge after one.
+    struct Short;
+
+    impl Environment for Short {
+        fn evaluate(&mut self, gains: &[(f64, f64)]) -> anyhow::Result<Vec<Evaluation>> {
+            Ok(gains
+                .iter()
+                .map(|&(kp, kd)| {
+                    let n = if kp > 1.0 { 1 } else { 3 };
+                    Evaluation {
+                        kp,
+                        kd,
+                        errors: (0..n).map(|k| 1.0 / f64::from(k + 1)).collect(),
+                        settling: vec![60.0; n as usize],
+                        diverged: n == 1,
+                        first_iteration: 4,
+                    }
+                })
+                .collect())
+        }
+        fn name(&self) -> &'static str {
+            "short"
+        }
+    }
+
+    #[test]
+    fn tables_have_a_header_cell_for_every_value() {
+        let rl = Rl { episodes: 2, actions_per_episode: 40, ..Rl::default() };
+        let mut learner = Learner::new(&rl, 3);
+        while !learner.done() {
+            learner.run_episode(&mut Short, 1).unwrap();
+        }
+        let evaluations = evaluations_csv(&learner, 3).unwrap();
+        let mut lines = evaluations.lines();
+        assert_eq!(
+            lines.next(),
+            Some(
+                "episode,action,kp,kd,reward,diverged,cached,first_iteration,\
+                 error_0_m_s,error_1_m_s,error_2_m_s,settling_0_s,settling_1_s,settling_2_s"
+            )
+        );
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), learner.steps().len());
+        assert!(
+            rows.iter().all(|r| r.len() == 14 && r[7] == "4" && r[2].split('.').nth(1).unwrap().len() == 6)
+        );
+        let diverged = rows.iter().find(|r| r[5] == "1").expect("a diverged evaluation");
+        assert_eq!((diverged[8], diverged[9], diverged[10]), ("1", "", ""));
+        assert_eq!((diverged[11], diverged[12], diverged[13]), ("60", "", ""));
+        let flown = rows.iter().find(|r| r[5] == "0").expect("a full evaluation");
+        assert_eq!(&flown[8..], ["1", "0.5", "0.3333333333333333", "60", "60", "60"]);
+
+        let q = q_table_csv(&learner).unwrap();
+        let mut lines = q.lines();
+        // The actions in `ACTIONS` order: stay first.
+        assert_eq!(
+            lines.next(),
+            Some("kp,kd,q_+0_+0,q_+1_+0,q_-1_+0,q_+0_+1,q_+0_-1,q_+1_+1,q_+1_-1,q_-1_+1,q_-1_-1")
+        );
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), learner.grid().points().count());
+        assert!(rows.iter().all(|r| r.len() == 11));
+        let start = learner.start();
+        let row = learner.grid().points().position(|p| p == start).unwrap();
+        let (kp, kd) = learner.grid().gains(start);
+        assert_eq!(rows[row][..2], [format!("{kp:.6}"), format!("{kd:.6}")]);
+        let q: Vec<f64> = rows[row][2..].iter().map(|c| c.parse().unwrap()).collect();
+        assert_eq!(q, learner.q(start));
+        assert!(q.iter().any(|&v| v != 0.0), "the start state was learned from");
+    }
 
     #[test]
     fn the_state_file_round_trips_and_refuses_foreign_or_damaged_files() {

@@ -277,8 +277,8 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
 
 fn write_results(out: &Path, learner: &Learner, gains: &LearnedGains, iterations: u32) -> Result<()> {
     let files = [
-        ("q-table.csv", output::q_table_csv(learner)),
-        ("evaluations.csv", output::evaluations_csv(learner, iterations)),
+        ("q-table.csv", output::q_table_csv(learner)?),
+        ("evaluations.csv", output::evaluations_csv(learner, iterations)?),
         ("grid.csv", output::grid_csv(learner)?),
     ];
     for (name, text) in files {

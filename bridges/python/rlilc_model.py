@@ -34,24 +34,32 @@ _CHACHA_CONSTANTS = (0x61707865, 0x3320646E, 0x79622D32, 0x6B206574)
 _BLOCK_WORDS = 16
 
 
-def _rotl32(x: int, n: int) -> int:
-    return ((x << n) | (x >> (32 - n))) & MASK32
+def chacha8_blocks(key_words: np.ndarray, counters: np.ndarray, streams: np.ndarray) -> np.ndarray:
+    """ChaCha8 keystream blocks (64-bit block counter, 64-bit stream id), one per column: key
+    words (8, n), counters and stream ids (n,); returns the words, shape (16, n). numpy's uint32
+    arithmetic wraps, as the cipher's does."""
+    n = counters.shape[0]
+    s = np.empty((16, n), dtype=np.uint32)
+    s[0:4] = np.array(_CHACHA_CONSTANTS, dtype=np.uint32)[:, None]
+    s[4:12] = key_words
+    s[12] = (counters & MASK32).astype(np.uint32)
+    s[13] = (counters >> np.uint64(32)).astype(np.uint32)
+    s[14] = (streams & MASK32).astype(np.uint32)
+    s[15] = (streams >> np.uint64(32)).astype(np.uint32)
+    x = s.copy()
 
-
-def chacha8_block(key_words, counter: int, stream: int) -> list:
-    """One 16-word block of the ChaCha8 keystream (64-bit block counter, 64-bit stream id)."""
-    s = [*_CHACHA_CONSTANTS, *key_words, counter & MASK32, counter >> 32, stream & MASK32, stream >> 32]
-    x = s[:]
+    def rotl(v, r):
+        return (v << np.uint32(r)) | (v >> np.uint32(32 - r))
 
     def quarter(a, b, c, d):
-        x[a] = (x[a] + x[b]) & MASK32
-        x[d] = _rotl32(x[d] ^ x[a], 16)
-        x[c] = (x[c] + x[d]) & MASK32
-        x[b] = _rotl32(x[b] ^ x[c], 12)
-        x[a] = (x[a] + x[b]) & MASK32
-        x[d] = _rotl32(x[d] ^ x[a], 8)
-        x[c] = (x[c] + x[d]) & MASK32
-        x[b] = _rotl32(x[b] ^ x[c], 7)
+        x[a] += x[b]
+        x[d] = rotl(x[d] ^ x[a], 16)
+        x[c] += x[d]
+        x[b] = rotl(x[b] ^ x[c], 12)
+        x[a] += x[b]
+        x[d] = rotl(x[d] ^ x[a], 8)
+        x[c] += x[d]
+        x[b] = rotl(x[b] ^ x[c], 7)
 
     for _ in range(4):  # 8 rounds: 4 double rounds
         quarter(0, 4, 8, 12)
@@ -62,7 +70,7 @@ def chacha8_block(key_words, counter: int, stream: int) -> list:
         quarter(1, 6, 11, 12)
         quarter(2, 7, 8, 13)
         quarter(3, 4, 9, 14)
-    return [(x[i] + s[i]) & MASK32 for i in range(_BLOCK_WORDS)]
+    return x + s
 
 
 def _f64(bits: int) -> float:
@@ -73,51 +81,62 @@ def _bits(x: float) -> int:
     return struct.unpack("<Q", struct.pack("<d", x))[0]
 
 
-class NoiseStream:
-    """The uniform draws in [-bound, bound) of one (seed, stream, iteration), for any sample:
-    a pure function of the four. Keeps the last keystream block, so drawing in sample order
-    costs one block per 8 samples."""
+def _uniform_scale(bound: float):
+    """rand's Uniform::new(-bound, bound): scale = high - low, lowered until the largest draw
+    stays below high. None (every draw 0) for a zero or invalid bound."""
+    if not (bound > 0.0 and math.isfinite(bound)):
+        return None
+    scale, max_rand = bound - (-bound), 1.0 - 2.220446049250313e-16
+    while scale * max_rand + (-bound) > bound:
+        scale = _f64(_bits(scale) - 1)
+    return scale
 
-    def __init__(self, seed: int, stream: int, iteration: int, bound: float):
-        self.key_words = struct.unpack("<8I", struct.pack("<QQ", seed, iteration) + bytes(16))
-        self.stream = stream
-        self.block_index, self.block = -1, None
-        # rand's Uniform::new(-bound, bound): scale = high - low, lowered until the largest
-        # draw stays below high; a zero (or invalid) bound draws zeros.
-        self.low, self.scale = -bound, None
-        if bound > 0.0 and math.isfinite(bound):
-            scale, max_rand = bound - (-bound), 1.0 - 2.220446049250313e-16
-            while scale * max_rand + self.low > bound:
-                scale = _f64(_bits(scale) - 1)
-            self.scale = scale
 
-    def draw(self, sample: int) -> float:
-        if self.scale is None:
+class NoiseBank:
+    """The twelve noise streams of one (seed, iteration), indexed like the stream constants (the
+    repeating disturbance draws the same in every iteration). A draw is a pure function of
+    (seed, stream, iteration, sample). The keystream is computed for every stream at once, 16
+    blocks (128 samples) per call, so a draw costs a list lookup and the cipher's cost is spread
+    evenly; `bounds`: position, velocity, fresh and repeating acceleration."""
+
+    BLOCKS_PER_BATCH = 16
+
+    def __init__(self, seed: int, bounds, iteration: int):
+        position, velocity, accel, repeating = bounds
+        self.lows, self.scales, keys = [], [], []
+        for k in range(12):
+            if k >= REPEATING_ACCEL:
+                bound, it = repeating, EVERY_ITERATION
+            elif k >= ACCEL:
+                bound, it = accel, iteration
+            elif k >= VELOCITY:
+                bound, it = velocity, iteration
+            else:
+                bound, it = position, iteration
+            self.lows.append(-bound)
+            self.scales.append(_uniform_scale(bound))
+            keys.append(struct.unpack("<8I", struct.pack("<QQ", seed, it) + bytes(16)))
+        per = self.BLOCKS_PER_BATCH
+        self.key_words = np.repeat(np.array(keys, dtype=np.uint32).T, per, axis=1)
+        self.streams = np.repeat(np.arange(12, dtype=np.uint64), per)
+        self.batch, self.words = -1, None
+
+    def draw(self, stream: int, sample: int) -> float:
+        scale = self.scales[stream]
+        if scale is None:
             return 0.0
-        block_index, offset = divmod(2 * sample, _BLOCK_WORDS)
-        if block_index != self.block_index:
-            self.block_index, self.block = block_index, chacha8_block(self.key_words, block_index, self.stream)
-        word = self.block[offset] | (self.block[offset + 1] << 32)
-        value0_1 = _f64((word >> 12) | 0x3FF0000000000000) - 1.0
-        return value0_1 * self.scale + self.low
-
-
-def noise_streams(seed: int, bounds, iteration: int) -> list:
-    """The twelve noise streams of an iteration, indexed like the stream constants (the
-    repeating disturbance draws the same in every iteration). `bounds`: position, velocity,
-    fresh and repeating acceleration."""
-    position, velocity, accel, repeating = bounds
-    streams = []
-    for k in range(12):
-        if k >= REPEATING_ACCEL:
-            streams.append(NoiseStream(seed, k, EVERY_ITERATION, repeating))
-        elif k >= ACCEL:
-            streams.append(NoiseStream(seed, k, iteration, accel))
-        elif k >= VELOCITY:
-            streams.append(NoiseStream(seed, k, iteration, velocity))
-        else:
-            streams.append(NoiseStream(seed, k, iteration, position))
-    return streams
+        per = self.BLOCKS_PER_BATCH
+        batch, word = divmod(2 * sample, per * _BLOCK_WORDS)
+        if batch != self.batch:
+            counters = np.tile(np.arange(batch * per, (batch + 1) * per, dtype=np.uint64), 12)
+            blocks = chacha8_blocks(self.key_words, counters, self.streams)
+            # Per stream, its blocks' words in keystream order.
+            self.words = blocks.T.reshape(12, per * _BLOCK_WORDS).tolist()
+            self.batch = batch
+        w = self.words[stream]
+        bits = w[word] | (w[word + 1] << 32)
+        value0_1 = _f64((bits >> 12) | 0x3FF0000000000000) - 1.0
+        return value0_1 * scale + self.lows[stream]
 
 
 class Params:
@@ -267,7 +286,7 @@ class Simulator:
             self.noise_accel_m_s2,
             self.noise_repeating_m_s2,
         )
-        self.noise = noise_streams(self.seed, self.noise_bounds, 0)
+        self.noise = NoiseBank(self.seed, self.noise_bounds, 0)
 
     def reset(self, iteration: int) -> None:
         """Back to the initial state, sample 0 of `iteration`."""
@@ -277,7 +296,7 @@ class Simulator:
         self.last_valid_inputs = hover
         self.last_rotor_force_n = mix(hover, self.params.yaw_coeff_m)
         self.iteration = iteration
-        self.noise = noise_streams(self.seed, self.noise_bounds, iteration)
+        self.noise = NoiseBank(self.seed, self.noise_bounds, iteration)
         self.sample = 0
         self.last_flags = 0
         self.rejection_pending = False
@@ -301,8 +320,8 @@ class Simulator:
         n = self.sample
         position, velocity = self.body[0].tolist(), self.body[1].tolist()
         for i in range(3):
-            pos_noise = self.noise[POSITION + i].draw(n)
-            vel_noise = self.noise[VELOCITY + i].draw(n)
+            pos_noise = self.noise.draw(POSITION + i, n)
+            vel_noise = self.noise.draw(VELOCITY + i, n)
             state.measured_position_m[i] = position[i] + pos_noise
             state.measured_velocity_m_s[i] = velocity[i] + vel_noise
             state.true_position_m[i] = position[i]
@@ -329,7 +348,7 @@ class Simulator:
         applied = unmix(forces, kappa)
         n = self.sample
         w = [
-            self.noise[ACCEL + i].draw(n) + self.noise[REPEATING_ACCEL + i].draw(n)
+            self.noise.draw(ACCEL + i, n) + self.noise.draw(REPEATING_ACCEL + i, n)
             for i in range(3)
         ]
         self.body = euler_step(self.params, self.body, applied, w, self.dt_s)

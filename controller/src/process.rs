@@ -108,8 +108,7 @@ pub fn run(
     let node = endpoint.node("controller")?;
     let services = Services::open(&node, endpoint)?;
     let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
-    let command_pub = services.command.publisher()?;
-    let mut run = Sequencer::new(scenario, await_gains, port_id_halves(command_pub.id().value()));
+    let mut run = Sequencer::new(scenario, await_gains);
     if let Some(path) = state_file
         && let Some(saved) = persist::load(path, fingerprint)?
     {
@@ -144,6 +143,10 @@ pub fn run(
         scenario.timing.period(),
         services.wake_controller.listener()?,
     );
+    // The command publisher last: the launcher takes it as the sign that the controller is up
+    // and then starts the learner, whose gains request must find the gains server there.
+    let command_pub = services.command.publisher()?;
+    let commander = port_id_halves(command_pub.id().value());
     let publish_gains = |run: &Sequencer, from_iteration: u32| -> Result<(), IpcError> {
         let controller = run.controller();
         let (kp, kd) = controller.gains();
@@ -196,7 +199,13 @@ pub fn run(
             log_line!("[controller] run complete");
             return Ok(());
         }
-        send_reset_if_due(&mut run, &mut pending, &reset_client, notify_plant.then_some(&wake_plant))?;
+        send_reset_if_due(
+            &mut run,
+            commander,
+            &mut pending,
+            &reset_client,
+            notify_plant.then_some(&wake_plant),
+        )?;
 
         let received = if run.holding() {
             // Stale: poll once per period instead of spinning or blocking on a silent peer.
@@ -291,7 +300,13 @@ pub fn run(
         if run.controller().method() == Method::Ilc {
             publish_gains(&run, report.iteration + 1)?;
         }
-        send_reset_if_due(&mut run, &mut pending, &reset_client, notify_plant.then_some(&wake_plant))?;
+        send_reset_if_due(
+            &mut run,
+            commander,
+            &mut pending,
+            &reset_client,
+            notify_plant.then_some(&wake_plant),
+        )?;
     }
     log_line!("[controller] stopping on {}", signals::describe());
     Ok(())
@@ -320,11 +335,12 @@ fn poll_reset(pending: &mut Option<Pending>, run: &mut Sequencer) -> Result<()> 
 /// Sends the reset request the sequencer says is due, if any (replacing a pending one).
 fn send_reset_if_due(
     run: &mut Sequencer,
+    commander: [u64; 2],
     pending: &mut Option<Pending>,
     client: &Client,
     wake_plant: Option<&services::WakeNotifier>,
 ) -> Result<()> {
-    let Some(request) = run.reset_due() else { return Ok(()) };
+    let Some(request) = run.reset_due(commander) else { return Ok(()) };
     *pending = Some(
         client
             .loan_uninit()

@@ -127,8 +127,6 @@ pub struct Sequencer {
     last_iteration: Option<u32>,
     /// The iteration the run starts with (0, or where a state file says).
     first_iteration: u32,
-    /// The id of the controller's command publisher, named in every reset request.
-    commander: [u64; 2],
     holding: bool,
     last_seq: u64,
     /// The plant's state publisher, as its last reset answer named it: states from any other
@@ -140,9 +138,8 @@ pub struct Sequencer {
 
 impl Sequencer {
     /// A run of `scenario.run.iterations` iterations from iteration 0; with `await_gains` it
-    /// flies nothing until a learner's gains are accepted. `commander` is the id of the
-    /// controller's command publisher ([`rlilc_contract::wire::port_id_halves`]).
-    pub fn new(scenario: &Scenario, await_gains: bool, commander: [u64; 2]) -> Self {
+    /// flies nothing until a learner's gains are accepted.
+    pub fn new(scenario: &Scenario, await_gains: bool) -> Self {
         let iterations = scenario.run.iterations;
         let last_iteration = (!await_gains).then(|| iterations - 1);
         Self {
@@ -153,7 +150,6 @@ impl Sequencer {
             await_gains,
             last_iteration,
             first_iteration: 0,
-            commander,
             holding: false,
             last_seq: 0,
             plant_publisher: None,
@@ -247,17 +243,18 @@ impl Sequencer {
     }
 
     /// The reset request to send now, if one is due: the start of the iteration to fly (not
-    /// while holding: a silent plant is not asked), or the end of the run. Once returned it is
-    /// taken as sent.
-    pub fn reset_due(&mut self) -> Option<ResetRequest> {
+    /// while holding: a silent plant is not asked), or the end of the run. It names `commander`,
+    /// the id of the controller's command publisher ([`rlilc_contract::wire::port_id_halves`]),
+    /// as the one whose commands the plant shall obey. Once returned it is taken as sent.
+    pub fn reset_due(&mut self, commander: [u64; 2]) -> Option<ResetRequest> {
         if self.handshake != Handshake::Unasked {
             return None;
         }
         let request = match self.phase {
             Phase::Starting { iteration } if !self.holding => {
-                ResetRequest { next_iteration: iteration, end_of_run: 0, commander: self.commander }
+                ResetRequest { next_iteration: iteration, end_of_run: 0, commander }
             }
-            Phase::Ending => ResetRequest { next_iteration: 0, end_of_run: 1, commander: self.commander },
+            Phase::Ending => ResetRequest { next_iteration: 0, end_of_run: 1, commander },
             _ => return None,
         };
         self.handshake = Handshake::Asked;
@@ -416,46 +413,46 @@ mod tests {
 
     #[test]
     fn a_run_starts_flies_and_ends_each_iteration_after_the_plants_answer() {
-        let mut s = Sequencer::new(&scenario(2), false, COMMANDER);
+        let mut s = Sequencer::new(&scenario(2), false);
         let mut plant = Plant { seq: 3 };
         for iteration in 0..2 {
-            let request = s.reset_due().expect("a reset is due");
+            let request = s.reset_due(COMMANDER).expect("a reset is due");
             assert_eq!((request.next_iteration, request.end_of_run), (iteration, 0));
-            assert_eq!(s.reset_due(), None, "asked once");
+            assert_eq!(s.reset_due(COMMANDER), None, "asked once");
             assert_eq!(plant.reset(&mut s, request), ResetAnswered::Started);
             let report = plant.fly(&mut s, iteration);
             assert_eq!(report.end_of_run, (iteration == 1) as u32);
         }
         assert_eq!(s.phase(), Phase::Ending);
-        let end = s.reset_due().expect("the end of the run is asked");
+        let end = s.reset_due(COMMANDER).expect("the end of the run is asked");
         assert_eq!(end.end_of_run, 1);
         assert_eq!(plant.reset(&mut s, end), ResetAnswered::RunComplete);
         assert_eq!(s.phase(), Phase::Complete, "done, whichever call took the answer");
-        assert_eq!(s.reset_due(), None);
+        assert_eq!(s.reset_due(COMMANDER), None);
         let idle = s.state(&state(plant.seq + 1, 1, 0, true), PLANT, 0);
         assert_eq!(idle.action, StateAction::Leftover, "the idle plant's states change nothing");
     }
 
     #[test]
     fn a_lost_answer_is_asked_again_in_every_phase_also_at_the_end() {
-        let mut s = Sequencer::new(&scenario(1), false, COMMANDER);
+        let mut s = Sequencer::new(&scenario(1), false);
         let mut plant = Plant { seq: 0 };
-        let first = s.reset_due().unwrap();
+        let first = s.reset_due(COMMANDER).unwrap();
         s.reset_lost();
-        assert_eq!(s.reset_due(), Some(first), "the start is asked again");
+        assert_eq!(s.reset_due(COMMANDER), Some(first), "the start is asked again");
         plant.reset(&mut s, first);
         plant.fly(&mut s, 0);
-        let end = s.reset_due().unwrap();
+        let end = s.reset_due(COMMANDER).unwrap();
         s.reset_lost();
         // The lost end-of-run answer once left the controller waiting forever.
-        assert_eq!(s.reset_due(), Some(end), "the end of the run is asked again");
+        assert_eq!(s.reset_due(COMMANDER), Some(end), "the end of the run is asked again");
         assert_eq!(plant.reset(&mut s, end), ResetAnswered::RunComplete);
     }
 
     #[test]
     fn states_before_the_reset_or_of_another_iteration_do_not_begin_one() {
-        let mut s = Sequencer::new(&scenario(3), false, COMMANDER);
-        let request = s.reset_due().unwrap();
+        let mut s = Sequencer::new(&scenario(3), false);
+        let request = s.reset_due(COMMANDER).unwrap();
         assert_eq!(request.next_iteration, 0);
         // Before the answer: answered (the plant may fly a failsafe), never begun.
         let before = s.state(&state(5, 0, 0, false), PLANT, 0);
@@ -476,8 +473,8 @@ mod tests {
 
     #[test]
     fn foreign_states_are_ignored_and_named_once() {
-        let mut s = Sequencer::new(&scenario(3), false, COMMANDER);
-        s.reset_due().unwrap();
+        let mut s = Sequencer::new(&scenario(3), false);
+        s.reset_due(COMMANDER).unwrap();
         s.reset_answered(&answer(1)).unwrap();
         let foreign = |s: &mut Sequencer| s.state(&state(1, 0, 0, false), 0x66, 0).action;
         assert_eq!(foreign(&mut s), StateAction::Foreign { publisher: 0x66, plant: PLANT, first: true });
@@ -492,37 +489,37 @@ mod tests {
 
     #[test]
     fn a_plant_that_restarts_mid_flight_gets_the_iteration_flown_again() {
-        let mut s = Sequencer::new(&scenario(3), false, COMMANDER);
+        let mut s = Sequencer::new(&scenario(3), false);
         let mut plant = Plant { seq: 0 };
-        let r = s.reset_due().unwrap();
+        let r = s.reset_due(COMMANDER).unwrap();
         plant.reset(&mut s, r);
         plant.fly(&mut s, 0);
-        let r = s.reset_due().unwrap();
+        let r = s.reset_due(COMMANDER).unwrap();
         plant.reset(&mut s, r);
         s.state(&state(plant.seq + 1, 1, 0, false), PLANT, 0);
         assert_eq!(s.phase(), Phase::Flying { iteration: 1 });
         // The restarted plant's sequence starts over, idle.
         let restarted = s.state(&state(1, 0, 0, true), PLANT, 0);
         assert_eq!(restarted.action, StateAction::PlantRestarted { iteration: 1 });
-        let again = s.reset_due().expect("asked again");
+        let again = s.reset_due(COMMANDER).expect("asked again");
         assert_eq!((again.next_iteration, again.end_of_run), (1, 0));
     }
 
     #[test]
     fn a_silent_plant_is_not_asked_to_reset_until_it_speaks() {
-        let mut s = Sequencer::new(&scenario(3), false, COMMANDER);
+        let mut s = Sequencer::new(&scenario(3), false);
         assert!(s.no_state());
-        assert_eq!(s.reset_due(), None, "not while holding");
+        assert_eq!(s.reset_due(COMMANDER), None, "not while holding");
         let back = s.state(&state(1, 0, 0, true), PLANT, 0);
         assert!(back.resumed && back.action == StateAction::Leftover);
-        assert!(s.reset_due().is_some());
+        assert!(s.reset_due(COMMANDER).is_some());
     }
 
     #[test]
     fn await_gains_flies_from_the_accepted_iteration_for_the_runs_length() {
-        let mut s = Sequencer::new(&scenario(2), true, COMMANDER);
+        let mut s = Sequencer::new(&scenario(2), true);
         assert_eq!(s.phase(), Phase::AwaitingGains);
-        assert_eq!(s.reset_due(), None, "nothing flies before gains");
+        assert_eq!(s.reset_due(COMMANDER), None, "nothing flies before gains");
         let bad = GainsRequest { kp: f64::NAN, kd: 0.0, reset_feedforward: 0, reserved: 0 };
         let (response, verdict) = s.gains_request(&bad);
         assert_eq!((response.accepted, response.refusal), (0, refusal::NOT_FINITE));
@@ -537,15 +534,15 @@ mod tests {
 
     #[test]
     fn a_resumed_run_starts_where_the_file_says_and_knows_when_it_is_done() {
-        let fresh = Sequencer::new(&scenario(4), false, COMMANDER);
+        let fresh = Sequencer::new(&scenario(4), false);
         let mut saved = fresh.saved();
         saved.state.next_iteration = 2;
-        let mut s = Sequencer::new(&scenario(4), false, COMMANDER);
+        let mut s = Sequencer::new(&scenario(4), false);
         s.resume(saved.clone()).unwrap();
         assert_eq!(s.phase(), Phase::Starting { iteration: 2 });
         assert_eq!(s.already_complete(), None);
         saved.state.next_iteration = 4;
-        let mut done = Sequencer::new(&scenario(4), false, COMMANDER);
+        let mut done = Sequencer::new(&scenario(4), false);
         done.resume(saved).unwrap();
         assert_eq!(done.already_complete(), Some(3));
     }

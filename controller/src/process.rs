@@ -300,13 +300,8 @@ pub fn run(
         if run.controller().method() == Method::Ilc {
             publish_gains(&run, report.iteration + 1)?;
         }
-        send_reset_if_due(
-            &mut run,
-            commander,
-            &mut pending,
-            &reset_client,
-            notify_plant.then_some(&wake_plant),
-        )?;
+        // The next reset (the next iteration, or the end of the run) is due now: the top of the
+        // loop sends it.
     }
     log_line!("[controller] stopping on {}", signals::describe());
     Ok(())

@@ -246,7 +246,7 @@ fn run_launch(args: &LaunchArgs) -> ExitCode {
     };
     print!("{}", summary.render());
     if let Some(path) = &args.summary_json {
-        let json = serde_json::to_string_pretty(&summary).expect("the summary serializes");
+        let json = serde_json::to_string_pretty(&summary.to_json()).expect("the summary serializes");
         if let Err(e) = std::fs::write(path, json + "\n") {
             log_line!("rlilc: cannot write {}: {e}", path.display());
             return ExitCode::from(EXIT_FAILURE);

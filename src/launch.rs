@@ -8,9 +8,10 @@
 //! died; the others are stopped (the plant after a grace period in which its failsafe holds the
 //! vehicle, the recorder last) and the launcher exits non-zero; a recorder that dies is reported
 //! and the flight goes on. When the controller finishes, the rest are stopped and the summary
-//! printed.
+//! printed. A fleet (`--vehicles N`) is N such vehicles, each its own plant and controller, with
+//! one recorder and one learner; the run ends when every controller has finished.
 
-use crate::summary::{ProcessUse, Status, Summary};
+use crate::summary::{ProcessUse, Status, Summaries, Summary};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{Override, ProcessArgs};
 use rlilc_contract::config::{Clock, Scenario, WaitStrategy};
@@ -123,6 +124,14 @@ pub struct LaunchArgs {
     #[arg(long, default_value_t = 0.5, value_name = "S")]
     pub failsafe_grace: f64,
 
+    /// Fly this many vehicles side by side (overrides `fleet.vehicles`; 1 to 16). Vehicle 1 is
+    /// --vehicle and the others count on from it (quad0, quad1, ...; alpha, alpha-2, ...), each
+    /// with its own plant and controller, seed `seed + k - 1` and the changes of the scenario's
+    /// k-th `[[fleet.vehicle]]` entry. One recorder records them all into one file and one
+    /// learner trains for all (docs/FLEET.md).
+    #[arg(long, value_name = "N")]
+    pub vehicles: Option<u32>,
+
     /// Do not record the run (by default the recorder writes every service into run.mcap in the
     /// run directory; `rlilc report` and `rlilc export csv` read it).
     #[arg(long)]
@@ -167,6 +176,7 @@ impl LaunchArgs {
                 ("--method", self.method.map(Override::Method)),
                 ("--plant-wait", self.plant_wait.map(Override::PlantWait)),
                 ("--controller-wait", self.controller_wait.map(Override::ControllerWait)),
+                ("--vehicles", self.vehicles.map(Override::Vehicles)),
             ])
             .map_err(|e| LaunchError::Usage(e.to_string()))
     }
@@ -176,11 +186,11 @@ impl LaunchArgs {
 #[derive(Debug)]
 pub enum Outcome {
     /// Every iteration flown.
-    Completed(Summary),
+    Completed(Summaries),
     /// A child failed.
-    ChildFailed(Summary),
+    ChildFailed(Summaries),
     /// Interrupted by a signal.
-    Interrupted(Summary),
+    Interrupted(Summaries),
 }
 
 /// Runs the whole launch.
@@ -191,6 +201,18 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
     if args.plant == PlantKind::Mavlink && scenario.timing.clock != Clock::Realtime {
         return Err(LaunchError::Usage(
             "--plant mavlink flies a real vehicle, which cannot wait for commands: add --clock realtime"
+                .into(),
+        ));
+    }
+    if let Err(e) = endpoint.fleet(scenario.fleet.vehicles) {
+        return Err(LaunchError::Usage(format!(
+            "invalid value for --vehicle: the ids of {} vehicles derive from it, and {e}",
+            scenario.fleet.vehicles
+        )));
+    }
+    if args.resume && scenario.fleet.vehicles > 1 {
+        return Err(LaunchError::Usage(
+            "--resume continues one vehicle's run; a fleet's (--vehicles or fleet.vehicles above 1) cannot be resumed yet"
                 .into(),
         ));
     }
@@ -254,7 +276,13 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
 fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<Outcome> {
     let started = Instant::now();
     signals::install();
-    endpoint.ensure_vacant("pipeline")?;
+    // A fleet of one is the single-vehicle run: its files and services as they always were.
+    let fleet_scenarios = scenario.fleet_scenarios()?;
+    let endpoints = endpoint.fleet(scenario.fleet.vehicles).map_err(anyhow::Error::msg)?;
+    let fleet = endpoints.len() > 1;
+    for member in &endpoints {
+        member.ensure_vacant("pipeline")?;
+    }
     let swept = endpoint.remove_stale_resources()?;
     if swept > 0 {
         log_line!(
@@ -266,24 +294,67 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     let run_dir = args.run_dir.clone().unwrap_or_else(rlilc_contract::cli::default_run_dir);
     std::fs::create_dir_all(&run_dir)
         .with_context(|| format!("create run directory {}", run_dir.display()))?;
+    // Recorder and learner read the fleet's scenario; a single vehicle's is its own (its
+    // `[[fleet.vehicle]]` entry applied), which every process then reads.
     let scenario_file = run_dir.join("scenario.toml");
-    std::fs::write(&scenario_file, scenario.to_toml())
+    let shared = if fleet { scenario } else { &fleet_scenarios[0] };
+    std::fs::write(&scenario_file, shared.to_toml())
         .with_context(|| format!("write {}", scenario_file.display()))?;
     log_line!("[launch] run directory {}", run_dir.display());
+    if fleet {
+        log_line!(
+            "[launch] a fleet of {} vehicles: {}",
+            endpoints.len(),
+            endpoints.iter().map(|e| e.vehicle.as_str()).collect::<Vec<_>>().join(", ")
+        );
+    }
 
     let node = endpoint.node("launcher")?;
-    let services = Services::open(&node, endpoint)?;
-    let reports_sub = services.iteration_report.subscriber(Depth::Every)?;
-    let stats_sub = services.loop_stats.subscriber(Depth::Every)?;
+    let mut members = Vec::with_capacity(endpoints.len());
+    for (member_endpoint, member_scenario) in endpoints.into_iter().zip(fleet_scenarios) {
+        // Each vehicle of a fleet keeps its files in its own directory.
+        let dir = if fleet { run_dir.join(&member_endpoint.vehicle) } else { run_dir.clone() };
+        let scenario_file = if fleet {
+            std::fs::create_dir_all(&dir).with_context(|| format!("create {}", dir.display()))?;
+            let file = dir.join("scenario.toml");
+            std::fs::write(&file, member_scenario.to_toml())
+                .with_context(|| format!("write {}", file.display()))?;
+            file
+        } else {
+            scenario_file.clone()
+        };
+        let services = Services::open(&node, &member_endpoint)?;
+        let inbox = Inbox {
+            reports_sub: services.iteration_report.subscriber(Depth::Every)?,
+            stats_sub: services.loop_stats.subscriber(Depth::Every)?,
+            reports: Vec::new(),
+            last_stats: None,
+        };
+        members.push(Member {
+            label: if fleet { format!(" of {}", member_endpoint.vehicle) } else { String::new() },
+            endpoint: member_endpoint,
+            scenario: member_scenario,
+            scenario_file,
+            state_file: dir.join("controller-state.bin"),
+            services,
+            inbox,
+            done: false,
+        });
+    }
 
-    let state_file = run_dir.join("controller-state.bin");
-    if !args.resume && state_file.exists() {
-        std::fs::remove_file(&state_file).with_context(|| format!("remove {}", state_file.display()))?;
+    let state_file = members[0].state_file.clone();
+    if !args.resume {
+        for member in &members {
+            if member.state_file.exists() {
+                std::fs::remove_file(&member.state_file)
+                    .with_context(|| format!("remove {}", member.state_file.display()))?;
+            }
+        }
     }
     // On --resume, what the interrupted run saved says what is left to do. A controller that
     // had flown resumes from its state file, gains and feedforward included: its learner's work
     // (train, deploy) is done, and deploying again would reset the feedforward and stretch the run.
-    let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
+    let fingerprint = rlilc_contract::checksum::scenario_fingerprint(&members[0].scenario);
     let resumed = if args.resume {
         rlilc_controller::persist::load(&state_file, fingerprint).context("resume the controller")?
     } else {
@@ -297,12 +368,12 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         );
     }
     let me = std::env::current_exe().context("locate the rlilc executable")?;
-    let common = args.common.for_child(&scenario_file);
     let cpus = available_cpus();
     let pin = |k: usize| (args.pin == Pinning::Auto && cpus >= 2).then(|| cpus - 1 - k);
     // Plant and controller run at SCHED_FIFO in realtime; the learner's training and grid search
     // use every CPU but, beside a realtime plant that ticks while they run, only the time the
-    // loop leaves: the loop's processes preempt it the moment they wake.
+    // loop leaves: the loop's processes preempt it the moment they wake. Every vehicle of a
+    // fleet is placed alike: the plants share one CPU, the controllers the other.
     let realtime = scenario.timing.clock == Clock::Realtime;
     let fifo = (realtime && args.realtime_priority > 0).then_some(i32::from(args.realtime_priority));
     let program = |role: Role, exe: &std::path::Path, argv: Vec<std::ffi::OsString>| Program {
@@ -315,42 +386,50 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             Role::Recorder | Role::Learner => None,
         },
         background: role == Role::Learner && realtime,
-        fifo_priority: fifo.filter(|_| matches!(role, Role::Plant | Role::Controller)),
         ..Program::default()
     };
     let subcommand = |role: Role, child_args: Vec<std::ffi::OsString>| {
         let words = role.subcommand(args.plant).iter().map(Into::into);
         program(role, &me, words.chain(child_args).collect())
     };
-    let mut plant_args = match (&args.plant_exe, args.plant) {
-        (Some(_), _) | (None, PlantKind::Mavlink) => common.to_args(),
-        (None, PlantKind::Sim) => {
-            rlilc_plant::process::PlantArgs { common: common.clone(), wait: None, break_contract: None }
-                .to_args()
-        }
-    };
-    plant_args.extend(args.plant_args.iter().cloned());
-    let plant_program = match &args.plant_exe {
-        Some(exe) => program(Role::Plant, exe, plant_args),
-        None => subcommand(Role::Plant, plant_args),
-    };
-    // The main job: an ILC run trains the learner first (unless told otherwise); the controller
-    // waits for the learned gains and flies them.
+    // The main job: an ILC run trains the learner first (unless told otherwise); the controllers
+    // wait for the learned gains and fly them.
     let learning = scenario.run.method == rlilc_contract::wire::Method::Ilc
         && !args.no_learner
         && args.gains.is_none()
         && resumed.is_none();
-    let controller_program = subcommand(
-        Role::Controller,
-        rlilc_controller::process::ControllerArgs {
-            common: common.clone(),
-            wait: None,
-            state_file: Some(state_file),
-            gains: args.gains.clone(),
-            await_gains: learning,
-        }
-        .to_args(),
-    );
+    // Recorder and learner serve the whole fleet: they read the fleet's scenario (the learner
+    // trains on vehicle 1's and deploys to every vehicle); each plant and controller its own.
+    let common = args.common.for_child(&scenario_file);
+    let mut vehicle_programs = Vec::with_capacity(members.len());
+    for member in &members {
+        let mut common = args.common.for_child(&member.scenario_file);
+        common.vehicle = member.endpoint.vehicle.clone();
+        let mut plant_args = match (&args.plant_exe, args.plant) {
+            (Some(_), _) | (None, PlantKind::Mavlink) => common.to_args(),
+            (None, PlantKind::Sim) => {
+                rlilc_plant::process::PlantArgs { common: common.clone(), wait: None, break_contract: None }
+                    .to_args()
+            }
+        };
+        plant_args.extend(args.plant_args.iter().cloned());
+        let plant_program = match &args.plant_exe {
+            Some(exe) => program(Role::Plant, exe, plant_args),
+            None => subcommand(Role::Plant, plant_args),
+        };
+        let controller_program = subcommand(
+            Role::Controller,
+            rlilc_controller::process::ControllerArgs {
+                common,
+                wait: None,
+                state_file: Some(member.state_file.clone()),
+                gains: args.gains.clone(),
+                await_gains: learning,
+            }
+            .to_args(),
+        );
+        vehicle_programs.push((plant_program, controller_program));
+    }
     let learner_program = subcommand(
         Role::Learner,
         LearnerArgs {
@@ -378,28 +457,31 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
 
     let mut run = Supervisor {
         args,
+        fifo,
         run_dir: run_dir.clone(),
         scenario,
         started,
+        members,
         children: Vec::new(),
-        inbox: Inbox { reports_sub, stats_sub, reports: Vec::new(), last_stats: None },
         recording,
         recorder_lost: false,
         why_failed: None,
     };
-    // The recorder first, so it records from the first sample; then the plant: it owns the
-    // clock; the controller starts flying as soon as it is up; the learner trains last.
-    let mut steps: Vec<(Role, &Program)> = Vec::new();
+    // The recorder first, so it records from the first sample; then each vehicle's plant (it
+    // owns the clock) and controller (it starts flying as soon as it is up); the learner last.
+    let mut steps: Vec<(Role, usize, &Program)> = Vec::new();
     if let Some(recorder) = &recorder_program {
-        steps.push((Role::Recorder, recorder));
+        steps.push((Role::Recorder, 0, recorder));
     }
-    steps.push((Role::Plant, &plant_program));
-    steps.push((Role::Controller, &controller_program));
+    for (k, (plant, controller)) in vehicle_programs.iter().enumerate() {
+        steps.push((Role::Plant, k, plant));
+        steps.push((Role::Controller, k, controller));
+    }
     if learning {
-        steps.push((Role::Learner, &learner_program));
+        steps.push((Role::Learner, 0, &learner_program));
     }
-    for (role, program) in steps {
-        if let Some(outcome) = run.start(role, program, &services)? {
+    for (role, member, program) in steps {
+        if let Some(outcome) = run.start(role, member, program)? {
             return Ok(outcome);
         }
     }
@@ -426,14 +508,41 @@ impl Inbox {
     }
 }
 
+/// One vehicle of the launch (a single-vehicle run has one).
+struct Member {
+    endpoint: Endpoint,
+    /// Its own scenario ([`Scenario::fleet_scenarios`]) and the file its processes read.
+    scenario: Scenario,
+    scenario_file: PathBuf,
+    state_file: PathBuf,
+    /// What log lines add to a role's name: "" alone, " of <vehicle>" in a fleet.
+    label: String,
+    services: Services,
+    inbox: Inbox,
+    /// Its controller has flown every iteration.
+    done: bool,
+}
+
+/// A child of the launch.
+struct Running {
+    role: Role,
+    /// The vehicle it serves ([`Supervisor::members`]; 0 for the recorder and the learner).
+    member: usize,
+    /// "plant", or "plant of quad-2" in a fleet: how log lines and the summary name it.
+    label: String,
+    child: Child,
+}
+
 /// The running launch.
 struct Supervisor<'a> {
     args: &'a LaunchArgs,
+    /// The `SCHED_FIFO` priority of plants and controllers (realtime, when asked for).
+    fifo: Option<i32>,
     run_dir: PathBuf,
     scenario: &'a Scenario,
     started: Instant,
-    children: Vec<(Role, Child)>,
-    inbox: Inbox,
+    members: Vec<Member>,
+    children: Vec<Running>,
     /// The recorder's file, when recording.
     recording: Option<PathBuf>,
     /// The recorder died before the end: the recording is incomplete.
@@ -444,69 +553,95 @@ struct Supervisor<'a> {
 
 impl Supervisor<'_> {
     /// Starts a child and waits until its services are up; `Some(outcome)` if the launch ends here.
-    fn start(&mut self, role: Role, program: &Program, services: &Services) -> Result<Option<Outcome>> {
-        let mut child = Child::spawn(role.name(), program)?;
-        log_line!("[launch] started {role} (pid {})", child.pid);
-        if let Some(priority) = program.fifo_priority {
-            match rlilc_contract::supervise::fifo_priority_of(child.pid) {
-                Some(p) if p == priority => log_line!("[launch] {role} runs at SCHED_FIFO {p}"),
-                _ => log_line!(
-                    "[launch] {role} could not get SCHED_FIFO {priority} (needs root, CAP_SYS_NICE or an \
-                     RLIMIT_RTPRIO of {priority}): it runs at normal priority"
-                ),
-            }
-        }
+    fn start(&mut self, role: Role, member: usize, program: &Program) -> Result<Option<Outcome>> {
+        let child = Child::spawn(role.name(), program)?;
+        let label = match role {
+            Role::Plant | Role::Controller => format!("{role}{}", self.members[member].label),
+            Role::Recorder | Role::Learner => role.name().to_string(),
+        };
+        log_line!("[launch] started {label} (pid {})", child.pid);
+        self.children.push(Running { role, member, label: label.clone(), child });
         let deadline = Instant::now() + Duration::from_secs_f64(self.args.ready_timeout);
         loop {
-            if let Some(exit) = child.poll() {
-                log_line!("[launch] {role} {exit} before it came up");
-                self.why_failed = Some(format!("the {role} {exit} before it came up"));
-                self.children.push((role, child));
+            // A vehicle started before may be flying (in lockstep, done) by now: a report left
+            // in the queue of a controller that exits is lost with its publisher.
+            self.drain()?;
+            let running = self.children.last_mut().expect("pushed above");
+            if let Some(exit) = running.child.poll() {
+                log_line!("[launch] {label} {exit} before it came up");
+                self.why_failed = Some(format!("the {label} {exit} before it came up"));
                 return self.finish(End::Failed).map(Some);
             }
-            if role.is_ready(services) {
-                self.children.push((role, child));
+            let ready = match role {
+                // The recorder opens every vehicle's ports, in fleet order.
+                Role::Recorder => self.members.iter().all(|m| role.is_ready(&m.services)),
+                _ => role.is_ready(&self.members[member].services),
+            };
+            if ready {
+                // Realtime priority from here on, not during its start (see `raise_to_fifo`).
+                let fifo = self.fifo.filter(|_| matches!(role, Role::Plant | Role::Controller));
+                if let Some(priority) = fifo {
+                    let pid = self.children.last().expect("pushed above").child.pid;
+                    rlilc_contract::supervise::raise_to_fifo(pid, priority);
+                    match rlilc_contract::supervise::fifo_priority_of(pid) {
+                        Some(p) if p == priority => log_line!("[launch] {label} runs at SCHED_FIFO {p}"),
+                        _ => log_line!(
+                            "[launch] {label} could not get SCHED_FIFO {priority} (needs root, CAP_SYS_NICE or an \
+                             RLIMIT_RTPRIO of {priority}): it runs at normal priority"
+                        ),
+                    }
+                }
                 return Ok(None);
             }
             if signals::stop_requested() {
-                self.children.push((role, child));
                 return self.finish(End::Interrupted).map(Some);
             }
             if Instant::now() > deadline {
                 let why =
-                    format!("the {role} did not bring its services up within {} s", self.args.ready_timeout);
+                    format!("the {label} did not bring its services up within {} s", self.args.ready_timeout);
                 log_line!("[launch] {why}");
                 self.why_failed = Some(why);
-                self.children.push((role, child));
                 return self.finish(End::Failed).map(Some);
             }
             std::thread::sleep(Duration::from_millis(2));
         }
     }
 
+    fn drain(&mut self) -> Result<()> {
+        self.members.iter_mut().try_for_each(|m| m.inbox.drain())
+    }
+
     /// Watches the children until the run ends one way or another.
     fn supervise(&mut self) -> Result<Outcome> {
         loop {
-            self.inbox.drain()?;
+            self.drain()?;
             if signals::stop_requested() {
                 log_line!("[launch] {}: stopping the pipeline", signals::describe());
                 return self.finish(End::Interrupted);
             }
-            // A learner that trained and deployed its gains is done; it may end before the run. A
-            // recorder already reported lost does not end it either.
+            // A learner that trained and deployed its gains is done; it may end before the run,
+            // as may a vehicle's controller that has flown its iterations. A recorder already
+            // reported lost does not end it either.
             let lost = self.recorder_lost;
+            let done: Vec<bool> = self.members.iter().map(|m| m.done).collect();
             let ended = self
                 .children
                 .iter_mut()
-                .filter(|(role, _)| !(lost && *role == Role::Recorder))
-                .filter(|(role, c)| !(*role == Role::Learner && c.exit.is_some_and(Exit::success)))
-                .find_map(|(role, c)| c.poll().map(|exit| (*role, c.pid, exit)))
-                .filter(|&(role, _, exit)| !(role == Role::Learner && exit.success()));
+                .filter(|r| !(lost && r.role == Role::Recorder))
+                .filter(|r| !(r.role == Role::Learner && r.child.exit.is_some_and(Exit::success)))
+                .filter(|r| !(r.role == Role::Controller && done[r.member]))
+                .find_map(|r| {
+                    r.child.poll().map(|exit| (r.role, r.member, r.label.clone(), r.child.pid, exit))
+                })
+                .filter(|&(role, _, _, _, exit)| !(role == Role::Learner && exit.success()));
             match ended {
-                Some((Role::Controller, _, exit)) if exit.success() => {
-                    return self.finish(End::Completed);
+                Some((Role::Controller, member, _, _, exit)) if exit.success() => {
+                    self.members[member].done = true;
+                    if self.members.iter().all(|m| m.done) {
+                        return self.finish(End::Completed);
+                    }
                 }
-                Some((Role::Recorder, pid, exit)) => {
+                Some((Role::Recorder, _, _, pid, exit)) => {
                     // An observer died: the flight goes on; the launch reports it at the end.
                     log_line!(
                         "[launch] recorder (pid {pid}) {exit}; the flight goes on, unrecorded from here \
@@ -517,9 +652,9 @@ impl Supervisor<'_> {
                         format!("the recorder (pid {pid}) {exit} during the run; the flight went on, unrecorded from there")
                     });
                 }
-                Some((role, pid, exit)) => {
-                    log_line!("[launch] {role} (pid {pid}) {exit}; stopping the pipeline");
-                    self.why_failed = Some(format!("the {role} (pid {pid}) {exit}"));
+                Some((_, _, label, pid, exit)) => {
+                    log_line!("[launch] {label} (pid {pid}) {exit}; stopping the pipeline");
+                    self.why_failed = Some(format!("the {label} (pid {pid}) {exit}"));
                     return self.finish(End::Failed);
                 }
                 None => {}
@@ -533,108 +668,137 @@ impl Supervisor<'_> {
     /// Stops what still runs and builds the outcome.
     fn finish(&mut self, end: End) -> Result<Outcome> {
         let already_ended: Vec<i32> =
-            self.children.iter_mut().filter_map(|(_, c)| c.poll().map(|_| c.pid)).collect();
+            self.children.iter_mut().filter_map(|r| r.child.poll().map(|_| r.child.pid)).collect();
         match end {
             End::Completed => {
-                // Collect the plant's final statistics before stopping it.
+                // Collect the plants' final statistics before stopping them.
                 let deadline = Instant::now() + Duration::from_secs(2);
-                while self.inbox.last_stats.is_none_or(|s| s.end_of_run == 0) && Instant::now() < deadline {
-                    self.inbox.drain()?;
+                while self.members.iter().any(|m| m.inbox.last_stats.is_none_or(|s| s.end_of_run == 0))
+                    && Instant::now() < deadline
+                {
+                    self.drain()?;
                     std::thread::sleep(Duration::from_millis(2));
                 }
-                for (_, child) in self.children.iter_mut().filter(|(role, _)| *role != Role::Recorder) {
-                    child.stop(STOP_GRACE);
+                for r in self.children.iter_mut().filter(|r| r.role != Role::Recorder) {
+                    r.child.stop(STOP_GRACE);
                 }
             }
             End::Failed | End::Interrupted => {
                 if end == End::Interrupted {
                     // A terminal's Ctrl-C reached the children already; a `kill` of the launcher
                     // did not: forward it.
-                    for (_, child) in &mut self.children {
-                        child.signal(libc::SIGINT);
+                    for r in &mut self.children {
+                        r.child.signal(libc::SIGINT);
                     }
                 }
-                // Everyone but the plant first; the plant keeps flying (its failsafe once commands
-                // stop) for the grace period, then stops too.
+                // Everyone but the plants first; the plants keep flying (their failsafe once
+                // commands stop) for the grace period, then stop too.
                 let loop_or_observer = |role: Role| matches!(role, Role::Plant | Role::Recorder);
-                for (_, child) in self.children.iter_mut().filter(|(role, _)| !loop_or_observer(*role)) {
-                    child.stop(STOP_GRACE);
+                for r in self.children.iter_mut().filter(|r| !loop_or_observer(r.role)) {
+                    r.child.stop(STOP_GRACE);
                 }
                 // A lockstep plant engages its failsafe only after waiting lockstep_timeout_s for
                 // the command that never comes: the grace starts from there.
                 let timing = &self.scenario.timing;
                 let grace = self.args.failsafe_grace
                     + if timing.clock == Clock::Lockstep { timing.lockstep_timeout_s } else { 0.0 };
-                if let Some((_, plant)) = self.children.iter_mut().find(|(role, _)| *role == Role::Plant)
-                    && plant.poll().is_none()
-                {
+                let plants_flying =
+                    self.children.iter_mut().any(|r| r.role == Role::Plant && r.child.poll().is_none());
+                if plants_flying {
                     std::thread::sleep(Duration::from_secs_f64(grace));
-                    plant.stop(STOP_GRACE);
+                    for r in self.children.iter_mut().filter(|r| r.role == Role::Plant) {
+                        r.child.stop(STOP_GRACE);
+                    }
                 }
             }
         }
         // The recorder last, once everything it records has stopped publishing; it may still be
         // writing out a backlog (lockstep runs faster than JSON encoding).
-        if let Some((_, recorder)) = self.children.iter_mut().find(|(role, _)| *role == Role::Recorder) {
-            recorder.stop(RECORDER_STOP_GRACE);
+        if let Some(r) = self.children.iter_mut().find(|r| r.role == Role::Recorder) {
+            r.child.stop(RECORDER_STOP_GRACE);
         }
-        self.inbox.drain()?;
+        self.drain()?;
         let mut failed = end == End::Failed || self.recorder_lost;
-        for (_, child) in self.children.iter().filter(|(_, c)| !already_ended.contains(&c.pid)) {
-            if let Some(exit) = child.exit
+        for r in self.children.iter().filter(|r| !already_ended.contains(&r.child.pid)) {
+            if let Some(exit) = r.child.exit
                 && !exit.success()
                 && exit != Exit::Signal(libc::SIGTERM)
             {
-                log_line!("[launch] {} (pid {}) {exit}", child.role, child.pid);
+                log_line!("[launch] {} (pid {}) {exit}", r.label, r.child.pid);
                 self.why_failed
-                    .get_or_insert_with(|| format!("the {} (pid {}) {exit}", child.role, child.pid));
+                    .get_or_insert_with(|| format!("the {} (pid {}) {exit}", r.label, r.child.pid));
                 failed = true;
             }
         }
-        let mut summary = self.summary();
-        (summary.status, summary.status_reason) = match end {
+        let (status, status_reason) = match end {
             End::Interrupted => (Status::Interrupted, Some(format!("stopped by {}", signals::describe()))),
             _ if failed => (Status::Failed, self.why_failed.clone()),
             _ => (Status::Completed, None),
         };
-        if end == End::Completed {
-            summary.baselines = crate::summary::Baselines::compute(self.scenario, &self.inbox.reports);
-            let learned = self.run_dir.join(rlilc_learner::process::LEARNED_GAINS_FILE);
-            summary.learned = rlilc_contract::gains_file::LearnedGains::read(&learned).ok();
+        let learned = self.run_dir.join(rlilc_learner::process::LEARNED_GAINS_FILE);
+        let learned = rlilc_contract::gains_file::LearnedGains::read(&learned).ok();
+        let mut vehicles: Vec<Summary> = (0..self.members.len()).map(|k| self.summary(k)).collect();
+        for summary in &mut vehicles {
+            (summary.status, summary.status_reason) = (status, status_reason.clone());
+            summary.learned = learned.clone().filter(|_| end == End::Completed);
         }
+        if end == End::Completed {
+            for (summary, member) in vehicles.iter_mut().zip(&self.members) {
+                summary.baselines =
+                    crate::summary::Baselines::compute(&member.scenario, &member.inbox.reports);
+            }
+        }
+        let summaries = Summaries {
+            status,
+            status_reason,
+            wall_time_s: self.started.elapsed().as_secs_f64(),
+            processes: self.children.iter().map(process_use).collect(),
+            recording: vehicles[0].recording.clone(),
+            vehicles,
+        };
         Ok(match end {
-            End::Interrupted => Outcome::Interrupted(summary),
-            _ if failed => Outcome::ChildFailed(summary),
-            _ => Outcome::Completed(summary),
+            End::Interrupted => Outcome::Interrupted(summaries),
+            _ if failed => Outcome::ChildFailed(summaries),
+            _ => Outcome::Completed(summaries),
         })
     }
 
-    fn summary(&self) -> Summary {
+    /// The summary of vehicle `k`: its plant and controller, and (alone) the shared processes.
+    fn summary(&self, k: usize) -> Summary {
+        let member = &self.members[k];
+        let alone = self.members.len() == 1;
         let processes = self
             .children
             .iter()
-            .map(|(role, c)| ProcessUse {
-                role: role.name().to_string(),
-                cpu_s: c.cpu.as_secs_f64(),
-                wall_s: c.ran.as_secs_f64(),
-                exit: c.exit.map(|e| e.to_string()).unwrap_or_else(|| "running".into()),
-            })
+            .filter(|r| alone || (r.member == k && matches!(r.role, Role::Plant | Role::Controller)))
+            .map(|r| ProcessUse { role: r.role.name().to_string(), ..process_use(r) })
             .collect();
-        let s = self.scenario;
+        let s = &member.scenario;
         let mut summary = Summary::new(
             s.timing.clock.name(),
             s.run.method.name(),
             s.seed,
             s.u1_bias_n(),
-            &self.inbox.reports,
-            self.inbox.last_stats.as_ref(),
+            &member.inbox.reports,
+            member.inbox.last_stats.as_ref(),
             self.started.elapsed().as_secs_f64(),
             processes,
         );
+        summary.vehicle = member.endpoint.vehicle.clone();
         summary.recording = self.recording.as_ref().map(|p| p.display().to_string());
         summary.recording_incomplete = self.recorder_lost;
         summary.planned_iterations = s.run.iterations;
         summary
+    }
+}
+
+/// How a child used the machine, named by its label.
+fn process_use(r: &Running) -> ProcessUse {
+    ProcessUse {
+        role: r.label.clone(),
+        cpu_s: r.child.cpu.as_secs_f64(),
+        wall_s: r.child.ran.as_secs_f64(),
+        exit: r.child.exit.map(|e| e.to_string()).unwrap_or_else(|| "running".into()),
     }
 }
 

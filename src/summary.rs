@@ -73,6 +73,8 @@ pub struct Summary {
     pub status: Status,
     /// Why it did not complete (the process and its exit, or the signal).
     pub status_reason: Option<String>,
+    /// The vehicle id (its services are `rlilc/v1/<vehicle>/...`).
+    pub vehicle: String,
     /// Iterations the run was to fly.
     pub planned_iterations: u32,
     /// "lockstep" or "realtime".
@@ -217,6 +219,7 @@ impl Summary {
         Self {
             status: Status::Completed,
             status_reason: None,
+            vehicle: rlilc_contract::services::DEFAULT_VEHICLE.to_string(),
             planned_iterations: reports.len() as u32,
             clock: clock.to_string(),
             method: method.to_string(),
@@ -422,6 +425,129 @@ impl Summary {
             } else {
                 let _ = writeln!(out, "  recording: {path} (rlilc report {path})");
             }
+        }
+        out
+    }
+}
+
+/// What a launch ends with: one vehicle's [`Summary`], or a fleet's, one per vehicle.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summaries {
+    /// How the run ended (every vehicle's summary says the same).
+    pub status: Status,
+    /// Why it did not complete.
+    pub status_reason: Option<String>,
+    /// Launch to end [s].
+    pub wall_time_s: f64,
+    /// Every child of the launch, named "plant of <vehicle>" and so on in a fleet.
+    pub processes: Vec<ProcessUse>,
+    /// The recording, which holds every vehicle (`/<vehicle>/state`, ... in a fleet).
+    pub recording: Option<String>,
+    /// One per vehicle, in fleet order.
+    pub vehicles: Vec<Summary>,
+}
+
+impl Summaries {
+    /// The first number that is not finite, in any vehicle's summary.
+    pub fn non_finite(&self) -> Option<String> {
+        let alone = self.vehicles.len() == 1;
+        self.vehicles.iter().find_map(|v| {
+            let what = v.non_finite()?;
+            Some(if alone { what } else { format!("vehicle {}: {what}", v.vehicle) })
+        })
+    }
+
+    /// The JSON of `--summary-json`: one vehicle's summary as it always was, or the fleet's
+    /// (every field of this struct, each vehicle's summary under `vehicles`).
+    pub fn to_json(&self) -> serde_json::Value {
+        let json = match self.vehicles.as_slice() {
+            [alone] => serde_json::to_value(alone),
+            _ => serde_json::to_value(self),
+        };
+        json.expect("a summary serializes")
+    }
+
+    /// The human-readable summary: one vehicle's in full; a fleet's as a row per vehicle.
+    pub fn render(&self) -> String {
+        if let [alone] = self.vehicles.as_slice() {
+            return alone.render();
+        }
+        let mut out = String::new();
+        let Some(first) = self.vehicles.first() else { return out };
+        let _ = writeln!(
+            out,
+            "\nrlilc: a fleet of {} vehicles, {} over {} clock",
+            self.vehicles.len(),
+            first.method,
+            first.clock
+        );
+        if self.status != Status::Completed {
+            let _ = writeln!(
+                out,
+                "  {}: {}",
+                if self.status == Status::Failed { "FAILED" } else { "INTERRUPTED" },
+                self.status_reason.as_deref().unwrap_or("see the log above")
+            );
+        }
+        if let Some(l) = &first.learned {
+            let _ = writeln!(
+                out,
+                "  learned gains ({:.2}, {:.2}), reward {:.3} (trained on {}'s scenario), deployed to every vehicle",
+                l.kp, l.kd, l.reward, first.vehicle
+            );
+        }
+        let width = self.vehicles.iter().map(|v| v.vehicle.len()).max().unwrap_or(0).max(7);
+        let _ = writeln!(
+            out,
+            "  {:<width$}  {:>20}  {:>6}  {:>5}  {:>11}  {:>10}  {:>8}  {:>11}  {:>7}  {:>8}",
+            "vehicle",
+            "seed",
+            "bias N",
+            "iters",
+            "E_0 [m s]",
+            "E_last",
+            "E_last/E_0",
+            "loop p99",
+            "misses",
+            "failsafe"
+        );
+        for v in &self.vehicles {
+            let (e0, last) = match (v.iterations.first(), v.iterations.last()) {
+                (Some(a), Some(b)) => (format!("{:.4}", a.total_error), format!("{:.4}", b.total_error)),
+                _ => ("-".into(), "-".into()),
+            };
+            let reduction = v.iterations.last().map(|r| format!("{:.4}", r.reduction)).unwrap_or("-".into());
+            let misses = v.deadline_misses.map(|m| m.to_string()).unwrap_or("-".into());
+            let _ = writeln!(
+                out,
+                "  {:<width$}  {:>20}  {:>6.3}  {:>2}/{:<2}  {:>11}  {:>10}  {:>10}  {:>8.1} us  {:>7}  {:>8}",
+                v.vehicle,
+                v.seed,
+                v.u1_bias_n,
+                v.iterations.len(),
+                v.planned_iterations,
+                e0,
+                last,
+                reduction,
+                v.latency_ns.p99 as f64 / 1e3,
+                misses,
+                v.failsafe_entries
+            );
+        }
+        let cpu: Vec<String> =
+            self.processes.iter().map(|p| format!("{} {:.2} s CPU", p.role, p.cpu_s)).collect();
+        let _ = writeln!(out, "  wall time {:.2} s; {}", self.wall_time_s, cpu.join(", "));
+        if let Some(path) = &self.recording {
+            let incomplete = if first.recording_incomplete {
+                " INCOMPLETE: the recorder died during the run;"
+            } else {
+                ""
+            };
+            let _ = writeln!(
+                out,
+                "  recording: {path}{incomplete} every vehicle's channels (rlilc report {path} --vehicle {})",
+                first.vehicle
+            );
         }
         out
     }

@@ -98,6 +98,8 @@ pub enum Override {
     PlantWait(WaitStrategy),
     /// `timing.controller_wait`.
     ControllerWait(WaitStrategy),
+    /// `fleet.vehicles`.
+    Vehicles(u32),
 }
 
 impl Override {
@@ -110,6 +112,7 @@ impl Override {
             Self::Method(_) => "run.method",
             Self::PlantWait(_) => "timing.plant_wait",
             Self::ControllerWait(_) => "timing.controller_wait",
+            Self::Vehicles(_) => "fleet.vehicles",
         }
     }
 
@@ -121,6 +124,7 @@ impl Override {
             Self::Method(m) => scenario.run.method = m,
             Self::PlantWait(w) => scenario.timing.plant_wait = w,
             Self::ControllerWait(w) => scenario.timing.controller_wait = w,
+            Self::Vehicles(n) => scenario.fleet.vehicles = n,
         }
     }
 }

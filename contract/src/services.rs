@@ -218,6 +218,28 @@ impl Endpoint {
         Ok(())
     }
 
+    /// The endpoints of a fleet of `vehicles` with this id, in the same domain: the first is this
+    /// one. An id ending in a number counts on from it (`quad0`, `quad1`, `quad2`, the width
+    /// kept: `uav07`, `uav08`); any other id gets the vehicle's 1-based number (`alpha`,
+    /// `alpha-2`, `alpha-3`). One vehicle is this endpoint alone: a single-vehicle run is a
+    /// fleet of one. Each id is validated.
+    pub fn fleet(&self, vehicles: u32) -> Result<Vec<Endpoint>, String> {
+        let stem = self.vehicle.trim_end_matches(|c: char| c.is_ascii_digit());
+        let digits = &self.vehicle[stem.len()..];
+        let first: Option<u64> = if digits.len() <= 18 { digits.parse().ok() } else { None };
+        (0..vehicles.max(1) as u64)
+            .map(|k| {
+                let vehicle = match first {
+                    _ if k == 0 => self.vehicle.clone(),
+                    Some(n) => format!("{stem}{:0width$}", n + k, width = digits.len()),
+                    None => format!("{}-{}", self.vehicle, k + 1),
+                };
+                let member = Endpoint { domain: self.domain.clone(), vehicle };
+                member.validate().map(|()| member)
+            })
+            .collect()
+    }
+
     /// The full name of a service of this vehicle.
     pub fn service_name(&self, service: &str) -> String {
         format!("rlilc/{CONTRACT_VERSION}/{}/{service}", self.vehicle)
@@ -608,6 +630,20 @@ pub const WARM_UP_EVERY_POLLS: u32 = 1024;
 #[cfg(test)]
 mod tests {
     use std::path::Path;
+
+    #[test]
+    fn a_fleet_counts_on_from_the_first_vehicle_id() {
+        let ids = |vehicle: &str, n: u32| -> Result<Vec<String>, String> {
+            let endpoint = super::Endpoint { vehicle: vehicle.into(), ..Default::default() };
+            Ok(endpoint.fleet(n)?.into_iter().map(|e| e.vehicle).collect())
+        };
+        assert_eq!(ids("quad0", 3).unwrap(), ["quad0", "quad1", "quad2"]);
+        assert_eq!(ids("uav07", 4).unwrap(), ["uav07", "uav08", "uav09", "uav10"]);
+        assert_eq!(ids("alpha", 2).unwrap(), ["alpha", "alpha-2"]);
+        assert_eq!(ids("alpha", 1).unwrap(), ["alpha"]);
+        let long = "v".repeat(47);
+        assert!(ids(&long, 2).unwrap_err().contains("1-48 characters"));
+    }
 
     fn manifest(path: &Path) -> toml::Table {
         let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));

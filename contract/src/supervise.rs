@@ -81,15 +81,30 @@ pub struct Program {
     /// Run at `SCHED_IDLE`: only on CPU time nothing else wants, preempted at once when a
     /// normal process wakes (the learner beside a realtime flight).
     pub background: bool,
-    /// Run at `SCHED_FIFO` with this priority if the system allows it (otherwise at normal
-    /// priority: see [`fifo_priority_of`]).
-    pub fifo_priority: Option<i32>,
     /// A descriptor of this process the child inherits under the same number (close-on-exec
     /// cleared on exactly that one); its number goes into `args`.
     pub inherit_fd: Option<RawFd>,
     /// Give the child a pipe as stdout, for [`Child::take_stdout`] (otherwise it shares this
     /// process's stdout).
     pub pipe_stdout: bool,
+}
+
+/// Puts every thread of process `pid` at `SCHED_FIFO` `priority`, if the system allows it (root,
+/// `CAP_SYS_NICE` or an `RLIMIT_RTPRIO` that allows it); [`fifo_priority_of`] says whether it
+/// took. The launcher raises a loop process once it is up, not at its start: a process starting
+/// up at `SCHED_FIFO` on a CPU it shares with a flying one (a fleet's vehicles) holds that CPU
+/// for its whole start (tens of milliseconds of loading and opening services), and the flying
+/// one misses its deadlines meanwhile.
+pub fn raise_to_fifo(pid: i32, priority: i32) {
+    let param = libc::sched_param { sched_priority: priority };
+    let threads: Vec<i32> = std::fs::read_dir(format!("/proc/{pid}/task"))
+        .map(|dir| dir.flatten().filter_map(|t| t.file_name().to_str()?.parse().ok()).collect())
+        .unwrap_or_else(|_| vec![pid]);
+    for tid in threads {
+        // SAFETY: a plain syscall on a thread id with a parameter on the stack; a refusal is
+        // read back by the caller.
+        unsafe { libc::sched_setscheduler(tid, libc::SCHED_FIFO, &param) };
+    }
 }
 
 /// The `SCHED_FIFO` priority process `pid` runs at, if it does.
@@ -201,17 +216,6 @@ impl Child {
             command.stdout(Stdio::piped());
         }
         tie_to_parent(&mut command, program.cpu, program.inherit_fd);
-        if let Some(priority) = program.fifo_priority {
-            // SAFETY: sched_setscheduler is async-signal-safe. A refusal (no permission) is not
-            // an error: the launcher reads the policy back and says so.
-            unsafe {
-                command.pre_exec(move || {
-                    let param = libc::sched_param { sched_priority: priority };
-                    libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
-                    Ok(())
-                });
-            }
-        }
         if program.background {
             // SAFETY: sched_setscheduler is async-signal-safe; the parameter lives on the stack.
             unsafe {

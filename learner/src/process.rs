@@ -109,7 +109,11 @@ pub fn main(args: LearnerArgs) -> ExitCode {
     }
 }
 
-fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<()> {
+fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> {
+    // A fleet's learner trains on its first vehicle's scenario (publishing its progress on that
+    // vehicle's services) and deploys the result to every vehicle.
+    let vehicles = endpoint.fleet(fleet.fleet.vehicles).map_err(anyhow::Error::msg)?;
+    let scenario = &fleet.fleet_scenarios()?.remove(0);
     let threads =
         args.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     let mut env: Box<dyn Environment> = match args.env {
@@ -266,11 +270,19 @@ fn run(args: &LearnerArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<(
     log_line!("[learner] results in {}", out.display());
 
     if args.deploy {
-        let response = live::deploy(endpoint, kp, kd)?;
-        log_line!(
-            "[learner] deployed ({kp:.2}, {kd:.2}): the controller applies them from iteration {}",
-            response.applies_from_iteration
-        );
+        for vehicle in &vehicles {
+            let response = live::deploy(vehicle, kp, kd)
+                .with_context(|| format!("deploy to vehicle {}", vehicle.vehicle))?;
+            let whose = if vehicles.len() > 1 {
+                format!("{}'s controller", vehicle.vehicle)
+            } else {
+                "the controller".into()
+            };
+            log_line!(
+                "[learner] deployed ({kp:.2}, {kd:.2}): {whose} applies them from iteration {}",
+                response.applies_from_iteration
+            );
+        }
     }
     Ok(())
 }

@@ -158,6 +158,8 @@ enum Item {
 #[derive(Debug, Clone, Copy)]
 struct Received {
     log_ns: u64,
+    /// Which vehicle of the fleet (0 for one vehicle).
+    vehicle: usize,
     /// iceoryx2 id of the publisher that sent it.
     origin: u128,
     item: Item,
@@ -198,10 +200,12 @@ impl Inbox {
         })
     }
 
-    /// Takes every queued sample, appending to `batch`; then says how far it got.
-    fn drain(&mut self, batch: &mut Vec<Received>, backlog: usize) -> Result<(), IpcError> {
+    /// Takes every queued sample of fleet vehicle `vehicle`, appending to `batch`; then says
+    /// how far it got.
+    fn drain(&mut self, vehicle: usize, batch: &mut Vec<Received>, backlog: usize) -> Result<(), IpcError> {
         fn take<T: Payload + Copy>(
             sub: &Subscriber<T>,
+            vehicle: usize,
             batch: &mut Vec<Received>,
             wrap: fn(T) -> Item,
             what: &str,
@@ -210,18 +214,19 @@ impl Inbox {
             // that all arrived within the last millisecond anyway.
             let log_ns = now_ns();
             while let Some(sample) = sub.receive().ipc(|| format!("receive {what}"))? {
-                batch.push(Received { log_ns, origin: sample.origin().value(), item: wrap(*sample) });
+                let origin = sample.origin().value();
+                batch.push(Received { log_ns, vehicle, origin, item: wrap(*sample) });
             }
             Ok(())
         }
         let before = batch.len();
         // The fast streams first, so their queues are emptied soonest.
-        take(&self.state, batch, Item::State, "state")?;
-        take(&self.command, batch, Item::Command, "command")?;
-        take(&self.loop_stats, batch, Item::LoopStats, "loop stats")?;
-        take(&self.iteration_report, batch, Item::IterationReport, "iteration report")?;
-        take(&self.current_gains, batch, Item::CurrentGains, "current gains")?;
-        take(&self.learner_progress, batch, Item::LearnerProgress, "learner progress")?;
+        take(&self.state, vehicle, batch, Item::State, "state")?;
+        take(&self.command, vehicle, batch, Item::Command, "command")?;
+        take(&self.loop_stats, vehicle, batch, Item::LoopStats, "loop stats")?;
+        take(&self.iteration_report, vehicle, batch, Item::IterationReport, "iteration report")?;
+        take(&self.current_gains, vehicle, batch, Item::CurrentGains, "current gains")?;
+        take(&self.learner_progress, vehicle, batch, Item::LearnerProgress, "learner progress")?;
         let (mut state, mut command) = (None, None);
         for r in &batch[before..] {
             match r.item {
@@ -247,14 +252,15 @@ impl Inbox {
     }
 }
 
-/// True while the plant or the controller still has its publisher (a process that exits
-/// removes its ports; one killed is swept by the next node created in the domain).
-fn publishers_alive(services: &Services) -> bool {
-    services.state.publishers() > 0 || services.command.publishers() > 0
+/// True while a plant or a controller still has its publisher (a process that exits removes
+/// its ports; one killed is swept by the next node created in the domain).
+fn publishers_alive(fleet: &[Services]) -> bool {
+    fleet.iter().any(|services| services.state.publishers() > 0 || services.command.publishers() > 0)
 }
 
-/// What the run metadata says.
-fn run_info(scenario: &Scenario, endpoint: &Endpoint) -> RunInfo {
+/// What the run metadata says. `fleet`: each vehicle's endpoint and scenario (one for a single
+/// vehicle).
+fn run_info(scenario: &Scenario, endpoint: &Endpoint, fleet: &[(Endpoint, Scenario)]) -> RunInfo {
     let started_ns = now_ns();
     let unix_ns = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -267,6 +273,7 @@ fn run_info(scenario: &Scenario, endpoint: &Endpoint) -> RunInfo {
         ("mcap_version", mcap::VERSION.to_string()),
         ("domain", endpoint.domain.clone()),
         ("vehicle", endpoint.vehicle.clone()),
+        ("vehicles", fleet.iter().map(|(e, _)| e.vehicle.as_str()).collect::<Vec<_>>().join(",")),
         ("services", endpoint.service_name("*")),
         ("clock", scenario.timing.clock.name().to_string()),
         ("method", scenario.run.method.name().to_string()),
@@ -281,7 +288,11 @@ fn run_info(scenario: &Scenario, endpoint: &Endpoint) -> RunInfo {
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    RunInfo { scenario_toml: scenario.to_toml(), metadata: m, started_ns }
+    let fleet = match fleet {
+        [_] => Vec::new(),
+        fleet => fleet.iter().map(|(e, s)| (e.vehicle.clone(), s.to_toml())).collect(),
+    };
+    RunInfo { scenario_toml: scenario.to_toml(), metadata: m, started_ns, fleet }
 }
 
 /// What the writer thread reports at the end.
@@ -338,12 +349,12 @@ fn write_loop(
         {
             for r in &batch {
                 let event = match r.item {
-                    Item::State(m) => writer.write_from(r.log_ns, &m, r.origin)?,
-                    Item::Command(m) => writer.write_from(r.log_ns, &m, r.origin)?,
-                    Item::LoopStats(m) => writer.write_from(r.log_ns, &m, r.origin)?,
-                    Item::IterationReport(m) => writer.write_from(r.log_ns, &m, r.origin)?,
-                    Item::CurrentGains(m) => writer.write_from(r.log_ns, &m, r.origin)?,
-                    Item::LearnerProgress(m) => writer.write_from(r.log_ns, &m, r.origin)?,
+                    Item::State(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
+                    Item::Command(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
+                    Item::LoopStats(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
+                    Item::IterationReport(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
+                    Item::CurrentGains(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
+                    Item::LearnerProgress(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
                 };
                 if let Some(e) = event {
                     // Every break is in the file; the log names the first few.
@@ -375,8 +386,12 @@ fn write_loop(
 
 /// Records until SIGINT/SIGTERM.
 pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Duration) -> Result<()> {
+    // A fleet's recorder records every vehicle into the one file (see `RunInfo::fleet`).
+    let endpoints = endpoint.fleet(scenario.fleet.vehicles).map_err(anyhow::Error::msg)?;
+    let fleet: Vec<(Endpoint, Scenario)> = endpoints.into_iter().zip(scenario.fleet_scenarios()?).collect();
     let node = endpoint.node("recorder")?;
-    let services = Services::open(&node, endpoint)?;
+    let services: Vec<Services> =
+        fleet.iter().map(|(e, _)| Services::open(&node, e)).collect::<Result<_, _>>()?;
     let file = std::fs::OpenOptions::new()
         .write(true)
         .create_new(true)
@@ -384,11 +399,12 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
         .with_context(|| format!("create {}", output.display()))?;
     let writer = RecordingWriter::create(
         BufWriter::with_capacity(1 << 18, file),
-        &run_info(scenario, endpoint),
+        &run_info(scenario, endpoint, &fleet),
         WriterOptions::default(),
     )
     .with_context(|| format!("start {}", output.display()))?;
-    let mut inbox = Inbox::open(&services)?;
+    // In fleet order: the launcher takes the last vehicle's state subscriber as "up".
+    let mut inboxes: Vec<Inbox> = services.iter().map(Inbox::open).collect::<Result<_, _>>()?;
 
     let (tx, rx) = mpsc::channel::<Vec<Received>>();
     let backlog = Arc::new(AtomicUsize::new(0));
@@ -416,9 +432,10 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
             }
         })
         .context("start the writer thread")?;
+    let recorded: Vec<String> = fleet.iter().map(|(e, _)| e.service_name("*")).collect();
     log_line!(
         "[recorder] up: recording {} into {}, polling every {:.1} ms",
-        endpoint.service_name("*"),
+        recorded.join(", "),
         output.display(),
         poll.as_secs_f64() * 1e3
     );
@@ -444,7 +461,9 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
         paused = if paused { held + RESUME_MARGIN >= MAX_BACKLOG } else { held >= MAX_BACKLOG };
         if !paused {
             let mut batch = Vec::with_capacity(capacity);
-            if let Err(e) = inbox.drain(&mut batch, held) {
+            let drained =
+                inboxes.iter_mut().enumerate().try_for_each(|(k, inbox)| inbox.drain(k, &mut batch, held));
+            if let Err(e) = drained {
                 break Err(anyhow::Error::from(e));
             }
             if !batch.is_empty() {

@@ -10,6 +10,7 @@ use crate::json::{DecodeError, Record};
 use crate::writer::{RUN_METADATA, SCENARIO_ATTACHMENT, SUMMARY_METADATA};
 use mcap::records::Record as McapRecord;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use rlilc_contract::config::Scenario;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -380,6 +381,102 @@ impl Recording {
         self.metadata.get(SUMMARY_METADATA)
     }
 
+    /// The vehicles of a fleet's recording, in fleet order (empty for one vehicle's, whose
+    /// channels are `/state` and so on).
+    pub fn vehicles(&self) -> Vec<String> {
+        let mut vehicles: Vec<String> = Vec::new();
+        for c in self.channels.values() {
+            if let Some(v) = c.metadata.get("vehicle")
+                && !vehicles.contains(v)
+            {
+                vehicles.push(v.clone());
+            }
+        }
+        vehicles
+    }
+
+    /// One vehicle of a fleet's recording, as if it had been recorded alone: its channels under
+    /// their single-vehicle names (`/quad1/state` as `/state`), the gap log's entries of its
+    /// channels, its scenario, and the recorder's counts of its channels. `None` if the file
+    /// holds no such vehicle.
+    pub fn vehicle(&self, vehicle: &str) -> Option<Recording> {
+        let prefix = format!("/{vehicle}");
+        let gaps = self.channel_id(Topic::Gaps.name());
+        let channels: BTreeMap<u16, ChannelInfo> = self
+            .channels
+            .iter()
+            .filter_map(|(id, c)| {
+                let topic = if Some(*id) == gaps {
+                    c.topic.clone()
+                } else {
+                    c.topic.strip_prefix(&prefix)?.to_string()
+                };
+                topic.starts_with('/').then(|| (*id, ChannelInfo { topic, ..c.clone() }))
+            })
+            .collect();
+        if channels.len() <= 1 {
+            return None;
+        }
+        let mine = |m: &RawMessage| {
+            if Some(m.channel) != gaps {
+                return channels.contains_key(&m.channel);
+            }
+            let topic = serde_json::from_slice::<serde_json::Value>(&m.data).ok();
+            topic
+                .as_ref()
+                .and_then(|t| t["topic"].as_str())
+                .is_some_and(|t| t.starts_with(&format!("{prefix}/")))
+        };
+        let rename = |m: &RawMessage| {
+            if Some(m.channel) != gaps {
+                return m.clone();
+            }
+            let data =
+                String::from_utf8_lossy(&m.data).replacen(&format!("\"{prefix}/"), "\"/", 1).into_bytes();
+            RawMessage { data, ..m.clone() }
+        };
+        let messages = self.messages.iter().filter(|m| mine(m)).map(rename).collect();
+        let mut metadata = self.metadata.clone();
+        if let Some(run) = metadata.get_mut(RUN_METADATA) {
+            run.insert("vehicle".into(), vehicle.into());
+        }
+        if let Some(summary) = metadata.get_mut(SUMMARY_METADATA) {
+            let own: BTreeMap<String, String> = summary
+                .iter()
+                .filter_map(|(k, v)| Some((k.strip_prefix(&prefix)?.to_string(), v.clone())))
+                .collect();
+            for total in ["gaps", "missing", "messages"] {
+                let sum: u64 = own
+                    .iter()
+                    .filter(|(k, _)| k.ends_with(&format!(".{total}")))
+                    .filter_map(|(_, v)| v.parse::<u64>().ok())
+                    .sum();
+                summary.insert(total.into(), sum.to_string());
+            }
+            summary.retain(|k, _| !k.starts_with('/'));
+            summary.extend(own);
+        }
+        let mut attachments = self.attachments.clone();
+        if let Some(own) = self.attachments.get(&format!("{vehicle}/{SCENARIO_ATTACHMENT}")) {
+            attachments.insert(SCENARIO_ATTACHMENT.into(), own.clone());
+            let seed =
+                std::str::from_utf8(&own.1).ok().and_then(|t| Scenario::from_toml(t, "recording").ok());
+            if let (Some(run), Some(scenario)) = (metadata.get_mut(RUN_METADATA), seed) {
+                run.insert("seed".into(), scenario.seed.to_string());
+            }
+        }
+        Some(Recording {
+            channels,
+            messages,
+            metadata,
+            attachments,
+            chunks: self.chunks,
+            finished: self.finished,
+            damage: self.damage.clone(),
+            header_seen: self.header_seen,
+        })
+    }
+
     /// The effective scenario the run flew, as TOML.
     pub fn scenario_toml(&self) -> Option<&str> {
         self.attachments.get(SCENARIO_ATTACHMENT).and_then(|(_, d)| std::str::from_utf8(d).ok())
@@ -424,7 +521,49 @@ mod tests {
     fn run_info() -> RunInfo {
         let mut metadata = BTreeMap::new();
         metadata.insert("clock".to_string(), "lockstep".to_string());
-        RunInfo { scenario_toml: "seed = 3\n".into(), metadata, started_ns: 5 }
+        RunInfo { scenario_toml: "seed = 3\n".into(), metadata, started_ns: 5, fleet: Vec::new() }
+    }
+
+    /// A fleet's file: a channel set per vehicle, one gap log; each vehicle reads back as if
+    /// recorded alone, its gaps, counts and scenario its own.
+    #[test]
+    fn each_vehicle_of_a_fleet_reads_back_as_if_recorded_alone() {
+        let fleet =
+            vec![("a".to_string(), "seed = 7\n".to_string()), ("b".to_string(), "seed = 8\n".to_string())];
+        let file = SharedFile::default();
+        let mut w =
+            RecordingWriter::create(file.clone(), &RunInfo { fleet, ..run_info() }, WriterOptions::default())
+                .unwrap();
+        for seq in 0..10 {
+            w.write_vehicle(0, seq * 10_000_000, &state(seq), 1).unwrap();
+        }
+        for seq in [0, 1, 2, 5, 6] {
+            let gap = w.write_vehicle(1, seq * 10_000_000 + 1, &state(seq), 2).unwrap();
+            assert_eq!(gap.map(|g| g.topic), (seq == 5).then(|| "/b/state".to_string()));
+        }
+        w.finish("test").unwrap();
+        let rec = Recording::from_bytes(&file.bytes()).unwrap();
+        assert_eq!(rec.vehicles(), ["a", "b"]);
+        assert!(rec.channel_id("/a/state").is_some() && rec.channel_id("/state").is_none());
+        assert_eq!(rec.summary().unwrap()["/b/state.gaps"], "1");
+        let (a, b) = (rec.vehicle("a").unwrap(), rec.vehicle("b").unwrap());
+        assert_eq!((a.count(Topic::State), b.count(Topic::State)), (10, 5));
+        assert_eq!((a.count(Topic::Gaps), b.count(Topic::Gaps)), (0, 1));
+        let gap: serde_json::Value =
+            serde_json::from_slice(&b.raw(Topic::Gaps.name()).next().unwrap().data).unwrap();
+        assert_eq!(gap["topic"], "/state");
+        assert_eq!(
+            (a.summary().unwrap()["gaps"].as_str(), b.summary().unwrap()["gaps"].as_str()),
+            ("0", "1")
+        );
+        assert_eq!(b.summary().unwrap()["/state.missing"], "2");
+        assert_eq!((a.scenario_toml(), b.scenario_toml()), (Some("seed = 7\n"), Some("seed = 8\n")));
+        assert_eq!(b.run_metadata().unwrap()["vehicle"], "b");
+        assert!(rec.vehicle("c").is_none());
+        assert_eq!(
+            b.decode::<State>().unwrap().iter().map(|m| m.value.seq).collect::<Vec<_>>(),
+            [0, 1, 2, 5, 6]
+        );
     }
 
     fn state(seq: u64) -> State {

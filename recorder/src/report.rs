@@ -682,7 +682,8 @@ mod tests {
         let reference = ReferenceTable::new(&scenario.trajectory, scenario.timing.dt_s, horizon);
         let mut meta = BTreeMap::new();
         meta.insert("clock".to_string(), "lockstep".to_string());
-        let run = RunInfo { scenario_toml: scenario.to_toml(), metadata: meta, started_ns: 1 };
+        let run =
+            RunInfo { scenario_toml: scenario.to_toml(), metadata: meta, started_ns: 1, fleet: Vec::new() };
         let mut file = std::io::Cursor::new(Vec::new());
         let mut w = RecordingWriter::create(&mut file, &run, WriterOptions::default()).unwrap();
         let (mut seq, mut t) = (0u64, 1_000_000u64);

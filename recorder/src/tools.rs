@@ -25,6 +25,11 @@ pub struct ReportArgs {
     /// Iterations to plot over time, e.g. 0,1,9. Default: the first, second and last flown.
     #[arg(long, value_delimiter = ',', value_name = "LIST")]
     pub iterations: Option<Vec<u32>>,
+
+    /// A fleet's recording: report this vehicle only. Default: every vehicle, each into its
+    /// own directory <DIR>/<vehicle>.
+    #[arg(long, value_name = "ID")]
+    pub vehicle: Option<String>,
 }
 
 /// `rlilc export csv`: one CSV per channel.
@@ -60,26 +65,55 @@ pub fn report_main(args: ReportArgs) -> ExitCode {
         Err(code) => return code,
     };
     let out_dir = args.out.unwrap_or_else(|| beside(&args.recording, "-report"));
-    let options = ReportOptions { iterations: args.iterations, out_dir: out_dir.clone() };
-    match report::report(&recording, &args.recording, &options) {
-        Ok(r) => {
-            print!("{}", r.text);
-            println!("  wrote {} files into {}", r.files.len(), out_dir.display());
-            ExitCode::SUCCESS
+    // A fleet's recording is reported vehicle by vehicle, each as if recorded alone.
+    let fleet = recording.vehicles();
+    let views: Vec<(PathBuf, Recording)> = match (&args.vehicle, fleet.is_empty()) {
+        (None, true) => vec![(out_dir, recording)],
+        (Some(v), true) => {
+            log_line!(
+                "rlilc report: --vehicle {v}: {} holds one vehicle's run; drop --vehicle",
+                args.recording.display()
+            );
+            return ExitCode::from(EXIT_USAGE);
         }
-        Err(e @ ReportError::NoSuchIteration(..)) => {
-            log_line!("rlilc report: {e}");
-            ExitCode::from(EXIT_USAGE)
+        (Some(v), false) => match recording.vehicle(v) {
+            Some(view) => vec![(out_dir, view)],
+            None => {
+                log_line!(
+                    "rlilc report: --vehicle {v}: {} holds the vehicles {}",
+                    args.recording.display(),
+                    fleet.join(", ")
+                );
+                return ExitCode::from(EXIT_USAGE);
+            }
+        },
+        (None, false) => {
+            fleet.iter().filter_map(|v| Some((out_dir.join(v), recording.vehicle(v)?))).collect()
         }
-        Err(e @ ReportError::Read(_)) => {
-            log_line!("rlilc report: {e}");
-            ExitCode::from(EXIT_USAGE)
+    };
+    for (out_dir, view) in views {
+        if let Some(vehicle) =
+            view.run_metadata().and_then(|m| m.get("vehicle")).filter(|_| !fleet.is_empty())
+        {
+            println!("\nvehicle {vehicle}:");
         }
-        Err(e) => {
-            log_line!("rlilc report: {e}");
-            ExitCode::from(EXIT_FAILURE)
+        let options = ReportOptions { iterations: args.iterations.clone(), out_dir: out_dir.clone() };
+        match report::report(&view, &args.recording, &options) {
+            Ok(r) => {
+                print!("{}", r.text);
+                println!("  wrote {} files into {}", r.files.len(), out_dir.display());
+            }
+            Err(e @ (ReportError::NoSuchIteration(..) | ReportError::Read(_))) => {
+                log_line!("rlilc report: {e}");
+                return ExitCode::from(EXIT_USAGE);
+            }
+            Err(e) => {
+                log_line!("rlilc report: {e}");
+                return ExitCode::from(EXIT_FAILURE);
+            }
         }
     }
+    ExitCode::SUCCESS
 }
 
 /// Runs `rlilc export csv`.

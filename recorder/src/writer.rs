@@ -74,29 +74,45 @@ pub struct RunInfo {
     pub metadata: BTreeMap<String, String>,
     /// When the recording started [ns, `CLOCK_MONOTONIC`].
     pub started_ns: u64,
+    /// A fleet's vehicles, each with its own scenario (TOML), in fleet order: their channels are
+    /// `/<vehicle>/state` and so on, their scenarios the attachments `<vehicle>/scenario.toml`.
+    /// Empty for one vehicle, whose channels are `/state` and so on.
+    pub fleet: Vec<(String, String)>,
 }
 
 /// Per-channel counts of a finished recording.
 #[derive(Debug, Clone, Default)]
 pub struct Totals {
-    /// Counts per channel, indexed like [`Topic::ALL`].
-    pub channels: [Counts; Topic::ALL.len()],
+    /// Counts per vehicle and channel, each indexed like [`Topic::ALL`] (the gap log is the
+    /// first vehicle's: a fleet has one).
+    pub vehicles: Vec<[Counts; Topic::ALL.len()]>,
+    /// Each vehicle's channel prefix: "" for one vehicle, `/<vehicle>` in a fleet.
+    pub prefixes: Vec<String>,
     /// Chunks written.
     pub chunks: u64,
 }
 
 impl Totals {
-    /// Counts of one channel.
-    pub fn get(&self, topic: Topic) -> &Counts {
-        &self.channels[topic.index()]
+    /// Counts of one channel, summed over the vehicles.
+    pub fn get(&self, topic: Topic) -> Counts {
+        let mut sum = Counts::default();
+        for c in self.vehicles.iter().map(|v| &v[topic.index()]) {
+            sum.messages += c.messages;
+            sum.gaps += c.gaps;
+            sum.missing += c.missing;
+            sum.restarts += c.restarts;
+            sum.first_key = sum.first_key.or(c.first_key);
+            sum.last_key = c.last_key.or(sum.last_key);
+        }
+        sum
     }
     /// Gaps over all channels.
     pub fn gaps(&self) -> u64 {
-        self.channels.iter().map(|c| c.gaps).sum()
+        self.vehicles.iter().flatten().map(|c| c.gaps).sum()
     }
     /// Samples missing over all channels.
     pub fn missing(&self) -> u64 {
-        self.channels.iter().map(|c| c.missing).sum()
+        self.vehicles.iter().flatten().map(|c| c.missing).sum()
     }
     /// Messages over all channels except the gap log.
     pub fn messages(&self) -> u64 {
@@ -107,13 +123,16 @@ impl Totals {
 /// Writes one recording.
 pub struct RecordingWriter<W: Write + Seek> {
     mcap: mcap::Writer<W>,
-    channel_ids: [u16; Topic::ALL.len()],
-    /// Sequence checks per topic, one per publisher seen on it, each sequence checked on its
-    /// own: a second sender's messages (a foreign commander, a plant restarted before its
-    /// predecessor left) cannot show as gaps in the first's.
-    trackers: Vec<Vec<(u128, Tracker)>>,
+    /// Per vehicle: the MCAP channel of each topic (one gap log for all).
+    channel_ids: Vec<[u16; Topic::ALL.len()]>,
+    /// Per vehicle: its channel prefix ([`Totals::prefixes`]).
+    prefixes: Vec<String>,
+    /// Sequence checks per vehicle and topic, one per publisher seen on it, each sequence
+    /// checked on its own: a second sender's messages (a foreign commander, a plant restarted
+    /// before its predecessor left) cannot show as gaps in the first's.
+    trackers: Vec<Vec<Vec<(u128, Tracker)>>>,
     /// Per-channel message counter, the MCAP `sequence` of channels without their own.
-    counters: [u32; Topic::ALL.len()],
+    counters: Vec<[u32; Topic::ALL.len()]>,
     options: WriterOptions,
     buf: Vec<u8>,
     /// Log time of the open chunk's first message, and its uncompressed size.
@@ -146,17 +165,47 @@ impl<W: Write + Seek> RecordingWriter<W> {
             media_type: "application/toml".into(),
             data: Cow::Borrowed(run.scenario_toml.as_bytes()),
         })?;
-        let mut channel_ids = [0; Topic::ALL.len()];
+        for (vehicle, scenario_toml) in &run.fleet {
+            mcap.attach(&mcap::Attachment {
+                log_time: run.started_ns,
+                create_time: run.started_ns,
+                name: format!("{vehicle}/{SCENARIO_ATTACHMENT}"),
+                media_type: "application/toml".into(),
+                data: Cow::Borrowed(scenario_toml.as_bytes()),
+            })?;
+        }
+        let prefixes: Vec<String> = match run.fleet.as_slice() {
+            [] => vec![String::new()],
+            fleet => fleet.iter().map(|(vehicle, _)| format!("/{vehicle}")).collect(),
+        };
+        let mut schema_ids = [0; Topic::ALL.len()];
         for topic in Topic::ALL {
             let schema = serde_json::to_vec(&topic.schema()).expect("a schema serializes");
-            let schema_id = mcap.add_schema(topic.schema_name(), SCHEMA_ENCODING, &schema)?;
-            let mut metadata = BTreeMap::new();
-            if let Some(service) = topic.service() {
-                metadata.insert("service".to_string(), service.to_string());
+            schema_ids[topic.index()] = mcap.add_schema(topic.schema_name(), SCHEMA_ENCODING, &schema)?;
+        }
+        let mut channel_ids = vec![[0; Topic::ALL.len()]; prefixes.len()];
+        for (k, prefix) in prefixes.iter().enumerate() {
+            for topic in Topic::ALL {
+                if topic == Topic::Gaps && k > 0 {
+                    channel_ids[k][topic.index()] = channel_ids[0][topic.index()];
+                    continue;
+                }
+                let mut metadata = BTreeMap::new();
+                if let Some(service) = topic.service() {
+                    metadata.insert("service".to_string(), service.to_string());
+                }
+                if !run.fleet.is_empty() && topic != Topic::Gaps {
+                    metadata.insert("vehicle".to_string(), run.fleet[k].0.clone());
+                }
+                metadata.insert("sequence_check".to_string(), format!("{:?}", topic.rule()).to_lowercase());
+                let name = if topic == Topic::Gaps {
+                    topic.name().to_string()
+                } else {
+                    format!("{prefix}{}", topic.name())
+                };
+                channel_ids[k][topic.index()] =
+                    mcap.add_channel(schema_ids[topic.index()], &name, MESSAGE_ENCODING, &metadata)?;
             }
-            metadata.insert("sequence_check".to_string(), format!("{:?}", topic.rule()).to_lowercase());
-            channel_ids[topic.index()] =
-                mcap.add_channel(schema_id, topic.name(), MESSAGE_ENCODING, &metadata)?;
         }
         // The library puts schemas and channels in a chunk; close it, so the file so far is
         // readable on its own, whatever happens next.
@@ -164,8 +213,9 @@ impl<W: Write + Seek> RecordingWriter<W> {
         Ok(Self {
             mcap,
             channel_ids,
-            trackers: Topic::ALL.into_iter().map(|_| Vec::new()).collect(),
-            counters: [0; Topic::ALL.len()],
+            trackers: prefixes.iter().map(|_| Topic::ALL.into_iter().map(|_| Vec::new()).collect()).collect(),
+            counters: vec![[0; Topic::ALL.len()]; prefixes.len()],
+            prefixes,
             options,
             buf: Vec::with_capacity(2048),
             chunk_first_ns: None,
@@ -189,33 +239,43 @@ impl<W: Write + Seek> RecordingWriter<W> {
         message: &R,
         publisher: u128,
     ) -> Result<Option<GapEvent>, WriteError> {
+        self.write_vehicle(0, log_ns, message, publisher)
+    }
+
+    /// [`Self::write_from`] for a message of the fleet's vehicle number `vehicle` (0-based, in
+    /// the order of [`RunInfo::fleet`]; out of range is the last).
+    pub fn write_vehicle<R: Recorded>(
+        &mut self,
+        vehicle: usize,
+        log_ns: u64,
+        message: &R,
+        publisher: u128,
+    ) -> Result<Option<GapEvent>, WriteError> {
+        let vehicle = vehicle.min(self.prefixes.len() - 1);
         let topic = R::TOPIC;
         let key = message.sequence_key();
-        let check = self.observe(topic, publisher, key);
-        self.append(log_ns, message, key)?;
+        let check = self.observe(vehicle, topic, publisher, key);
+        self.append(vehicle, log_ns, message, key)?;
+        let channel = || format!("{}{}", self.prefixes[vehicle], topic.name());
         let event = match check {
             Check::First | Check::InOrder => None,
             Check::Gap { expected, received, missing } => {
-                Some(GapEvent { topic: topic.name().into(), kind: "gap".into(), expected, received, missing })
+                Some(GapEvent { topic: channel(), kind: "gap".into(), expected, received, missing })
             }
-            Check::Restart { expected, received } => Some(GapEvent {
-                topic: topic.name().into(),
-                kind: "restart".into(),
-                expected,
-                received,
-                missing: 0,
-            }),
+            Check::Restart { expected, received } => {
+                Some(GapEvent { topic: channel(), kind: "restart".into(), expected, received, missing: 0 })
+            }
         };
         if let Some(e) = &event {
-            self.observe(Topic::Gaps, 0, None);
-            self.append(log_ns, e, None)?;
+            self.observe(0, Topic::Gaps, 0, None);
+            self.append(0, log_ns, e, None)?;
         }
         Ok(event)
     }
 
-    /// Checks `key` against the sequence of `publisher` on `topic`.
-    fn observe(&mut self, topic: Topic, publisher: u128, key: Option<u64>) -> Check {
-        let trackers = &mut self.trackers[topic.index()];
+    /// Checks `key` against the sequence of `publisher` on `vehicle`'s `topic`.
+    fn observe(&mut self, vehicle: usize, topic: Topic, publisher: u128, key: Option<u64>) -> Check {
+        let trackers = &mut self.trackers[vehicle][topic.index()];
         if let Some((_, tracker)) = trackers.iter_mut().find(|(p, _)| *p == publisher) {
             return tracker.observe(key);
         }
@@ -229,15 +289,23 @@ impl<W: Write + Seek> RecordingWriter<W> {
         }
     }
 
-    fn append<R: Recorded>(&mut self, log_ns: u64, message: &R, key: Option<u64>) -> Result<(), WriteError> {
+    fn append<R: Recorded>(
+        &mut self,
+        vehicle: usize,
+        log_ns: u64,
+        message: &R,
+        key: Option<u64>,
+    ) -> Result<(), WriteError> {
         let i = R::TOPIC.index();
-        self.counters[i] = self.counters[i].wrapping_add(1);
+        let counter = &mut self.counters[vehicle][i];
+        *counter = counter.wrapping_add(1);
+        let counter = *counter;
         self.buf.clear();
         message.encode(&mut self.buf);
         let header = MessageHeader {
-            channel_id: self.channel_ids[i],
+            channel_id: self.channel_ids[vehicle][i],
             // MCAP's sequence is 32 bits: the low bits of the wire's own sequence where there is one.
-            sequence: key.map(|k| k as u32).unwrap_or(self.counters[i]),
+            sequence: key.map(|k| k as u32).unwrap_or(counter),
             log_time: log_ns,
             publish_time: message.publish_ns().unwrap_or(log_ns),
         };
@@ -274,17 +342,23 @@ impl<W: Write + Seek> RecordingWriter<W> {
 
     /// The counts so far.
     pub fn totals(&self) -> Totals {
-        let mut totals = Totals { chunks: self.chunks, ..Totals::default() };
-        for (slot, trackers) in totals.channels.iter_mut().zip(&self.trackers) {
-            for (k, (_, tracker)) in trackers.iter().enumerate() {
-                let c = tracker.counts();
-                slot.messages += c.messages;
-                slot.gaps += c.gaps;
-                slot.missing += c.missing;
-                // Every publisher after the first is a restart (or a second sender).
-                slot.restarts += c.restarts + (k > 0) as u64;
-                slot.first_key = slot.first_key.or(c.first_key);
-                slot.last_key = c.last_key.or(slot.last_key);
+        let mut totals = Totals {
+            vehicles: vec![Default::default(); self.prefixes.len()],
+            prefixes: self.prefixes.clone(),
+            chunks: self.chunks,
+        };
+        for (counts, vehicle) in totals.vehicles.iter_mut().zip(&self.trackers) {
+            for (slot, trackers) in counts.iter_mut().zip(vehicle) {
+                for (k, (_, tracker)) in trackers.iter().enumerate() {
+                    let c = tracker.counts();
+                    slot.messages += c.messages;
+                    slot.gaps += c.gaps;
+                    slot.missing += c.missing;
+                    // Every publisher after the first is a restart (or a second sender).
+                    slot.restarts += c.restarts + (k > 0) as u64;
+                    slot.first_key = slot.first_key.or(c.first_key);
+                    slot.last_key = c.last_key.or(slot.last_key);
+                }
             }
         }
         totals
@@ -305,13 +379,20 @@ impl<W: Write + Seek> RecordingWriter<W> {
     }
 }
 
-/// The `recorder_summary` metadata: `<topic>.messages`, `.gaps`, `.missing`, `.restarts`,
+/// The `recorder_summary` metadata: `<channel>.messages`, `.gaps`, `.missing`, `.restarts`,
 /// `.first`, `.last` per channel, and the totals.
 pub fn summary_metadata(totals: &Totals, ended: &str) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
-    for topic in Topic::ALL {
-        let c = totals.get(topic);
-        let t = topic.name();
+    let channels =
+        totals.prefixes.iter().zip(&totals.vehicles).enumerate().flat_map(|(k, (prefix, counts))| {
+            Topic::ALL
+                .into_iter()
+                .filter(move |t| k == 0 || *t != Topic::Gaps)
+                .map(move |t| (prefix, t, &counts[t.index()]))
+        });
+    for (prefix, topic, c) in channels {
+        let t =
+            if topic == Topic::Gaps { topic.name().to_string() } else { format!("{prefix}{}", topic.name()) };
         m.insert(format!("{t}.messages"), c.messages.to_string());
         if topic.rule() != crate::gaps::GapRule::Unchecked {
             m.insert(format!("{t}.gaps"), c.gaps.to_string());

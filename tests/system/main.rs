@@ -7,6 +7,7 @@ mod cli;
 mod closed_loop;
 mod failures;
 mod faults;
+mod fleet;
 mod learning;
 mod mavlink;
 mod plant_swap;

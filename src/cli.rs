@@ -87,6 +87,11 @@ pub enum Command {
     Learner(rlilc_learner::process::LearnerArgs),
     /// Run the recorder process (normally started by `launch`): every service into one MCAP file.
     Recorder(rlilc_recorder::process::RecorderArgs),
+    /// Stream the pipeline's channels live to Foxglove (normally started by `launch --live`).
+    ///
+    /// A WebSocket server (the Foxglove SDK's) with the channels, names and schemas of a
+    /// recording; in Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT.
+    Live(rlilc_live::LiveArgs),
     /// Summarise a recording: a table, and plots as PNG and SVG.
     ///
     /// Plots: position vs reference and tracking error (chosen iterations), error per iteration
@@ -187,6 +192,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Some(Command::Learner(args)) => rlilc_learner::process::main(args),
         Some(Command::Bench { action }) => rlilc_bench::run(action),
         Some(Command::Recorder(args)) => rlilc_recorder::process::main(args),
+        Some(Command::Live(args)) => rlilc_live::main(args),
         Some(Command::Report(args)) => rlilc_recorder::tools::report_main(args),
         Some(Command::Replay(args)) => crate::replay::main(args),
         Some(Command::Export { format: ExportFormat::Csv(args) }) => {

@@ -132,6 +132,12 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "N")]
     pub vehicles: Option<u32>,
 
+    /// Stream the pipeline live to Foxglove: a WebSocket server on HOST:PORT (default
+    /// 127.0.0.1:8765; port 0 picks a free one and logs it) with the recording's channels and
+    /// schemas. In Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = rlilc_live::DEFAULT_LISTEN)]
+    pub live: Option<String>,
+
     /// Do not record the run (by default the recorder writes every service into run.mcap in the
     /// run directory; `rlilc report` and `rlilc export csv` read it).
     #[arg(long)]
@@ -209,6 +215,9 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
             "invalid value for --vehicle: the ids of {} vehicles derive from it, and {e}",
             scenario.fleet.vehicles
         )));
+    }
+    if let Some(listen) = &args.live {
+        rlilc_live::parse_listen(listen).map_err(LaunchError::Usage)?;
     }
     if args.resume && scenario.fleet.vehicles > 1 {
         return Err(LaunchError::Usage(
@@ -383,7 +392,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             Role::Plant => pin(0),
             Role::Controller => pin(1),
             // The recorder sleeps between polls and takes whichever CPU is free.
-            Role::Recorder | Role::Learner => None,
+            Role::Recorder | Role::Live | Role::Learner => None,
         },
         background: role == Role::Learner && realtime,
         ..Program::default()
@@ -454,6 +463,10 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         };
         subcommand(Role::Recorder, recorder.to_args())
     });
+    let live_program = args.live.as_ref().map(|listen| {
+        let live = rlilc_live::LiveArgs { common: common.clone(), listen: listen.clone() };
+        subcommand(Role::Live, live.to_args())
+    });
 
     let mut run = Supervisor {
         args,
@@ -465,6 +478,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         children: Vec::new(),
         recording,
         recorder_lost: false,
+        live_lost: false,
         why_failed: None,
     };
     // The recorder first, so it records from the first sample; then each vehicle's plant (it
@@ -472,6 +486,9 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     let mut steps: Vec<(Role, usize, &Program)> = Vec::new();
     if let Some(recorder) = &recorder_program {
         steps.push((Role::Recorder, 0, recorder));
+    }
+    if let Some(live) = &live_program {
+        steps.push((Role::Live, 0, live));
     }
     for (k, (plant, controller)) in vehicle_programs.iter().enumerate() {
         steps.push((Role::Plant, k, plant));
@@ -547,6 +564,8 @@ struct Supervisor<'a> {
     recording: Option<PathBuf>,
     /// The recorder died before the end: the recording is incomplete.
     recorder_lost: bool,
+    /// The live view died: reported once, the flight goes on.
+    live_lost: bool,
     /// Why the run failed, in the words of the log line that said so.
     why_failed: Option<String>,
 }
@@ -554,10 +573,13 @@ struct Supervisor<'a> {
 impl Supervisor<'_> {
     /// Starts a child and waits until its services are up; `Some(outcome)` if the launch ends here.
     fn start(&mut self, role: Role, member: usize, program: &Program) -> Result<Option<Outcome>> {
+        // An observer is up once it subscribes to every vehicle's states (its last port).
+        let subscribers_before: Vec<usize> =
+            self.members.iter().map(|m| m.services.state.subscribers()).collect();
         let child = Child::spawn(role.name(), program)?;
         let label = match role {
             Role::Plant | Role::Controller => format!("{role}{}", self.members[member].label),
-            Role::Recorder | Role::Learner => role.name().to_string(),
+            Role::Recorder | Role::Live | Role::Learner => role.name().to_string(),
         };
         log_line!("[launch] started {label} (pid {})", child.pid);
         self.children.push(Running { role, member, label: label.clone(), child });
@@ -573,9 +595,17 @@ impl Supervisor<'_> {
                 return self.finish(End::Failed).map(Some);
             }
             let ready = match role {
-                // The recorder opens every vehicle's ports, in fleet order.
-                Role::Recorder => self.members.iter().all(|m| role.is_ready(&m.services)),
-                _ => role.is_ready(&self.members[member].services),
+                // Observers open every vehicle's ports, in fleet order, states last.
+                Role::Recorder | Role::Live => self
+                    .members
+                    .iter()
+                    .zip(&subscribers_before)
+                    .all(|(m, &n)| m.services.state.subscribers() > n),
+                Role::Plant => self.members[member].services.state.publishers() > 0,
+                // Its command publisher is the last port it opens.
+                Role::Controller => self.members[member].services.command.publishers() > 0,
+                // Nothing waits for it: it trains first.
+                Role::Learner => true,
             };
             if ready {
                 // Realtime priority from here on, not during its start (see `raise_to_fifo`).
@@ -622,12 +652,12 @@ impl Supervisor<'_> {
             // A learner that trained and deployed its gains is done; it may end before the run,
             // as may a vehicle's controller that has flown its iterations. A recorder already
             // reported lost does not end it either.
-            let lost = self.recorder_lost;
+            let (lost, live_lost) = (self.recorder_lost, self.live_lost);
             let done: Vec<bool> = self.members.iter().map(|m| m.done).collect();
             let ended = self
                 .children
                 .iter_mut()
-                .filter(|r| !(lost && r.role == Role::Recorder))
+                .filter(|r| !(lost && r.role == Role::Recorder || live_lost && r.role == Role::Live))
                 .filter(|r| !(r.role == Role::Learner && r.child.exit.is_some_and(Exit::success)))
                 .filter(|r| !(r.role == Role::Controller && done[r.member]))
                 .find_map(|r| {
@@ -651,6 +681,13 @@ impl Supervisor<'_> {
                     self.why_failed.get_or_insert_with(|| {
                         format!("the recorder (pid {pid}) {exit} during the run; the flight went on, unrecorded from there")
                     });
+                }
+                Some((Role::Live, _, _, pid, exit)) => {
+                    // Only a view: the flight and its recording go on.
+                    log_line!(
+                        "[launch] live view (pid {pid}) {exit}; the flight goes on, no longer streamed"
+                    );
+                    self.live_lost = true;
                 }
                 Some((_, _, label, pid, exit)) => {
                     log_line!("[launch] {label} (pid {pid}) {exit}; stopping the pipeline");
@@ -693,7 +730,7 @@ impl Supervisor<'_> {
                 }
                 // Everyone but the plants first; the plants keep flying (their failsafe once
                 // commands stop) for the grace period, then stop too.
-                let loop_or_observer = |role: Role| matches!(role, Role::Plant | Role::Recorder);
+                let loop_or_observer = |role: Role| matches!(role, Role::Plant | Role::Recorder | Role::Live);
                 for r in self.children.iter_mut().filter(|r| !loop_or_observer(r.role)) {
                     r.child.stop(STOP_GRACE);
                 }
@@ -712,8 +749,11 @@ impl Supervisor<'_> {
                 }
             }
         }
-        // The recorder last, once everything it records has stopped publishing; it may still be
-        // writing out a backlog (lockstep runs faster than JSON encoding).
+        // The observers last, once everything they see has stopped publishing; the recorder may
+        // still be writing out a backlog (lockstep runs faster than JSON encoding).
+        if let Some(r) = self.children.iter_mut().find(|r| r.role == Role::Live) {
+            r.child.stop(STOP_GRACE);
+        }
         if let Some(r) = self.children.iter_mut().find(|r| r.role == Role::Recorder) {
             r.child.stop(RECORDER_STOP_GRACE);
         }
@@ -831,6 +871,8 @@ fn unused_path(dir: &std::path::Path, stem: &str, ext: &str) -> PathBuf {
 pub enum Role {
     /// Records every service (first, so it records from the first sample).
     Recorder,
+    /// Streams every service to Foxglove (`--live`), before the plants too.
+    Live,
     /// The simulator or a bridge to a vehicle: it owns the clock.
     Plant,
     /// Flies the control law; its end is the run's end.
@@ -844,6 +886,7 @@ impl Role {
     pub fn name(self) -> &'static str {
         match self {
             Role::Recorder => "recorder",
+            Role::Live => "live",
             Role::Plant => "plant",
             Role::Controller => "controller",
             Role::Learner => "learner",
@@ -854,21 +897,11 @@ impl Role {
     pub fn subcommand(self, plant: PlantKind) -> &'static [&'static str] {
         match (self, plant) {
             (Role::Recorder, _) => &["recorder"],
+            (Role::Live, _) => &["live"],
             (Role::Plant, PlantKind::Sim) => &["plant"],
             (Role::Plant, PlantKind::Mavlink) => &["bridge", "mavlink"],
             (Role::Controller, _) => &["controller"],
             (Role::Learner, _) => &["learner"],
-        }
-    }
-
-    /// Whether a child of this role is up: the ports it opens last.
-    fn is_ready(self, services: &Services) -> bool {
-        match self {
-            Role::Recorder => services.state.subscribers() > 0,
-            Role::Plant => services.state.publishers() > 0,
-            Role::Controller => services.command.publishers() > 0,
-            // Nothing waits for it: it trains first.
-            Role::Learner => true,
         }
     }
 }
@@ -893,6 +926,7 @@ mod tests {
             Cli::try_parse_from(words).map(|cli| cli.command).unwrap_or_else(|e| panic!("{role}: {e}"))
         };
         assert!(matches!(parse(Role::Recorder, PlantKind::Sim), Some(Command::Recorder(_))));
+        assert!(matches!(parse(Role::Live, PlantKind::Sim), Some(Command::Live(_))));
         assert!(matches!(parse(Role::Plant, PlantKind::Sim), Some(Command::Plant(_))));
         assert!(matches!(
             parse(Role::Plant, PlantKind::Mavlink),

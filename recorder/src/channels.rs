@@ -56,6 +56,15 @@ impl Topic {
         }
     }
 
+    /// The channel of this topic for a vehicle of a fleet (`/quad1/state`); `None` is one
+    /// vehicle's, [`Topic::name`]. The gap log is one for a whole fleet.
+    pub fn channel(self, fleet_vehicle: Option<&str>) -> String {
+        match fleet_vehicle {
+            Some(vehicle) if self != Topic::Gaps => format!("/{vehicle}{}", self.name()),
+            _ => self.name().to_string(),
+        }
+    }
+
     /// The topic of an MCAP channel name, if it is one of ours.
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|t| t.name() == name)

@@ -86,8 +86,8 @@ pub struct Totals {
     /// Counts per vehicle and channel, each indexed like [`Topic::ALL`] (the gap log is the
     /// first vehicle's: a fleet has one).
     pub vehicles: Vec<[Counts; Topic::ALL.len()]>,
-    /// Each vehicle's channel prefix: "" for one vehicle, `/<vehicle>` in a fleet.
-    pub prefixes: Vec<String>,
+    /// Each vehicle's id in a fleet; one `None` for one vehicle (see [`Topic::channel`]).
+    pub fleet: Vec<Option<String>>,
     /// Chunks written.
     pub chunks: u64,
 }
@@ -125,8 +125,8 @@ pub struct RecordingWriter<W: Write + Seek> {
     mcap: mcap::Writer<W>,
     /// Per vehicle: the MCAP channel of each topic (one gap log for all).
     channel_ids: Vec<[u16; Topic::ALL.len()]>,
-    /// Per vehicle: its channel prefix ([`Totals::prefixes`]).
-    prefixes: Vec<String>,
+    /// Per vehicle: its id in a fleet ([`Totals::fleet`]).
+    vehicles: Vec<Option<String>>,
     /// Sequence checks per vehicle and topic, one per publisher seen on it, each sequence
     /// checked on its own: a second sender's messages (a foreign commander, a plant restarted
     /// before its predecessor left) cannot show as gaps in the first's.
@@ -174,17 +174,17 @@ impl<W: Write + Seek> RecordingWriter<W> {
                 data: Cow::Borrowed(scenario_toml.as_bytes()),
             })?;
         }
-        let prefixes: Vec<String> = match run.fleet.as_slice() {
-            [] => vec![String::new()],
-            fleet => fleet.iter().map(|(vehicle, _)| format!("/{vehicle}")).collect(),
+        let vehicles: Vec<Option<&str>> = match run.fleet.as_slice() {
+            [] => vec![None],
+            fleet => fleet.iter().map(|(vehicle, _)| Some(vehicle.as_str())).collect(),
         };
         let mut schema_ids = [0; Topic::ALL.len()];
         for topic in Topic::ALL {
             let schema = serde_json::to_vec(&topic.schema()).expect("a schema serializes");
             schema_ids[topic.index()] = mcap.add_schema(topic.schema_name(), SCHEMA_ENCODING, &schema)?;
         }
-        let mut channel_ids = vec![[0; Topic::ALL.len()]; prefixes.len()];
-        for (k, prefix) in prefixes.iter().enumerate() {
+        let mut channel_ids = vec![[0; Topic::ALL.len()]; vehicles.len()];
+        for (k, vehicle) in vehicles.iter().enumerate() {
             for topic in Topic::ALL {
                 if topic == Topic::Gaps && k > 0 {
                     channel_ids[k][topic.index()] = channel_ids[0][topic.index()];
@@ -198,11 +198,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
                     metadata.insert("vehicle".to_string(), run.fleet[k].0.clone());
                 }
                 metadata.insert("sequence_check".to_string(), format!("{:?}", topic.rule()).to_lowercase());
-                let name = if topic == Topic::Gaps {
-                    topic.name().to_string()
-                } else {
-                    format!("{prefix}{}", topic.name())
-                };
+                let name = topic.channel(*vehicle);
                 channel_ids[k][topic.index()] =
                     mcap.add_channel(schema_ids[topic.index()], &name, MESSAGE_ENCODING, &metadata)?;
             }
@@ -213,9 +209,9 @@ impl<W: Write + Seek> RecordingWriter<W> {
         Ok(Self {
             mcap,
             channel_ids,
-            trackers: prefixes.iter().map(|_| Topic::ALL.into_iter().map(|_| Vec::new()).collect()).collect(),
-            counters: vec![[0; Topic::ALL.len()]; prefixes.len()],
-            prefixes,
+            trackers: vehicles.iter().map(|_| Topic::ALL.into_iter().map(|_| Vec::new()).collect()).collect(),
+            counters: vec![[0; Topic::ALL.len()]; vehicles.len()],
+            vehicles: vehicles.iter().map(|v| v.map(str::to_string)).collect(),
             options,
             buf: Vec::with_capacity(2048),
             chunk_first_ns: None,
@@ -251,12 +247,12 @@ impl<W: Write + Seek> RecordingWriter<W> {
         message: &R,
         publisher: u128,
     ) -> Result<Option<GapEvent>, WriteError> {
-        let vehicle = vehicle.min(self.prefixes.len() - 1);
+        let vehicle = vehicle.min(self.vehicles.len() - 1);
         let topic = R::TOPIC;
         let key = message.sequence_key();
         let check = self.observe(vehicle, topic, publisher, key);
         self.append(vehicle, log_ns, message, key)?;
-        let channel = || format!("{}{}", self.prefixes[vehicle], topic.name());
+        let channel = || topic.channel(self.vehicles[vehicle].as_deref());
         let event = match check {
             Check::First | Check::InOrder => None,
             Check::Gap { expected, received, missing } => {
@@ -343,8 +339,8 @@ impl<W: Write + Seek> RecordingWriter<W> {
     /// The counts so far.
     pub fn totals(&self) -> Totals {
         let mut totals = Totals {
-            vehicles: vec![Default::default(); self.prefixes.len()],
-            prefixes: self.prefixes.clone(),
+            vehicles: vec![Default::default(); self.vehicles.len()],
+            fleet: self.vehicles.clone(),
             chunks: self.chunks,
         };
         for (counts, vehicle) in totals.vehicles.iter_mut().zip(&self.trackers) {
@@ -384,15 +380,13 @@ impl<W: Write + Seek> RecordingWriter<W> {
 pub fn summary_metadata(totals: &Totals, ended: &str) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
     let channels =
-        totals.prefixes.iter().zip(&totals.vehicles).enumerate().flat_map(|(k, (prefix, counts))| {
+        totals.fleet.iter().zip(&totals.vehicles).enumerate().flat_map(|(k, (vehicle, counts))| {
             Topic::ALL
                 .into_iter()
                 .filter(move |t| k == 0 || *t != Topic::Gaps)
-                .map(move |t| (prefix, t, &counts[t.index()]))
+                .map(move |t| (t.channel(vehicle.as_deref()), t, &counts[t.index()]))
         });
-    for (prefix, topic, c) in channels {
-        let t =
-            if topic == Topic::Gaps { topic.name().to_string() } else { format!("{prefix}{}", topic.name()) };
+    for (t, topic, c) in channels {
         m.insert(format!("{t}.messages"), c.messages.to_string());
         if topic.rule() != crate::gaps::GapRule::Unchecked {
             m.insert(format!("{t}.gaps"), c.gaps.to_string());

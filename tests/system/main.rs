@@ -9,6 +9,7 @@ mod failures;
 mod faults;
 mod fleet;
 mod learning;
+mod live;
 mod mavlink;
 mod plant_swap;
 mod recorder;

@@ -1,0 +1,90 @@
+//! The live view (`launch --live`): a Foxglove WebSocket client sees the pipeline's channels and
+//! receives its states while it flies.
+
+use crate::util::*;
+use std::time::{Duration, Instant};
+use tungstenite::client::IntoClientRequest;
+use tungstenite::{Message, stream::MaybeTlsStream};
+
+/// A Foxglove client (the SDK's protocol, `foxglove.sdk.v1`) connects to a realtime launch's
+/// live view, finds `/state` advertised with its JSON Schema, subscribes and receives states.
+#[test]
+fn the_live_view_serves_states_to_a_foxglove_client() {
+    let sandbox = Sandbox::new("live");
+    let scenario = sandbox.file("short.toml", "[trajectory]\nduration_s = 6.0\n");
+    let running = sandbox.start_launch(&[
+        "--no-learner",
+        "--no-recorder",
+        "--clock",
+        "realtime",
+        "--realtime-priority",
+        "0",
+        "--iterations",
+        "1",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--live",
+        "127.0.0.1:0",
+    ]);
+    let line = running.wait_for_line("[live] Foxglove live view on ws://", Duration::from_secs(60));
+    let url = line.split_whitespace().find(|w| w.starts_with("ws://")).expect("the url").to_string();
+    running.wait_for_line("[plant] flying", Duration::from_secs(60));
+
+    let mut request = url.as_str().into_client_request().unwrap();
+    request.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, response) = tungstenite::connect(request).unwrap_or_else(|e| panic!("connect {url}: {e}"));
+    assert_eq!(response.headers()["Sec-WebSocket-Protocol"], "foxglove.sdk.v1");
+    if let MaybeTlsStream::Plain(tcp) = ws.get_mut() {
+        tcp.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    }
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut state_channel = None;
+    let mut states = Vec::new();
+    while states.len() < 5 {
+        assert!(
+            Instant::now() < deadline,
+            "{} states within 20 s:\n{}",
+            states.len(),
+            running.lines().join("\n")
+        );
+        match ws.read().unwrap_or_else(|e| panic!("read: {e}")) {
+            Message::Text(text) => {
+                let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+                if json["op"] != "advertise" {
+                    continue;
+                }
+                let channels = json["channels"].as_array().unwrap();
+                let Some(state) = channels.iter().find(|c| c["topic"] == "/state") else { continue };
+                assert_eq!(state["encoding"], "json");
+                assert_eq!(state["schemaEncoding"], "jsonschema");
+                assert_eq!(state["schemaName"], "rlilc::State.v1");
+                let schema: serde_json::Value =
+                    serde_json::from_str(state["schema"].as_str().unwrap()).unwrap();
+                assert!(schema["properties"]["true_position_m"].is_object(), "{schema}");
+                for topic in ["/command", "/loop_stats", "/iteration_report"] {
+                    assert!(channels.iter().any(|c| c["topic"] == topic), "{topic} advertised: {json}");
+                }
+                let id = state["id"].as_u64().unwrap();
+                state_channel = Some(id);
+                let subscribe =
+                    serde_json::json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": id}]});
+                ws.send(Message::Text(subscribe.to_string().into())).unwrap();
+            }
+            Message::Binary(data) => {
+                // Message data: opcode 1, subscription id (u32 LE), log time (u64 LE), payload.
+                assert_eq!(data[0], 1, "message data");
+                assert_eq!(u32::from_le_bytes(data[1..5].try_into().unwrap()), 7);
+                let state: serde_json::Value = serde_json::from_slice(&data[13..]).unwrap();
+                states.push(state["seq"].as_u64().expect("a state has its seq"));
+                assert_eq!(state["true_position_m"].as_array().map(Vec::len), Some(3), "{state}");
+            }
+            _ => {}
+        }
+    }
+    assert!(state_channel.is_some());
+    assert!(states.windows(2).all(|w| w[0] < w[1]), "states in order: {states:?}");
+    drop(ws);
+    let run = running.wait(Duration::from_secs(60));
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert!(run.stderr.iter().any(|l| l.contains("[live] stopped")), "{}", run.log());
+}

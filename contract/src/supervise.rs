@@ -107,6 +107,17 @@ pub fn raise_to_fifo(pid: i32, priority: i32) {
     }
 }
 
+/// The niceness of the pipeline's observers (recorder, live view); the loop runs at 0.
+pub const OBSERVER_NICE: libc::c_int = 10;
+
+/// Makes this process an observer that yields to the loop: at [`OBSERVER_NICE`], a plant or
+/// controller waking on the CPU it occupies preempts it at once, instead of queueing behind its
+/// encoding and writing (a 16 ms loop stall was measured with the recorder at nice 0 in realtime).
+pub fn yield_to_the_loop() {
+    // SAFETY: setpriority on this process; no memory is passed.
+    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, OBSERVER_NICE) };
+}
+
 /// The `SCHED_FIFO` priority process `pid` runs at, if it does.
 pub fn fifo_priority_of(pid: i32) -> Option<i32> {
     // SAFETY: plain syscalls on a pid; the parameter is written by the kernel.

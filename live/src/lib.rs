@@ -64,13 +64,9 @@ pub fn parse_listen(listen: &str) -> Result<(String, u16), String> {
     Ok((host.trim_start_matches('[').trim_end_matches(']').to_string(), port))
 }
 
-/// The view's scheduling niceness (the loop runs at 0).
-const LIVE_NICE: libc::c_int = 10;
-
 /// Entry point: maps failures to exit codes.
 pub fn main(args: LiveArgs) -> ExitCode {
-    // SAFETY: setpriority on this process; no memory is passed.
-    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, LIVE_NICE) };
+    rlilc_contract::supervise::yield_to_the_loop();
     let (scenario, endpoint) = match args.common.start_process("live", &[]) {
         Ok(v) => v,
         Err(code) => return code,

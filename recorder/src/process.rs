@@ -107,16 +107,9 @@ impl RecorderArgs {
     }
 }
 
-/// The recorder's scheduling niceness (the loop runs at 0).
-const RECORDER_NICE: libc::c_int = 10;
-
 /// Entry point: maps failures to exit codes.
 pub fn main(args: RecorderArgs) -> ExitCode {
-    // An observer yields to the loop: at nice 10 a plant or controller waking on the CPU the
-    // recorder occupies preempts it at once, instead of queueing behind its encoding and
-    // writing (a 16 ms loop stall was measured at nice 0 in realtime mode).
-    // SAFETY: setpriority on this process; no memory is passed.
-    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, RECORDER_NICE) };
+    rlilc_contract::supervise::yield_to_the_loop();
     let (scenario, endpoint) = match args.common.start_process("recorder", &[]) {
         Ok(v) => v,
         Err(code) => return code,

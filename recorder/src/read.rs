@@ -6,7 +6,7 @@
 //! every record up to the first one it cannot read (the truncated tail), and says how far it got.
 
 use crate::channels::Topic;
-use crate::json::{DecodeError, Record};
+use crate::json::{DecodeError, GapEvent, Record};
 use crate::writer::{RUN_METADATA, SCENARIO_ATTACHMENT, SUMMARY_METADATA};
 use mcap::records::Record as McapRecord;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
@@ -417,25 +417,19 @@ impl Recording {
         if channels.len() <= 1 {
             return None;
         }
-        let mine = |m: &RawMessage| {
+        // A gap entry is this vehicle's when it names one of its channels; it is kept under the
+        // channel's single-vehicle name, encoded as the writer encodes it.
+        let own = |m: &RawMessage| -> Option<RawMessage> {
             if Some(m.channel) != gaps {
-                return channels.contains_key(&m.channel);
+                return channels.contains_key(&m.channel).then(|| m.clone());
             }
-            let topic = serde_json::from_slice::<serde_json::Value>(&m.data).ok();
-            topic
-                .as_ref()
-                .and_then(|t| t["topic"].as_str())
-                .is_some_and(|t| t.starts_with(&format!("{prefix}/")))
+            let mut gap = GapEvent::from_json(&m.data).ok()?;
+            gap.topic = gap.topic.strip_prefix(&prefix).filter(|t| t.starts_with('/'))?.to_string();
+            let mut data = Vec::new();
+            gap.encode(&mut data);
+            Some(RawMessage { data, ..m.clone() })
         };
-        let rename = |m: &RawMessage| {
-            if Some(m.channel) != gaps {
-                return m.clone();
-            }
-            let data =
-                String::from_utf8_lossy(&m.data).replacen(&format!("\"{prefix}/"), "\"/", 1).into_bytes();
-            RawMessage { data, ..m.clone() }
-        };
-        let messages = self.messages.iter().filter(|m| mine(m)).map(rename).collect();
+        let messages = self.messages.iter().filter_map(own).collect();
         let mut metadata = self.metadata.clone();
         if let Some(run) = metadata.get_mut(RUN_METADATA) {
             run.insert("vehicle".into(), vehicle.into());

@@ -400,7 +400,8 @@ class Plant:
                 self.mode = IDLE
                 log(f"[plant] end of run after iteration {self.sim.iteration}; idle")
             else:
-                self.sim.reset(request.next_iteration)
+                # The noise the commander asks for: the run's own, or a learner's evaluation's.
+                self.sim.reset(request.next_iteration, request.noise_seed, request.noise_iteration)
                 if self.mode == IDLE:
                     log(f"[plant] flying from iteration {request.next_iteration}")
                 self.mode = FLYING

@@ -140,12 +140,15 @@ class ResetRequest(ctypes.Structure):
         ("next_iteration", ctypes.c_uint32),  # iteration the plant shall fly next (ignored when end_of_run is 1)
         ("end_of_run", ctypes.c_uint32),  # 1: the run is over; publish the final loop statistics and idle
         ("commander", ctypes.c_uint64 * 2),  # iceoryx2 id (u128, high and low halves) of the requester's command publisher: the only one the plant obeys from now on
+        ("noise_seed", ctypes.c_uint64),  # a simulated plant draws the noise of (noise_seed, noise_iteration) in the next iteration; a real vehicle ignores it
+        ("noise_iteration", ctypes.c_uint32),  # see noise_seed
+        ("reserved", ctypes.c_uint32),  # padding, 0
     ]
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "rlilc::ResetRequest.v2"
+        return "rlilc::ResetRequest.v3"
 
 
 class ResetResponse(ctypes.Structure):
@@ -228,13 +231,14 @@ class GainsRequest(ctypes.Structure):
         ("kp", ctypes.c_double),  # K_P
         ("kd", ctypes.c_double),  # K_D
         ("reset_feedforward", ctypes.c_uint32),  # 1: also clear the learned feedforward
-        ("reserved", ctypes.c_uint32),  # padding, 0
+        ("evaluation_noise", ctypes.c_uint32),  # 1: an evaluation: the k-th iteration with these gains draws the noise of (noise_seed, k); 0: the run's own noise
+        ("noise_seed", ctypes.c_uint64),  # the seed of an evaluation's noise
     ]
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "rlilc::GainsRequest.v1"
+        return "rlilc::GainsRequest.v2"
 
 
 class GainsResponse(ctypes.Structure):
@@ -314,11 +318,11 @@ LAYOUT = {
     "LatencyPercentiles": (48, 8, {"count": 0, "p50": 8, "p90": 16, "p99": 24, "p999": 32, "max": 40}),
     "State": (232, 8, {"seq": 0, "iteration": 8, "sample": 12, "published_ns": 16, "time_s": 24, "measured_position_m": 32, "measured_velocity_m_s": 56, "true_position_m": 80, "true_velocity_m_s": 104, "attitude_rad": 128, "attitude_rate_rad_s": 152, "rotor_force_n": 176, "applied_command_seq": 208, "saturation_count": 216, "stale_periods": 224, "flags": 228}),
     "Command": (136, 8, {"seq": 0, "state_seq": 8, "state_published_ns": 16, "received_ns": 24, "published_ns": 32, "iteration": 40, "sample": 44, "inputs": 48, "feedback": 80, "feedforward": 104, "method": 128, "flags": 132}),
-    "ResetRequest": (24, 8, {"next_iteration": 0, "end_of_run": 4, "commander": 8}),
+    "ResetRequest": (40, 8, {"next_iteration": 0, "end_of_run": 4, "commander": 8, "noise_seed": 24, "noise_iteration": 32, "reserved": 36}),
     "ResetResponse": (32, 8, {"iteration": 0, "accepted": 4, "first_state_seq": 8, "state_publisher": 16}),
     "LoopStats": (304, 8, {"iteration": 0, "realtime": 4, "loop_latency": 8, "plant_to_controller": 56, "controller_compute": 104, "controller_to_plant": 152, "period_jitter": 200, "deadline_misses": 248, "missed_ticks": 256, "failsafe_entries": 264, "rejected_commands": 272, "foreign_commands": 280, "saturation_count": 288, "end_of_run": 296, "reserved": 300}),
     "IterationReport": (160, 8, {"iteration": 0, "method": 4, "kp": 8, "kd": 16, "total_error_m_s": 24, "axis_error_m_s": 32, "rms_m": 56, "max_error_m": 64, "settling_time_s": 72, "time_above_fraction": 80, "lag_ls_s": 88, "lag_xcorr_s": 96, "chattering": 104, "samples": 136, "diverged": 140, "feedforward_active": 144, "end_of_run": 148, "wall_ns": 152}),
-    "GainsRequest": (24, 8, {"kp": 0, "kd": 8, "reset_feedforward": 16, "reserved": 20}),
+    "GainsRequest": (32, 8, {"kp": 0, "kd": 8, "reset_feedforward": 16, "evaluation_noise": 20, "noise_seed": 24}),
     "GainsResponse": (32, 8, {"accepted": 0, "applies_from_iteration": 4, "refusal": 8, "reserved": 12, "kp": 16, "kd": 24}),
     "CurrentGains": (24, 8, {"kp": 0, "kd": 8, "from_iteration": 16, "method": 20}),
     "LearnerProgress": (80, 8, {"episode": 0, "episodes": 4, "actions": 8, "evaluations": 16, "kp": 24, "kd": 32, "reward": 40, "best_reward": 48, "best_kp": 56, "best_kd": 64, "done": 72, "reserved": 76}),

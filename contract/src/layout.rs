@@ -188,6 +188,9 @@ wire_layout!(ResetRequest, "Controller -> plant: start another iteration from th
     next_iteration: "iteration the plant shall fly next (ignored when end_of_run is 1)",
     end_of_run: "1: the run is over; publish the final loop statistics and idle",
     commander: "iceoryx2 id (u128, high and low halves) of the requester's command publisher: the only one the plant obeys from now on",
+    noise_seed: "a simulated plant draws the noise of (noise_seed, noise_iteration) in the next iteration; a real vehicle ignores it",
+    noise_iteration: "see noise_seed",
+    reserved: "padding, 0",
 });
 wire_layout!(ResetResponse, "Plant -> controller: answer to a reset request" {
     iteration: "the iteration the plant now flies",
@@ -244,7 +247,8 @@ wire_layout!(GainsRequest, "Learner -> controller: use these ILC learning gains 
     kp: "K_P",
     kd: "K_D",
     reset_feedforward: "1: also clear the learned feedforward",
-    reserved: "padding, 0",
+    evaluation_noise: "1: an evaluation: the k-th iteration with these gains draws the noise of (noise_seed, k); 0: the run's own noise",
+    noise_seed: "the seed of an evaluation's noise",
 });
 wire_layout!(GainsResponse, "Controller -> learner: answer to a gains request" {
     accepted: "1 when the gains were accepted",

@@ -44,6 +44,18 @@ pub mod stream {
 /// Iteration index used for draws that repeat in every iteration.
 pub const EVERY_ITERATION: u64 = u64::MAX;
 
+/// Which noise realisation an iteration flies: the draws of (seed, iteration). A run's
+/// iteration n flies (scenario seed, n); a learner's evaluation flies (its seed, k) in its k-th
+/// iteration, whatever iteration of the run that is and whichever vehicle flies it
+/// ([`crate::wire::GainsRequest::evaluation_noise`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NoiseKey {
+    /// The seed.
+    pub seed: u64,
+    /// The iteration whose draws are taken.
+    pub iteration: u32,
+}
+
 /// The uniform draws in [-bound, bound) of one (seed, stream, iteration), for any sample.
 #[derive(Debug)]
 pub struct NoiseStream {

@@ -228,7 +228,7 @@ pub fn port_id_of(halves: [u64; 2]) -> u128 {
 /// or end the run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("rlilc::ResetRequest.v2")]
+#[type_name("rlilc::ResetRequest.v3")]
 pub struct ResetRequest {
     /// Iteration the plant shall fly next (ignored when `end_of_run` is set).
     pub next_iteration: u32,
@@ -237,6 +237,39 @@ pub struct ResetRequest {
     /// iceoryx2 id of the requester's command publisher ([`port_id_halves`]): from this request
     /// on the plant applies commands from that publisher only.
     pub commander: [u64; 2],
+    /// The noise a simulated plant draws in the next iteration: the realisation of
+    /// (`noise_seed`, `noise_iteration`) ([`crate::random::NoiseKey`]). A run's own iterations
+    /// draw (scenario seed, iteration); a learner's evaluation draws the same realisations
+    /// wherever and whenever it is flown. A real vehicle ignores both.
+    pub noise_seed: u64,
+    /// See `noise_seed`.
+    pub noise_iteration: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+}
+
+impl ResetRequest {
+    /// Start `iteration`, drawing the noise of `noise`, obeying `commander` from now on.
+    pub fn start(iteration: u32, noise: crate::random::NoiseKey, commander: [u64; 2]) -> Self {
+        Self {
+            next_iteration: iteration,
+            end_of_run: 0,
+            commander,
+            noise_seed: noise.seed,
+            noise_iteration: noise.iteration,
+            reserved: 0,
+        }
+    }
+
+    /// End the run.
+    pub fn end_of_run(commander: [u64; 2]) -> Self {
+        Self { end_of_run: 1, commander, ..Self::default() }
+    }
+
+    /// The noise realisation the request asks for.
+    pub fn noise(&self) -> crate::random::NoiseKey {
+        crate::random::NoiseKey { seed: self.noise_seed, iteration: self.noise_iteration }
+    }
 }
 
 /// Plant -> controller: answer to a [`ResetRequest`].
@@ -381,7 +414,7 @@ pub struct IterationReport {
 /// Learner -> controller: use these ILC learning gains from the next iteration on.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("rlilc::GainsRequest.v1")]
+#[type_name("rlilc::GainsRequest.v2")]
 pub struct GainsRequest {
     /// Proportional learning gain K_P (dimensionless in normalized mode).
     pub kp: f64,
@@ -389,8 +422,13 @@ pub struct GainsRequest {
     pub kd: f64,
     /// 1: also clear the learned feedforward, so learning restarts from zero.
     pub reset_feedforward: u32,
-    /// Padding, always 0.
-    pub reserved: u32,
+    /// 1: an evaluation. The k-th iteration flown with these gains (k = 0 for the one they apply
+    /// from) draws the noise of (`noise_seed`, k), so the evaluation is the same on any vehicle
+    /// and at any iteration of the run, as the in-process twin flies it. 0: the run's own noise,
+    /// (scenario seed, iteration), again from the iteration these gains apply.
+    pub evaluation_noise: u32,
+    /// The seed of an evaluation's noise (with `evaluation_noise`; otherwise ignored).
+    pub noise_seed: u64,
 }
 
 /// Why a [`GainsRequest`] was refused (wire code of [`GainsResponse::refusal`]).

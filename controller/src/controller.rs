@@ -240,6 +240,16 @@ impl Controller {
         self.recording.clear();
     }
 
+    /// Stops the iteration in flight without learning from it or reporting it (a learner's
+    /// evaluation starts at once instead of after it); the iteration after it begins next.
+    pub fn abandon_iteration(&mut self) {
+        if self.flying {
+            self.flying = false;
+            self.has_flown = true;
+            self.complete = false;
+        }
+    }
+
     /// Validates new learning gains; accepted ones apply from the next iteration, which is
     /// returned.
     pub fn request_gains(&mut self, kp: f64, kd: f64, reset_feedforward: bool) -> Result<u32, GainsRefused> {

@@ -17,6 +17,7 @@ use crate::controller::{Controller, GainsRefused};
 use crate::persist;
 use rlilc_contract::config::Scenario;
 use rlilc_contract::metrics::MetricDetail;
+use rlilc_contract::random::NoiseKey;
 use rlilc_contract::wire::{
     Command, GainsRequest, GainsResponse, IterationReport, ResetRequest, ResetResponse, State, port_id_of,
     refusal, state_flags,
@@ -52,6 +53,24 @@ enum Handshake {
     Asked,
     /// Answered: the plant's first state after the reset carries this sequence number.
     Answered { first_state_seq: u64 },
+}
+
+/// Which noise realisation each iteration asks the plant for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct NoisePlan {
+    /// The run's own noise: iteration n draws (run seed, n).
+    run_seed: u64,
+    /// A learner's evaluation (seed, from): iteration from + k draws (seed, k).
+    evaluation: Option<(u64, u32)>,
+}
+
+impl NoisePlan {
+    fn key(&self, iteration: u32) -> NoiseKey {
+        match self.evaluation {
+            Some((seed, from)) if iteration >= from => NoiseKey { seed, iteration: iteration - from },
+            _ => NoiseKey { seed: self.run_seed, iteration },
+        }
+    }
 }
 
 /// What a state from shared memory means for the run.
@@ -134,6 +153,8 @@ pub struct Sequencer {
     plant_publisher: Option<u128>,
     foreign_states: u64,
     iteration_started_ns: u64,
+    /// Not saved in the state file: a resumed run draws its own noise.
+    noise: NoisePlan,
 }
 
 impl Sequencer {
@@ -155,6 +176,7 @@ impl Sequencer {
             plant_publisher: None,
             foreign_states: 0,
             iteration_started_ns: 0,
+            noise: NoisePlan { run_seed: scenario.seed, evaluation: None },
         }
     }
 
@@ -207,13 +229,39 @@ impl Sequencer {
     }
 
     /// A learner's gains request; the response to send. Accepted gains apply from the iteration
-    /// the response names; with `--await-gains` they also start (or extend) the run.
+    /// the response names, and so does the noise they ask for (an evaluation's, or the run's
+    /// own). An evaluation's start at once: an iteration in flight is abandoned (no report, no
+    /// learning from it), and its successor starts from the reset. With `--await-gains` accepted
+    /// gains also start the run, or extend it: by the run's length for deployed gains, until the
+    /// next request for an evaluation's.
     pub fn gains_request(&mut self, request: &GainsRequest) -> (GainsResponse, Result<u32, GainsRefused>) {
         let verdict = self.controller.request_gains(request.kp, request.kd, request.reset_feedforward != 0);
         let response = match verdict {
             Ok(from) => {
+                let evaluation = request.evaluation_noise != 0;
+                if let Phase::Flying { iteration } = self.phase
+                    && evaluation
+                {
+                    // The iteration in flight is of no use to the evaluation: it starts now.
+                    self.controller.abandon_iteration();
+                    self.phase = Phase::Starting { iteration: iteration + 1 };
+                    self.handshake = Handshake::Unasked;
+                }
+                let asked_noise = self.noise.key(from);
+                self.noise.evaluation = evaluation.then_some((request.noise_seed, from));
+                // The reset that starts `from` may be asked for already, with the noise it drew
+                // before these gains: ask again, so that the iteration draws theirs.
+                if self.phase == (Phase::Starting { iteration: from })
+                    && self.handshake != Handshake::Unasked
+                    && self.noise.key(from) != asked_noise
+                {
+                    self.handshake = Handshake::Unasked;
+                }
                 if self.await_gains {
-                    self.last_iteration = Some(from + self.iterations - 1);
+                    // Deployed gains fly the run's length; an evaluation's keep the controller
+                    // flying until the next gains come (the learner's next candidate, or its
+                    // result), however long the learner takes to ask.
+                    self.last_iteration = (!evaluation).then(|| from + self.iterations - 1);
                     if self.phase == Phase::AwaitingGains {
                         self.phase = Phase::Starting { iteration: from };
                     }
@@ -243,7 +291,8 @@ impl Sequencer {
     }
 
     /// The reset request to send now, if one is due: the start of the iteration to fly (not
-    /// while holding: a silent plant is not asked), or the end of the run. It names `commander`,
+    /// while holding: a silent plant is not asked) with the noise it draws, or the end of the
+    /// run. It names `commander`,
     /// the id of the controller's command publisher ([`rlilc_contract::wire::port_id_halves`]),
     /// as the one whose commands the plant shall obey. Once returned it is taken as sent.
     pub fn reset_due(&mut self, commander: [u64; 2]) -> Option<ResetRequest> {
@@ -252,9 +301,9 @@ impl Sequencer {
         }
         let request = match self.phase {
             Phase::Starting { iteration } if !self.holding => {
-                ResetRequest { next_iteration: iteration, end_of_run: 0, commander }
+                ResetRequest::start(iteration, self.noise.key(iteration), commander)
             }
-            Phase::Ending => ResetRequest { next_iteration: 0, end_of_run: 1, commander },
+            Phase::Ending => ResetRequest::end_of_run(commander),
             _ => return None,
         };
         self.handshake = Handshake::Asked;
@@ -520,16 +569,74 @@ mod tests {
         let mut s = Sequencer::new(&scenario(2), true);
         assert_eq!(s.phase(), Phase::AwaitingGains);
         assert_eq!(s.reset_due(COMMANDER), None, "nothing flies before gains");
-        let bad = GainsRequest { kp: f64::NAN, kd: 0.0, reset_feedforward: 0, reserved: 0 };
+        let bad = GainsRequest { kp: f64::NAN, kd: 0.0, ..GainsRequest::default() };
         let (response, verdict) = s.gains_request(&bad);
         assert_eq!((response.accepted, response.refusal), (0, refusal::NOT_FINITE));
         assert!(verdict.is_err());
         assert_eq!(s.phase(), Phase::AwaitingGains, "a refused request starts nothing");
-        let good = GainsRequest { kp: 0.8, kd: 0.1, reset_feedforward: 0, reserved: 0 };
+        let good = GainsRequest { kp: 0.8, kd: 0.1, ..GainsRequest::default() };
         let (response, _) = s.gains_request(&good);
         assert_eq!((response.accepted, response.applies_from_iteration), (1, 0));
         assert_eq!(s.phase(), Phase::Starting { iteration: 0 });
         assert_eq!(s.saved().last_iteration, Some(1), "two iterations from the accepted one");
+    }
+
+    /// An evaluation's iterations ask for its noise counted from its first iteration; gains
+    /// without evaluation noise (a deployment) return to the run's own.
+    #[test]
+    fn an_evaluation_flies_its_own_noise_wherever_it_starts() {
+        let seed = scenario(3).seed;
+        let mut s = Sequencer::new(&scenario(3), true);
+        let mut plant = Plant { seq: 0 };
+        let fly_next = |s: &mut Sequencer, plant: &mut Plant| {
+            let request = s.reset_due(COMMANDER).expect("a reset is due");
+            plant.reset(s, request);
+            let Phase::Starting { iteration } = s.phase() else { panic!("{:?}", s.phase()) };
+            plant.fly(s, iteration);
+            (iteration, request.noise())
+        };
+        let evaluation =
+            GainsRequest { kp: 0.8, kd: 0.1, reset_feedforward: 1, evaluation_noise: 1, noise_seed: 99 };
+        assert_eq!(s.gains_request(&evaluation).0.applies_from_iteration, 0);
+        assert_eq!(fly_next(&mut s, &mut plant), (0, NoiseKey { seed: 99, iteration: 0 }));
+        let from = s.gains_request(&evaluation).0.applies_from_iteration;
+        assert_eq!(from, 1);
+        assert_eq!(
+            fly_next(&mut s, &mut plant),
+            (1, NoiseKey { seed: 99, iteration: 0 }),
+            "counted from its start"
+        );
+        for k in 1..5 {
+            let flown = fly_next(&mut s, &mut plant);
+            assert_eq!(flown, (1 + k, NoiseKey { seed: 99, iteration: k }), "flying on until the next gains");
+        }
+        // Gains that come after the next iteration's reset was asked for, before it began: the
+        // reset is asked for again, with their noise.
+        let asked = s.reset_due(COMMANDER).expect("the next reset is due");
+        assert_eq!(asked.noise(), NoiseKey { seed: 99, iteration: 5 });
+        assert_eq!(s.reset_due(COMMANDER), None, "asked once");
+        let deploy = GainsRequest { kp: 0.8, kd: 0.1, reset_feedforward: 1, ..GainsRequest::default() };
+        s.gains_request(&deploy).1.expect("accepted");
+        assert_eq!(s.saved().last_iteration, Some(8), "deployed gains fly the run's 3 iterations");
+        assert_eq!(
+            fly_next(&mut s, &mut plant),
+            (6, NoiseKey { seed, iteration: 6 }),
+            "the run's own noise again"
+        );
+
+        // An evaluation that comes mid-flight starts at once: the iteration in flight is
+        // abandoned, never reported.
+        let request = s.reset_due(COMMANDER).expect("iteration 7's reset");
+        plant.reset(&mut s, request);
+        for sample in 0..2 {
+            plant.seq += 1;
+            let outcome = s.state(&state(plant.seq, 7, sample, false), PLANT, 0);
+            assert!(matches!(outcome.action, StateAction::Answer { finished: None, .. }));
+        }
+        assert_eq!(s.phase(), Phase::Flying { iteration: 7 });
+        assert_eq!(s.gains_request(&evaluation).0.applies_from_iteration, 8);
+        assert_eq!(s.phase(), Phase::Starting { iteration: 8 });
+        assert_eq!(fly_next(&mut s, &mut plant), (8, NoiseKey { seed: 99, iteration: 0 }));
     }
 
     #[test]

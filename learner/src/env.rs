@@ -20,9 +20,20 @@ pub struct Evaluation {
     pub settling: Vec<f64>,
     /// The divergence guard tripped.
     pub diverged: bool,
-    /// Index of the first iteration flown (its noise draws): 0 in the twin by default, the
-    /// controller's iteration number live.
-    pub first_iteration: u32,
+    /// Where a live evaluation flew (None in the twin). Its k-th iteration drew the noise of
+    /// (seed, k) wherever it flew, as the twin's does, so this only says where to find it in
+    /// the recording.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flown: Option<Flown>,
+}
+
+/// The vehicle and iterations of the run that flew a live evaluation.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Flown {
+    /// The vehicle's id.
+    pub vehicle: String,
+    /// The run's iteration the evaluation's first iteration was.
+    pub from_iteration: u32,
 }
 
 /// Something that can evaluate gain pairs.
@@ -40,7 +51,6 @@ pub trait Environment {
 pub struct TwinEnv {
     scenario: Scenario,
     threads: usize,
-    first_iteration: u32,
 }
 
 impl TwinEnv {
@@ -50,13 +60,7 @@ impl TwinEnv {
         let mut scenario = scenario.clone();
         scenario.run.method = Method::Ilc;
         scenario.run.iterations = scenario.rl.iterations_per_evaluation;
-        Self { scenario, threads: threads.max(1), first_iteration: 0 }
-    }
-
-    /// Draw noise as for iterations `first..` (to reproduce a live evaluation that flew those).
-    pub fn starting_at(mut self, first: u32) -> Self {
-        self.first_iteration = first;
-        self
+        Self { scenario, threads: threads.max(1) }
     }
 
     /// Evaluates one pair on this thread.
@@ -64,7 +68,7 @@ impl TwinEnv {
         let mut scenario = self.scenario.clone();
         scenario.ilc.kp = kp;
         scenario.ilc.kd = kd;
-        let mut twin = Twin::new(&scenario, MetricDetail::Basic).starting_at(self.first_iteration);
+        let mut twin = Twin::new(&scenario, MetricDetail::Basic);
         let mut errors = Vec::with_capacity(scenario.run.iterations as usize);
         let mut settling = Vec::with_capacity(errors.capacity());
         let mut diverged = false;
@@ -83,14 +87,7 @@ impl TwinEnv {
                 break;
             }
         }
-        Evaluation {
-            kp,
-            kd,
-            errors,
-            settling,
-            diverged: diverged || refused,
-            first_iteration: self.first_iteration,
-        }
+        Evaluation { kp, kd, errors, settling, diverged: diverged || refused, flown: None }
     }
 }
 

@@ -1,11 +1,15 @@
-//! The live environment: evaluations flown by the running controller and plant (the simulator,
-//! or a real vehicle behind a bridge), over iceoryx2.
+//! The live environment: evaluations flown by the running controllers and plants (simulators,
+//! or real vehicles behind bridges), over iceoryx2.
 //!
-//! For each gain pair it asks the controller to apply the gains with the feedforward cleared,
-//! learns from the answer from which iteration they apply, and reads that many iteration
-//! reports. The twin started at the same iteration gives the same numbers (a system test pins it).
+//! For each gain pair it asks a vehicle's controller to apply the gains with the feedforward
+//! cleared and with the evaluation's noise, learns from the answer from which iteration they
+//! apply, and reads that many iteration reports. The k-th iteration of an evaluation draws the
+//! noise of (seed, k) whatever iteration of the run it is, so an evaluation is a function of the
+//! gains alone: the same on any vehicle of a fleet, at any point of the run, and the twin's
+//! (a system test pins both). That is what lets a fleet fly one candidate per vehicle at once
+//! and still give the sequential learner's result.
 
-use crate::env::{Environment, Evaluation};
+use crate::env::{Environment, Evaluation, Flown};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::services::{self, Depth, Endpoint, IpcContext, Services};
@@ -16,46 +20,114 @@ use std::time::{Duration, Instant};
 type GainsClient = services::Client<GainsRequest, GainsResponse>;
 type ReportSub = services::Subscriber<IterationReport>;
 
-/// Evaluations through the running pipeline.
+/// Evaluations through the running pipeline: one vehicle, or several flying candidates at once.
 #[derive(Debug)]
 pub struct LiveEnv {
+    vehicles: Vec<LiveVehicle>,
+    iterations: u32,
+    per_iteration: Duration,
+    noise_seed: u64,
+}
+
+/// One vehicle's ports.
+#[derive(Debug)]
+struct LiveVehicle {
+    id: String,
     // The node must outlive the ports.
     _node: services::IpcNode,
     client: GainsClient,
     reports: ReportSub,
-    iterations: u32,
-    per_iteration: Duration,
+}
+
+/// An evaluation in flight on one vehicle.
+#[derive(Debug)]
+struct Flight {
+    /// Its place in the batch.
+    index: usize,
+    kp: f64,
+    kd: f64,
+    first: u32,
+    errors: Vec<f64>,
+    settling: Vec<f64>,
+    diverged: bool,
+    deadline: Instant,
 }
 
 /// How often to look for answers while waiting.
 const POLL: Duration = Duration::from_millis(1);
 
 impl LiveEnv {
-    /// Connects to the pipeline of `endpoint`.
-    pub fn connect(endpoint: &Endpoint, scenario: &Scenario) -> Result<Self> {
-        let node = endpoint.node("learner-live")?;
-        let services = Services::open(&node, endpoint)?;
-        let client = services.gains.client()?;
-        let reports = services.iteration_report.subscriber(Depth::Every)?;
+    /// Connects to the pipelines of `endpoints`, which fly `scenario` (apart from their seeds):
+    /// evaluations draw the noise of `scenario.seed`, whichever vehicle flies them.
+    pub fn connect(endpoints: &[Endpoint], scenario: &Scenario) -> Result<Self> {
+        let vehicles = endpoints
+            .iter()
+            .map(|endpoint| {
+                let node = endpoint.node("learner-live")?;
+                let services = Services::open(&node, endpoint)?;
+                Ok(LiveVehicle {
+                    id: endpoint.vehicle.clone(),
+                    client: services.gains.client()?,
+                    reports: services.iteration_report.subscriber(Depth::Every)?,
+                    _node: node,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        if vehicles.is_empty() {
+            bail!("live evaluations need at least one vehicle");
+        }
         let per_iteration = match scenario.timing.clock {
             Clock::Realtime => Duration::from_secs_f64(scenario.trajectory.duration_s * 1.5 + 5.0),
             Clock::Lockstep => Duration::from_secs(30),
         };
         Ok(Self {
-            _node: node,
-            client,
-            reports,
+            vehicles,
             iterations: scenario.rl.iterations_per_evaluation,
             per_iteration,
+            noise_seed: scenario.seed,
         })
     }
 
-    /// Asks the controller to fly (kp, kd) from zero feedforward; returns the iteration from which
-    /// they apply.
-    pub fn request(&self, kp: f64, kd: f64) -> Result<u32> {
-        let response =
-            request_gains(&self.client, GainsRequest { kp, kd, reset_feedforward: 1, reserved: 0 })?;
+    /// How many evaluations fly at once (one per vehicle).
+    pub fn vehicles(&self) -> usize {
+        self.vehicles.len()
+    }
+
+    /// Asks vehicle `v`'s controller to fly (kp, kd) from zero feedforward with the evaluation's
+    /// noise; returns the iteration from which they apply.
+    fn request(&self, v: usize, kp: f64, kd: f64) -> Result<u32> {
+        let request =
+            GainsRequest { kp, kd, reset_feedforward: 1, evaluation_noise: 1, noise_seed: self.noise_seed };
+        let response = request_gains(&self.vehicles[v].client, request)
+            .with_context(|| format!("evaluate on vehicle {}", self.vehicles[v].id))?;
         Ok(response.applies_from_iteration)
+    }
+
+    /// Takes vehicle `v`'s reports; true when its flight is complete.
+    fn collect(&self, v: usize, flight: &mut Flight) -> Result<bool> {
+        let last = flight.first + self.iterations;
+        while let Some(r) = self.vehicles[v].reports.receive().ipc(|| "receive iteration report".into())? {
+            // Reports from before these gains applied are not the evaluation's.
+            if r.iteration >= flight.first && r.iteration < last {
+                flight.errors.push(r.total_error_m_s);
+                flight.settling.push(r.settling_time_s);
+                flight.diverged = r.diverged != 0;
+                flight.deadline = Instant::now() + self.per_iteration;
+                if flight.diverged || flight.errors.len() == self.iterations as usize {
+                    return Ok(true);
+                }
+            }
+        }
+        if Instant::now() > flight.deadline {
+            bail!(
+                "no iteration report from vehicle {} within {:?} while evaluating ({}, {})",
+                self.vehicles[v].id,
+                self.per_iteration,
+                flight.kp,
+                flight.kd
+            );
+        }
+        Ok(false)
     }
 }
 
@@ -92,48 +164,70 @@ pub fn request_gains(client: &GainsClient, request: GainsRequest) -> Result<Gain
     }
 }
 
-/// Deploys gains to the running controller (feedforward cleared, so it learns afresh with them).
+/// Deploys gains to the running controller (feedforward cleared, so it learns afresh with them;
+/// the run's own noise from then on).
 pub fn deploy(endpoint: &Endpoint, kp: f64, kd: f64) -> Result<GainsResponse> {
     let node = endpoint.node("learner-deploy")?;
     let services = Services::open(&node, endpoint)?;
     let client = services.gains.client()?;
-    request_gains(&client, GainsRequest { kp, kd, reset_feedforward: 1, reserved: 0 })
+    request_gains(&client, GainsRequest { kp, kd, reset_feedforward: 1, ..GainsRequest::default() })
         .context("deploy learned gains")
 }
 
 impl Environment for LiveEnv {
+    /// Every vehicle takes the next pair as soon as it is free; results in the pairs' order.
     fn evaluate(&mut self, gains: &[(f64, f64)]) -> Result<Vec<Evaluation>> {
-        let mut out = Vec::with_capacity(gains.len());
-        for &(kp, kd) in gains {
-            let first = self.request(kp, kd)?;
-            let (mut errors, mut settling, mut diverged) = (Vec::new(), Vec::new(), false);
-            let mut deadline = Instant::now() + self.per_iteration;
-            while errors.len() < self.iterations as usize && !diverged {
-                match self.reports.receive().ipc(|| "receive iteration report".into())? {
-                    Some(r) if r.iteration >= first && r.iteration < first + self.iterations => {
-                        errors.push(r.total_error_m_s);
-                        settling.push(r.settling_time_s);
-                        diverged = r.diverged != 0;
-                        deadline = Instant::now() + self.per_iteration;
-                    }
-                    Some(_) => {} // from before these gains applied
-                    None => {
-                        if Instant::now() > deadline {
-                            bail!(
-                                "no iteration report within {:?} while evaluating ({kp}, {kd})",
-                                self.per_iteration
-                            );
-                        }
-                        if signals::stop_requested() {
-                            bail!("interrupted");
-                        }
-                        std::thread::sleep(POLL);
-                    }
+        let mut out: Vec<Option<Evaluation>> = vec![None; gains.len()];
+        let mut flights: Vec<Option<Flight>> = (0..self.vehicles.len()).map(|_| None).collect();
+        let mut next = 0;
+        loop {
+            for (v, slot) in flights.iter_mut().enumerate() {
+                if slot.is_none() && next < gains.len() {
+                    let (kp, kd) = gains[next];
+                    let first = self.request(v, kp, kd)?;
+                    *slot = Some(Flight {
+                        index: next,
+                        kp,
+                        kd,
+                        first,
+                        errors: Vec::with_capacity(self.iterations as usize),
+                        settling: Vec::with_capacity(self.iterations as usize),
+                        diverged: false,
+                        deadline: Instant::now() + self.per_iteration,
+                    });
+                    next += 1;
                 }
             }
-            out.push(Evaluation { kp, kd, errors, settling, diverged, first_iteration: first });
+            if flights.iter().all(Option::is_none) {
+                break;
+            }
+            let mut landed = false;
+            for (v, slot) in flights.iter_mut().enumerate() {
+                let Some(flight) = slot else { continue };
+                if self.collect(v, flight)? {
+                    let flight = slot.take().expect("in flight");
+                    out[flight.index] = Some(Evaluation {
+                        kp: flight.kp,
+                        kd: flight.kd,
+                        errors: flight.errors,
+                        settling: flight.settling,
+                        diverged: flight.diverged,
+                        flown: Some(Flown {
+                            vehicle: self.vehicles[v].id.clone(),
+                            from_iteration: flight.first,
+                        }),
+                    });
+                    landed = true;
+                }
+            }
+            if !landed {
+                if signals::stop_requested() {
+                    bail!("interrupted");
+                }
+                std::thread::sleep(POLL);
+            }
         }
-        Ok(out)
+        Ok(out.into_iter().map(|e| e.expect("every pair evaluated")).collect())
     }
 
     fn name(&self) -> &'static str {

@@ -70,8 +70,9 @@ pub fn q_table_csv(learner: &Learner) -> anyhow::Result<String> {
 }
 
 /// `evaluations.csv`: one row per action taken, in order: episode, action, the gains it led to,
-/// reward, diverged, cached (evaluation reused), first iteration flown, then E_k and tau_k for
-/// each of `iterations` (empty past a diverged run's last).
+/// reward, diverged, cached (evaluation reused), where a live evaluation flew (vehicle and the
+/// run's iteration it started at; empty in the twin), then E_k and tau_k for each of
+/// `iterations` (empty past a diverged run's last).
 pub fn evaluations_csv(learner: &Learner, iterations: u32) -> anyhow::Result<String> {
     type Row<'a> = (&'a Step, &'a Evaluation);
     let mut table = Table::new()
@@ -82,7 +83,10 @@ pub fn evaluations_csv(learner: &Learner, iterations: u32) -> anyhow::Result<Str
         .column("reward", |(s, _): &Row| s.reward.to_string())
         .column("diverged", |(_, e): &Row| u8::from(e.diverged).to_string())
         .column("cached", |(s, _): &Row| u8::from(s.cached).to_string())
-        .column("first_iteration", |(_, e): &Row| e.first_iteration.to_string());
+        .column("vehicle", |(_, e): &Row| e.flown.as_ref().map(|f| f.vehicle.clone()).unwrap_or_default())
+        .column("flown_from_iteration", |(_, e): &Row| {
+            e.flown.as_ref().map(|f| f.from_iteration.to_string()).unwrap_or_default()
+        });
     let padded = |values: fn(&Evaluation) -> &[f64], k: usize| {
         move |(_, e): &Row| values(e).get(k).map(f64::to_string).unwrap_or_default()
     };
@@ -166,7 +170,7 @@ impl<'a, R> Table<'a, R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::Environment;
+    use crate::env::{Environment, Flown};
     use rlilc_contract::config::Rl;
 
     /// Three iterations, except above K_P = 1: those diverge after one.
@@ -184,7 +188,7 @@ mod tests {
                         errors: (0..n).map(|k| 1.0 / f64::from(k + 1)).collect(),
                         settling: vec![60.0; n as usize],
                         diverged: n == 1,
-                        first_iteration: 4,
+                        flown: Some(Flown { vehicle: "quad0".into(), from_iteration: 4 }),
                     }
                 })
                 .collect())
@@ -206,20 +210,20 @@ mod tests {
         assert_eq!(
             lines.next(),
             Some(
-                "episode,action,kp,kd,reward,diverged,cached,first_iteration,\
+                "episode,action,kp,kd,reward,diverged,cached,vehicle,flown_from_iteration,\
                  error_0_m_s,error_1_m_s,error_2_m_s,settling_0_s,settling_1_s,settling_2_s"
             )
         );
         let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
         assert_eq!(rows.len(), learner.steps().len());
-        assert!(
-            rows.iter().all(|r| r.len() == 14 && r[7] == "4" && r[2].split('.').nth(1).unwrap().len() == 6)
-        );
+        assert!(rows.iter().all(|r| r.len() == 15
+            && (r[7], r[8]) == ("quad0", "4")
+            && r[2].split('.').nth(1).unwrap().len() == 6));
         let diverged = rows.iter().find(|r| r[5] == "1").expect("a diverged evaluation");
-        assert_eq!((diverged[8], diverged[9], diverged[10]), ("1", "", ""));
-        assert_eq!((diverged[11], diverged[12], diverged[13]), ("60", "", ""));
+        assert_eq!((diverged[9], diverged[10], diverged[11]), ("1", "", ""));
+        assert_eq!((diverged[12], diverged[13], diverged[14]), ("60", "", ""));
         let flown = rows.iter().find(|r| r[5] == "0").expect("a full evaluation");
-        assert_eq!(&flown[8..], ["1", "0.5", "0.3333333333333333", "60", "60", "60"]);
+        assert_eq!(&flown[9..], ["1", "0.5", "0.3333333333333333", "60", "60", "60"]);
 
         let q = q_table_csv(&learner).unwrap();
         let mut lines = q.lines();

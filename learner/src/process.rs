@@ -113,12 +113,26 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
     // A fleet's learner trains on its first vehicle's scenario (publishing its progress on that
     // vehicle's services) and deploys the result to every vehicle.
     let vehicles = endpoint.fleet(fleet.fleet.vehicles).map_err(anyhow::Error::msg)?;
-    let scenario = &fleet.fleet_scenarios()?.remove(0);
+    let scenarios = fleet.fleet_scenarios()?;
+    let scenario = &scenarios[0];
     let threads =
         args.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-    let mut env: Box<dyn Environment> = match args.env {
-        LearnerEnv::Twin => Box::new(TwinEnv::new(scenario, threads)),
-        LearnerEnv::Live => Box::new(LiveEnv::connect(endpoint, scenario)?),
+    let (mut env, parallel): (Box<dyn Environment>, usize) = match args.env {
+        LearnerEnv::Twin => (Box::new(TwinEnv::new(scenario, threads)), threads),
+        LearnerEnv::Live => {
+            let flying = evaluating_vehicles(&vehicles, &scenarios);
+            if flying.len() < vehicles.len() {
+                log_line!(
+                    "[learner] evaluating on {} of {} vehicles: the others differ from {} in more than the seed, so their evaluations would not be its",
+                    flying.len(),
+                    vehicles.len(),
+                    vehicles[0].vehicle
+                );
+            }
+            let live = LiveEnv::connect(&flying, scenario)?;
+            let parallel = live.vehicles();
+            (Box::new(live), parallel)
+        }
     };
     if let Some((kp, kd)) = args.evaluate {
         let evaluation = env.evaluate(&[(kp, kd)])?.remove(0);
@@ -170,7 +184,7 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
     };
 
     log_line!(
-        "[learner] {} environment: {} episodes x {} actions, {} iterations per evaluation, {} reward, grid {}x{} from ({}, {})",
+        "[learner] {} environment ({parallel} at once): {} episodes x {} actions, {} iterations per evaluation, {} reward, grid {}x{} from ({}, {})",
         env.name(),
         rl.episodes,
         rl.actions_per_episode,
@@ -185,7 +199,6 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
         rl.start_kp,
         rl.start_kd
     );
-    let parallel = if args.env == LearnerEnv::Twin { threads } else { 1 };
     let mut progress = Progress::new(learner.episode(), rl.episodes);
     while !learner.done() {
         if signals::stop_requested() {
@@ -287,6 +300,15 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
     Ok(())
 }
 
+/// The vehicles that fly the first vehicle's evaluations: those whose scenario is its own apart
+/// from the seed (an evaluation draws its own noise, so the seed does not matter). A vehicle of
+/// another mass or bias would give another evaluation of the same gains.
+fn evaluating_vehicles(vehicles: &[Endpoint], scenarios: &[Scenario]) -> Vec<Endpoint> {
+    let first = &scenarios[0];
+    let same = |s: &Scenario| Scenario { seed: first.seed, ..s.clone() } == *first;
+    vehicles.iter().zip(scenarios).filter(|(_, s)| same(s)).map(|(v, _)| v.clone()).collect()
+}
+
 fn write_results(out: &Path, learner: &Learner, gains: &LearnedGains, iterations: u32) -> Result<()> {
     let files = [
         ("q-table.csv", output::q_table_csv(learner)?),
@@ -303,6 +325,28 @@ fn write_results(out: &Path, learner: &Learner, gains: &LearnedGains, iterations
 
 /// Name of the learned-gains file in a learner's output directory.
 pub const LEARNED_GAINS_FILE: &str = "learned-gains.toml";
+
+#[cfg(test)]
+mod fleet_tests {
+    use super::*;
+
+    #[test]
+    fn vehicles_that_differ_in_more_than_the_seed_fly_no_evaluations() {
+        let fleet = Scenario::from_toml(
+            "[fleet]\nvehicles = 4\n[[fleet.vehicle]]\n[[fleet.vehicle]]\nseed = 99\n[[fleet.vehicle]]\nvehicle = { mass_kg = 1.6 }\n",
+            "test",
+        )
+        .unwrap();
+        let endpoints = Endpoint { domain: "d".into(), vehicle: "quad0".into() }.fleet(4).unwrap();
+        let flying = evaluating_vehicles(&endpoints, &fleet.fleet_scenarios().unwrap());
+        let ids: Vec<&str> = flying.iter().map(|e| e.vehicle.as_str()).collect();
+        assert_eq!(
+            ids,
+            ["quad0", "quad1", "quad3"],
+            "quad2 (entry 3) is heavier; quad1 has only another seed"
+        );
+    }
+}
 
 #[cfg(test)]
 mod argv_tests {

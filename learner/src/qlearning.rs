@@ -341,14 +341,7 @@ mod tests {
                 .map(|&(kp, kd)| {
                     let rate = 0.2 + ((kp - 1.0).powi(2) + (kd - 0.2).powi(2)).min(0.75);
                     let errors: Vec<f64> = (0..5).map(|k| 10.0 * rate.powi(k)).collect();
-                    Evaluation {
-                        kp,
-                        kd,
-                        settling: vec![60.0; 5],
-                        diverged: kp > 1.8,
-                        errors,
-                        first_iteration: 0,
-                    }
+                    Evaluation { kp, kd, settling: vec![60.0; 5], diverged: kp > 1.8, errors, flown: None }
                 })
                 .collect())
         }

@@ -362,7 +362,7 @@ impl<V: Vehicle> Sequencer<V> {
             ResetStep::Ended { after_iteration: self.vehicle.iteration() }
         } else {
             let from_idle = self.mode == Mode::Idle;
-            if self.vehicle.begin_reset(request.next_iteration) {
+            if self.vehicle.begin_reset(request.next_iteration, request.noise()) {
                 self.mode = Mode::Flying;
                 ResetStep::Started { iteration: request.next_iteration, from_idle }
             } else {
@@ -421,6 +421,7 @@ impl<V: Vehicle> Sequencer<V> {
 mod tests {
     use super::*;
     use crate::vehicle::SimVehicle;
+    use rlilc_contract::random::NoiseKey;
     use rlilc_contract::wire::port_id_halves;
 
     const COMMANDER: u128 = 0x5EED;
@@ -432,8 +433,9 @@ mod tests {
     }
 
     fn start(p: &mut Sequencer<SimVehicle>, iteration: u32) -> ResetStep {
-        let request =
-            ResetRequest { next_iteration: iteration, end_of_run: 0, commander: port_id_halves(COMMANDER) };
+        // The run's own noise, as the controller asks for it.
+        let noise = NoiseKey { seed: Scenario::default().seed, iteration };
+        let request = ResetRequest::start(iteration, noise, port_id_halves(COMMANDER));
         p.reset(&request).1
     }
 
@@ -570,7 +572,7 @@ mod tests {
         let mut p = plant(Clock::Lockstep, None);
         start(&mut p, 0);
         p.next_state(1);
-        let end = ResetRequest { next_iteration: 0, end_of_run: 1, commander: port_id_halves(COMMANDER) };
+        let end = ResetRequest::end_of_run(port_id_halves(COMMANDER));
         let (stats, step) = p.reset(&end);
         assert_eq!(stats.end_of_run, 1);
         assert_eq!(step, ResetStep::Ended { after_iteration: 0 });

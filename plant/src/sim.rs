@@ -5,7 +5,7 @@
 use crate::model::{self, BodyState, Params};
 use nalgebra::Vector3;
 use rlilc_contract::config::{Noise, Scenario};
-use rlilc_contract::random::{self, NoiseStream, stream};
+use rlilc_contract::random::{self, NoiseKey, NoiseStream, stream};
 use rlilc_contract::trajectory;
 use rlilc_contract::wire::{NO_COMMAND, State, state_flags};
 
@@ -67,15 +67,21 @@ impl Simulator {
     }
 
     /// Back to the initial state (the identical-initial-condition assumption of ILC), starting
-    /// `iteration` at sample 0.
+    /// `iteration` at sample 0 with the run's own noise, (scenario seed, `iteration`).
     pub fn reset(&mut self, iteration: u32) {
+        self.reset_with_noise(iteration, NoiseKey { seed: self.seed, iteration });
+    }
+
+    /// [`Self::reset`], drawing the noise of `noise` instead (a learner's evaluation flies the
+    /// same realisations at any iteration of the run).
+    pub fn reset_with_noise(&mut self, iteration: u32, noise: NoiseKey) {
         self.body = self.initial;
         // Nothing was applied to reach a reset state: it reports hover, as the first state does.
         let hover = [self.params.mass_kg * self.params.gravity_m_s2, 0.0, 0.0, 0.0];
         self.last_valid_inputs = hover;
         self.last_rotor_force_n = model::mix(&hover, self.params.yaw_coeff_m);
         self.iteration = iteration;
-        self.noise_streams = noise_streams(self.seed, &self.noise, iteration);
+        self.noise_streams = noise_streams(noise.seed, &self.noise, noise.iteration);
         self.sample = 0;
         self.last_flags = 0;
         self.rejection_pending = false;
@@ -304,6 +310,15 @@ mod tests {
         a.reset(0);
         assert_eq!(run(&mut a), first, "same iteration, same draws");
         a.reset(1);
-        assert_ne!(run(&mut a), first, "fresh draws in another iteration");
+        let second = run(&mut a);
+        assert_ne!(second, first, "fresh draws in another iteration");
+        a.reset_with_noise(7, NoiseKey { seed: scenario.seed, iteration: 0 });
+        assert_eq!(run(&mut a), first, "iteration 7 with iteration 0's noise draws iteration 0's");
+        assert_eq!(a.iteration(), 7);
+        let mut other_seed = scenario.clone();
+        other_seed.seed += 1;
+        let mut b = Simulator::new(&other_seed);
+        b.reset_with_noise(1, NoiseKey { seed: scenario.seed, iteration: 1 });
+        assert_eq!(run(&mut b), second, "the key's seed, not the scenario's");
     }
 }

@@ -7,6 +7,7 @@
 use crate::failsafe;
 use crate::sim::Simulator;
 use rlilc_contract::config::{Pid, Scenario};
+use rlilc_contract::random::NoiseKey;
 use rlilc_contract::wire::{Command, State};
 
 /// What flies one period.
@@ -40,8 +41,9 @@ pub trait Vehicle {
     /// Flies one period under `control` and advances the sample index.
     fn step(&mut self, control: Control<'_>);
     /// Starts a reset to `iteration`'s initial state; true when the vehicle is there at once (a
-    /// simulator), false when it has to fly back first ([`Self::continue_reset`]).
-    fn begin_reset(&mut self, iteration: u32) -> bool;
+    /// simulator), false when it has to fly back first ([`Self::continue_reset`]). A simulated
+    /// vehicle draws the noise of `noise` in the iteration; a real one has its own.
+    fn begin_reset(&mut self, iteration: u32, noise: NoiseKey) -> bool;
     /// One period of a reset in progress; true once the vehicle has settled at the start.
     fn continue_reset(&mut self) -> bool {
         true
@@ -85,8 +87,8 @@ impl<V: Vehicle + ?Sized> Vehicle for &mut V {
     fn step(&mut self, control: Control<'_>) {
         (**self).step(control)
     }
-    fn begin_reset(&mut self, iteration: u32) -> bool {
-        (**self).begin_reset(iteration)
+    fn begin_reset(&mut self, iteration: u32, noise: NoiseKey) -> bool {
+        (**self).begin_reset(iteration, noise)
     }
     fn continue_reset(&mut self) -> bool {
         (**self).continue_reset()
@@ -156,8 +158,8 @@ impl Vehicle for SimVehicle {
         self.sim.step(&inputs);
     }
 
-    fn begin_reset(&mut self, iteration: u32) -> bool {
-        self.sim.reset(iteration);
+    fn begin_reset(&mut self, iteration: u32, noise: NoiseKey) -> bool {
+        self.sim.reset_with_noise(iteration, noise);
         true
     }
 

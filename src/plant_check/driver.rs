@@ -15,6 +15,7 @@
 use super::judge::{PortLine, Probe, ResetRecord, Seen, Segment, Trace};
 use rlilc_contract::clock::now_ns;
 use rlilc_contract::config::{Clock, Scenario};
+use rlilc_contract::random::NoiseKey;
 use rlilc_contract::services::{self, Depth, IpcContext, IpcError, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wait::Waiter;
@@ -294,10 +295,12 @@ impl<'a> Driver<'a> {
     /// keep coming meanwhile), then for the new iteration's first state, which becomes the next
     /// state to answer.
     fn reset(&mut self, iteration: u32, end_of_run: bool, next: Segment) -> Result<(), Abort> {
-        let request = ResetRequest {
-            next_iteration: iteration,
-            end_of_run: end_of_run as u32,
-            commander: port_id_halves(self.command_pub.id().value()),
+        let commander = port_id_halves(self.command_pub.id().value());
+        let request = if end_of_run {
+            ResetRequest::end_of_run(commander)
+        } else {
+            // The run's own noise, as the controller asks for it.
+            ResetRequest::start(iteration, NoiseKey { seed: self.scenario.seed, iteration }, commander)
         };
         let pending = self
             .reset_client

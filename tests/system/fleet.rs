@@ -4,6 +4,89 @@
 use crate::util::*;
 use std::time::Duration;
 
+/// A fleet's live learner flies one candidate per vehicle at once, and learns what the twin
+/// learns for the same seed: every evaluation draws its own noise, wherever it flies. The learned
+/// gains are deployed to every vehicle.
+#[test]
+fn a_fleet_learns_live_what_the_twin_learns() {
+    let sandbox = Sandbox::new("fleet-learning");
+    // 15 grid points, 15 actions, 2 iterations of 4 s per evaluation.
+    let scenario = sandbox.file(
+        "fleet.toml",
+        "[trajectory]\nduration_s = 4.0\n[fleet]\nvehicles = 3\n\
+         [rl]\nkp_max = 1.0\nkd_max = 0.5\nstep = 0.25\nstart_kp = 0.5\nstart_kd = 0.25\n\
+         episodes = 3\nactions_per_episode = 5\niterations_per_evaluation = 2\n",
+    );
+    let scenario = scenario.to_str().unwrap();
+    let (live_dir, twin_dir) = (sandbox.dir.join("live"), sandbox.dir.join("twin"));
+    let json = sandbox.dir.join("summary.json");
+    let run = sandbox.launch(&[
+        "--scenario",
+        scenario,
+        "--learner-env",
+        "live",
+        "--iterations",
+        "2",
+        "--no-recorder",
+        "--run-dir",
+        live_dir.to_str().unwrap(),
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert!(run.stderr.iter().any(|l| l.contains("live environment (3 at once)")), "{}", run.log());
+    let twin = output(&mut sandbox.command(
+        "learner",
+        &["--scenario", scenario, "--threads", "1", "--out", twin_dir.to_str().unwrap()],
+    ));
+    assert!(twin.status.success(), "{}", String::from_utf8_lossy(&twin.stderr));
+
+    let read = |dir: &std::path::Path, name: &str| std::fs::read_to_string(dir.join(name)).unwrap();
+    for file in ["q-table.csv", "grid.csv", "learned-gains.toml"] {
+        assert_eq!(
+            read(&live_dir, file),
+            read(&twin_dir, file),
+            "{file}: the live fleet learned what the twin did"
+        );
+    }
+    // The same evaluations, flown on more than one vehicle (the vehicle and iteration columns,
+    // 7 and 8, say where; the twin's are empty).
+    let rows = |dir: &std::path::Path| -> Vec<Vec<String>> {
+        read(dir, "evaluations.csv")
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(str::to_string).collect())
+            .collect()
+    };
+    let (live, twin) = (rows(&live_dir), rows(&twin_dir));
+    assert_eq!(live.len(), twin.len());
+    let without_place = |r: &[String]| [&r[..7], &r[9..]].concat();
+    for (l, t) in live.iter().zip(&twin) {
+        assert_eq!(without_place(l), without_place(t));
+        assert!(t[7].is_empty() && !l[7].is_empty(), "{l:?}");
+    }
+    let mut flew: Vec<&str> = live.iter().filter(|r| r[6] == "0").map(|r| r[7].as_str()).collect();
+    flew.sort();
+    flew.dedup();
+    assert!(flew.len() > 1, "evaluations spread over the fleet: {flew:?}");
+
+    let summary = read_json(&json);
+    let learned = &summary["vehicles"][0]["learned"];
+    assert!(learned["kp"].is_f64(), "{summary}");
+    for v in summary["vehicles"].as_array().unwrap() {
+        // The run's 2 iterations after the evaluations flown on it.
+        let iterations = v["iterations"].as_array().unwrap();
+        for it in &iterations[iterations.len() - 2..] {
+            assert_eq!(
+                (&it["kp"], &it["kd"]),
+                (&learned["kp"], &learned["kd"]),
+                "{}: deployed",
+                v["vehicle"]
+            );
+        }
+    }
+}
+
 /// Three vehicles in one lockstep launch: a plant and a controller each, per-vehicle seeds and
 /// changes, a summary row per vehicle and one recording that holds every vehicle's channels.
 /// Vehicle 1 without changes is exactly the single-vehicle run of the same scenario.

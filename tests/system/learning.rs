@@ -103,7 +103,8 @@ fn resumed_main_job_gives_the_uninterrupted_result() {
     assert!(done.stderr.iter().any(|l| l.contains("nothing to resume")), "{}", done.log());
 }
 
-/// The live environment gives the twin's numbers for the same gains, seed and iterations; gains
+/// The live environment gives the twin's numbers for the same gains and seed, whatever iteration
+/// of the run it flies them at; gains
 /// that are NaN or out of bounds are refused with the reason and the controller keeps flying
 /// its previous gains.
 #[test]
@@ -142,8 +143,10 @@ fn live_evaluation_matches_the_twin_and_bad_gains_are_refused() {
         .iter()
         .map(|i| (i["iteration"].as_u64().unwrap(), i["kp"].as_f64().unwrap()))
         .collect();
+    let from = live.flown.as_ref().expect("a live evaluation says where it flew").from_iteration;
+    assert!(from > 0, "the run had flown before the learner asked");
     for (k, kp) in &flown {
-        if *k >= live.first_iteration as u64 {
+        if *k >= from as u64 {
             assert_eq!(
                 *kp, 0.8,
                 "iteration {k} flew K_P {kp}: refused gains must not replace the accepted ones"
@@ -151,10 +154,13 @@ fn live_evaluation_matches_the_twin_and_bad_gains_are_refused() {
         }
     }
 
-    let twin = rlilc_learner::env::TwinEnv::new(&Scenario::default(), 1)
-        .starting_at(live.first_iteration)
-        .evaluate_one(0.8, 0.1);
-    assert_eq!(twin, live, "twin and live give the same evaluation");
+    // Flown from iteration `from` of the run, it drew the evaluation's own noise: the twin's.
+    let twin = rlilc_learner::env::TwinEnv::new(&Scenario::default(), 1).evaluate_one(0.8, 0.1);
+    assert_eq!(
+        twin,
+        rlilc_learner::env::Evaluation { flown: None, ..live },
+        "twin and live give the same evaluation"
+    );
 }
 
 /// The main job with a small schedule: the learner trains in the twin, deploys, and the

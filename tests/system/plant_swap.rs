@@ -168,7 +168,11 @@ fn nan_commands_in(clock: &str) {
         }
     };
     let commander = port_id_halves(commands.id().value());
-    let first = ask(ResetRequest { next_iteration: 0, end_of_run: 0, commander });
+    let noise = rlilc_contract::random::NoiseKey {
+        seed: rlilc_contract::config::Scenario::default().seed,
+        iteration: 0,
+    };
+    let first = ask(ResetRequest::start(0, noise, commander));
     let mut state = next_state();
     while state.seq < first {
         state = next_state();
@@ -207,7 +211,7 @@ fn nan_commands_in(clock: &str) {
     // The third rejected answer engages the failsafe (timing.stale_command_periods = 3).
     assert_eq!(failsafe_after, Some(3), "{clock}: FAILSAFE after the contract's 3 stale periods");
     assert_eq!(flagged, sent, "{clock}: every rejected command flagged in the state after it");
-    ask(ResetRequest { next_iteration: 0, end_of_run: 1, commander });
+    ask(ResetRequest::end_of_run(commander));
     let mut last: Option<LoopStats> = None;
     while let Some(s) = stats.receive().unwrap() {
         last = Some(*s);

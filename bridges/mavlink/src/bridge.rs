@@ -36,6 +36,7 @@ use mavlink::dialects::common::*;
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::log_line;
+use rlilc_contract::random::NoiseKey;
 use rlilc_contract::wire::{Command, State, state_flags};
 use rlilc_contract::{signals, trajectory};
 use rlilc_plant::model::{self, Params};
@@ -658,7 +659,8 @@ impl Vehicle for MavVehicle {
         self.sample += 1;
     }
 
-    fn begin_reset(&mut self, iteration: u32) -> bool {
+    fn begin_reset(&mut self, iteration: u32, _noise: NoiseKey) -> bool {
+        // A real vehicle's noise is its own.
         self.iteration = iteration;
         self.settled_since = None;
         self.resetting_since = Some(Instant::now());

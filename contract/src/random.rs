@@ -62,6 +62,9 @@ pub struct NoiseStream {
     keystream: ChaCha8Rng,
     /// None for a zero bound: every draw is 0 and no keystream is generated.
     uniform: Option<Uniform<f64>>,
+    /// The sample whose word the keystream is at: drawing it needs no seek. Kept here because
+    /// asking the generator for its position costs a fifth of a draw.
+    next_sample: u64,
 }
 
 impl NoiseStream {
@@ -73,7 +76,7 @@ impl NoiseStream {
         key[8..16].copy_from_slice(&iteration.to_le_bytes());
         let mut keystream = ChaCha8Rng::from_seed(key);
         keystream.set_stream(stream);
-        Self { keystream, uniform: Uniform::new(-bound, bound).ok() }
+        Self { keystream, uniform: Uniform::new(-bound, bound).ok(), next_sample: 0 }
     }
 
     /// The draw of sample `sample`: a pure function of (seed, stream, iteration, sample).
@@ -81,10 +84,10 @@ impl NoiseStream {
     pub fn draw(&mut self, sample: u64) -> f64 {
         let Some(uniform) = &self.uniform else { return 0.0 };
         // One 64-bit draw per sample: the sample's word, whatever was drawn before.
-        let word = 2 * u128::from(sample);
-        if self.keystream.get_word_pos() != word {
-            self.keystream.set_word_pos(word);
+        if sample != self.next_sample {
+            self.keystream.set_word_pos(2 * u128::from(sample));
         }
+        self.next_sample = sample.wrapping_add(1);
         uniform.sample(&mut self.keystream)
     }
 }
@@ -96,7 +99,7 @@ impl Clone for NoiseStream {
         let mut keystream = ChaCha8Rng::from_seed(self.keystream.get_seed());
         keystream.set_stream(self.keystream.get_stream());
         keystream.set_word_pos(self.keystream.get_word_pos());
-        Self { keystream, uniform: self.uniform }
+        Self { keystream, uniform: self.uniform, next_sample: self.next_sample }
     }
 }
 

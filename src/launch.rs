@@ -369,6 +369,20 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     } else {
         None
     };
+    // A state saved while a live learner's evaluations flew has no run length yet (only the
+    // deployment sets it) and holds a candidate's gains: nothing to fly on from. The learner
+    // resumes its training instead, and the controller waits for the learned gains afresh.
+    let resumed = match resumed {
+        Some(saved) if saved.last_iteration.is_none() => {
+            log_line!(
+                "[launch] {} was saved during the learner's live evaluations: the learner resumes its training, the controller starts afresh",
+                state_file.display()
+            );
+            std::fs::remove_file(&state_file).with_context(|| format!("remove {}", state_file.display()))?;
+            None
+        }
+        resumed => resumed,
+    };
     if let Some(saved) = resumed.as_ref().filter(|s| s.complete()) {
         bail!(
             "the run in {} is complete: every iteration up to {} was flown; nothing to resume (drop --resume to fly it again)",

@@ -125,6 +125,9 @@ pub enum ResetAnswered {
     Started,
     /// The end of the run was confirmed: the controller is done.
     RunComplete,
+    /// The answer to a request that is to be asked again (gains came that change the noise it
+    /// named): ignored, the next request's answer counts.
+    Superseded,
 }
 
 /// The plant answered a reset request with a refusal.
@@ -319,6 +322,10 @@ impl Sequencer {
     pub fn reset_answered(&mut self, answer: &ResetResponse) -> Result<ResetAnswered, ResetRefused> {
         if answer.accepted == 0 {
             return Err(ResetRefused);
+        }
+        if self.handshake == Handshake::Unasked {
+            // Taken for a first state now, it would start the iteration with the old noise.
+            return Ok(ResetAnswered::Superseded);
         }
         self.handshake = Handshake::Answered { first_state_seq: answer.first_state_seq };
         self.plant_publisher = Some(port_id_of(answer.state_publisher));
@@ -611,12 +618,14 @@ mod tests {
             assert_eq!(flown, (1 + k, NoiseKey { seed: 99, iteration: k }), "flying on until the next gains");
         }
         // Gains that come after the next iteration's reset was asked for, before it began: the
-        // reset is asked for again, with their noise.
+        // reset is asked for again, with their noise, and the first request's answer, when it
+        // comes, is not taken for the second's.
         let asked = s.reset_due(COMMANDER).expect("the next reset is due");
         assert_eq!(asked.noise(), NoiseKey { seed: 99, iteration: 5 });
         assert_eq!(s.reset_due(COMMANDER), None, "asked once");
         let deploy = GainsRequest { kp: 0.8, kd: 0.1, reset_feedforward: 1, ..GainsRequest::default() };
         s.gains_request(&deploy).1.expect("accepted");
+        assert_eq!(s.reset_answered(&answer(plant.seq + 1)), Ok(ResetAnswered::Superseded));
         assert_eq!(s.saved().last_iteration, Some(8), "deployed gains fly the run's 3 iterations");
         assert_eq!(
             fly_next(&mut s, &mut plant),

@@ -163,6 +163,69 @@ fn live_evaluation_matches_the_twin_and_bad_gains_are_refused() {
     );
 }
 
+/// Live learning (evaluations flown by the controller) killed mid-training and launched again
+/// with --resume: the learner resumes from its saved episode, the controller waits for its gains
+/// afresh (what it saved was a candidate's), and the result is the twin's.
+#[test]
+fn live_learning_killed_mid_training_resumes_to_the_twins_result() {
+    let sandbox = Sandbox::new("resume-live");
+    let scenario = sandbox.file(
+        "small.toml",
+        "[rl]\nkp_max = 1.0\nkd_max = 0.5\nstep = 0.25\nstart_kp = 0.5\nstart_kd = 0.25\nepisodes = 3\nactions_per_episode = 5\n",
+    );
+    let scenario = scenario.to_str().unwrap();
+    let (run_dir, twin_dir) = (sandbox.dir.join("run"), sandbox.dir.join("twin"));
+    let common = [
+        "--scenario",
+        scenario,
+        "--learner-env",
+        "live",
+        "--iterations",
+        "2",
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+    ];
+    let first = sandbox.start_launch(&common);
+    let state = run_dir.join("learner-state.json");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !state.exists() {
+        assert!(Instant::now() < deadline, "no learner state saved:\n{}", first.lines().join("\n"));
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    kill(first.child_pid("controller").unwrap(), libc::SIGKILL);
+    let first = first.wait(Duration::from_secs(60));
+    assert_eq!(first.code, Some(3), "{}", first.log());
+    let saved: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    let episode = saved["state"]["episode"].as_u64().unwrap();
+    assert!(episode < 3, "the kill came after training ended (episode {episode}); nothing was resumed");
+
+    let json = sandbox.dir.join("resumed.json");
+    let mut again = common.to_vec();
+    again.extend(["--resume", "--summary-json", json.to_str().unwrap()]);
+    let resumed = sandbox.launch(&again);
+    assert_eq!(resumed.code, Some(0), "{}", resumed.log());
+    assert!(resumed.stderr.iter().any(|l| l.contains(&format!("at episode {episode}"))), "{}", resumed.log());
+    assert!(
+        resumed.stderr.iter().any(|l| l.contains("the controller starts afresh")),
+        "a candidate's saved state is not flown on:\n{}",
+        resumed.log()
+    );
+
+    let twin = output(
+        &mut sandbox.command("learner", &["--scenario", scenario, "--out", twin_dir.to_str().unwrap()]),
+    );
+    assert!(twin.status.success(), "{}", String::from_utf8_lossy(&twin.stderr));
+    for file in ["q-table.csv", "learned-gains.toml"] {
+        let read = |dir: &Path| std::fs::read_to_string(dir.join(file)).unwrap();
+        assert_eq!(read(&run_dir), read(&twin_dir), "{file}: the resumed live training learned the twin's");
+    }
+    let summary = read_json(&json);
+    let iterations = summary["iterations"].as_array().unwrap();
+    for it in &iterations[iterations.len() - 2..] {
+        assert_eq!((&it["kp"], &it["kd"]), (&summary["learned"]["kp"], &summary["learned"]["kd"]));
+    }
+}
+
 /// The main job with a small schedule: the learner trains in the twin, deploys, and the
 /// controller flies the learned gains through the processes.
 #[test]

@@ -10,13 +10,11 @@ use std::time::Duration;
 #[test]
 fn a_fleet_learns_live_what_the_twin_learns() {
     let sandbox = Sandbox::new("fleet-learning");
-    // 15 grid points, 15 actions, 2 iterations of 4 s per evaluation.
-    let scenario = sandbox.file(
-        "fleet.toml",
-        "[trajectory]\nduration_s = 4.0\n[fleet]\nvehicles = 3\n\
-         [rl]\nkp_max = 1.0\nkd_max = 0.5\nstep = 0.25\nstart_kp = 0.5\nstart_kd = 0.25\n\
-         episodes = 3\nactions_per_episode = 5\niterations_per_evaluation = 2\n",
+    // The small learning problem, 2 iterations of 4 s per evaluation.
+    let text = format!(
+        "[trajectory]\nduration_s = 4.0\n[fleet]\nvehicles = 3\n{SMALL_LEARNING}iterations_per_evaluation = 2\n"
     );
+    let scenario = sandbox.file("fleet.toml", &text);
     let scenario = scenario.to_str().unwrap();
     let (live_dir, twin_dir) = (sandbox.dir.join("live"), sandbox.dir.join("twin"));
     let json = sandbox.dir.join("summary.json");

@@ -55,11 +55,7 @@ fn controller_restarted_mid_run_resumes_with_its_saved_feedforward() {
 #[test]
 fn resumed_main_job_gives_the_uninterrupted_result() {
     let sandbox = Sandbox::new("resume-main");
-    // A small learning problem (15 grid points, 15 actions): seconds, not minutes.
-    let scenario = sandbox.file(
-        "small.toml",
-        "[rl]\nkp_max = 1.0\nkd_max = 0.5\nstep = 0.25\nstart_kp = 0.5\nstart_kd = 0.25\nepisodes = 3\nactions_per_episode = 5\n",
-    );
+    let scenario = sandbox.file("small.toml", SMALL_LEARNING);
     let scenario = scenario.to_str().unwrap();
     let json = |name: &str| sandbox.dir.join(name).to_str().unwrap().to_string();
     let (a, b) = (sandbox.dir.join("a"), sandbox.dir.join("b"));
@@ -169,10 +165,7 @@ fn live_evaluation_matches_the_twin_and_bad_gains_are_refused() {
 #[test]
 fn live_learning_killed_mid_training_resumes_to_the_twins_result() {
     let sandbox = Sandbox::new("resume-live");
-    let scenario = sandbox.file(
-        "small.toml",
-        "[rl]\nkp_max = 1.0\nkd_max = 0.5\nstep = 0.25\nstart_kp = 0.5\nstart_kd = 0.25\nepisodes = 3\nactions_per_episode = 5\n",
-    );
+    let scenario = sandbox.file("small.toml", SMALL_LEARNING);
     let scenario = scenario.to_str().unwrap();
     let (run_dir, twin_dir) = (sandbox.dir.join("run"), sandbox.dir.join("twin"));
     let common = [

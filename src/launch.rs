@@ -110,7 +110,8 @@ pub struct LaunchArgs {
     pub gains: Option<PathBuf>,
 
     /// Where the learner flies its evaluations: `twin` (in-process, seconds) or `live`
-    /// (through this pipeline's plant and controller).
+    /// (through this pipeline's plant and controller; a fleet's vehicles fly one candidate each
+    /// at once, and learn what the twin learns).
     #[arg(long, value_enum, default_value_t = LearnerEnv::Twin, value_name = "ENV")]
     pub learner_env: LearnerEnv,
 

@@ -30,7 +30,8 @@ pub struct LearnerArgs {
     pub common: ProcessArgs,
 
     /// Where evaluations are flown: `twin` (in-process, parallel, fast) or `live` (through the
-    /// running controller and plant of --domain/--vehicle).
+    /// running controller and plant of --domain/--vehicle; with a fleet scenario, every vehicle
+    /// like the first flies candidates at once).
     #[arg(long, value_enum, default_value_t = LearnerEnv::Twin, value_name = "ENV")]
     pub env: LearnerEnv,
 

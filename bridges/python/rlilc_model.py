@@ -288,21 +288,16 @@ class Simulator:
         )
         self.noise = NoiseBank(self.seed, self.noise_bounds, 0)
 
-    def reset(self, iteration: int, noise_seed=None, noise_iteration=None) -> None:
+    def reset(self, iteration: int, noise_seed: int, noise_iteration: int) -> None:
         """Back to the initial state, sample 0 of `iteration`, drawing the noise of (noise_seed,
-        noise_iteration): by default the run's own, (scenario seed, iteration), as
-        Simulator::reset_with_noise in plant/src/sim.rs."""
+        noise_iteration), as Simulator::reset_with_noise in plant/src/sim.rs."""
         self.body = self.initial.copy()
         # Nothing was applied to reach a reset state: it reports hover, as the first state does.
         hover = [self.params.mass_kg * self.params.gravity_m_s2, 0.0, 0.0, 0.0]
         self.last_valid_inputs = hover
         self.last_rotor_force_n = mix(hover, self.params.yaw_coeff_m)
         self.iteration = iteration
-        self.noise = NoiseBank(
-            self.seed if noise_seed is None else noise_seed,
-            self.noise_bounds,
-            iteration if noise_iteration is None else noise_iteration,
-        )
+        self.noise = NoiseBank(noise_seed, self.noise_bounds, noise_iteration)
         self.sample = 0
         self.last_flags = 0
         self.rejection_pending = False

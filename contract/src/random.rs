@@ -56,6 +56,13 @@ pub struct NoiseKey {
     pub iteration: u32,
 }
 
+impl NoiseKey {
+    /// The run's own noise for its iteration `iteration`: (scenario seed, iteration).
+    pub fn of_run(seed: u64, iteration: u32) -> Self {
+        Self { seed, iteration }
+    }
+}
+
 /// The uniform draws in [-bound, bound) of one (seed, stream, iteration), for any sample.
 #[derive(Debug)]
 pub struct NoiseStream {

@@ -68,7 +68,7 @@ impl NoisePlan {
     fn key(&self, iteration: u32) -> NoiseKey {
         match self.evaluation {
             Some((seed, from)) if iteration >= from => NoiseKey { seed, iteration: iteration - from },
-            _ => NoiseKey { seed: self.run_seed, iteration },
+            _ => NoiseKey::of_run(self.run_seed, iteration),
         }
     }
 }

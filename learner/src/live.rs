@@ -44,12 +44,10 @@ struct LiveVehicle {
 struct Flight {
     /// Its place in the batch.
     index: usize,
-    kp: f64,
-    kd: f64,
+    /// The run's iteration it started at.
     first: u32,
-    errors: Vec<f64>,
-    settling: Vec<f64>,
-    diverged: bool,
+    /// What its reports have said so far.
+    evaluation: Evaluation,
     deadline: Instant,
 }
 
@@ -109,11 +107,12 @@ impl LiveEnv {
         while let Some(r) = self.vehicles[v].reports.receive().ipc(|| "receive iteration report".into())? {
             // Reports from before these gains applied are not the evaluation's.
             if r.iteration >= flight.first && r.iteration < last {
-                flight.errors.push(r.total_error_m_s);
-                flight.settling.push(r.settling_time_s);
-                flight.diverged = r.diverged != 0;
+                let e = &mut flight.evaluation;
+                e.errors.push(r.total_error_m_s);
+                e.settling.push(r.settling_time_s);
+                e.diverged = r.diverged != 0;
                 flight.deadline = Instant::now() + self.per_iteration;
-                if flight.diverged || flight.errors.len() == self.iterations as usize {
+                if e.diverged || e.errors.len() == self.iterations as usize {
                     return Ok(true);
                 }
             }
@@ -123,8 +122,8 @@ impl LiveEnv {
                 "no iteration report from vehicle {} within {:?} while evaluating ({}, {})",
                 self.vehicles[v].id,
                 self.per_iteration,
-                flight.kp,
-                flight.kd
+                flight.evaluation.kp,
+                flight.evaluation.kd
             );
         }
         Ok(false)
@@ -185,14 +184,18 @@ impl Environment for LiveEnv {
                 if slot.is_none() && next < gains.len() {
                     let (kp, kd) = gains[next];
                     let first = self.request(v, kp, kd)?;
-                    *slot = Some(Flight {
-                        index: next,
+                    let evaluation = Evaluation {
                         kp,
                         kd,
-                        first,
                         errors: Vec::with_capacity(self.iterations as usize),
                         settling: Vec::with_capacity(self.iterations as usize),
                         diverged: false,
+                        flown: Some(Flown { vehicle: self.vehicles[v].id.clone(), from_iteration: first }),
+                    };
+                    *slot = Some(Flight {
+                        index: next,
+                        first,
+                        evaluation,
                         deadline: Instant::now() + self.per_iteration,
                     });
                     next += 1;
@@ -206,17 +209,7 @@ impl Environment for LiveEnv {
                 let Some(flight) = slot else { continue };
                 if self.collect(v, flight)? {
                     let flight = slot.take().expect("in flight");
-                    out[flight.index] = Some(Evaluation {
-                        kp: flight.kp,
-                        kd: flight.kd,
-                        errors: flight.errors,
-                        settling: flight.settling,
-                        diverged: flight.diverged,
-                        flown: Some(Flown {
-                            vehicle: self.vehicles[v].id.clone(),
-                            from_iteration: flight.first,
-                        }),
-                    });
+                    out[flight.index] = Some(flight.evaluation);
                     landed = true;
                 }
             }

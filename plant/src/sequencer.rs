@@ -434,7 +434,7 @@ mod tests {
 
     fn start(p: &mut Sequencer<SimVehicle>, iteration: u32) -> ResetStep {
         // The run's own noise, as the controller asks for it.
-        let noise = NoiseKey { seed: Scenario::default().seed, iteration };
+        let noise = NoiseKey::of_run(Scenario::default().seed, iteration);
         let request = ResetRequest::start(iteration, noise, port_id_halves(COMMANDER));
         p.reset(&request).1
     }

@@ -69,7 +69,7 @@ impl Simulator {
     /// Back to the initial state (the identical-initial-condition assumption of ILC), starting
     /// `iteration` at sample 0 with the run's own noise, (scenario seed, `iteration`).
     pub fn reset(&mut self, iteration: u32) {
-        self.reset_with_noise(iteration, NoiseKey { seed: self.seed, iteration });
+        self.reset_with_noise(iteration, NoiseKey::of_run(self.seed, iteration));
     }
 
     /// [`Self::reset`], drawing the noise of `noise` instead (a learner's evaluation flies the

@@ -300,7 +300,7 @@ impl<'a> Driver<'a> {
             ResetRequest::end_of_run(commander)
         } else {
             // The run's own noise, as the controller asks for it.
-            ResetRequest::start(iteration, NoiseKey { seed: self.scenario.seed, iteration }, commander)
+            ResetRequest::start(iteration, NoiseKey::of_run(self.scenario.seed, iteration), commander)
         };
         let pending = self
             .reset_client

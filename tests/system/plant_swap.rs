@@ -168,10 +168,7 @@ fn nan_commands_in(clock: &str) {
         }
     };
     let commander = port_id_halves(commands.id().value());
-    let noise = rlilc_contract::random::NoiseKey {
-        seed: rlilc_contract::config::Scenario::default().seed,
-        iteration: 0,
-    };
+    let noise = rlilc_contract::random::NoiseKey::of_run(rlilc_contract::config::Scenario::default().seed, 0);
     let first = ask(ResetRequest::start(0, noise, commander));
     let mut state = next_state();
     while state.seq < first {

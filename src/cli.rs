@@ -92,6 +92,16 @@ pub enum Command {
     /// A WebSocket server (the Foxglove SDK's) with the channels, names and schemas of a
     /// recording; in Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT.
     Live(rlilc_live::LiveArgs),
+    /// Carry a vehicle's services to a ground station on another host over Zenoh (normally
+    /// started by `launch --side vehicle|ground`).
+    ///
+    /// `--side vehicle` sends the vehicle's streams (state, command, loop statistics, iteration
+    /// reports, gains in force) and answers the ground's gains requests through the local
+    /// controller; `--side ground` publishes them into its own domain under the same names, so
+    /// recorder, learner and live view run there unchanged, and serves the gains service there.
+    /// Each side names a lost link within the Zenoh lease (1 s) and counts what it missed.
+    /// docs/GROUND.md. Exit codes: 0 stopped by a signal; 1 the session failed; 2 bad arguments.
+    Link(rlilc_link::LinkArgs),
     /// Summarise a recording: a table, and plots as PNG and SVG.
     ///
     /// Plots: position vs reference and tracking error (chosen iterations), error per iteration
@@ -193,6 +203,7 @@ pub fn run(cli: Cli) -> ExitCode {
         Some(Command::Bench { action }) => rlilc_bench::run(action),
         Some(Command::Recorder(args)) => rlilc_recorder::process::main(args),
         Some(Command::Live(args)) => rlilc_live::main(args),
+        Some(Command::Link(args)) => rlilc_link::main(args),
         Some(Command::Report(args)) => rlilc_recorder::tools::report_main(args),
         Some(Command::Replay(args)) => crate::replay::main(args),
         Some(Command::Export { format: ExportFormat::Csv(args) }) => {

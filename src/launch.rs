@@ -9,7 +9,10 @@
 //! vehicle, the recorder last) and the launcher exits non-zero; a recorder that dies is reported
 //! and the flight goes on. When the controller finishes, the rest are stopped and the summary
 //! printed. A fleet (`--vehicles N`) is N such vehicles, each its own plant and controller, with
-//! one recorder and one learner; the run ends when every controller has finished.
+//! one recorder and one learner; the run ends when every controller has finished. With `--side`
+//! the pipeline is split over two hosts joined by a link process on each (`docs/GROUND.md`): the
+//! vehicle side runs link, plants and controllers; the ground side recorder, live view, link and
+//! learner, and ends when the vehicle's plants say the run is over.
 
 use crate::summary::{ProcessUse, Status, Summaries, Summary};
 use anyhow::{Context, Result, bail};
@@ -21,6 +24,7 @@ use rlilc_contract::signals;
 use rlilc_contract::supervise::{Child, Exit, Program, available_cpus};
 use rlilc_contract::wire::{IterationReport, LoopStats, Method};
 use rlilc_learner::process::{LearnerArgs, LearnerEnv};
+use rlilc_link::{LinkArgs, Side, ZenohArgs};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -143,6 +147,17 @@ pub struct LaunchArgs {
     /// run directory; `rlilc report` and `rlilc export csv` read it).
     #[arg(long)]
     pub no_recorder: bool,
+
+    /// Start one side of a vehicle and its ground station on two hosts, joined over Zenoh
+    /// (docs/GROUND.md): `vehicle` runs the plants and controllers and sends their streams;
+    /// `ground` runs the recorder, the learner (its gains deployed across the link, acknowledged
+    /// by the vehicle's controller) and the live view, and ends when the vehicle's run does.
+    /// Realtime clock only. Give both sides the same scenario and learner options.
+    #[arg(long, value_enum, value_name = "SIDE")]
+    pub side: Option<Side>,
+
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
 }
 
 /// `--plant` values.
@@ -220,6 +235,7 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
     if let Some(listen) = &args.live {
         rlilc_live::parse_listen(listen).map_err(LaunchError::Usage)?;
     }
+    check_side(args, &scenario)?;
     if args.resume && scenario.fleet.vehicles > 1 {
         return Err(LaunchError::Usage(
             "--resume continues one vehicle's run; a fleet's (--vehicles or fleet.vehicles above 1) cannot be resumed yet"
@@ -283,6 +299,43 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
     Ok(outcome)
 }
 
+/// `--side` and the Zenoh options: what each side runs, and that the link can be configured.
+fn check_side(args: &LaunchArgs, scenario: &Scenario) -> Result<(), LaunchError> {
+    let usage = |why: String| Err(LaunchError::Usage(why));
+    let Some(side) = args.side else {
+        if args.zenoh != ZenohArgs::default() {
+            return usage(
+                "the --zenoh options configure the link of --side vehicle|ground; add --side".into(),
+            );
+        }
+        return Ok(());
+    };
+    if scenario.timing.clock != Clock::Realtime {
+        return usage(format!(
+            "--side {} flies a vehicle in real time (a lockstep plant is paced by its recorder, which is on \
+             the other host): add --clock realtime",
+            side.name()
+        ));
+    }
+    if args.resume {
+        return usage(
+            "--resume continues a run on one host; a vehicle and ground pair cannot be resumed yet".into(),
+        );
+    }
+    if side == Side::Vehicle && args.live.is_some() {
+        return usage("--live runs on the ground station: give it to --side ground".into());
+    }
+    if side == Side::Ground
+        && (args.plant_exe.is_some() || args.plant != PlantKind::Sim || !args.plant_args.is_empty())
+    {
+        return usage(
+            "the plant runs on the vehicle: give --plant, --plant-exe and --plant-arg to --side vehicle"
+                .into(),
+        );
+    }
+    rlilc_link::config::zenoh_config(&args.zenoh).map(drop).map_err(LaunchError::Usage)
+}
+
 fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<Outcome> {
     let started = Instant::now();
     signals::install();
@@ -339,6 +392,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             stats_sub: services.loop_stats.subscriber(Depth::Every)?,
             reports: Vec::new(),
             last_stats: None,
+            run_ended: false,
         };
         members.push(Member {
             label: if fleet { format!(" of {}", member_endpoint.vehicle) } else { String::new() },
@@ -407,7 +461,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             Role::Plant => pin(0),
             Role::Controller => pin(1),
             // The recorder sleeps between polls and takes whichever CPU is free.
-            Role::Recorder | Role::Live | Role::Learner => None,
+            Role::Recorder | Role::Live | Role::Link | Role::Learner => None,
         },
         background: role == Role::Learner && realtime,
         ..Program::default()
@@ -469,7 +523,12 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         }
         .to_args(),
     );
-    let recording = (!args.no_recorder).then(|| unused_path(&run_dir, "run", "mcap"));
+    // A pair of hosts: the vehicle flies, the ground records, learns and watches.
+    let (on_vehicle, on_ground) = (args.side != Some(Side::Ground), args.side != Some(Side::Vehicle));
+    if args.side == Some(Side::Vehicle) {
+        log_line!("[launch] vehicle side: the ground station records the run and trains the learner");
+    }
+    let recording = (on_ground && !args.no_recorder).then(|| unused_path(&run_dir, "run", "mcap"));
     let recorder_program = recording.as_ref().map(|path| {
         let recorder = rlilc_recorder::process::RecorderArgs {
             common: common.clone(),
@@ -481,6 +540,15 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     let live_program = args.live.as_ref().map(|listen| {
         let live = rlilc_live::LiveArgs { common: common.clone(), listen: listen.clone() };
         subcommand(Role::Live, live.to_args())
+    });
+    let link_program = args.side.map(|side| {
+        let link = LinkArgs {
+            common: common.clone(),
+            side,
+            zenoh: args.zenoh.clone(),
+            poll_ms: rlilc_link::DEFAULT_POLL_MS,
+        };
+        subcommand(Role::Link, link.to_args())
     });
 
     let mut run = Supervisor {
@@ -494,10 +562,13 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         recording,
         recorder_lost: false,
         live_lost: false,
+        link_lost: false,
         why_failed: None,
     };
     // The recorder first, so it records from the first sample; then each vehicle's plant (it
     // owns the clock) and controller (it starts flying as soon as it is up); the learner last.
+    // A link is an observer on the vehicle (before the plants, to send from their first sample)
+    // and the source of the streams on the ground (after the recorder, to record its first).
     let mut steps: Vec<(Role, usize, &Program)> = Vec::new();
     if let Some(recorder) = &recorder_program {
         steps.push((Role::Recorder, 0, recorder));
@@ -505,11 +576,16 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     if let Some(live) = &live_program {
         steps.push((Role::Live, 0, live));
     }
-    for (k, (plant, controller)) in vehicle_programs.iter().enumerate() {
-        steps.push((Role::Plant, k, plant));
-        steps.push((Role::Controller, k, controller));
+    if let Some(link) = &link_program {
+        steps.push((Role::Link, 0, link));
     }
-    if learning {
+    if on_vehicle {
+        for (k, (plant, controller)) in vehicle_programs.iter().enumerate() {
+            steps.push((Role::Plant, k, plant));
+            steps.push((Role::Controller, k, controller));
+        }
+    }
+    if learning && on_ground {
         steps.push((Role::Learner, 0, &learner_program));
     }
     for (role, member, program) in steps {
@@ -526,6 +602,8 @@ struct Inbox {
     stats_sub: Subscriber<LoopStats>,
     reports: Vec<IterationReport>,
     last_stats: Option<LoopStats>,
+    /// The plant published its end-of-run statistics (its final ones, when it stops, may follow).
+    run_ended: bool,
 }
 
 impl Inbox {
@@ -534,6 +612,7 @@ impl Inbox {
             self.reports.push(*r);
         }
         while let Some(s) = self.stats_sub.receive().ipc(|| "receive loop stats".into())? {
+            self.run_ended |= s.end_of_run != 0;
             self.last_stats = Some(*s);
         }
         Ok(())
@@ -581,6 +660,8 @@ struct Supervisor<'a> {
     recorder_lost: bool,
     /// The live view died: reported once, the flight goes on.
     live_lost: bool,
+    /// The vehicle's link died: reported, the flight goes on, the run counts as failed.
+    link_lost: bool,
     /// Why the run failed, in the words of the log line that said so.
     why_failed: Option<String>,
 }
@@ -588,13 +669,13 @@ struct Supervisor<'a> {
 impl Supervisor<'_> {
     /// Starts a child and waits until its services are up; `Some(outcome)` if the launch ends here.
     fn start(&mut self, role: Role, member: usize, program: &Program) -> Result<Option<Outcome>> {
-        // An observer is up once it subscribes to every vehicle's states (its last port).
+        // State subscribers before the child: see `subscribed_since`.
         let subscribers_before: Vec<usize> =
             self.members.iter().map(|m| m.services.state.subscribers()).collect();
         let child = Child::spawn(role.name(), program)?;
         let label = match role {
             Role::Plant | Role::Controller => format!("{role}{}", self.members[member].label),
-            Role::Recorder | Role::Live | Role::Learner => role.name().to_string(),
+            Role::Recorder | Role::Live | Role::Link | Role::Learner => role.name().to_string(),
         };
         log_line!("[launch] started {label} (pid {})", child.pid);
         self.children.push(Running { role, member, label: label.clone(), child });
@@ -610,12 +691,12 @@ impl Supervisor<'_> {
                 return self.finish(End::Failed).map(Some);
             }
             let ready = match role {
-                // Observers open every vehicle's ports, in fleet order, states last.
-                Role::Recorder | Role::Live => self
-                    .members
-                    .iter()
-                    .zip(&subscribers_before)
-                    .all(|(m, &n)| m.services.state.subscribers() > n),
+                Role::Recorder | Role::Live => self.subscribed_since(&subscribers_before),
+                // A vehicle's link observes like the recorder; the ground's publishes the streams.
+                Role::Link if self.args.side == Some(Side::Vehicle) => {
+                    self.subscribed_since(&subscribers_before)
+                }
+                Role::Link => self.members.iter().all(|m| m.services.state.publishers() > 0),
                 Role::Plant => self.members[member].services.state.publishers() > 0,
                 // Its command publisher is the last port it opens.
                 Role::Controller => self.members[member].services.command.publishers() > 0,
@@ -652,6 +733,12 @@ impl Supervisor<'_> {
         }
     }
 
+    /// An observer is up once it subscribes to every vehicle's states (it opens every vehicle's
+    /// ports, in fleet order, states last): more subscribers than `before` on each.
+    fn subscribed_since(&self, before: &[usize]) -> bool {
+        self.members.iter().zip(before).all(|(m, &n)| m.services.state.subscribers() > n)
+    }
+
     fn drain(&mut self) -> Result<()> {
         self.members.iter_mut().try_for_each(|m| m.inbox.drain())
     }
@@ -667,12 +754,29 @@ impl Supervisor<'_> {
             // A learner that trained and deployed its gains is done; it may end before the run,
             // as may a vehicle's controller that has flown its iterations. A recorder already
             // reported lost does not end it either.
-            let (lost, live_lost) = (self.recorder_lost, self.live_lost);
+            if self.args.side == Some(Side::Ground) {
+                // The vehicle's plants say when its run is over: their last loop statistics.
+                for m in &mut self.members {
+                    m.done |= m.inbox.run_ended;
+                }
+                if self.members.iter().all(|m| m.done) {
+                    log_line!("[launch] the vehicle's run is over");
+                    // What the link published just before, still queued for the launcher.
+                    std::thread::sleep(SUPERVISION_PERIOD);
+                    self.drain()?;
+                    return self.finish(End::Completed);
+                }
+            }
+            let (lost, live_lost, link_lost) = (self.recorder_lost, self.live_lost, self.link_lost);
             let done: Vec<bool> = self.members.iter().map(|m| m.done).collect();
             let ended = self
                 .children
                 .iter_mut()
-                .filter(|r| !(lost && r.role == Role::Recorder || live_lost && r.role == Role::Live))
+                .filter(|r| {
+                    !(lost && r.role == Role::Recorder
+                        || live_lost && r.role == Role::Live
+                        || link_lost && r.role == Role::Link)
+                })
                 .filter(|r| !(r.role == Role::Learner && r.child.exit.is_some_and(Exit::success)))
                 .filter(|r| !(r.role == Role::Controller && done[r.member]))
                 .find_map(|r| {
@@ -696,6 +800,15 @@ impl Supervisor<'_> {
                     self.why_failed.get_or_insert_with(|| {
                         format!("the recorder (pid {pid}) {exit} during the run; the flight went on, unrecorded from there")
                     });
+                }
+                Some((Role::Link, _, _, pid, exit)) if self.args.side == Some(Side::Vehicle) => {
+                    // The loop never depends on the link: the vehicle flies its run to the end.
+                    log_line!(
+                        "[launch] link (pid {pid}) {exit}; the vehicle flies on, no longer seen from the ground"
+                    );
+                    self.link_lost = true;
+                    self.why_failed
+                        .get_or_insert_with(|| format!("the link (pid {pid}) {exit} during the run"));
                 }
                 Some((Role::Live, _, _, pid, exit)) => {
                     // Only a view: the flight and its recording go on.
@@ -725,13 +838,12 @@ impl Supervisor<'_> {
             End::Completed => {
                 // Collect the plants' final statistics before stopping them.
                 let deadline = Instant::now() + Duration::from_secs(2);
-                while self.members.iter().any(|m| m.inbox.last_stats.is_none_or(|s| s.end_of_run == 0))
-                    && Instant::now() < deadline
-                {
+                while self.members.iter().any(|m| !m.inbox.run_ended) && Instant::now() < deadline {
                     self.drain()?;
                     std::thread::sleep(Duration::from_millis(2));
                 }
-                for r in self.children.iter_mut().filter(|r| r.role != Role::Recorder) {
+                let observer = |role: Role| matches!(role, Role::Recorder | Role::Live | Role::Link);
+                for r in self.children.iter_mut().filter(|r| !observer(r.role)) {
                     r.child.stop(STOP_GRACE);
                 }
             }
@@ -745,7 +857,8 @@ impl Supervisor<'_> {
                 }
                 // Everyone but the plants first; the plants keep flying (their failsafe once
                 // commands stop) for the grace period, then stop too.
-                let loop_or_observer = |role: Role| matches!(role, Role::Plant | Role::Recorder | Role::Live);
+                let loop_or_observer =
+                    |role: Role| matches!(role, Role::Plant | Role::Recorder | Role::Live | Role::Link);
                 for r in self.children.iter_mut().filter(|r| !loop_or_observer(r.role)) {
                     r.child.stop(STOP_GRACE);
                 }
@@ -769,11 +882,16 @@ impl Supervisor<'_> {
         if let Some(r) = self.children.iter_mut().find(|r| r.role == Role::Live) {
             r.child.stop(STOP_GRACE);
         }
+        // The vehicle's link once it has sent the last samples; the ground's before the recorder.
+        if let Some(r) = self.children.iter_mut().find(|r| r.role == Role::Link) {
+            std::thread::sleep(Duration::from_millis(4 * rlilc_link::DEFAULT_POLL_MS));
+            r.child.stop(STOP_GRACE);
+        }
         if let Some(r) = self.children.iter_mut().find(|r| r.role == Role::Recorder) {
             r.child.stop(RECORDER_STOP_GRACE);
         }
         self.drain()?;
-        let mut failed = end == End::Failed || self.recorder_lost;
+        let mut failed = end == End::Failed || self.recorder_lost || self.link_lost;
         for r in self.children.iter().filter(|r| !already_ended.contains(&r.child.pid)) {
             if let Some(exit) = r.child.exit
                 && !exit.success()
@@ -888,6 +1006,9 @@ pub enum Role {
     Recorder,
     /// Streams every service to Foxglove (`--live`), before the plants too.
     Live,
+    /// Carries the services to the other host (`--side`): an observer on the vehicle, the
+    /// streams' source on the ground.
+    Link,
     /// The simulator or a bridge to a vehicle: it owns the clock.
     Plant,
     /// Flies the control law; its end is the run's end.
@@ -902,6 +1023,7 @@ impl Role {
         match self {
             Role::Recorder => "recorder",
             Role::Live => "live",
+            Role::Link => "link",
             Role::Plant => "plant",
             Role::Controller => "controller",
             Role::Learner => "learner",
@@ -913,6 +1035,7 @@ impl Role {
         match (self, plant) {
             (Role::Recorder, _) => &["recorder"],
             (Role::Live, _) => &["live"],
+            (Role::Link, _) => &["link"],
             (Role::Plant, PlantKind::Sim) => &["plant"],
             (Role::Plant, PlantKind::Mavlink) => &["bridge", "mavlink"],
             (Role::Controller, _) => &["controller"],
@@ -942,6 +1065,11 @@ mod tests {
         };
         assert!(matches!(parse(Role::Recorder, PlantKind::Sim), Some(Command::Recorder(_))));
         assert!(matches!(parse(Role::Live, PlantKind::Sim), Some(Command::Live(_))));
+        assert!(matches!(
+            Cli::try_parse_from(["rlilc", "link", "--side", "ground"]).map(|c| c.command),
+            Ok(Some(Command::Link(_)))
+        ));
+        assert_eq!(Role::Link.subcommand(PlantKind::Sim), ["link"]);
         assert!(matches!(parse(Role::Plant, PlantKind::Sim), Some(Command::Plant(_))));
         assert!(matches!(
             parse(Role::Plant, PlantKind::Mavlink),

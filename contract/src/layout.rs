@@ -125,8 +125,39 @@ pub fn type_name_of<T: ZeroCopySend>() -> &'static str {
     unsafe { <T as ZeroCopySend>::type_name() }
 }
 
+/// A wire type that is nothing but its bytes: `#[repr(C)]`, fields of `u32`, `u64` and `f64`
+/// (and arrays and wire structs of them) tiling it without padding. Every byte of a value is
+/// initialised and every bit pattern is a valid value, so it converts to and from bytes freely
+/// ([`to_bytes`], [`from_bytes`]): what a carrier other than shared memory (the Zenoh link) sends.
+///
+/// # Safety
+/// Implemented only by `wire_layout!` below, for the types whose layout it declares; the tests
+/// `fields_tile_every_struct_without_hidden_padding` and `element_sizes_agree_with_kinds` check
+/// the two conditions for each of them.
+pub unsafe trait PlainBytes: Copy + WireLayout + ZeroCopySend {}
+
+/// The bytes of a wire value, as they lie in shared memory.
+pub fn to_bytes<T: PlainBytes>(value: &T) -> &[u8] {
+    // SAFETY: `T: PlainBytes` has no padding, so all `size_of::<T>()` bytes are initialised.
+    unsafe { std::slice::from_raw_parts((value as *const T).cast::<u8>(), size_of::<T>()) }
+}
+
+/// A wire value from bytes that came from outside (a network peer): the length must be the
+/// type's size; any content is a valid value, so the caller checks what the values mean.
+pub fn from_bytes<T: PlainBytes>(bytes: &[u8]) -> Result<T, String> {
+    if bytes.len() != size_of::<T>() {
+        return Err(format!("{} bytes where a {} has {}", bytes.len(), type_name_of::<T>(), size_of::<T>()));
+    }
+    // SAFETY: the length is checked above, every bit pattern is a valid `T` (`PlainBytes`), and
+    // the read is unaligned (a network buffer has no alignment).
+    Ok(unsafe { std::ptr::read_unaligned(bytes.as_ptr().cast::<T>()) })
+}
+
 macro_rules! wire_layout {
     ($ty:ident, $doc:literal { $($field:ident : $field_doc:literal),+ $(,)? }) => {
+        // SAFETY: its layout is declared below, and the tests check that it tiles the struct
+        // with u32/u64/f64 elements only (see `PlainBytes`).
+        unsafe impl PlainBytes for $ty {}
         impl WireLayout for $ty {
             fn layout() -> TypeLayout {
                 // No `..`: a field added to the struct is a compile error here.
@@ -339,6 +370,23 @@ mod tests {
                 assert_eq!(f.size, f.count * size_of_kind(f.kind), "{}.{}", t.rust_name, f.name);
             }
         }
+    }
+
+    #[test]
+    fn wire_values_survive_the_trip_through_bytes_and_wrong_lengths_are_named() {
+        let state =
+            State { seq: 7, time_s: 0.25, true_position_m: [1.0, -2.0, f64::NAN], ..State::default() };
+        let bytes = to_bytes(&state).to_vec();
+        assert_eq!(bytes.len(), 232);
+        let back: State = from_bytes(&bytes).unwrap();
+        assert_eq!((back.seq, back.time_s, back.true_position_m[1]), (7, 0.25, -2.0));
+        assert!(back.true_position_m[2].is_nan());
+        // An odd offset: a network buffer is not aligned.
+        let mut shifted = vec![0u8];
+        shifted.extend_from_slice(to_bytes(&GainsResponse { kp: 0.5, ..Default::default() }));
+        assert_eq!(from_bytes::<GainsResponse>(&shifted[1..]).unwrap().kp, 0.5);
+        let err = from_bytes::<State>(&bytes[..231]).unwrap_err();
+        assert_eq!(err, "231 bytes where a rlilc::State.v1 has 232");
     }
 
     #[test]

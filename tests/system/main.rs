@@ -8,6 +8,7 @@ mod closed_loop;
 mod failures;
 mod faults;
 mod fleet;
+mod ground;
 mod learning;
 mod live;
 mod mavlink;

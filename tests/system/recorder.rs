@@ -348,16 +348,18 @@ fn a_full_disk_stops_the_recording_not_the_flight() {
     }
     let _unmount = Unmount(tiny.clone());
     let run_dir = tiny.join("run");
-    let run = sandbox.launch(&["--no-learner", "--iterations", "3", "--run-dir", run_dir.to_str().unwrap()]);
+    // Ten iterations: 1 MB fills within the first few, so "at once" holds with a margin even when
+    // the recorder (at nice 10) is starved by parallel tests while a lockstep flight races on.
+    let run = sandbox.launch(&["--no-learner", "--iterations", "10", "--run-dir", run_dir.to_str().unwrap()]);
     assert_eq!(run.code, Some(3), "the lost recorder makes the run fail:\n{}", run.log());
     let said = run
         .stderr
         .iter()
         .position(|l| l.contains("[recorder] error: cannot write") && l.contains("No space left"));
-    let last_iteration = run.stderr.iter().position(|l| l.contains("[controller] iteration   2:"));
+    let last_iteration = run.stderr.iter().position(|l| l.contains("[controller] iteration   9:"));
     assert!(said.is_some() && last_iteration.is_some(), "{}", run.log());
     assert!(said < last_iteration, "said during the flight, not at its end:\n{}", run.log());
-    assert!(run.stdout.contains("3 iterations"), "{}", run.log());
+    assert!(run.stdout.contains("10 iterations"), "{}", run.log());
     assert!(
         run.stdout.contains("run.mcap INCOMPLETE"),
         "the summary does not pass the recording off as whole:\n{}",

@@ -186,7 +186,7 @@ impl Running {
     }
 
     fn kill_all(&mut self) {
-        for role in ["controller", "learner", "recorder", "plant"] {
+        for role in ["controller", "learner", "recorder", "plant", "live", "link"] {
             if let Some(pid) = self.child_pid(role) {
                 kill(pid, libc::SIGKILL);
             }

@@ -1,0 +1,220 @@
+//! The ground-station link: one vehicle host and one ground host, each its own iceoryx2 domain,
+//! joined over Zenoh (docs/GROUND.md).
+//!
+//! The loop (plant and controller) stays on the vehicle; recorder, learner and live view run on
+//! the ground. On each side a link process is one more observer of the local domain:
+//!
+//! - **vehicle side** ([`vehicle`]): takes every vehicle-to-ground stream ([`keys::Downlink`])
+//!   off shared memory and puts each sample on Zenoh as its wire bytes; answers the ground's gains
+//!   requests (a Zenoh queryable) through the local `gains` service, so the controller's own
+//!   acknowledgement travels back.
+//! - **ground side** ([`ground`]): publishes what arrives into the ground domain under the same
+//!   service names, so the recorder, the learner and the live view run there unchanged; serves
+//!   the ground domain's `gains` service by asking the vehicle.
+//!
+//! Each side holds a Zenoh liveliness token and watches the other's ([`health`]): a lost link is
+//! named on both sides within the session lease (1 s by default). Nothing in the vehicle's loop
+//! waits for the link: the link only subscribes there, polling, and iceoryx2 overwrites what a
+//! slow subscriber has not taken. Why an own bridge on the `zenoh` crate and not iceoryx2's Zenoh
+//! tunnel: the tunnel carries publish-subscribe and events only, and the gains deployment is
+//! request-response with the controller's answer (docs/GROUND.md has the measurements).
+
+pub mod config;
+pub mod ground;
+pub mod health;
+pub mod keys;
+pub mod vehicle;
+
+use anyhow::Result;
+use rlilc_contract::cli::{Argv, EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::log_line;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// Which host a link process serves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Side {
+    /// The vehicle's computer: plant (or bridge) and controller; the link sends their streams.
+    Vehicle,
+    /// The ground station: recorder, learner, live view; the link brings the streams in.
+    Ground,
+}
+
+impl Side {
+    /// Its name in key expressions and log lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            Side::Vehicle => "vehicle",
+            Side::Ground => "ground",
+        }
+    }
+
+    /// The side across the link.
+    pub fn other(self) -> Side {
+        match self {
+            Side::Vehicle => Side::Ground,
+            Side::Ground => Side::Vehicle,
+        }
+    }
+}
+
+/// How the link reaches the other host: Zenoh's own configuration file and pinned endpoints.
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct ZenohArgs {
+    /// Zenoh configuration file (JSON5, Zenoh's own format), e.g. config/zenoh-vehicle.json5.
+    /// --zenoh-listen and --zenoh-connect add to its endpoints; multicast scouting stays off
+    /// unless --zenoh-scouting.
+    #[arg(long = "zenoh", value_name = "FILE")]
+    pub file: Option<PathBuf>,
+
+    /// Listen on this Zenoh endpoint (repeat for several), e.g. tcp/0.0.0.0:7447 on the vehicle.
+    #[arg(long = "zenoh-listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+
+    /// Connect to this Zenoh endpoint (repeat for several), e.g. tcp/192.168.1.10:7447 on the
+    /// ground; reconnects by itself after a cut.
+    #[arg(long = "zenoh-connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+
+    /// Let Zenoh discover peers by multicast scouting (off by default: a link to whichever host
+    /// answers on the LAN is not a link you chose; peers are trusted and bytes are checked only
+    /// for their length).
+    #[arg(long = "zenoh-scouting")]
+    pub scouting: bool,
+}
+
+impl ZenohArgs {
+    /// These options as command-line words, for a child process.
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        let mut args = Vec::new();
+        if let Some(file) = &self.file {
+            args.push("--zenoh".into());
+            args.push(file.into());
+        }
+        for endpoint in &self.listen {
+            args.push(format!("--zenoh-listen={endpoint}").into());
+        }
+        for endpoint in &self.connect {
+            args.push(format!("--zenoh-connect={endpoint}").into());
+        }
+        if self.scouting {
+            args.push("--zenoh-scouting".into());
+        }
+        args
+    }
+}
+
+/// The link process.
+#[derive(Debug, clap::Parser)]
+#[command(name = "rlilc-link", version, about, long_about = None)]
+pub struct LinkArgs {
+    #[command(flatten)]
+    pub common: ProcessArgs,
+
+    /// Which host this is: `vehicle` sends the streams and answers gains requests; `ground`
+    /// brings them into its own domain and serves the gains service there.
+    #[arg(long, value_enum, value_name = "SIDE")]
+    pub side: Side,
+
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+
+    /// Milliseconds between two looks at the local streams (vehicle side), 1 to 100: half of it
+    /// is the mean delay the link adds.
+    #[arg(long, default_value_t = DEFAULT_POLL_MS, value_name = "MS")]
+    pub poll_ms: u64,
+}
+
+/// The vehicle side's poll period [ms]: 1 ms of mean delay for 500 wake-ups a second of a process
+/// at nice 10 (1.8-2.5 % of a core with the sends, measured in docs/GROUND.md).
+pub const DEFAULT_POLL_MS: u64 = 2;
+
+impl LinkArgs {
+    /// The command line that parses back into these options (the launcher starts it with it).
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        let Self { common, side, zenoh, poll_ms } = self;
+        let mut args = Argv::of::<Self>()
+            .common(common)
+            .value("side", Some(side.name()))
+            .value("poll_ms", Some(poll_ms.to_string()))
+            .into_args();
+        args.extend(zenoh.to_args());
+        args
+    }
+
+    fn poll(&self) -> Result<Duration, String> {
+        if !(1..=100).contains(&self.poll_ms) {
+            return Err(format!("invalid value for --poll-ms: must lie in [1, 100], got {}", self.poll_ms));
+        }
+        Ok(Duration::from_millis(self.poll_ms))
+    }
+}
+
+/// Entry point: maps failures to exit codes.
+pub fn main(args: LinkArgs) -> ExitCode {
+    rlilc_contract::supervise::yield_to_the_loop();
+    let (scenario, endpoint) = match args.common.start_process("link", &[]) {
+        Ok(v) => v,
+        Err(code) => return code,
+    };
+    let setup = args.poll().and_then(|poll| Ok((poll, config::zenoh_config(&args.zenoh)?)));
+    let (poll, zenoh_config) = match setup {
+        Ok(v) => v,
+        Err(e) => {
+            log_line!("[link] error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    let endpoints = match endpoint.fleet(scenario.fleet.vehicles) {
+        Ok(v) => v,
+        Err(e) => {
+            log_line!("[link] error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    let result = match args.side {
+        Side::Vehicle => vehicle::run(&endpoints, zenoh_config, poll),
+        Side::Ground => ground::run(&endpoints, zenoh_config, poll),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            log_line!("[link] error: {e:#}");
+            ExitCode::from(EXIT_FAILURE)
+        }
+    }
+}
+
+/// Opens the Zenoh session, naming what to check when it fails.
+fn open_session(config: zenoh::Config) -> Result<zenoh::Session> {
+    use zenoh::Wait;
+    zenoh::open(config).wait().map_err(|e| {
+        anyhow::anyhow!("open the Zenoh session: {e} (is a --zenoh-listen endpoint already taken?)")
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LinkArgs;
+
+    #[test]
+    fn the_launchers_command_line_parses_back() {
+        rlilc_contract::cli::assert_parses_back::<LinkArgs>(
+            &["--side", "ground", "--zenoh-connect", "tcp/127.0.0.1:7447", "--poll-ms", "5"],
+            LinkArgs::to_args,
+        );
+        rlilc_contract::cli::assert_parses_back::<LinkArgs>(
+            &[
+                "--side",
+                "vehicle",
+                "--zenoh",
+                "z.json5",
+                "--zenoh-listen",
+                "tcp/0.0.0.0:7447",
+                "--zenoh-scouting",
+            ],
+            LinkArgs::to_args,
+        );
+    }
+}

@@ -32,7 +32,9 @@ pub enum Command {
     /// child dies, names it and how, stops the others (the plant after the controller, flying
     /// its failsafe meanwhile, and the recorder last, so it records everything) and exits
     /// non-zero. A recorder that dies does not stop the flight. Resources left by killed
-    /// processes are swept first, so a launch right after a crash works.
+    /// processes are swept first, so a launch right after a crash works. With --side
+    /// vehicle|ground the pipeline is split over two hosts joined by Zenoh: the vehicle flies,
+    /// the ground station records, learns and watches (docs/GROUND.md).
     ///
     /// Exit codes: 0 the run completed; 1 the launcher itself failed; 2 bad command line or
     /// scenario; 3 a child process failed (it is named); 130 interrupted.

@@ -35,6 +35,13 @@ pub fn zenoh_config(args: &ZenohArgs) -> Result<Config, String> {
              --zenoh-connect (e.g. tcp/<vehicle address>:7447 on the ground), or a --zenoh file that sets them"
             .into());
     }
+    // Zenoh parses any `proto/address`; only TCP is built in (Cargo.toml), so say so now rather
+    // than when the session fails to open.
+    if let Some(other) = listen.iter().chain(&connect).find(|e| !e.starts_with("tcp/")) {
+        return Err(format!(
+            "Zenoh endpoint {other:?}: this build speaks TCP only, e.g. tcp/192.168.1.10:7447"
+        ));
+    }
     let set = |config: &mut Config, key: &str, value: String| {
         config.insert_json5(key, &value).map_err(|e| format!("Zenoh setting {key} = {value}: {e}"))
     };
@@ -110,7 +117,9 @@ mod tests {
         let err = zenoh_config(&args(&[], &[])).unwrap_err();
         assert!(err.contains("--zenoh-listen") && err.contains("--zenoh-connect"), "{err}");
         let err = zenoh_config(&args(&["carrier-pigeon/nest"], &[])).unwrap_err();
-        assert!(err.contains("listen/endpoints"), "{err}");
+        assert!(err.contains("\"carrier-pigeon/nest\"") && err.contains("TCP only"), "{err}");
+        let err = zenoh_config(&args(&[], &["tcp-without-a-slash"])).unwrap_err();
+        assert!(err.contains("TCP only"), "{err}");
         let missing = ZenohArgs { file: Some("/nonexistent/z.json5".into()), ..ZenohArgs::default() };
         assert!(zenoh_config(&missing).unwrap_err().contains("/nonexistent/z.json5"));
     }

@@ -1,7 +1,7 @@
 //! The ground side: the vehicle's streams published into the ground domain, and the ground
 //! domain's gains service answered by asking the vehicle.
 
-use crate::health::{Change, Presence, Reception};
+use crate::health::{Presence, Reception};
 use crate::keys::{self, Downlink, Stamp};
 use crate::{Side, open_session};
 use anyhow::Result;
@@ -15,7 +15,6 @@ use rlilc_contract::wire::{
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
-use zenoh::sample::SampleKind;
 
 /// Events from Zenoh's threads for the main loop (which alone holds the iceoryx2 ports).
 enum Event {
@@ -93,14 +92,10 @@ struct GroundLink {
     reception: Reception,
     /// Samples whose bytes did not make a wire value (the first is logged).
     rejected: u64,
-    /// The vehicle's plant said its run is over (`LoopStats::end_of_run`): its link going away
-    /// next is the end, not a loss.
-    run_over: bool,
     // Held for their Drop.
     _services: Services,
     _subscriber: zenoh::pubsub::Subscriber<()>,
-    _token: zenoh::liveliness::LivelinessToken,
-    _watch: zenoh::pubsub::Subscriber<()>,
+    _presence: crate::PresenceDeclarations,
 }
 
 impl GroundLink {
@@ -121,7 +116,9 @@ impl GroundLink {
             }),
             Some(Downlink::Command) => publish(&u.command, &bytes).map(drop),
             Some(Downlink::LoopStats) => publish(&u.loop_stats, &bytes).map(|stats| {
-                self.run_over |= stats.end_of_run != 0;
+                if stats.end_of_run != 0 {
+                    self.vehicle.run_is_over();
+                }
             }),
             Some(Downlink::IterationReport) => publish(&u.iteration_report, &bytes).map(drop),
             Some(Downlink::CurrentGains) => publish(&u.current_gains, &bytes).map(drop),
@@ -141,32 +138,8 @@ impl GroundLink {
     }
 
     fn vehicle_changed(&mut self, present: bool) {
-        let now = Instant::now();
-        let vehicle = &self.endpoint.vehicle;
-        if present {
-            // A vehicle that comes (back) flies a run of its own from here.
-            self.run_over = false;
-        } else if self.run_over {
-            if let Some(up) = self.vehicle.ended(now) {
-                log_line!(
-                    "[link] {vehicle}: the vehicle's link ended with its run, after {:.1} s up",
-                    up.as_secs_f64()
-                );
-            }
-            return;
-        }
-        let change = if present { self.vehicle.appeared(now) } else { self.vehicle.vanished(now) };
-        match change {
-            Some(Change::Up) => log_line!("[link] {vehicle}: the vehicle is connected"),
-            Some(Change::Back(away)) => {
-                log_line!("[link] {vehicle}: link to the vehicle back after {:.1} s", away.as_secs_f64())
-            }
-            Some(Change::Lost(up)) => log_line!(
-                "[link] {vehicle}: link to the vehicle LOST after {:.1} s up; nothing arrives until it is \
-                 back (the vehicle flies on by itself)",
-                up.as_secs_f64()
-            ),
-            None => {}
+        if let Some(change) = self.vehicle.changed(present, Instant::now()) {
+            crate::log_change(Side::Ground, &self.endpoint.vehicle, change);
         }
     }
 }
@@ -202,19 +175,25 @@ impl Deployments {
     }
 
     /// The vehicle's answer: to the ground process that asked.
-    fn reply(&mut self, id: u64, reply: &zenoh::query::Reply, links: &[GroundLink]) -> Result<()> {
-        let Some(k) = self.pending.iter().position(|p| p.id == id) else { return Ok(()) };
+    fn reply(&mut self, id: u64, reply: &zenoh::query::Reply, links: &[GroundLink]) {
+        let Some(k) = self.pending.iter().position(|p| p.id == id) else { return };
         let vehicle = &links[self.pending[k].vehicle].endpoint.vehicle;
         match reply.result() {
             Ok(sample) => match from_bytes::<GainsResponse>(&sample.payload().to_bytes()) {
                 Ok(response) => {
                     let p = self.pending.swap_remove(k);
-                    p.active
-                        .loan_uninit()
-                        .ipc(|| "loan gains response".into())?
-                        .write_payload(response)
-                        .send()
-                        .ipc(|| "send gains response".into())?;
+                    // The asker may have given up and gone: said, and the link goes on.
+                    let sent = match p.active.loan_uninit() {
+                        Ok(answer) => {
+                            answer.write_payload(response).send().map(drop).map_err(|e| format!("{e:?}"))
+                        }
+                        Err(e) => Err(format!("{e:?}")),
+                    };
+                    if let Err(e) = sent {
+                        log_line!(
+                            "[link] {vehicle}: the gains answer did not reach the ground process that asked: {e}"
+                        );
+                    }
                     log_line!(
                         "[link] {vehicle}: gains ({:.4}, {:.4}) {} by the vehicle's controller",
                         p.request.kp,
@@ -223,7 +202,11 @@ impl Deployments {
                     );
                 }
                 Err(why) => {
-                    log_line!("[link] {vehicle}: a gains answer from the link dropped: {why}");
+                    // Answered, though unreadably: not asked again (the controller has decided).
+                    log_line!(
+                        "[link] {vehicle}: the vehicle's gains answer dropped: {why}; the asker gets no answer"
+                    );
+                    self.pending.swap_remove(k);
                 }
             },
             Err(error) => {
@@ -233,7 +216,6 @@ impl Deployments {
                 self.pending.swap_remove(k);
             }
         }
-        Ok(())
     }
 
     /// A query ended: if nobody answered, ask again while there is time (the vehicle may not be
@@ -293,21 +275,10 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
             })
             .wait()
             .map_err(|e| anyhow::anyhow!("subscribe to {}: {e}", keys::downlink_selector(endpoint)))?;
-        let token = session
-            .liveliness()
-            .declare_token(keys::presence(endpoint, Side::Ground))
-            .wait()
-            .map_err(|e| anyhow::anyhow!("declare the ground's liveliness token: {e}"))?;
         let changes = tx.clone();
-        let watch = session
-            .liveliness()
-            .declare_subscriber(keys::presence(endpoint, Side::Vehicle))
-            .history(true)
-            .callback(move |sample| {
-                let _ = changes.try_send(Event::Vehicle(k, sample.kind() == SampleKind::Put));
-            })
-            .wait()
-            .map_err(|e| anyhow::anyhow!("watch the vehicle's liveliness token: {e}"))?;
+        let presence = crate::declare_presence(&session, endpoint, Side::Ground, move |present| {
+            let _ = changes.try_send(Event::Vehicle(k, present));
+        })?;
         links.push(GroundLink {
             endpoint: endpoint.clone(),
             uplink,
@@ -315,11 +286,9 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
             vehicle: Presence::default(),
             reception: Reception::default(),
             rejected: 0,
-            run_over: false,
             _services: services,
             _subscriber: subscriber,
-            _token: token,
-            _watch: watch,
+            _presence: presence,
         });
     }
     let mut deployments = Deployments { pending: Vec::new(), next_id: 0, tx };
@@ -335,7 +304,7 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
             match event {
                 Event::Sample(k, sample) => links[k].sample(&sample),
                 Event::Vehicle(k, present) => links[k].vehicle_changed(present),
-                Event::Reply(id, reply) => deployments.reply(id, &reply, &links)?,
+                Event::Reply(id, reply) => deployments.reply(id, &reply, &links),
                 Event::QueryDone(id) => deployments.done(id, &links),
             }
         }

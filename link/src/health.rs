@@ -15,11 +15,13 @@ pub struct Presence {
     pub losses: u32,
     /// Time it was away in all, closed periods only.
     pub down: Duration,
+    /// The vehicle's plant said its run is over: the other side leaving next is the end.
+    run_over: bool,
 }
 
 impl Default for Presence {
     fn default() -> Self {
-        Self { up_since: None, down_since: None, losses: 0, down: Duration::ZERO }
+        Self { up_since: None, down_since: None, losses: 0, down: Duration::ZERO, run_over: false }
     }
 }
 
@@ -32,9 +34,29 @@ pub enum Change {
     Back(Duration),
     /// It went away after being there this long.
     Lost(Duration),
+    /// It went away after the run was over, after being there this long: not a loss.
+    Ended(Duration),
 }
 
 impl Presence {
+    /// The other side's token appeared (`present`) or went away; `None` if nothing changed.
+    pub fn changed(&mut self, present: bool, now: Instant) -> Option<Change> {
+        if present {
+            // A vehicle that comes (back) flies a run of its own from here.
+            self.run_over = false;
+            self.appeared(now)
+        } else if self.run_over {
+            self.ended(now).map(Change::Ended)
+        } else {
+            self.vanished(now)
+        }
+    }
+
+    /// The vehicle's plant published its end-of-run statistics (`LoopStats::end_of_run`).
+    pub fn run_is_over(&mut self) {
+        self.run_over = true;
+    }
+
     /// The other side's token appeared; `None` if it was already there.
     pub fn appeared(&mut self, now: Instant) -> Option<Change> {
         if self.up_since.is_some() {
@@ -59,9 +81,9 @@ impl Presence {
         Some(Change::Lost(now.saturating_duration_since(since)))
     }
 
-    /// The other side's token went away at the end of its run: not a loss. `None` if it was not
+    /// The other side's token went away at the end of the run: not a loss. `None` if it was not
     /// there.
-    pub fn ended(&mut self, now: Instant) -> Option<Duration> {
+    fn ended(&mut self, now: Instant) -> Option<Duration> {
         self.up_since.take().map(|since| now.saturating_duration_since(since))
     }
 
@@ -182,8 +204,18 @@ mod tests {
         assert_eq!(p.down_until(t0 + Duration::from_secs(6)), Duration::from_secs(1));
         assert_eq!(p.appeared(t0 + Duration::from_secs(7)), Some(Change::Back(Duration::from_secs(2))));
         assert_eq!((p.losses, p.down), (1, Duration::from_secs(2)));
-        assert_eq!(p.ended(t0 + Duration::from_secs(9)), Some(Duration::from_secs(2)));
+        p.run_is_over();
+        assert_eq!(
+            p.changed(false, t0 + Duration::from_secs(9)),
+            Some(Change::Ended(Duration::from_secs(2)))
+        );
         assert_eq!((p.losses, p.down_until(t0 + Duration::from_secs(20))), (1, Duration::from_secs(2)));
+        // A new run: a loss counts again.
+        assert_eq!(p.changed(true, t0 + Duration::from_secs(30)), Some(Change::Up));
+        assert_eq!(
+            p.changed(false, t0 + Duration::from_secs(31)),
+            Some(Change::Lost(Duration::from_secs(1)))
+        );
     }
 
     #[test]

@@ -194,6 +194,65 @@ fn open_session(config: zenoh::Config) -> Result<zenoh::Session> {
     })
 }
 
+/// Says a change of the link in the log, in the words of `side`.
+fn log_change(side: Side, vehicle: &str, change: health::Change) {
+    use health::Change;
+    let (other, meanwhile, ended) = match side {
+        Side::Vehicle => (
+            "the ground station",
+            "the vehicle flies on, its streams are not delivered until the link is back",
+            "the ground station left after the run",
+        ),
+        Side::Ground => (
+            "the vehicle",
+            "nothing arrives until it is back (the vehicle flies on by itself)",
+            "the vehicle's link ended with its run",
+        ),
+    };
+    let s = |d: std::time::Duration| d.as_secs_f64();
+    match change {
+        Change::Up => log_line!("[link] {vehicle}: {other} is connected"),
+        Change::Back(away) => log_line!("[link] {vehicle}: link to {other} back after {:.1} s", s(away)),
+        Change::Lost(up) => {
+            log_line!("[link] {vehicle}: link to {other} LOST after {:.1} s up; {meanwhile}", s(up))
+        }
+        Change::Ended(up) => log_line!("[link] {vehicle}: {ended}, after {:.1} s up", s(up)),
+    }
+}
+
+/// This side's liveliness token for a vehicle, and a watch on the other side's: `changed(true)`
+/// when it appears (or is there already), `changed(false)` when it goes, called on Zenoh's
+/// threads. Both are undeclared when dropped.
+fn declare_presence(
+    session: &zenoh::Session,
+    endpoint: &rlilc_contract::services::Endpoint,
+    side: Side,
+    changed: impl Fn(bool) + Send + Sync + 'static,
+) -> Result<PresenceDeclarations> {
+    use zenoh::Wait;
+    let token = session
+        .liveliness()
+        .declare_token(keys::presence(endpoint, side))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("declare the {} side's liveliness token: {e}", side.name()))?;
+    let watch = session
+        .liveliness()
+        .declare_subscriber(keys::presence(endpoint, side.other()))
+        .history(true)
+        .callback(move |sample| changed(sample.kind() == zenoh::sample::SampleKind::Put))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("watch the {} side's liveliness token: {e}", side.other().name()))?;
+    Ok(PresenceDeclarations { _token: token, _watch: watch })
+}
+
+/// A side's liveliness token and its watch on the other side's ([`declare_presence`]), held for
+/// their Drop.
+#[derive(Debug)]
+struct PresenceDeclarations {
+    _token: zenoh::liveliness::LivelinessToken,
+    _watch: zenoh::pubsub::Subscriber<()>,
+}
+
 #[cfg(test)]
 mod tests {
     use super::LinkArgs;

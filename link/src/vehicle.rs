@@ -1,21 +1,22 @@
 //! The vehicle side: the local streams onto Zenoh, the ground's gains requests to the controller.
 
-use crate::health::{Change, Presence};
+use crate::health::Presence;
 use crate::keys::{self, Downlink, Stamp};
 use crate::{Side, open_session};
 use anyhow::Result;
 use rlilc_contract::layout::{PlainBytes, from_bytes, to_bytes};
 use rlilc_contract::log_line;
 use rlilc_contract::services::{
-    Depth, Endpoint, IpcContext, Payload, PendingResponse, Services, Stream, Subscriber,
+    Client, Depth, Endpoint, IpcContext, Payload, PendingResponse, Services, Stream, Subscriber,
 };
-use rlilc_contract::wire::{GainsRequest, GainsResponse, State};
+use rlilc_contract::wire::{
+    Command, CurrentGains, GainsRequest, GainsResponse, IterationReport, LoopStats, State,
+};
 use rlilc_contract::{clock, signals};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
-use zenoh::sample::SampleKind;
 
 /// Events from Zenoh's threads for the main loop (which alone holds the iceoryx2 ports).
 enum Event {
@@ -50,8 +51,12 @@ impl<T: Payload + PlainBytes> Lane<T> {
             .declare_publisher(key.clone())
             // Each sample on its own, at once: 100 Hz of small messages, latency first.
             .express(true)
-            // A congested link drops rather than stalls the link process (the ground counts it).
-            .congestion_control(CongestionControl::Drop)
+            // A congested link makes the put wait rather than drop: the samples wait in this
+            // link's own iceoryx2 queue meanwhile (20 s of states), never in the loop. `Drop`
+            // lost single samples of a two-vehicle run on a busy 2-core machine (it gives up on a
+            // sample not queued within 1 ms). A dead link stops blocking once the lease (1 s)
+            // closes the session.
+            .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(|e| anyhow::anyhow!("declare the Zenoh publisher {key}: {e}"))?;
         Ok(Self { subscriber: stream.subscriber(Depth::Every)?, publisher, sent: 0 })
@@ -59,7 +64,7 @@ impl<T: Payload + PlainBytes> Lane<T> {
 
     /// Puts every queued sample on Zenoh; `waited` says how long one has waited since it was
     /// published (states know; 0 for the rest).
-    fn forward(&mut self, waited: impl Fn(&T, u64) -> u64) -> Result<()> {
+    fn forward(&mut self, mut waited: impl FnMut(&T, u64) -> u64) -> Result<()> {
         while let Some(sample) = self.subscriber.receive().ipc(|| "receive a sample to send".into())? {
             let now = clock::now_ns();
             let stamp = Stamp { sent_unix_ns: keys::unix_ns(), waited_ns: waited(&sample, now) };
@@ -87,18 +92,17 @@ struct VehicleLink {
     endpoint: Endpoint,
     services: Services,
     state: Lane<State>,
-    command: Lane<rlilc_contract::wire::Command>,
-    loop_stats: Lane<rlilc_contract::wire::LoopStats>,
-    iteration_report: Lane<rlilc_contract::wire::IterationReport>,
-    current_gains: Lane<rlilc_contract::wire::CurrentGains>,
-    gains: rlilc_contract::services::Client<GainsRequest, GainsResponse>,
+    command: Lane<Command>,
+    loop_stats: Lane<LoopStats>,
+    iteration_report: Lane<IterationReport>,
+    current_gains: Lane<CurrentGains>,
+    gains: Client<GainsRequest, GainsResponse>,
     pending: Vec<PendingGains>,
     ground: Presence,
     answered: u64,
     // Held for their Drop: undeclared when the link ends.
     _queryable: zenoh::query::Queryable<()>,
-    _token: zenoh::liveliness::LivelinessToken,
-    _watch: zenoh::pubsub::Subscriber<()>,
+    _presence: crate::PresenceDeclarations,
 }
 
 impl VehicleLink {
@@ -110,7 +114,13 @@ impl VehicleLink {
         // A state's wait since the plant published it, on this host's monotonic clock.
         self.state.forward(|s: &State, now| now.saturating_sub(s.published_ns))?;
         self.command.forward(|_, _| 0)?;
-        self.loop_stats.forward(|_, _| 0)
+        let ground = &mut self.ground;
+        self.loop_stats.forward(|stats: &LoopStats, _| {
+            if stats.end_of_run != 0 {
+                ground.run_is_over();
+            }
+            0
+        })
     }
 
     fn sent(&self) -> u64 {
@@ -130,7 +140,10 @@ impl VehicleLink {
             .and_then(|p| from_bytes::<GainsRequest>(&p.to_bytes()));
         let refuse = |query: zenoh::query::Query, why: String| {
             log_line!("[link] {vehicle}: gains request from the ground not delivered: {why}");
-            query.reply_err(why).wait().map_err(|e| anyhow::anyhow!("answer a gains query: {e}"))
+            if let Err(e) = query.reply_err(why).wait() {
+                log_line!("[link] {vehicle}: the ground did not hear it either: {e}");
+            }
+            Ok(())
         };
         let request = match request {
             Ok(r) => r,
@@ -139,8 +152,9 @@ impl VehicleLink {
         if self.services.gains.servers() == 0 {
             return refuse(query, format!("no controller of {vehicle} serves gains on this host"));
         }
-        if self.pending.len() >= rlilc_contract::services::qos::MAX_ACTIVE_REQUESTS_PER_CLIENT {
-            return refuse(query, "two gains requests are in flight already".into());
+        let most = rlilc_contract::services::qos::MAX_ACTIVE_REQUESTS_PER_CLIENT;
+        if self.pending.len() >= most {
+            return refuse(query, format!("{most} gains requests are in flight already"));
         }
         let response = self
             .gains
@@ -167,10 +181,11 @@ impl VehicleLink {
             if let Some(response) = p.response.receive().ipc(|| "receive gains response".into())? {
                 let response = *response;
                 let p = self.pending.swap_remove(k);
-                p.query
-                    .reply(p.query.key_expr().clone(), to_bytes(&response).to_vec())
-                    .wait()
-                    .map_err(|e| anyhow::anyhow!("answer a gains query: {e}"))?;
+                // The ground may have given up or be gone: said, and the link goes on.
+                if let Err(e) = p.query.reply(p.query.key_expr().clone(), to_bytes(&response).to_vec()).wait()
+                {
+                    log_line!("[link] {vehicle}: the controller's answer did not reach the ground: {e}");
+                }
                 self.answered += 1;
                 log_line!(
                     "[link] {vehicle}: gains ({:.4}, {:.4}) from the ground {}",
@@ -190,7 +205,9 @@ impl VehicleLink {
                 let why =
                     format!("the controller of {vehicle} did not answer within {GAINS_ANSWER_TIMEOUT:?}");
                 log_line!("[link] {why}");
-                p.query.reply_err(why).wait().map_err(|e| anyhow::anyhow!("answer a gains query: {e}"))?;
+                if let Err(e) = p.query.reply_err(why).wait() {
+                    log_line!("[link] {vehicle}: the ground did not hear it either: {e}");
+                }
             } else {
                 k += 1;
             }
@@ -199,23 +216,8 @@ impl VehicleLink {
     }
 
     fn ground_changed(&mut self, present: bool) {
-        let now = Instant::now();
-        let vehicle = &self.endpoint.vehicle;
-        let change = if present { self.ground.appeared(now) } else { self.ground.vanished(now) };
-        match change {
-            Some(Change::Up) => log_line!("[link] {vehicle}: the ground station is connected"),
-            Some(Change::Back(away)) => {
-                log_line!(
-                    "[link] {vehicle}: link to the ground station back after {:.1} s",
-                    away.as_secs_f64()
-                )
-            }
-            Some(Change::Lost(up)) => log_line!(
-                "[link] {vehicle}: link to the ground station LOST after {:.1} s up; the vehicle flies on, \
-                 its streams are not delivered until the link is back",
-                up.as_secs_f64()
-            ),
-            None => {}
+        if let Some(change) = self.ground.changed(present, Instant::now()) {
+            crate::log_change(Side::Vehicle, &self.endpoint.vehicle, change);
         }
     }
 }
@@ -237,21 +239,10 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
             })
             .wait()
             .map_err(|e| anyhow::anyhow!("declare the gains queryable of {}: {e}", endpoint.vehicle))?;
-        let token = session
-            .liveliness()
-            .declare_token(keys::presence(endpoint, Side::Vehicle))
-            .wait()
-            .map_err(|e| anyhow::anyhow!("declare the vehicle's liveliness token: {e}"))?;
         let changes = tx.clone();
-        let watch = session
-            .liveliness()
-            .declare_subscriber(keys::presence(endpoint, Side::Ground))
-            .history(true)
-            .callback(move |sample| {
-                let _ = changes.try_send(Event::Ground(k, sample.kind() == SampleKind::Put));
-            })
-            .wait()
-            .map_err(|e| anyhow::anyhow!("watch the ground's liveliness token: {e}"))?;
+        let presence = crate::declare_presence(&session, endpoint, Side::Vehicle, move |present| {
+            let _ = changes.try_send(Event::Ground(k, present));
+        })?;
         // The state lane last: its subscriber is what the launcher waits for.
         let command = Lane::open(&session, &services.command, endpoint, Downlink::Command)?;
         let loop_stats = Lane::open(&session, &services.loop_stats, endpoint, Downlink::LoopStats)?;
@@ -273,8 +264,7 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
             ground: Presence::default(),
             answered: 0,
             _queryable: queryable,
-            _token: token,
-            _watch: watch,
+            _presence: presence,
         });
     }
     drop(tx);

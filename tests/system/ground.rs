@@ -76,8 +76,9 @@ fn total_errors(summary: &serde_json::Value) -> Vec<f64> {
 }
 
 /// The acceptance run: the learner trains on the ground and deploys across the link, the
-/// vehicle's controller acknowledges and flies the gains, and the ground's recorder records the
-/// vehicle's 100 Hz stream with 0 gaps; the ground's summary is the vehicle's.
+/// vehicle's controller acknowledges and flies the gains, the ground's recorder records the
+/// vehicle's 100 Hz stream with 0 gaps and its live view streams it to a Foxglove client; the
+/// ground's summary is the vehicle's.
 #[test]
 fn the_ground_station_records_the_vehicle_over_zenoh_and_deploys_the_learned_gains() {
     let pair = Pair::new(
@@ -90,8 +91,15 @@ fn the_ground_station_records_the_vehicle_over_zenoh_and_deploys_the_learned_gai
     let vehicle =
         pair.vehicle(&endpoint, &["--iterations", "3", "--summary-json", vehicle_json.to_str().unwrap()]);
     vehicle.wait_for_line("[controller] waiting for gains", Duration::from_secs(60));
-    let ground =
-        pair.ground(&endpoint, &["--iterations", "3", "--summary-json", ground_json.to_str().unwrap()]);
+    let ground = pair.ground(
+        &endpoint,
+        &["--iterations", "3", "--summary-json", ground_json.to_str().unwrap(), "--live", "127.0.0.1:0"],
+    );
+    // The monitor on the ground: its live view streams the vehicle's states.
+    let line = ground.wait_for_line("[live] Foxglove live view on ws://", Duration::from_secs(60));
+    let url = line.split_whitespace().find(|w| w.starts_with("ws://")).expect("the url").to_string();
+    let live_states = crate::live::foxglove_states(&url, 5, || ground.lines().join("\n"));
+    assert!(live_states.windows(2).all(|w| w[0] < w[1]), "{live_states:?}");
     let (vehicle, ground) = (vehicle.wait(Duration::from_secs(120)), ground.wait(Duration::from_secs(120)));
     let both = format!("VEHICLE {}\n\nGROUND {}", vehicle.log(), ground.log());
     assert_eq!((vehicle.code, ground.code), (Some(0), Some(0)), "{both}");

@@ -30,7 +30,18 @@ fn the_live_view_serves_states_to_a_foxglove_client() {
     let url = line.split_whitespace().find(|w| w.starts_with("ws://")).expect("the url").to_string();
     running.wait_for_line("[plant] flying", Duration::from_secs(60));
 
-    let mut request = url.as_str().into_client_request().unwrap();
+    let states = foxglove_states(&url, 5, || running.lines().join("\n"));
+    assert!(states.windows(2).all(|w| w[0] < w[1]), "states in order: {states:?}");
+    let run = running.wait(Duration::from_secs(60));
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert!(run.stderr.iter().any(|l| l.contains("[live] stopped")), "{}", run.log());
+}
+
+/// Connects to a live view at `url` as a Foxglove client, checks that `/state` and the other
+/// channels are advertised with their schemas, subscribes to `/state` and returns the seqs of
+/// the first `count` states received (`log` says what the pipeline printed, for a failure).
+pub fn foxglove_states(url: &str, count: usize, log: impl Fn() -> String) -> Vec<u64> {
+    let mut request = url.into_client_request().unwrap();
     request.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
     let (mut ws, response) = tungstenite::connect(request).unwrap_or_else(|e| panic!("connect {url}: {e}"));
     assert_eq!(response.headers()["Sec-WebSocket-Protocol"], "foxglove.sdk.v1");
@@ -40,13 +51,8 @@ fn the_live_view_serves_states_to_a_foxglove_client() {
     let deadline = Instant::now() + Duration::from_secs(20);
     let mut state_channel = None;
     let mut states = Vec::new();
-    while states.len() < 5 {
-        assert!(
-            Instant::now() < deadline,
-            "{} states within 20 s:\n{}",
-            states.len(),
-            running.lines().join("\n")
-        );
+    while states.len() < count {
+        assert!(Instant::now() < deadline, "{} states within 20 s:\n{}", states.len(), log());
         match ws.read().unwrap_or_else(|e| panic!("read: {e}")) {
             Message::Text(text) => {
                 let json: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -82,9 +88,5 @@ fn the_live_view_serves_states_to_a_foxglove_client() {
         }
     }
     assert!(state_channel.is_some());
-    assert!(states.windows(2).all(|w| w[0] < w[1]), "states in order: {states:?}");
-    drop(ws);
-    let run = running.wait(Duration::from_secs(60));
-    assert_eq!(run.code, Some(0), "{}", run.log());
-    assert!(run.stderr.iter().any(|l| l.contains("[live] stopped")), "{}", run.log());
+    states
 }

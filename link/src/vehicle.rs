@@ -100,8 +100,9 @@ struct VehicleLink {
     pending: Vec<PendingGains>,
     ground: Presence,
     answered: u64,
+    /// Declared once the controller serves gains ([`VehicleLink::offer_gains`]).
+    queryable: Option<zenoh::query::Queryable<()>>,
     // Held for their Drop: undeclared when the link ends.
-    _queryable: zenoh::query::Queryable<()>,
     _presence: crate::PresenceDeclarations,
 }
 
@@ -129,6 +130,31 @@ impl VehicleLink {
             + self.loop_stats.sent
             + self.iteration_report.sent
             + self.current_gains.sent
+    }
+
+    /// Declares the gains queryable once a controller serves gains here. Until then a ground's
+    /// request finds no queryable and is asked again, rather than refused while the vehicle's
+    /// processes start (the link starts before them).
+    fn offer_gains(
+        &mut self,
+        session: &zenoh::Session,
+        k: usize,
+        tx: &mpsc::SyncSender<Event>,
+    ) -> Result<()> {
+        if self.queryable.is_some() || self.services.gains.servers() == 0 {
+            return Ok(());
+        }
+        let queries = tx.clone();
+        let queryable = session
+            .declare_queryable(keys::gains(&self.endpoint))
+            .callback(move |query| {
+                // Full only if the main loop is stuck; the ground then hears nothing and says so.
+                let _ = queries.try_send(Event::Query(k, query));
+            })
+            .wait()
+            .map_err(|e| anyhow::anyhow!("declare the gains queryable of {}: {e}", self.endpoint.vehicle))?;
+        self.queryable = Some(queryable);
+        Ok(())
     }
 
     /// A gains request from the ground: checked, then sent to the controller.
@@ -230,15 +256,6 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
     let mut links = Vec::with_capacity(endpoints.len());
     for (k, endpoint) in endpoints.iter().enumerate() {
         let services = Services::open(&node, endpoint)?;
-        let queries = tx.clone();
-        let queryable = session
-            .declare_queryable(keys::gains(endpoint))
-            .callback(move |query| {
-                // Full only if the main loop is stuck; the ground then hears nothing and says so.
-                let _ = queries.try_send(Event::Query(k, query));
-            })
-            .wait()
-            .map_err(|e| anyhow::anyhow!("declare the gains queryable of {}: {e}", endpoint.vehicle))?;
         let changes = tx.clone();
         let presence = crate::declare_presence(&session, endpoint, Side::Vehicle, move |present| {
             let _ = changes.try_send(Event::Ground(k, present));
@@ -263,13 +280,12 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
             pending: Vec::new(),
             ground: Presence::default(),
             answered: 0,
-            _queryable: queryable,
+            queryable: None,
             _presence: presence,
         });
     }
-    drop(tx);
     log_line!(
-        "[link] vehicle side up (Zenoh id {}): sending {} to the ground, answering its gains requests",
+        "[link] vehicle side up (Zenoh id {}): sending {} to the ground, answering its gains requests once a controller serves them",
         session.zid(),
         endpoints.iter().map(keys::downlink_selector).collect::<Vec<_>>().join(", ")
     );
@@ -281,7 +297,8 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
                 Event::Ground(k, present) => links[k].ground_changed(present),
             }
         }
-        for link in &mut links {
+        for (k, link) in links.iter_mut().enumerate() {
+            link.offer_gains(&session, k, &tx)?;
             link.forward()?;
             link.answer()?;
         }

@@ -75,10 +75,10 @@ fn total_errors(summary: &serde_json::Value) -> Vec<f64> {
     summary["iterations"].as_array().unwrap().iter().map(|i| i["total_error"].as_f64().unwrap()).collect()
 }
 
-/// The acceptance run: the learner trains on the ground and deploys across the link, the
-/// vehicle's controller acknowledges and flies the gains, the ground's recorder records the
-/// vehicle's 100 Hz stream with 0 gaps and its live view streams it to a Foxglove client; the
-/// ground's summary is the vehicle's.
+/// The acceptance run: the learner trains on the ground and deploys across the link (the
+/// ground started first, the vehicle a second later), the vehicle's controller acknowledges and
+/// flies the gains, the ground's recorder records the vehicle's 100 Hz stream with 0 gaps and its
+/// live view streams it to a Foxglove client; the ground's summary is the vehicle's.
 #[test]
 fn the_ground_station_records_the_vehicle_over_zenoh_and_deploys_the_learned_gains() {
     let pair = Pair::new(
@@ -88,13 +88,16 @@ fn the_ground_station_records_the_vehicle_over_zenoh_and_deploys_the_learned_gai
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let vehicle_json = pair.sandbox.dir.join("vehicle.json");
     let ground_json = pair.sandbox.dir.join("ground.json");
-    let vehicle =
-        pair.vehicle(&endpoint, &["--iterations", "3", "--summary-json", vehicle_json.to_str().unwrap()]);
-    vehicle.wait_for_line("[controller] waiting for gains", Duration::from_secs(60));
+    // The ground station first: its learner deploys before the vehicle is up, and the request
+    // is offered again until the vehicle's controller serves gains.
     let ground = pair.ground(
         &endpoint,
         &["--iterations", "3", "--summary-json", ground_json.to_str().unwrap(), "--live", "127.0.0.1:0"],
     );
+    ground.wait_for_line("[launch] started learner", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_secs(1));
+    let vehicle =
+        pair.vehicle(&endpoint, &["--iterations", "3", "--summary-json", vehicle_json.to_str().unwrap()]);
     // The monitor on the ground: its live view streams the vehicle's states.
     let line = ground.wait_for_line("[live] Foxglove live view on ws://", Duration::from_secs(60));
     let url = line.split_whitespace().find(|w| w.starts_with("ws://")).expect("the url").to_string();

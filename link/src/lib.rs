@@ -62,7 +62,7 @@ impl Side {
 /// How the link reaches the other host: Zenoh's own configuration file and pinned endpoints.
 #[derive(Debug, Clone, Default, PartialEq, clap::Args)]
 pub struct ZenohArgs {
-    /// Zenoh configuration file (JSON5, Zenoh's own format), e.g. config/zenoh-vehicle.json5.
+    /// Zenoh configuration file (JSON5, Zenoh's own format), e.g. link/zenoh-vehicle.json5.
     /// --zenoh-listen and --zenoh-connect add to its endpoints; multicast scouting stays off
     /// unless --zenoh-scouting.
     #[arg(long = "zenoh", value_name = "FILE")]

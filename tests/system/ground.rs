@@ -60,14 +60,8 @@ impl Pair {
 
 impl Drop for Pair {
     fn drop(&mut self) {
-        // The ground domain's shared memory, as the sandbox removes its own.
-        for dir in ["/dev/shm", "/tmp/iceoryx2/services", "/tmp/iceoryx2/nodes"] {
-            for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-                if e.file_name().to_string_lossy().starts_with(&self.ground_domain) {
-                    let _ = std::fs::remove_file(e.path()).or_else(|_| std::fs::remove_dir_all(e.path()));
-                }
-            }
-        }
+        // The ground domain's, as the sandbox removes its own.
+        remove_domain_files(&self.ground_domain);
     }
 }
 

@@ -74,20 +74,23 @@ impl Sandbox {
     }
 }
 
-impl Drop for Sandbox {
-    fn drop(&mut self) {
-        // What iceoryx2 keeps per domain: shared memory in /dev/shm, files under /tmp/iceoryx2.
-        for dir in
-            [Path::new("/dev/shm"), Path::new("/tmp/iceoryx2/services"), Path::new("/tmp/iceoryx2/nodes")]
-        {
-            if let Ok(entries) = std::fs::read_dir(dir) {
-                for e in entries.flatten() {
-                    if e.file_name().to_string_lossy().starts_with(&self.domain) {
-                        let _ = std::fs::remove_file(e.path()).or_else(|_| std::fs::remove_dir_all(e.path()));
-                    }
+/// Removes what iceoryx2 keeps of a domain: shared memory in /dev/shm, files under /tmp/iceoryx2.
+pub fn remove_domain_files(domain: &str) {
+    for dir in [Path::new("/dev/shm"), Path::new("/tmp/iceoryx2/services"), Path::new("/tmp/iceoryx2/nodes")]
+    {
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            for e in entries.flatten() {
+                if e.file_name().to_string_lossy().starts_with(domain) {
+                    let _ = std::fs::remove_file(e.path()).or_else(|_| std::fs::remove_dir_all(e.path()));
                 }
             }
         }
+    }
+}
+
+impl Drop for Sandbox {
+    fn drop(&mut self) {
+        remove_domain_files(&self.domain);
         if !std::thread::panicking() {
             let _ = std::fs::remove_dir_all(&self.dir);
         }

@@ -21,6 +21,7 @@ use rlilc_contract::config::{Clock, Scenario, WaitStrategy};
 use rlilc_contract::log_line;
 use rlilc_contract::services::{Depth, Endpoint, IpcContext, Services, Subscriber};
 use rlilc_contract::signals;
+use rlilc_contract::steal::StealMeter;
 use rlilc_contract::supervise::{Child, Exit, Program, available_cpus};
 use rlilc_contract::wire::{IterationReport, LoopStats, Method};
 use rlilc_learner::process::{LearnerArgs, LearnerEnv};
@@ -84,9 +85,14 @@ pub struct LaunchArgs {
     #[arg(long = "plant-arg", value_name = "ARG", allow_hyphen_values = true)]
     pub plant_args: Vec<std::ffi::OsString>,
 
-    /// Pin plant and controller to different CPUs: `auto` does when the machine has two or more
-    /// (a process woken by its peer is otherwise often queued behind the peer's spin on the same
-    /// CPU: hundreds of microseconds), `off` leaves placement to the scheduler.
+    /// Where plant and controller run. `auto`: on different CPUs when the machine has two or
+    /// more (a process woken by its peer is otherwise often queued behind the peer's spin on the
+    /// same CPU: hundreds of microseconds). `same` (realtime, at realtime priority): each
+    /// vehicle's plant and controller on one CPU, the controller one priority above the plant and
+    /// waiting on its event, so that a state preempts the plant at once on a CPU that is awake.
+    /// On a VM whose host is busy, `same` has a 7x slower median (about 80 us) but a 10x shorter
+    /// p99 and a 4x shorter p99.9, since nothing waits for the host to wake a sleeping vCPU
+    /// (docs/BENCHMARKS.md). `off` leaves placement to the scheduler.
     #[arg(long, value_enum, default_value_t = Pinning::Auto, value_name = "MODE")]
     pub pin: Pinning,
 
@@ -174,6 +180,9 @@ pub enum PlantKind {
 pub enum Pinning {
     /// Plant on the last CPU, controller on the one before, when there are at least two.
     Auto,
+    /// Vehicle k's plant and controller both on CPU `cpus - 1 - k mod cpus`, the controller one
+    /// realtime priority above its plant and waiting on its event.
+    Same,
     /// No pinning.
     Off,
 }
@@ -198,6 +207,13 @@ impl LaunchArgs {
                 ("--method", self.method.map(Override::Method)),
                 ("--plant-wait", self.plant_wait.map(Override::PlantWait)),
                 ("--controller-wait", self.controller_wait.map(Override::ControllerWait)),
+                // A controller sharing its plant's CPU above the plant's priority must sleep
+                // while it waits: spinning, it would hold the CPU the plant needs.
+                (
+                    "--pin same",
+                    (self.pin == Pinning::Same && self.controller_wait.is_none())
+                        .then_some(Override::ControllerWait(WaitStrategy::Event)),
+                ),
                 ("--vehicles", self.vehicles.map(Override::Vehicles)),
             ])
             .map_err(|e| LaunchError::Usage(e.to_string()))
@@ -241,6 +257,22 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
             "--resume continues one vehicle's run; a fleet's (--vehicles or fleet.vehicles above 1) cannot be resumed yet"
                 .into(),
         ));
+    }
+    if args.pin == Pinning::Same
+        && (scenario.timing.clock != Clock::Realtime || !(1..=98).contains(&args.realtime_priority))
+    {
+        return Err(LaunchError::Usage(
+            "--pin same puts each plant and its controller on one CPU, which works only when the \
+             controller preempts the plant: it needs --clock realtime and a --realtime-priority of 1 to 98"
+                .into(),
+        ));
+    }
+    if args.pin == Pinning::Same && scenario.timing.controller_wait != WaitStrategy::Event {
+        return Err(LaunchError::Usage(format!(
+            "--pin same needs a controller that waits on its event: one that spins ({}) holds the CPU its \
+             plant needs (drop --controller-wait or give event)",
+            scenario.timing.controller_wait.name()
+        )));
     }
     if args.realtime_priority > 99 {
         return Err(LaunchError::Usage(format!(
@@ -451,9 +483,12 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     // Plant and controller run at SCHED_FIFO in realtime; the learner's training and grid search
     // use every CPU but, beside a realtime plant that ticks while they run, only the time the
     // loop leaves: the loop's processes preempt it the moment they wake. Every vehicle of a
-    // fleet is placed alike: the plants share one CPU, the controllers the other.
+    // fleet is placed alike: the plants share one CPU, the controllers the other (or, with
+    // `--pin same`, each vehicle's loop shares one CPU, the vehicles taking the CPUs in turn).
     let realtime = scenario.timing.clock == Clock::Realtime;
     let fifo = (realtime && args.realtime_priority > 0).then_some(i32::from(args.realtime_priority));
+    // `--pin same`: vehicle k's loop on one CPU, the vehicles spread over the CPUs.
+    let loop_cpu = |k: usize| (args.pin == Pinning::Same).then(|| cpus - 1 - k % cpus);
     let program = |role: Role, exe: &std::path::Path, argv: Vec<std::ffi::OsString>| Program {
         exe: exe.to_path_buf(),
         args: argv,
@@ -480,7 +515,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     // trains on vehicle 1's and deploys to every vehicle); each plant and controller its own.
     let common = args.common.for_child(&scenario_file);
     let mut vehicle_programs = Vec::with_capacity(members.len());
-    for member in &members {
+    for (k, member) in members.iter().enumerate() {
         let mut common = args.common.for_child(&member.scenario_file);
         common.vehicle = member.endpoint.vehicle.clone();
         let mut plant_args = match (&args.plant_exe, args.plant) {
@@ -491,11 +526,11 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             }
         };
         plant_args.extend(args.plant_args.iter().cloned());
-        let plant_program = match &args.plant_exe {
+        let mut plant_program = match &args.plant_exe {
             Some(exe) => program(Role::Plant, exe, plant_args),
             None => subcommand(Role::Plant, plant_args),
         };
-        let controller_program = subcommand(
+        let mut controller_program = subcommand(
             Role::Controller,
             rlilc_controller::process::ControllerArgs {
                 common,
@@ -506,6 +541,9 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             }
             .to_args(),
         );
+        if let Some(cpu) = loop_cpu(k) {
+            (plant_program.cpu, controller_program.cpu) = (Some(cpu), Some(cpu));
+        }
         vehicle_programs.push((plant_program, controller_program));
     }
     let learner_program = subcommand(
@@ -557,6 +595,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         run_dir: run_dir.clone(),
         scenario,
         started,
+        steal: StealMeter::start(),
         members,
         children: Vec::new(),
         recording,
@@ -652,6 +691,8 @@ struct Supervisor<'a> {
     run_dir: PathBuf,
     scenario: &'a Scenario,
     started: Instant,
+    /// The host's steal since the launch began, for the summary of a realtime run.
+    steal: StealMeter,
     members: Vec<Member>,
     children: Vec<Running>,
     /// The recorder's file, when recording.
@@ -705,7 +746,13 @@ impl Supervisor<'_> {
             };
             if ready {
                 // Realtime priority from here on, not during its start (see `raise_to_fifo`).
-                let fifo = self.fifo.filter(|_| matches!(role, Role::Plant | Role::Controller));
+                let fifo = match role {
+                    Role::Plant => self.fifo,
+                    // Above its plant on their shared CPU: its state preempts the plant.
+                    Role::Controller if self.args.pin == Pinning::Same => self.fifo.map(|p| p + 1),
+                    Role::Controller => self.fifo,
+                    _ => None,
+                };
                 if let Some(priority) = fifo {
                     let pid = self.children.last().expect("pushed above").child.pid;
                     rlilc_contract::supervise::raise_to_fifo(pid, priority);
@@ -911,8 +958,10 @@ impl Supervisor<'_> {
         let learned = self.run_dir.join(rlilc_learner::process::LEARNED_GAINS_FILE);
         let learned = rlilc_contract::gains_file::LearnedGains::read(&learned).ok();
         let mut vehicles: Vec<Summary> = (0..self.members.len()).map(|k| self.summary(k)).collect();
+        let host_steal = self.steal.so_far().filter(|_| self.scenario.timing.clock == Clock::Realtime);
         for summary in &mut vehicles {
             (summary.status, summary.status_reason) = (status, status_reason.clone());
+            summary.host_steal = host_steal.clone();
             summary.learned = learned.clone().filter(|_| end == End::Completed);
         }
         if end == End::Completed {

@@ -2,6 +2,7 @@
 
 use rlilc_contract::config::{IlcMode, PAPER_LEARNING_GAINS};
 use rlilc_contract::metrics::{self, Convergence};
+use rlilc_contract::steal::{self, CpuSteal};
 use rlilc_contract::wire::{IterationReport, LatencyPercentiles, LoopStats};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -109,6 +110,9 @@ pub struct Summary {
     pub saturations: u64,
     /// Launch to end [s].
     pub wall_time_s: f64,
+    /// Realtime: the time the hypervisor took from each CPU during the launch (steal; `None`
+    /// in lockstep or where the kernel has no counters). A stolen vCPU delays even SCHED_FIFO.
+    pub host_steal: Option<Vec<CpuSteal>>,
     /// Children.
     pub processes: Vec<ProcessUse>,
     /// For ILC runs: the same iterations (same seed and noise) flown in the twin by feedback
@@ -241,6 +245,7 @@ impl Summary {
             foreign_commands: s.foreign_commands,
             saturations: s.saturation_count,
             wall_time_s,
+            host_steal: None,
             processes,
             baselines: None,
             learned: None,
@@ -410,6 +415,9 @@ impl Summary {
                 self.failsafe_entries, self.rejected_commands, self.foreign_commands
             );
         }
+        if let Some(steal) = &self.host_steal {
+            let _ = writeln!(out, "{}", host_steal_line(steal));
+        }
         let cpu: Vec<String> = self
             .processes
             .iter()
@@ -428,6 +436,14 @@ impl Summary {
         }
         out
     }
+}
+
+/// The summary's line on the time the host took (said when it is 0 too: the host took nothing).
+fn host_steal_line(steal: &[CpuSteal]) -> String {
+    format!(
+        "  host steal (time the hypervisor ran something else while a vCPU wanted to run): {}",
+        steal::describe(steal)
+    )
 }
 
 /// What a launch ends with: one vehicle's [`Summary`], or a fleet's, one per vehicle.
@@ -533,6 +549,9 @@ impl Summaries {
                 misses,
                 v.failsafe_entries
             );
+        }
+        if let Some(steal) = &first.host_steal {
+            let _ = writeln!(out, "{}", host_steal_line(steal));
         }
         let cpu: Vec<String> =
             self.processes.iter().map(|p| format!("{} {:.2} s CPU", p.role, p.cpu_s)).collect();

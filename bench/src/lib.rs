@@ -12,6 +12,7 @@
 //! processes by re-executing that binary: `latency` its hidden `bench latency-peer` (one peer per
 //! row, started through `rlilc_contract::supervise`), `soak` its `launch` and `report`.
 
+pub mod attribution;
 pub mod figures;
 pub mod floor;
 pub mod lag;
@@ -54,8 +55,12 @@ pub enum BenchAction {
     /// --minutes of flight, optionally beside --load busy threads. Prints the launcher's summary
     /// and the realtime goals (loop p99 <= 50 us, p99.9 <= 500 us, jitter p99 <= 50 us, no
     /// deadline misses or under load at most 0.1 %, <= 15 % of a core per loop process) met or
-    /// missed, appends a line to a CSV and plots the recording (rlilc report). Exit codes: 0 the
-    /// soak ran (goals missed are reported, not an error); 1 the launch failed; 2 bad command line.
+    /// missed, appends a line to a CSV and plots the recording (rlilc report). Meanwhile it
+    /// samples the host's steal counters every 10 ms (/proc/stat: time a hypervisor ran
+    /// something else while a vCPU wanted to run; written to host-steal.csv in the run
+    /// directory) and says how much more of it there was around the slow samples than around
+    /// the others: on a VM, where the tail comes from. Exit codes: 0 the soak ran (goals missed
+    /// are reported, not an error); 1 the launch failed; 2 bad command line.
     Soak(soak::SoakArgs),
     /// The peer process of `bench latency` (started by it, one per row).
     #[command(hide = true)]

@@ -3,18 +3,26 @@
 //! --no-learner`, recorder included, every other setting at its default unless passed with
 //! `--launch-arg`) for `--minutes` of flight, optionally beside busy threads (`--load`), reads
 //! the launcher's summary, prints the goals met or missed, appends a CSV line and plots the
-//! recording (`rlilc report`).
+//! recording (`rlilc report`). Meanwhile it samples the host's steal counters, and says how much
+//! more the host took around the recording's slow samples than around the others
+//! ([`crate::attribution`]).
 
+use crate::attribution::{self, Kind, StealSampler, Tally};
 use crate::sys::{self, Load};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::config::MAX_ITERATIONS;
 use rlilc_contract::log_line;
+use rlilc_contract::steal::{self, CpuSteal};
 use rlilc_contract::supervise;
+use rlilc_contract::wire;
 use std::ffi::OsString;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
+
+/// The host's steal counters as sampled during the soak, in its run directory.
+pub const STEAL_READINGS_FILE: &str = "host-steal.csv";
 
 /// Options of `rlilc bench soak`.
 #[derive(Debug, Clone, clap::Args)]
@@ -107,7 +115,12 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
     );
     let cpus = supervise::allowed_cpus();
     let load = Load::start(args.load, &cpus)?;
+    let sampler = StealSampler::start();
     let status = launch.status().context("start rlilc launch")?;
+    let readings = sampler.map(StealSampler::finish).unwrap_or_default();
+    if !readings.is_empty() {
+        attribution::write_readings(&run_dir.join(STEAL_READINGS_FILE), &readings)?;
+    }
     drop(load);
     if !status.success() {
         bail!("rlilc launch ended with {status}: no soak result (its log above says why)");
@@ -119,6 +132,18 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
 
     // The plots first, so that the goals are the last thing on the terminal.
     let recording = run_dir.join("run.mcap");
+    let period_ns = (scenario.timing.dt_s * 1e9) as u64;
+    let tallies = if recording.is_file() && !readings.is_empty() {
+        match attribute(&recording, period_ns, &readings) {
+            Ok(t) => Some(t),
+            Err(e) => {
+                log_line!("[soak] cannot look up the slow samples in {}: {e:#}", recording.display());
+                None
+            }
+        }
+    } else {
+        None
+    };
     let mut plots = None;
     if recording.is_file() {
         let report =
@@ -134,7 +159,17 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
         }
     }
     let csv = args.csv.clone().unwrap_or_else(|| PathBuf::from("runs").join("soak.csv"));
-    append_csv(&csv, &SoakCsvRow::of(&summary, args, &date_utc, cpus.len(), goals.iter().all(|g| g.met))?)?;
+    let mut row = SoakCsvRow::of(&summary, args, &date_utc, cpus.len(), goals.iter().all(|g| g.met))?;
+    if let Some([answers, ticks]) = tallies {
+        let pct = |x: f64| Some(format!("{x:.2}"));
+        row.slow_answers = Some(answers.slow.samples);
+        row.slow_answer_steal_pct = pct(answers.slow.stolen_pct());
+        row.fast_answer_steal_pct = pct(answers.fast.stolen_pct());
+        row.late_ticks = Some(ticks.slow.samples);
+        row.late_tick_steal_pct = pct(ticks.slow.stolen_pct());
+        row.on_time_tick_steal_pct = pct(ticks.fast.stolen_pct());
+    }
+    append_csv(&csv, &row)?;
 
     let mut out = String::new();
     let _ = writeln!(out, "\nsoak goals ({} min, {} busy thread(s)):", args.minutes, args.load);
@@ -142,12 +177,51 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
         let _ =
             writeln!(out, "  {:<58} {:>22}  {}", g.what, g.measured, if g.met { "met" } else { "MISSED" });
     }
+    let steal_said = match host_steal(&summary) {
+        Some(cpus) => format!("host steal during the launch: {}", steal::describe(&cpus)),
+        None => "the host's steal is unknown".into(),
+    };
+    let _ = writeln!(out, "where the tail comes from ({steal_said}):");
+    match tallies {
+        Some([answers, ticks]) => {
+            let _ = writeln!(
+                out,
+                "  answers (state published -> command published), slow above {} us: {}",
+                attribution::SLOW_ANSWER_NS / 1000,
+                answers.describe()
+            );
+            let _ = writeln!(
+                out,
+                "  the plant's ticks, slow when {} us late:                        {}",
+                attribution::LATE_TICK_NS / 1000,
+                ticks.describe()
+            );
+        }
+        None => {
+            let _ = writeln!(out, "  not known: no recording, or no steal counters on this kernel");
+        }
+    }
     let _ = writeln!(out, "CSV: {}", csv.display());
     if let Some(plots) = plots {
         let _ = writeln!(out, "report (plots, latency histogram): {plots}");
     }
     print!("{out}");
     Ok(ExitCode::SUCCESS)
+}
+
+/// The slow samples of the soak's recording, looked up in the steal readings: slow answers,
+/// then late ticks.
+fn attribute(recording: &Path, period_ns: u64, readings: &[attribution::Reading]) -> Result<[Tally; 2]> {
+    let recording = rlilc_recorder::read::Recording::read(recording)?;
+    let states: Vec<wire::State> = recording.decode()?.into_iter().map(|m| m.value).collect();
+    let commands: Vec<wire::Command> = recording.decode()?.into_iter().map(|m| m.value).collect();
+    let samples = attribution::samples(&states, &commands, period_ns);
+    Ok([Kind::Answer, Kind::Tick].map(|kind| attribution::tally(&samples, kind, readings)))
+}
+
+/// The summary's `host_steal` (`None` when it has none: not a realtime run, or no counters).
+fn host_steal(summary: &serde_json::Value) -> Option<Vec<CpuSteal>> {
+    serde_json::from_value(summary.get("host_steal")?.clone()).ok()
 }
 
 fn field<'a>(summary: &'a serde_json::Value, path: &[&str]) -> Result<&'a serde_json::Value> {
@@ -237,6 +311,17 @@ struct SoakCsvRow {
     plant_cpu_pct: String,
     controller_cpu_pct: String,
     goals_met: u8,
+    /// Time the host took, summed over the CPUs [ms].
+    host_steal_ms: Option<String>,
+    /// Answers (state published -> command published) above 500 us, and the share of the
+    /// CPUs' time the host took around them and around the others [%].
+    slow_answers: Option<usize>,
+    slow_answer_steal_pct: Option<String>,
+    fast_answer_steal_pct: Option<String>,
+    /// Ticks more than 500 us late, and the same shares for them and the others [%].
+    late_ticks: Option<usize>,
+    late_tick_steal_pct: Option<String>,
+    on_time_tick_steal_pct: Option<String>,
 }
 
 impl SoakCsvRow {
@@ -270,6 +355,14 @@ impl SoakCsvRow {
             plant_cpu_pct: format!("{:.2}", cpu_pct(summary, "plant")?),
             controller_cpu_pct: format!("{:.2}", cpu_pct(summary, "controller")?),
             goals_met: met as u8,
+            host_steal_ms: host_steal(summary)
+                .map(|cpus| format!("{:.0}", cpus.iter().map(|c| c.stolen_ms).sum::<f64>())),
+            slow_answers: None,
+            slow_answer_steal_pct: None,
+            fast_answer_steal_pct: None,
+            late_ticks: None,
+            late_tick_steal_pct: None,
+            on_time_tick_steal_pct: None,
         })
     }
 }
@@ -302,6 +395,10 @@ mod tests {
             "period_jitter_ns": {"p99": 1500, "max": 77_000_000},
             "deadline_misses": misses,
             "missed_ticks": 22,
+            "host_steal": [
+                {"cpu": 0, "stolen_ms": 140.0, "share_pct": 0.7},
+                {"cpu": 1, "stolen_ms": 430.0, "share_pct": 2.1}
+            ],
             "processes": [
                 {"role": "plant", "cpu_s": 16.35, "wall_s": 604.8},
                 {"role": "controller", "cpu_s": 34.29, "wall_s": 604.8}
@@ -354,5 +451,6 @@ mod tests {
         assert!(lines[0].starts_with("date_utc,host,cpus,minutes,"), "{text}");
         assert_eq!(lines[1].split(',').count(), lines[0].split(',').count(), "{text}");
         assert!(lines[1].contains(",30.300,"), "{text}");
+        assert!(lines[1].contains(",0,570,"), "goals not met, then the host's steal summed: {text}");
     }
 }

@@ -8,7 +8,8 @@
 //! - [`random`]: counter-based seeded noise, identical in every process.
 //! - [`clock`], [`signals`], [`wait`]: time stamps, clean stops, waiting strategies.
 //! - [`supervise`]: child processes tied to their parent, and CPU placement, for whoever starts
-//!   others (the launcher, plant-check, the benchmarks).
+//!   others (the launcher, plant-check, the benchmarks); [`steal`]: the time a hypervisor took
+//!   from the CPUs, reported beside the loop's tail.
 //! - [`log`]: status lines on the stderr the launcher's children share, never interleaved.
 //! - [`checksum`]: scenario fingerprints and file checksums for the state files.
 //!
@@ -32,6 +33,7 @@ pub mod metrics;
 pub mod random;
 pub mod services;
 pub mod signals;
+pub mod steal;
 pub mod supervise;
 pub mod trajectory;
 pub mod wait;

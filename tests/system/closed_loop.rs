@@ -78,3 +78,35 @@ fn realtime_priority_is_applied_or_named() {
         assert!(run.stderr.iter().any(|l| l.contains(&got) || l.contains(&refused)), "{role}: {}", run.log());
     }
 }
+
+/// `--pin same`: a vehicle's plant and controller on one CPU, the controller one priority above
+/// the plant (so that its state preempts the plant) and waiting on its event.
+#[test]
+fn pin_same_puts_the_controller_above_its_plant_and_lets_it_sleep() {
+    let sandbox = Sandbox::new("pin-same");
+    let scenario =
+        sandbox.file("short.toml", "[trajectory]\nduration_s = 1.0\n[timing]\nclock = \"realtime\"\n");
+    let run = sandbox.launch(&[
+        "--no-learner",
+        "--no-recorder",
+        "--iterations",
+        "1",
+        "--pin",
+        "same",
+        "--realtime-priority",
+        "10",
+        "--scenario",
+        scenario.to_str().unwrap(),
+    ]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert!(
+        run.stderr.iter().any(|l| l.contains("[controller] up:") && l.contains("waiting with event")),
+        "{}",
+        run.log()
+    );
+    for (role, priority) in [("plant", 10), ("controller", 11)] {
+        let got = format!("[launch] {role} runs at SCHED_FIFO {priority}");
+        let refused = format!("[launch] {role} could not get SCHED_FIFO {priority}");
+        assert!(run.stderr.iter().any(|l| l.contains(&got) || l.contains(&refused)), "{role}: {}", run.log());
+    }
+}

@@ -193,5 +193,10 @@ fn realtime_stops_are_counted_period_by_period() {
         let counted = summary[key].as_u64().unwrap();
         assert!(counted >= at_least, "{role} stopped for 1 s: {key} = {counted}:\n{}", run.log());
         assert!(run.stdout.contains("ticks missed by the plant"), "{}", run.stdout);
+        // What the host took is said beside them, one figure per CPU.
+        let steal = summary["host_steal"].as_array().expect("a realtime summary has host_steal");
+        assert!(!steal.is_empty(), "{summary}");
+        assert!(steal.iter().all(|c| c["stolen_ms"].as_f64().is_some_and(|ms| ms >= 0.0)), "{summary}");
+        assert!(run.stdout.contains("host steal"), "{}", run.stdout);
     }
 }

@@ -86,6 +86,10 @@ fn launch_options_are_checked_before_anything_starts() {
         (&["--iterations", "100000000"][..], "--iterations"),
         (&["--iterations", "0"][..], "--iterations"),
         (&["--realtime-priority", "100"][..], "--realtime-priority"),
+        // One CPU per loop needs the controller to preempt its plant: realtime, at priority.
+        (&["--pin", "same"][..], "--pin same"),
+        (&["--pin", "same", "--clock", "realtime", "--realtime-priority", "0"][..], "--pin same"),
+        (&["--pin", "same", "--clock", "realtime", "--controller-wait", "hybrid"][..], "--pin same"),
         (&["--summary-json", summary_dir][..], "--summary-json"),
         (&["--summary-json", missing.to_str().unwrap()][..], "--summary-json"),
     ] {

@@ -54,59 +54,41 @@ fn processes_match_the_in_process_twin_exactly() {
     assert_eq!(through_processes, in_process);
 }
 
-/// `--realtime-priority`: the loop's processes run at SCHED_FIFO where the system allows it, and
-/// the launcher says which it got (read back from the kernel); the flight completes either way.
-#[test]
-fn realtime_priority_is_applied_or_named() {
-    let sandbox = Sandbox::new("rt-priority");
+/// A 1 s realtime flight at `--realtime-priority 10` with `extra` options; it must complete,
+/// and the launcher must say for each `(role, priority)` whether it got SCHED_FIFO (read back
+/// from the kernel) or not.
+fn fly_at_realtime_priority(name: &str, extra: &[&str], priorities: [(&str, u8); 2]) -> Finished {
+    let sandbox = Sandbox::new(name);
     let scenario =
         sandbox.file("short.toml", "[trajectory]\nduration_s = 1.0\n[timing]\nclock = \"realtime\"\n");
-    let run = sandbox.launch(&[
-        "--no-learner",
-        "--no-recorder",
-        "--iterations",
-        "1",
-        "--realtime-priority",
-        "10",
-        "--scenario",
-        scenario.to_str().unwrap(),
-    ]);
+    let mut args = vec!["--no-learner", "--no-recorder", "--iterations", "1", "--realtime-priority", "10"];
+    args.extend_from_slice(extra);
+    args.extend(["--scenario", scenario.to_str().unwrap()]);
+    let run = sandbox.launch(&args);
     assert_eq!(run.code, Some(0), "{}", run.log());
-    for role in ["plant", "controller"] {
-        let got = format!("[launch] {role} runs at SCHED_FIFO 10");
-        let refused = format!("[launch] {role} could not get SCHED_FIFO 10");
+    for (role, priority) in priorities {
+        let got = format!("[launch] {role} runs at SCHED_FIFO {priority}");
+        let refused = format!("[launch] {role} could not get SCHED_FIFO {priority}");
         assert!(run.stderr.iter().any(|l| l.contains(&got) || l.contains(&refused)), "{role}: {}", run.log());
     }
+    run
+}
+
+/// `--realtime-priority`: the loop's processes run at SCHED_FIFO where the system allows it, and
+/// the launcher says which it got; the flight completes either way.
+#[test]
+fn realtime_priority_is_applied_or_named() {
+    fly_at_realtime_priority("rt-priority", &[], [("plant", 10), ("controller", 10)]);
 }
 
 /// `--pin same`: a vehicle's plant and controller on one CPU, the controller one priority above
 /// the plant (so that its state preempts the plant) and waiting on its event.
 #[test]
 fn pin_same_puts_the_controller_above_its_plant_and_lets_it_sleep() {
-    let sandbox = Sandbox::new("pin-same");
-    let scenario =
-        sandbox.file("short.toml", "[trajectory]\nduration_s = 1.0\n[timing]\nclock = \"realtime\"\n");
-    let run = sandbox.launch(&[
-        "--no-learner",
-        "--no-recorder",
-        "--iterations",
-        "1",
-        "--pin",
-        "same",
-        "--realtime-priority",
-        "10",
-        "--scenario",
-        scenario.to_str().unwrap(),
-    ]);
-    assert_eq!(run.code, Some(0), "{}", run.log());
+    let run = fly_at_realtime_priority("pin-same", &["--pin", "same"], [("plant", 10), ("controller", 11)]);
     assert!(
         run.stderr.iter().any(|l| l.contains("[controller] up:") && l.contains("waiting with event")),
         "{}",
         run.log()
     );
-    for (role, priority) in [("plant", 10), ("controller", 11)] {
-        let got = format!("[launch] {role} runs at SCHED_FIFO {priority}");
-        let refused = format!("[launch] {role} could not get SCHED_FIFO {priority}");
-        assert!(run.stderr.iter().any(|l| l.contains(&got) || l.contains(&refused)), "{role}: {}", run.log());
-    }
 }

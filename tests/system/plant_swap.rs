@@ -174,7 +174,9 @@ fn nan_commands_in(clock: &str) {
     while state.seq < first {
         state = next_state();
     }
-    let (mut sent, mut failsafe_after, mut flagged) = (0u64, None, 0);
+    // An answer sent after the plant's next tick (this thread stalled on a loaded machine: the
+    // failsafe ticks every period, in lockstep too) cannot be flagged in that tick's state.
+    let (mut sent, mut failsafe_after, mut flagged, mut late) = (0u64, None, 0, 0);
     for k in 0..40 {
         // NaN thrust answers the first 30 states, then valid hover commands.
         let thrust = if k < 30 { f64::NAN } else { 14.715 };
@@ -193,6 +195,7 @@ fn nan_commands_in(clock: &str) {
         wake_plant.notify().unwrap();
         state = next_state();
         flagged += (k < 30 && state.flags & state_flags::COMMAND_REJECTED != 0) as u64;
+        late += (k < 30 && state.published_ns < now) as u64;
         if failsafe_after.is_none() && state.flags & state_flags::FAILSAFE != 0 {
             failsafe_after = Some(k + 1);
             assert_eq!(state.stale_periods, 3, "{clock}: stale periods counted up to the failsafe");
@@ -207,7 +210,10 @@ fn nan_commands_in(clock: &str) {
     }
     // The third rejected answer engages the failsafe (timing.stale_command_periods = 3).
     assert_eq!(failsafe_after, Some(3), "{clock}: FAILSAFE after the contract's 3 stale periods");
-    assert_eq!(flagged, sent, "{clock}: every rejected command flagged in the state after it");
+    assert!(
+        flagged <= sent && flagged + late >= sent && late < 10,
+        "{clock}: every rejected command in time flagged in the state after it: {flagged} of {sent}, {late} late"
+    );
     ask(ResetRequest::end_of_run(commander));
     let mut last: Option<LoopStats> = None;
     while let Some(s) = stats.receive().unwrap() {

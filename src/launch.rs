@@ -187,6 +187,21 @@ pub enum Pinning {
     Off,
 }
 
+impl Pinning {
+    /// The CPUs of vehicle `k`'s plant and controller on a machine with `cpus` of them.
+    fn loop_cpus(self, k: usize, cpus: usize) -> (Option<usize>, Option<usize>) {
+        match self {
+            Self::Auto if cpus >= 2 => (Some(cpus - 1), Some(cpus - 2)),
+            // The vehicles take the CPUs in turn, from the last.
+            Self::Same => {
+                let cpu = cpus - 1 - k % cpus;
+                (Some(cpu), Some(cpu))
+            }
+            Self::Auto | Self::Off => (None, None),
+        }
+    }
+}
+
 /// A launch that could not start: bad input (exit 2) or anything else (exit 1).
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
@@ -479,7 +494,6 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     }
     let me = std::env::current_exe().context("locate the rlilc executable")?;
     let cpus = available_cpus();
-    let pin = |k: usize| (args.pin == Pinning::Auto && cpus >= 2).then(|| cpus - 1 - k);
     // Plant and controller run at SCHED_FIFO in realtime; the learner's training and grid search
     // use every CPU but, beside a realtime plant that ticks while they run, only the time the
     // loop leaves: the loop's processes preempt it the moment they wake. Every vehicle of a
@@ -487,17 +501,12 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     // `--pin same`, each vehicle's loop shares one CPU, the vehicles taking the CPUs in turn).
     let realtime = scenario.timing.clock == Clock::Realtime;
     let fifo = (realtime && args.realtime_priority > 0).then_some(i32::from(args.realtime_priority));
-    // `--pin same`: vehicle k's loop on one CPU, the vehicles spread over the CPUs.
-    let loop_cpu = |k: usize| (args.pin == Pinning::Same).then(|| cpus - 1 - k % cpus);
     let program = |role: Role, exe: &std::path::Path, argv: Vec<std::ffi::OsString>| Program {
         exe: exe.to_path_buf(),
         args: argv,
-        cpu: match role {
-            Role::Plant => pin(0),
-            Role::Controller => pin(1),
-            // The recorder sleeps between polls and takes whichever CPU is free.
-            Role::Recorder | Role::Live | Role::Link | Role::Learner => None,
-        },
+        // Plants and controllers are placed per vehicle below (`Pinning::loop_cpus`); the
+        // recorder sleeps between polls and takes whichever CPU is free, as do the others.
+        cpu: None,
         background: role == Role::Learner && realtime,
         ..Program::default()
     };
@@ -541,9 +550,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             }
             .to_args(),
         );
-        if let Some(cpu) = loop_cpu(k) {
-            (plant_program.cpu, controller_program.cpu) = (Some(cpu), Some(cpu));
-        }
+        (plant_program.cpu, controller_program.cpu) = args.pin.loop_cpus(k, cpus);
         vehicle_programs.push((plant_program, controller_program));
     }
     let learner_program = subcommand(
@@ -1101,7 +1108,7 @@ impl std::fmt::Display for Role {
 
 #[cfg(test)]
 mod tests {
-    use super::{PlantKind, Role, unused_path};
+    use super::{Pinning, PlantKind, Role, unused_path};
     use clap::Parser;
 
     /// Each role's subcommand is one the `rlilc` binary runs.
@@ -1126,6 +1133,18 @@ mod tests {
         ));
         assert!(matches!(parse(Role::Controller, PlantKind::Sim), Some(Command::Controller(_))));
         assert!(matches!(parse(Role::Learner, PlantKind::Sim), Some(Command::Learner(_))));
+    }
+
+    #[test]
+    fn loops_are_placed_apart_or_together_per_vehicle() {
+        assert_eq!(Pinning::Auto.loop_cpus(5, 4), (Some(3), Some(2)), "every vehicle alike");
+        assert_eq!(Pinning::Auto.loop_cpus(0, 1), (None, None));
+        assert_eq!(
+            (0..3).map(|k| Pinning::Same.loop_cpus(k, 2).0).collect::<Vec<_>>(),
+            [Some(1), Some(0), Some(1)]
+        );
+        assert_eq!(Pinning::Same.loop_cpus(0, 1), (Some(0), Some(0)));
+        assert_eq!(Pinning::Off.loop_cpus(0, 2), (None, None));
     }
 
     #[test]

@@ -160,8 +160,8 @@ pub struct Part {
 }
 
 impl Part {
-    fn add(&mut self, a: Around, excess_ns: u64) {
-        self.chance_if_stolen += (excess_ns as f64 / steal::ns_per_tick() as f64).min(1.0);
+    fn add(&mut self, a: Around, excess_ns: u64, tick_ns: f64) {
+        self.chance_if_stolen += (excess_ns as f64 / tick_ns).min(1.0);
         self.samples += 1;
         self.with_steal += usize::from(a.stolen_ns > 0);
         self.stolen_ns += a.stolen_ns;
@@ -236,9 +236,10 @@ impl Tally {
 /// Tallies the samples of `kind` against the readings.
 pub fn tally(samples: &[Sample], kind: Kind, readings: &[Reading]) -> Tally {
     let mut t = Tally::default();
+    let tick_ns = steal::ns_per_tick() as f64;
     for s in samples.iter().filter(|s| s.kind == kind) {
         if let Some(around) = steal_in(readings, s.from_ns, s.to_ns) {
-            if s.slow { &mut t.slow } else { &mut t.fast }.add(around, s.excess_ns);
+            if s.slow { &mut t.slow } else { &mut t.fast }.add(around, s.excess_ns, tick_ns);
         }
     }
     t

@@ -58,7 +58,7 @@ impl Presence {
     }
 
     /// The other side's token appeared; `None` if it was already there.
-    pub fn appeared(&mut self, now: Instant) -> Option<Change> {
+    fn appeared(&mut self, now: Instant) -> Option<Change> {
         if self.up_since.is_some() {
             return None;
         }
@@ -74,7 +74,7 @@ impl Presence {
     }
 
     /// The other side's token went away; `None` if it was not there.
-    pub fn vanished(&mut self, now: Instant) -> Option<Change> {
+    fn vanished(&mut self, now: Instant) -> Option<Change> {
         let since = self.up_since.take()?;
         self.down_since = Some(now);
         self.losses += 1;

@@ -276,6 +276,25 @@ fn run_launch(args: &LaunchArgs) -> ExitCode {
 
 fn run_compare(args: &crate::compare::CompareArgs) -> ExitCode {
     let started = std::time::Instant::now();
+    if args.suite.is_some() {
+        let threads = args.threads.unwrap_or_else(rlilc_contract::supervise::available_cpus);
+        let result = args
+            .common
+            .scenario()
+            .map_err(anyhow::Error::from)
+            .and_then(|base| crate::suite::run(&base, args.seeds, args.iterations, threads));
+        return match result {
+            Ok(table) => {
+                print!("{}", table.render());
+                log_line!("[compare] mismatch suite: {:.1} s", started.elapsed().as_secs_f64());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                log_line!("rlilc: {e:#}");
+                ExitCode::from(EXIT_USAGE)
+            }
+        };
+    }
     let mut comparison = match crate::compare::compare(args) {
         Ok(c) => c,
         Err(e) => {

@@ -40,7 +40,7 @@ pub struct CompareArgs {
     #[arg(long, value_name = "FILE")]
     pub gains: Option<PathBuf>,
 
-    /// Only these rows (by key: pid, smc-sign, smc-bl, ilc-faithful, ilc-paper, ilc, rl-ilc,
+    /// Only these rows (by key: pid, pid-i, smc-sign, smc-bl, ilc-faithful, ilc-paper, ilc, rl-ilc,
     /// grid-optimum; and ilc-normalized, the PD law at (1, 0), shown only when asked for)
     #[arg(long, value_delimiter = ',', value_name = "KEYS")]
     pub rows: Vec<String>,
@@ -61,6 +61,13 @@ pub struct CompareArgs {
     /// Worker threads. Default: the number of CPUs.
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
+
+    /// Instead of the table, fly the mismatch suite: every law over the landing, the hover with
+    /// the paper's bias, the circle and a faster figure-eight, each on true vehicles that differ
+    /// from the model (mass x0.8 and x1.25, inertia x1.5 and x3, rotor lag 50 ms, delay 40/80/120
+    /// ms, drag, wind with gusts), --seeds held-out seeds per cell (docs/RESULTS.md).
+    #[arg(long, value_name = "NAME", value_parser = ["mismatch"])]
+    pub suite: Option<String>,
 }
 
 /// One method of the comparison.
@@ -241,6 +248,16 @@ fn rows(base: &Scenario, iterations: u32, learned: Option<&LearnedGains>, wanted
     // Non-learning rows fly 5 iterations: enough for the noise floor, nothing to converge.
     let mut rows = vec![
         row("pid", "PID".into(), feedback(Method::Pid, base.smc.switching), 5),
+        row(
+            "pid-i",
+            "PID with integral action".into(),
+            {
+                let mut s = feedback(Method::Pid, base.smc.switching);
+                s.pid = s.pid.with_integral_action();
+                s
+            },
+            5,
+        ),
         row("smc-sign", "SMC (sign)".into(), feedback(Method::Smc, Switching::Sign), 5),
         row("smc-bl", "SMC (boundary layer)".into(), feedback(Method::Smc, Switching::BoundaryLayer), 5),
         row(

@@ -11,4 +11,5 @@ pub mod contract_export;
 pub mod launch;
 pub mod plant_check;
 pub mod replay;
+pub mod suite;
 pub mod summary;

@@ -131,6 +131,9 @@ pub struct Summary {
 pub struct Baselines {
     /// Feedback only (PID).
     pub feedback_only: Vec<f64>,
+    /// Feedback only, the PID a practitioner flies: integral action, the weight as thrust bias
+    /// ([`rlilc_contract::config::Pid::with_integral_action`]).
+    pub pid_integral: Vec<f64>,
     /// ILC with the paper's (K_P, K_D) ([`PAPER_LEARNING_GAINS`], on the normalized PD law when
     /// the scenario's law is the norm-optimal one, whose parameters mean something else).
     pub paper_gains: Vec<f64>,
@@ -158,6 +161,8 @@ impl Baselines {
         };
         let mut pid = scenario.clone();
         pid.run.method = Method::Pid;
+        let mut pid_integral = pid.clone();
+        pid_integral.pid = pid.pid.with_integral_action();
         let mut paper = scenario.clone();
         (paper.ilc.kp, paper.ilc.kd) = PAPER_LEARNING_GAINS;
         if paper.ilc.mode == IlcMode::NormOptimal {
@@ -166,6 +171,7 @@ impl Baselines {
         }
         Some(Self {
             feedback_only: fly(&pid),
+            pid_integral: fly(&pid_integral),
             paper_gains: fly(&paper),
             paper_kp: paper.ilc.kp,
             paper_kd: paper.ilc.kd,
@@ -296,7 +302,11 @@ impl Summary {
             return Some(format!("thrust bias is {} (the scenario)", self.u1_bias_n));
         }
         if let Some(b) = &self.baselines {
-            for (name, errors) in [("feedback only", &b.feedback_only), ("paper gains", &b.paper_gains)] {
+            for (name, errors) in [
+                ("feedback only", &b.feedback_only),
+                ("PID with integral action", &b.pid_integral),
+                ("paper gains", &b.paper_gains),
+            ] {
                 if let Some((k, x)) = errors.iter().enumerate().find(|&(_, &x)| bad(x)) {
                     return Some(format!("twin baseline {name}, iteration {k}: total error is {x}"));
                 }
@@ -359,7 +369,7 @@ impl Summary {
         }
         let _ = write!(out, "  iter  total error [m s]  E_k/E_0    rms [m]   max [m]  settle [s]   lag [ms]");
         if let Some(b) = &self.baselines {
-            let _ = write!(out, "  | twin: PID only  ({:.1}, {:.1})", b.paper_kp, b.paper_kd);
+            let _ = write!(out, "  | twin: PID only   PID+I  ({:.1}, {:.1})", b.paper_kp, b.paper_kd);
         }
         out.push('\n');
         for (k, r) in self.iterations.iter().enumerate() {
@@ -375,7 +385,11 @@ impl Summary {
                 r.lag * 1e3,
             );
             if let Some(b) = &self.baselines {
-                let _ = write!(out, "  | {:>13.4} {:>11.4}", b.feedback_only[k], b.paper_gains[k]);
+                let _ = write!(
+                    out,
+                    "  | {:>13.4} {:>7.4} {:>11.4}",
+                    b.feedback_only[k], b.pid_integral[k], b.paper_gains[k]
+                );
             }
             let _ = writeln!(out, "{}", if r.diverged { "  diverged: feedback only" } else { "" });
         }
@@ -596,6 +610,7 @@ mod tests {
         let mut s = summary(&[good]);
         s.baselines = Some(Baselines {
             feedback_only: vec![f64::NAN],
+            pid_integral: vec![1.0],
             paper_gains: vec![1.0],
             paper_kp: 0.6,
             paper_kd: 0.9,

@@ -5,7 +5,7 @@
 //! error per iteration, then sweeps an added delay in the command path (what a slow transport
 //! would add) to show what feedback pays for latency and what learning gets back.
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::ProcessArgs;
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE};
 use rlilc_contract::config::{Scenario, TrajectoryKind};
@@ -28,10 +28,11 @@ pub struct LagArgs {
     #[arg(long, default_value_t = 10, value_name = "N")]
     pub iterations: u32,
 
-    /// Added delays in the command path [ms] (rounded to whole periods). The whole cascade runs
-    /// in the controller, so the delay also reaches the attitude loop: beyond ~80 ms the default
-    /// gains go unstable.
-    #[arg(long, value_delimiter = ',', default_value = "0,20,40,60,80", value_name = "LIST")]
+    /// Delays from command to rotors [ms] (whole periods, at most 1000): the vehicle's
+    /// `command_delay_s`, which the learning law's model includes. The whole cascade runs in the
+    /// controller, so the delay also reaches the attitude loop: beyond ~80 ms the default gains
+    /// go unstable, and by 120 ms the feedback alone diverges.
+    #[arg(long, value_delimiter = ',', default_value = "0,20,40,60,80,100,120", value_name = "LIST")]
     pub delays_ms: Vec<f64>,
 
     /// Trajectories: landing, circle, figure-eight, hover.
@@ -96,9 +97,13 @@ pub fn run(args: &LagArgs) -> Result<Vec<LagRun>> {
         s.trajectory.kind = *kind;
         s.run.method = *method;
         let samples = (delay_ms / 1e3 / s.timing.dt_s).round() as usize;
+        // The delay is the vehicle's (`vehicle.command_delay_s`): the plant applies every command
+        // that late, and the learning law's model knows it.
+        s.vehicle.command_delay_s = samples as f64 * s.timing.dt_s;
+        s.validate().with_context(|| format!("a delay of {delay_ms} ms"))?;
         let reports: Vec<IterationReport> =
-            rlilc_twin::Twin::new(&s, MetricDetail::Full).with_command_delay(samples).fly(args.iterations);
-        LagRun {
+            rlilc_twin::Twin::new(&s, MetricDetail::Full).fly(args.iterations);
+        Ok(LagRun {
             trajectory: name.clone(),
             method: method.name().into(),
             delay_ms: samples as f64 * s.timing.dt_s * 1e3,
@@ -106,7 +111,7 @@ pub fn run(args: &LagArgs) -> Result<Vec<LagRun>> {
             lag_ls: reports.iter().map(|r| r.lag_ls_s).collect(),
             lag_xcorr: reports.iter().map(|r| r.lag_xcorr_s).collect(),
             diverged: reports.iter().any(|r| r.diverged != 0),
-        }
+        })
     };
     let threads = rlilc_contract::supervise::available_cpus();
     let chunk = jobs.len().div_ceil(threads).max(1);
@@ -115,8 +120,8 @@ pub fn run(args: &LagArgs) -> Result<Vec<LagRun>> {
             .chunks(chunk)
             .map(|part| scope.spawn(move || part.iter().map(fly).collect::<Vec<_>>()))
             .collect();
-        workers.into_iter().flat_map(|w| w.join().expect("a lag worker panicked")).collect()
-    });
+        workers.into_iter().flat_map(|w| w.join().expect("a lag worker panicked")).collect::<Result<Vec<_>>>()
+    })?;
     Ok(runs)
 }
 

@@ -510,6 +510,18 @@ def load_scenario(args) -> dict:
                 )
     if "seed" not in scenario:
         raise ValueError("the scenario has no `seed`")
+    # The Rust simulator's true-vehicle physics (rotor lag, delays, drag, wind: [plant], [air],
+    # and the lag and delay keys of [vehicle]) are not modelled here: refuse them rather than fly
+    # the model and call it the true vehicle.
+    extras = [f"[{section}]" for section in ("plant", "air") if scenario.get(section)]
+    extras += [
+        f"vehicle.{key}" for key in ("motor_time_constant_s", "command_delay_s") if scenario.get("vehicle", {}).get(key)
+    ]
+    if extras:
+        raise ValueError(
+            f"the Python plant flies the paper's model only, not {', '.join(extras)}: "
+            "use the Rust plant (the default) for a true vehicle that differs from its model"
+        )
     if scenario["timing"]["clock"] not in ("lockstep", "realtime"):
         raise ValueError(f"timing.clock must be lockstep or realtime, got {scenario['timing']['clock']!r}")
     if scenario["timing"]["plant_wait"] not in ("spin", "event", "hybrid"):

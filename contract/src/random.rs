@@ -39,6 +39,10 @@ pub mod stream {
     pub const ACCEL: u64 = 6;
     /// Repeating process disturbance x, y, z: streams 9, 10, 11.
     pub const REPEATING_ACCEL: u64 = 9;
+    /// Turbulence that is fresh every iteration, x, y, z (`[air]`): streams 12, 13, 14.
+    pub const GUST: u64 = 12;
+    /// Turbulence that repeats in every iteration, x, y, z: streams 15, 16, 17.
+    pub const REPEATING_GUST: u64 = 15;
 }
 
 /// Iteration index used for draws that repeat in every iteration.

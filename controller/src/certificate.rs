@@ -15,12 +15,16 @@
 //! numbers come from nalgebra (SVD and Schur). For the norm-optimal law the iteration matrix on
 //! the basis is I - beta (A + r I)^-1 A, whose eigenvalues are known in closed form from A's.
 //!
-//! What this certifies is the model. A law that the certificate accepts can still be undone by
-//! what the model leaves out (the thrust-attitude coupling, saturation, noise), which is why the
-//! divergence guard stays.
+//! [`Certificate::of`] certifies the model. [`Certificate::on`] flies the same law (built from the
+//! model) on another plant: a true vehicle of `[plant]` or a sample of `[uncertainty]`, linearized
+//! with its rotor lag, delays and drag; [`Certificate::worst_case`] takes the worst over every plant
+//! the scenario declares. For the norm-optimal law on another plant the iteration matrix of the
+//! basis coefficients is I - beta (A + r I)^-1 (P Phi)^T (P_true Phi), no longer symmetric.
+//! A law the certificate accepts can still be undone by what no linear model holds (the
+//! thrust-attitude coupling, saturation, noise), which is why the divergence guard stays.
 
 use crate::ilc::Ilc;
-use crate::model::ClosedLoopModel;
+use crate::model::{ClosedLoopModel, LinearPlant};
 use crate::qfilter::ZeroPhaseFilter;
 use nalgebra::DMatrix;
 use rlilc_contract::config::Scenario;
@@ -45,34 +49,98 @@ pub struct ChannelBound {
 pub struct Certificate {
     /// Per channel.
     pub channels: [ChannelBound; 3],
-    /// Samples of the window the matrices were formed on (0: closed form, norm-optimal).
+    /// Samples of the window the matrices were formed on (0: the whole horizon, norm-optimal).
     pub window_samples: usize,
+    /// The feedback loop settles on the plant certified ([`ClosedLoopModel::decays`]); when it
+    /// does not, every bound is infinite.
+    pub feedback_settles: bool,
 }
 
 impl Certificate {
-    /// The certificate of `scenario`'s learning law with its gains `ilc.kp`, `ilc.kd`.
+    /// The certificate of `scenario`'s learning law with its gains `ilc.kp`, `ilc.kd`, on the
+    /// controller's model of the vehicle (what the law was built for).
     pub fn of(scenario: &Scenario) -> Self {
+        Self::on(scenario, &LinearPlant::model(scenario))
+    }
+
+    /// The same law and gains flown on `plant`: the law is built from the model, the errors come
+    /// from `plant`'s loop.
+    pub fn on(scenario: &Scenario, plant: &LinearPlant) -> Self {
         let mut learning = scenario.clone();
         learning.run.method = Method::Ilc;
         let scenario = &learning;
         let ilc = Ilc::new(scenario);
-        if let Some(law) = ilc.norm_optimal() {
-            let channels = std::array::from_fn(|c| {
-                let rho = law.model().contraction(c, scenario.ilc.kp, scenario.ilc.kd);
-                ChannelBound { spectral_norm: rho, spectral_radius: rho }
-            });
-            return Self { channels, window_samples: 0 };
+        let on_model = *plant == LinearPlant::model(scenario);
+        let unbounded = ChannelBound { spectral_norm: f64::INFINITY, spectral_radius: f64::INFINITY };
+        if !on_model && !ClosedLoopModel::of(scenario, plant).decays() {
+            return Self { channels: [unbounded; 3], window_samples: 0, feedback_settles: false };
         }
-        let model = ClosedLoopModel::new(scenario);
+        if let Some(law) = ilc.norm_optimal() {
+            let (kp, kd) = (scenario.ilc.kp, scenario.ilc.kd);
+            let truth = (!on_model).then(|| ClosedLoopModel::of(scenario, plant));
+            let channels = std::array::from_fn(|c| match &truth {
+                None => {
+                    let rho = law.model().contraction(c, kp, kd);
+                    ChannelBound { spectral_norm: rho, spectral_radius: rho }
+                }
+                Some(truth) => {
+                    let (spectral_radius, spectral_norm) =
+                        law.model().iteration_on(c, &truth.markov[c], kp, kd);
+                    ChannelBound { spectral_norm, spectral_radius }
+                }
+            });
+            return Self { channels, window_samples: 0, feedback_settles: true };
+        }
+        let model = ClosedLoopModel::of(scenario, plant);
         let dt = scenario.timing.dt_s;
         let window = ((WINDOW_S / dt).round() as usize).min(scenario.horizon_samples() + 1).max(1);
         let channels = std::array::from_fn(|c| {
             let t = iteration_matrix(scenario, &ilc, &model, c, window);
-            let spectral_norm = t.singular_values().max();
-            let spectral_radius = t.complex_eigenvalues().iter().map(|z| z.norm()).fold(0.0, f64::max);
+            let (spectral_norm, spectral_radius) = norm_and_radius(&t);
             ChannelBound { spectral_norm, spectral_radius }
         });
-        Self { channels, window_samples: window }
+        Self { channels, window_samples: window, feedback_settles: true }
+    }
+
+    /// The certificate on every plant `scenario` declares: the model, `[plant]` if there is one,
+    /// and each corner and the centre of `[uncertainty]` (sampled, not bounded: a plant between
+    /// the samples is not covered).
+    pub fn worst_case(scenario: &Scenario) -> WorstCase {
+        let nominal = Self::of(scenario);
+        let mut plants = vec![("the model".to_string(), LinearPlant::model(scenario))];
+        if !scenario.plant.is_nominal() {
+            plants.push(("[plant]".into(), LinearPlant::of(scenario, &scenario.plant)));
+        }
+        for (k, sample) in
+            scenario.uncertainty.samples(&scenario.vehicle, scenario.timing.dt_s).iter().enumerate()
+        {
+            let v = sample.vehicle(&scenario.vehicle);
+            let name = format!(
+                "[uncertainty] plant {}: mass x{:.3}, inertia x{:.3}, rotor lag {:.3} s, delay {:.3} s",
+                k + 1,
+                v.mass_kg / scenario.vehicle.mass_kg,
+                v.jxx_kg_m2 / scenario.vehicle.jxx_kg_m2,
+                v.motor_time_constant_s,
+                v.command_delay_s
+            );
+            plants.push((name, LinearPlant::of(scenario, sample)));
+        }
+        let count = plants.len();
+        let (worst_plant, worst) = plants
+            .into_iter()
+            .map(|(name, plant)| {
+                let c =
+                    if plant == LinearPlant::model(scenario) { nominal } else { Self::on(scenario, &plant) };
+                (name, c)
+            })
+            .max_by(|a, b| a.1.severity().total_cmp(&b.1.severity()))
+            .expect("the model is always one");
+        WorstCase { nominal, worst, worst_plant, plants: count }
+    }
+
+    /// What ranks plants from the best to the worst: the radius once it reaches 1, the norm below.
+    fn severity(&self) -> f64 {
+        if self.radius() >= 1.0 - BOUNDARY { 10.0 + self.radius() } else { self.norm() }
     }
 
     /// The largest spectral norm of the three channels.
@@ -85,28 +153,111 @@ impl Certificate {
         self.channels.iter().map(|c| c.spectral_radius).fold(0.0, f64::max)
     }
 
-    /// Every channel converges monotonically (||T|| < 1 up to rounding: 1e-9, so that a mode the
-    /// law leaves alone, which has norm exactly 1 in exact arithmetic, does not count).
+    /// Every channel converges monotonically (||T|| < 1 up to rounding: [`BOUNDARY`], so that a
+    /// mode the law leaves alone, which has norm exactly 1 in exact arithmetic, does not count).
     pub fn monotone(&self) -> bool {
-        self.norm() < 1.0 + 1e-9
+        self.norm() < 1.0 + BOUNDARY
     }
 
-    /// Some channel cannot converge (rho(T) > 1).
+    /// Some channel cannot converge (rho(T) > 1, beyond rounding).
     pub fn diverges(&self) -> bool {
-        self.radius() > 1.0 + 1e-9
+        self.radius() > 1.0 + BOUNDARY
+    }
+
+    /// Neither proven to converge nor to diverge: rho(T) is 1 within rounding (a mode the law
+    /// cannot move, as a lead below the relative degree leaves), and ||T|| is not below 1.
+    pub fn undecided(&self) -> bool {
+        !self.monotone() && !self.diverges() && self.radius() > 1.0 - BOUNDARY
+    }
+
+    /// Proven to contract: every channel's error shrinks from each iteration to the next
+    /// (||T|| < 1). A radius below 1 with a norm above it converges only in the end, after
+    /// growth that a plant at the edge of its model can stall in (the circle at three times the
+    /// inertia: norm 2.35, radius 0.75); the learner and the controller accept only this.
+    pub fn contracts(&self) -> bool {
+        self.monotone()
     }
 
     /// One line for a table or a log: "||T|| 0.998 (monotone)".
     pub fn verdict(&self) -> String {
-        let what = if self.diverges() {
+        let what = if !self.feedback_settles {
+            "the feedback loop itself is unstable on this plant"
+        } else if self.diverges() {
             "diverges"
         } else if self.monotone() {
             "monotone"
+        } else if self.undecided() {
+            "not proven: rho = 1"
         } else {
             "not monotone"
         };
         format!("{:.3} ({what})", self.norm())
     }
+}
+
+/// How close to 1 a norm or radius is taken to be 1 (rounding of the SVD and Schur
+/// decompositions; an eigenvalue of a defective matrix is far less exact, which is why a
+/// triangular matrix's radius is read off its diagonal instead).
+pub const BOUNDARY: f64 = 1e-9;
+
+/// The certificate over the plants a scenario declares ([`Certificate::worst_case`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorstCase {
+    /// On the model.
+    pub nominal: Certificate,
+    /// On the plant where it is worst.
+    pub worst: Certificate,
+    /// Which plant that is.
+    pub worst_plant: String,
+    /// Plants checked (the model included).
+    pub plants: usize,
+}
+
+impl WorstCase {
+    /// "nominal 0.000 (monotone), worst 1.672 (diverges) on [plant] (2 plants, sampled)".
+    pub fn verdict(&self) -> String {
+        if self.plants == 1 {
+            return self.nominal.verdict();
+        }
+        format!(
+            "nominal {}, worst {} on {} ({} plants, sampled)",
+            self.nominal.verdict(),
+            self.worst.verdict(),
+            self.worst_plant,
+            self.plants
+        )
+    }
+}
+
+/// Most sweeps of the SVD and Schur iterations per row of the matrix (they need two or three):
+/// a matrix they have not resolved by then is reported unbounded, never waited on.
+const SWEEPS_PER_ROW: usize = 50;
+
+/// (||t||_2, rho(t)); both infinite for a matrix with a non-finite entry or one whose
+/// decompositions do not converge within [`SWEEPS_PER_ROW`] per row.
+pub(crate) fn norm_and_radius(t: &DMatrix<f64>) -> (f64, f64) {
+    if t.iter().any(|x| !x.is_finite()) {
+        return (f64::INFINITY, f64::INFINITY);
+    }
+    let norm = nalgebra::SVD::try_new(t.clone(), false, false, f64::EPSILON, SWEEPS_PER_ROW * t.nrows())
+        .map_or(f64::INFINITY, |svd| svd.singular_values.max());
+    (norm, spectral_radius(t))
+}
+
+/// rho(t): read off the diagonal when `t` is triangular (its eigenvalues exactly; the Schur
+/// decomposition of a unit triangular matrix, a Jordan block, is off by the n-th root of the
+/// rounding: 1.00135 for the paper's PD law where 1 is exact), else from the Schur form.
+fn spectral_radius(t: &DMatrix<f64>) -> f64 {
+    let n = t.nrows();
+    let lower = (0..n).all(|i| (i + 1..n).all(|j| t[(i, j)] == 0.0));
+    let upper = (0..n).all(|i| (0..i).all(|j| t[(i, j)] == 0.0));
+    if lower || upper {
+        return (0..n).map(|i| t[(i, i)].abs()).fold(0.0, f64::max);
+    }
+    nalgebra::Schur::try_new(t.clone(), f64::EPSILON, SWEEPS_PER_ROW * t.nrows())
+        .map_or(f64::INFINITY, |schur| {
+            schur.complex_eigenvalues().iter().map(|z| z.norm()).fold(0.0, f64::max)
+        })
 }
 
 /// T = Q (I + L P) of a PD-type law on the first `window` samples of channel `channel`.
@@ -174,6 +325,16 @@ mod tests {
     }
 
     #[test]
+    fn a_unit_triangular_matrix_is_not_proven_either_way() {
+        // The faithful law has no Q-filter and a lead of 2 below the attitude channels' relative
+        // degree of 4: L P is strictly lower triangular, T unit lower triangular, rho exactly 1.
+        let c = Certificate::of(&with(IlcMode::Faithful, 0.6, 0.9));
+        assert_eq!(c.channels[1].spectral_radius, 1.0, "{c:?}");
+        assert!(c.undecided() && !c.diverges() && !c.contracts(), "{c:?}");
+        assert!(c.verdict().contains("not proven"), "{}", c.verdict());
+    }
+
+    #[test]
     fn a_horizon_shorter_than_the_window_is_certified_on_what_there_is() {
         let mut s = with(IlcMode::Normalized, 1.0, 0.0);
         s.trajectory.duration_s = 0.05;
@@ -190,5 +351,40 @@ mod tests {
         assert!(c.monotone() && c.norm() < 1.0, "{c:?}");
         let c = Certificate::of(&with(IlcMode::NormOptimal, 2.5, 0.0));
         assert!(c.diverges(), "beyond twice the norm-optimal step: {c:?}");
+    }
+}
+
+#[cfg(test)]
+mod plant_tests {
+    use super::*;
+    use rlilc_contract::config::TrajectoryKind;
+
+    fn circle() -> Scenario {
+        let mut s = Scenario::default();
+        s.trajectory.kind = TrajectoryKind::Circle;
+        s
+    }
+
+    #[test]
+    fn on_the_model_the_certificate_on_a_plant_is_the_closed_form() {
+        let s = circle();
+        let closed = Certificate::of(&s);
+        let mut same = s.clone();
+        same.plant.mass_kg = Some(s.vehicle.mass_kg);
+        let worst = Certificate::worst_case(&same);
+        assert_eq!(worst.nominal, closed);
+        assert_eq!(worst.worst, closed, "a [plant] equal to the model is the model");
+    }
+
+    #[test]
+    fn the_worst_case_flags_the_circle_at_three_times_the_inertia() {
+        let mut s = circle();
+        s.uncertainty.inertia_factor = [1.0, 3.0];
+        let worst = Certificate::worst_case(&s);
+        assert!(worst.nominal.contracts(), "{worst:?}");
+        assert!(!worst.worst.contracts(), "{worst:?}");
+        assert!(worst.worst_plant.contains("inertia x3.000"), "{}", worst.worst_plant);
+        // ||T|| 2.352 there, rho 0.745: it converges in the end, not monotonically.
+        assert!(worst.worst.norm() > 2.0 && worst.worst.radius() < 1.0, "{worst:?}");
     }
 }

@@ -3,6 +3,7 @@
 //! shared memory; the in-process twin feeds it states from the simulator. Same code, same bits.
 
 use crate::feedback::{AttitudeLoop, LoopInput, Pid, Setpoints, SlidingMode};
+use crate::identify;
 use crate::ilc::{Feedforward, Ilc};
 use nalgebra::Vector3;
 use rlilc_contract::config::Scenario;
@@ -84,14 +85,18 @@ struct Recording {
     true_velocity: Vec<[f64; 3]>,
     ref_velocity: Vec<[f64; 3]>,
     inputs: Vec<[f64; 4]>,
+    /// U1 cos(roll) cos(pitch): the thrust's vertical part, which delay identification reads
+    /// (recorded only while the controller is to identify; empty otherwise).
+    vertical_thrust_n: Vec<f64>,
     /// Highest sample index recorded so far, if any.
     last: Option<usize>,
     received: u32,
 }
 
 impl Recording {
-    fn new(horizon: usize) -> Self {
+    fn new(horizon: usize, identify: bool) -> Self {
         Self {
+            vertical_thrust_n: if identify { vec![0.0; horizon + 1] } else { Vec::new() },
             true_error: vec![[0.0; 3]; horizon + 1],
             measured_error: vec![[0.0; 3]; horizon + 1],
             true_velocity: vec![[0.0; 3]; horizon + 1],
@@ -116,6 +121,10 @@ impl Recording {
             self.true_velocity[n] = self.true_velocity[from];
             self.ref_velocity[n] = self.ref_velocity[from];
             self.inputs[n] = self.inputs[from];
+        }
+        if !self.vertical_thrust_n.is_empty() {
+            let held = self.vertical_thrust_n[from];
+            self.vertical_thrust_n[from + 1..to].fill(held);
         }
     }
 }
@@ -147,6 +156,11 @@ pub struct Controller {
     bounds: GainBounds,
     next_seq: u64,
     detail: MetricDetail,
+    /// `ilc.identify_delay`: the scenario the law is rebuilt from once the first iteration
+    /// without feedforward has shown the loop's delay (taken when it has).
+    identify_delay: Option<Box<Scenario>>,
+    /// The delay identified [periods], once it has been.
+    identified_delay: Option<usize>,
 }
 
 impl Controller {
@@ -169,7 +183,10 @@ impl Controller {
             has_flown: false,
             flying: false,
             complete: false,
-            recording: Recording::new(horizon),
+            recording: Recording::new(
+                horizon,
+                scenario.run.method == Method::Ilc && scenario.ilc.identify_delay,
+            ),
             first_error: None,
             diverged: false,
             divergence_factor: scenario.ilc.divergence_factor,
@@ -177,6 +194,9 @@ impl Controller {
             bounds: GainBounds::of(&scenario.rl),
             next_seq: 0,
             detail,
+            identify_delay: (scenario.run.method == Method::Ilc && scenario.ilc.identify_delay)
+                .then(|| Box::new(scenario.clone())),
+            identified_delay: None,
         }
     }
 
@@ -357,6 +377,10 @@ impl Controller {
         rec.true_velocity[n] = state.true_velocity_m_s;
         rec.ref_velocity[n] = *v_ref;
         rec.inputs[n] = *inputs;
+        if !rec.vertical_thrust_n.is_empty() {
+            let [roll, pitch, _] = state.attitude_rad;
+            rec.vertical_thrust_n[n] = inputs[0] * roll.cos() * pitch.cos();
+        }
         match rec.last {
             Some(last) => rec.hold(last, n),
             None if n > 0 => {
@@ -367,6 +391,10 @@ impl Controller {
                     rec.true_velocity[k] = rec.true_velocity[n];
                     rec.ref_velocity[k] = rec.ref_velocity[n];
                     rec.inputs[k] = rec.inputs[n];
+                }
+                if !rec.vertical_thrust_n.is_empty() {
+                    let first = rec.vertical_thrust_n[n];
+                    rec.vertical_thrust_n[..n].fill(first);
                 }
             }
             None => {}
@@ -404,6 +432,9 @@ impl Controller {
                 self.feedforward.clear();
                 self.ilc.set_updates(0);
             } else {
+                if !feedforward_active && let Some(scenario) = self.identify_delay.take() {
+                    self.adopt_identified_delay(*scenario);
+                }
                 self.ilc.update(&mut self.feedforward, &self.recording.measured_error);
             }
         }
@@ -431,6 +462,37 @@ impl Controller {
             wall_ns: 0,
         };
         (report, m)
+    }
+
+    /// The loop delay identified from the first iteration flown without feedforward
+    /// (`ilc.identify_delay`) [periods]: None before, or when the data could not tell.
+    pub fn identified_delay(&self) -> Option<usize> {
+        self.identified_delay
+    }
+
+    /// Identifies the loop's delay from the iteration just flown (feedback alone) and, when it is
+    /// not the model's, rebuilds the learning law on `scenario` with it, keeping the gains and
+    /// the update count. Between iterations, once per run: it allocates.
+    fn adopt_identified_delay(&mut self, mut scenario: Scenario) {
+        let rec = &self.recording;
+        let climb: Vec<f64> = rec.true_velocity.iter().map(|v| v[2]).collect();
+        let max = (rlilc_contract::config::MAX_IDENTIFIED_DELAY_S / self.dt_s).round() as usize;
+        let mass = scenario.vehicle.mass_kg;
+        let Some(delay) = identify::command_delay(&rec.vertical_thrust_n, &climb, max, self.dt_s, mass)
+        else {
+            return;
+        };
+        self.identified_delay = Some(delay);
+        let delay_s = delay as f64 * self.dt_s;
+        if delay_s == scenario.vehicle.command_delay_s {
+            return;
+        }
+        let (kp, kd) = self.ilc.gains();
+        let updates = self.ilc.updates();
+        scenario.vehicle.command_delay_s = delay_s;
+        self.ilc = Ilc::new(&scenario);
+        self.ilc.set_gains(kp, kd);
+        self.ilc.set_updates(updates);
     }
 
     /// What must survive a restart.
@@ -487,6 +549,42 @@ mod tests {
         c.begin_iteration(1);
         assert_eq!(c.gains(), (0.7, 0.0));
         assert!(!c.feedforward().is_active(), "reset_feedforward cleared the memory");
+    }
+
+    #[test]
+    fn the_true_vehicle_is_not_the_controllers_to_know() {
+        // The same states get the same commands and the same learned feedforward whatever
+        // `[plant]` and `[air]` say: only the plant flies them.
+        let mut short = Scenario::default();
+        short.trajectory.duration_s = 2.0;
+        let mut truth = short.clone();
+        truth.plant.mass_kg = Some(2.0);
+        truth.plant.command_delay_s = Some(0.05);
+        truth.plant.frame_drag_n_s_m = [0.3; 3];
+        truth.air.wind_m_s = [2.0, 0.0, 0.0];
+        let (mut a, mut b) =
+            (Controller::new(&short, MetricDetail::Basic), Controller::new(&truth, MetricDetail::Basic));
+        for iteration in 0..2 {
+            a.begin_iteration(iteration);
+            b.begin_iteration(iteration);
+            for n in 0..=short.horizon_samples() as u32 {
+                let state = State {
+                    seq: n as u64 + 1,
+                    iteration,
+                    sample: n,
+                    time_s: n as f64 * 0.01,
+                    measured_position_m: [0.001 * n as f64, -0.002, -120.0 + 0.01 * n as f64],
+                    true_position_m: [0.001 * n as f64, -0.002, -120.0 + 0.01 * n as f64],
+                    ..State::default()
+                };
+                assert_eq!(
+                    a.step(&state, 0).inputs,
+                    b.step(&state, 0).inputs,
+                    "iteration {iteration}, sample {n}"
+                );
+            }
+            assert_eq!(a.end_iteration().0, b.end_iteration().0);
+        }
     }
 
     #[test]

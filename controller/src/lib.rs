@@ -4,7 +4,8 @@
 //! - [`feedback`]: PID and sliding-mode position loops over one attitude loop (`SPEC.md` 4, 6).
 //! - [`ilc`]: the learning feedforward (`SPEC.md` 5); [`qfilter`]: its zero-phase filter;
 //!   [`model`]: the lifted model of the closed loop; [`norm_optimal`]: the model-based law on it;
-//!   [`certificate`]: the convergence bound of a law and its gains.
+//!   [`certificate`]: the convergence bound of a law and its gains, on the model and on the
+//!   plants the scenario declares; [`identify`]: the loop delay from flown data.
 //! - [`controller`]: the task: reference, law, feedforward memory, iterations, metrics.
 //! - [`sequencer`]: the run around it: iterations, the reset handshake, holding, whose states
 //!   count.
@@ -13,6 +14,7 @@
 pub mod certificate;
 pub mod controller;
 pub mod feedback;
+pub mod identify;
 pub mod ilc;
 pub mod model;
 pub mod norm_optimal;

@@ -110,10 +110,44 @@ impl NormOptimalModel {
     }
 }
 
+impl NormOptimalModel {
+    /// The iteration matrix of the basis coefficients when the loop the law meets has Markov
+    /// parameters `truth` instead of the model's (a true vehicle): theta_{k+1} = T theta_k + c,
+    /// T = I - beta (A + r I)^-1 (P Phi)^T (P_true Phi). Returns (rho(T), ||T||_2). On the model
+    /// itself this is the closed form of [`Self::contraction`]; on another plant T is not
+    /// symmetric, and both numbers come from nalgebra (Schur, SVD) on the p x p matrix.
+    pub fn iteration_on(&self, channel: usize, truth: &[f64], beta: f64, relative_weight: f64) -> (f64, f64) {
+        let basis = &self.channels[channel];
+        let other = ChannelBasis::responses(truth, basis.horizon, basis.spacing);
+        let p = basis.knots;
+        let mut cross = DMatrix::<f64>::zeros(p, p);
+        for i in 0..p {
+            let (si, ci) = basis.column(i);
+            for j in 0..p {
+                let (sj, cj) = other.column(j);
+                let (from, to) = (si.max(sj), (si + ci.len()).min(sj + cj.len()));
+                if from < to {
+                    cross[(i, j)] = dot(&ci[from - si..to - si], &cj[from - sj..]);
+                }
+            }
+        }
+        let r = self.weight(channel, relative_weight);
+        // (A + r I)^-1 = V diag(1 / (lambda + r)) V^T; a mode A does not move is not learned.
+        let inverse = DVector::from_iterator(
+            p,
+            basis.eigenvalues.iter().map(|&l| if l + r > 0.0 { 1.0 / (l + r) } else { 0.0 }),
+        );
+        let solve = &basis.eigenvectors * DMatrix::from_diagonal(&inverse) * basis.eigenvectors.transpose();
+        let t = DMatrix::<f64>::identity(p, p) - solve * cross * beta;
+        let (norm, radius) = crate::certificate::norm_and_radius(&t);
+        (radius, norm)
+    }
+}
+
 impl ChannelBasis {
-    fn new(markov: &[f64], horizon: usize, spacing: usize) -> Self {
+    /// The responses to the hats alone, without the factorisation.
+    fn responses(markov: &[f64], horizon: usize, spacing: usize) -> Self {
         let knots = horizon.div_ceil(spacing) + 1;
-        // The response to inputs hat(t) at t = 0..len_hat, each h(n - t) from n = t on.
         let respond = |hat: &dyn Fn(usize) -> f64, len_hat: usize| {
             let mut out = vec![0.0; len_hat + markov.len() - 1];
             for t in 0..len_hat {
@@ -125,17 +159,20 @@ impl ChannelBasis {
             out
         };
         let d = spacing as f64;
-        let hat_response = respond(&|t| 1.0 - (t as f64 - (d - 1.0)).abs() / d, 2 * spacing - 1);
-        let first_column = respond(&|t| 1.0 - t as f64 / d, spacing);
-        let mut basis = Self {
-            hat_response,
-            first_column,
+        Self {
+            hat_response: respond(&|t| 1.0 - (t as f64 - (d - 1.0)).abs() / d, 2 * spacing - 1),
+            first_column: respond(&|t| 1.0 - t as f64 / d, spacing),
             spacing,
             horizon,
             knots,
             eigenvalues: DVector::zeros(0),
             eigenvectors: DMatrix::zeros(0, 0),
-        };
+        }
+    }
+
+    fn new(markov: &[f64], horizon: usize, spacing: usize) -> Self {
+        let mut basis = Self::responses(markov, horizon, spacing);
+        let knots = basis.knots;
         let mut a = DMatrix::<f64>::zeros(knots, knots);
         for i in 0..knots {
             let (si, ci) = basis.column(i);

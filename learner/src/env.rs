@@ -75,7 +75,14 @@ impl TwinEnv {
         // Gains the certificate proves divergent are never flown with a learned input: the
         // feedback-only first iteration, then the divergence penalty. (The closed form is cheap
         // for the norm-optimal law; the PD laws' lifted SVD is shown by `rlilc compare` instead.)
-        let refused = scenario.ilc.mode == IlcMode::NormOptimal && Certificate::of(&scenario).diverges();
+        // A scenario that declares the plants it must hold for (`[uncertainty]`) refuses gains that
+        // do not contract on the worst of them (and on `[plant]`), proven, not merely converge.
+        let refused = scenario.ilc.mode == IlcMode::NormOptimal
+            && if scenario.uncertainty.is_none() {
+                Certificate::of(&scenario).diverges()
+            } else {
+                !Certificate::worst_case(&scenario).worst.contracts()
+            };
         let iterations = if refused { 1 } else { scenario.run.iterations };
         for _ in 0..iterations {
             let it = twin.fly_iteration();

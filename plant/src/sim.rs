@@ -3,6 +3,7 @@
 //! drive the same [`Simulator`], which is why they agree bit for bit.
 
 use crate::model::{self, BodyState, Params};
+use crate::physics::Physics;
 use nalgebra::Vector3;
 use rlilc_contract::config::{Noise, Scenario};
 use rlilc_contract::random::{self, NoiseKey, NoiseStream, stream};
@@ -39,12 +40,19 @@ pub struct Simulator {
     /// The noise streams of the current iteration: position, velocity, fresh and repeating
     /// acceleration (x, y, z each, indexed by [`stream`]).
     noise_streams: [NoiseStream; 12],
+    /// What the true vehicle has beyond the paper's model (`[plant]`, `[air]`); None: the model
+    /// alone, exactly as the paper's equations.
+    physics: Option<Box<Physics>>,
+    /// The body the sensors report (the truth of `plant.sensing_delay_s` ago); read only with
+    /// `physics`.
+    sensed: BodyState,
 }
 
 impl Simulator {
-    /// A vehicle at rest at the start of the scenario's trajectory, iteration 0.
+    /// A vehicle at rest at the start of the scenario's trajectory, iteration 0: the true
+    /// vehicle (`[vehicle]` with `[plant]`'s changes, in `[air]`).
     pub fn new(scenario: &Scenario) -> Self {
-        let params = Params::from_vehicle(&scenario.vehicle);
+        let params = Params::from_vehicle(&scenario.true_vehicle());
         let initial = BodyState::at_rest(trajectory::evaluate(&scenario.trajectory, 0.0).position_m);
         let hover = [params.mass_kg * params.gravity_m_s2, 0.0, 0.0, 0.0];
         Self {
@@ -63,6 +71,11 @@ impl Simulator {
             saturation_count: 0,
             rejected_count: 0,
             noise_streams: noise_streams(scenario.seed, &scenario.noise, 0),
+            physics: Physics::new(scenario).map(|mut p| {
+                p.reset(&hover, &initial, NoiseKey::of_run(scenario.seed, 0));
+                Box::new(p)
+            }),
+            sensed: initial,
         }
     }
 
@@ -85,13 +98,20 @@ impl Simulator {
         self.sample = 0;
         self.last_flags = 0;
         self.rejection_pending = false;
+        self.sensed = self.body;
+        if let Some(physics) = &mut self.physics {
+            physics.reset(&hover, &self.body, noise);
+        }
     }
 
     /// Back to `iteration`'s start, but from `body` instead of the initial state: replay starts
     /// each iteration from its recorded first state.
     pub fn reset_to(&mut self, iteration: u32, body: BodyState) {
+        // Every iteration starts from the initial state; this one from `body` (the sensing
+        // delay's past filled with it too).
+        let initial = std::mem::replace(&mut self.initial, body);
         self.reset(iteration);
-        self.body = body;
+        self.initial = initial;
     }
 
     /// Screens a command's inputs before they are applied: false (refused: see [`Self::refuse`])
@@ -147,7 +167,7 @@ impl Simulator {
     /// `applied_command_seq`, `stale_periods`) and the plant-mode flags to the caller.
     pub fn observe(&mut self, state: &mut State) {
         let n = self.sample as u64;
-        let b = &self.body;
+        let b = if self.physics.is_some() { &self.sensed } else { &self.body };
         state.iteration = self.iteration;
         state.sample = self.sample;
         state.time_s = self.sample as f64 * self.dt_s;
@@ -157,8 +177,8 @@ impl Simulator {
             state.measured_position_m[i] = b.position_m[i] + pos_noise;
             state.measured_velocity_m_s[i] = b.velocity_m_s[i] + vel_noise;
         }
-        state.true_position_m = b.position_m.into();
-        state.true_velocity_m_s = b.velocity_m_s.into();
+        state.true_position_m = self.body.position_m.into();
+        state.true_velocity_m_s = self.body.velocity_m_s.into();
         state.attitude_rad = b.attitude_rad.into();
         state.attitude_rate_rad_s = b.rate_rad_s.into();
         state.rotor_force_n = self.last_rotor_force_n;
@@ -175,6 +195,9 @@ impl Simulator {
         if !rejected {
             self.last_valid_inputs = *inputs;
         }
+        if self.physics.is_some() {
+            return self.step_true_vehicle(rejected);
+        }
         let mut forces = model::mix(&self.last_valid_inputs, self.params.yaw_coeff_m);
         let clipped_rotors = model::clip_rotors(&mut forces, self.params.max_rotor_force_n);
         self.saturation_count += clipped_rotors as u64;
@@ -186,6 +209,29 @@ impl Simulator {
         });
         self.body = model::euler_step(&self.params, &self.body, &applied, &w, self.dt_s);
         self.sample += 1;
+        self.last_rotor_force_n = forces;
+        self.last_flags = if clipped_rotors > 0 { state_flags::SATURATED } else { 0 }
+            | if self.rejection_pending { state_flags::COMMAND_REJECTED } else { 0 };
+        self.rejection_pending = false;
+        StepOutcome { clipped_rotors, rejected }
+    }
+
+    /// [`Self::step`] of a vehicle with [`Physics`]: the command delayed, the rotors' true
+    /// coefficient and lag, drag and wind, the sensing delay.
+    fn step_true_vehicle(&mut self, rejected: bool) -> StepOutcome {
+        let physics = self.physics.as_mut().expect("called with physics");
+        let reaching = physics.delay_command(self.last_valid_inputs);
+        let (forces, clipped_rotors) = physics.rotor_forces(&reaching);
+        self.saturation_count += clipped_rotors as u64;
+        let applied = model::unmix(&forces, self.params.yaw_coeff_m);
+        let n = self.sample as u64;
+        let w = Vector3::from_fn(|i, _| {
+            self.noise_streams[stream::ACCEL as usize + i].draw(n)
+                + self.noise_streams[stream::REPEATING_ACCEL as usize + i].draw(n)
+        }) + physics.acceleration(&self.body, applied[0], self.params.mass_kg);
+        self.body = model::euler_step(&self.params, &self.body, &applied, &w, self.dt_s);
+        self.sample += 1;
+        self.sensed = physics.advance(self.sample as u64, &self.body);
         self.last_rotor_force_n = forces;
         self.last_flags = if clipped_rotors > 0 { state_flags::SATURATED } else { 0 }
             | if self.rejection_pending { state_flags::COMMAND_REJECTED } else { 0 };
@@ -266,6 +312,52 @@ mod tests {
             assert_eq!(base[n], kicked[n], "no change before n0 + 2 (n = {n})");
         }
         assert_abs_diff_eq!(kicked[5] - base[5], -0.01 * 0.01 / 1.5, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn a_true_vehicle_differs_from_the_model_in_exactly_the_set_terms() {
+        // [plant] mass 2 kg: SPEC section 9's 10 N for 1 s with m = 2, dz = dt^2 4950 (g - 10/m).
+        let mut truth = quiet();
+        truth.plant.mass_kg = Some(2.0);
+        let mut sim = Simulator::new(&truth);
+        let z0 = sim.body().position_m[2];
+        hold(&mut sim, [10.0, 0.0, 0.0, 0.0], 100);
+        assert_abs_diff_eq!(
+            sim.body().position_m[2] - z0,
+            1e-4 * 4950.0 * (9.81 - 10.0 / 2.0),
+            epsilon = 1e-9
+        );
+        // A command delay of 3 periods moves SPEC's thrust impulse from n0 + 2 to n0 + 5.
+        let mut delayed = quiet();
+        delayed.plant.command_delay_s = Some(0.03);
+        let run = |scenario: &Scenario, impulse: bool| {
+            let mut sim = Simulator::new(scenario);
+            (0..12)
+                .map(|n| {
+                    let z = sim.body().position_m[2];
+                    sim.step(&[14.715 + if impulse && n == 3 { 1.0 } else { 0.0 }, 0.0, 0.0, 0.0]);
+                    z
+                })
+                .collect::<Vec<_>>()
+        };
+        let (base, kicked) = (run(&delayed, false), run(&delayed, true));
+        assert_eq!(&base[..8], &kicked[..8], "nothing before n0 + 2 + 3");
+        assert_abs_diff_eq!(kicked[8] - base[8], -0.01 * 0.01 / 1.5, epsilon = 1e-12);
+        // A sensing delay of 2 periods: the state reports the body of two periods ago, the
+        // ground truth is now.
+        let mut late = quiet();
+        late.plant.sensing_delay_s = 0.02;
+        let mut sim = Simulator::new(&late);
+        let mut st = State::default();
+        let mut seen = Vec::new();
+        for _ in 0..6 {
+            sim.observe(&mut st);
+            seen.push((st.measured_position_m[2], st.true_position_m[2]));
+            sim.step(&[10.0, 0.0, 0.0, 0.0]);
+        }
+        for n in 2..6 {
+            assert_eq!(seen[n].0, seen[n - 2].1, "sample {n}");
+        }
     }
 
     #[test]

@@ -47,8 +47,6 @@ pub struct Twin {
     sim: Simulator,
     controller: Controller,
     horizon: usize,
-    command_delay: usize,
-    delay_line: Vec<[f64; 4]>,
     state: State,
     next_iteration: u32,
 }
@@ -61,19 +59,9 @@ impl Twin {
             sim: Simulator::new(scenario),
             horizon: controller.horizon(),
             controller,
-            command_delay: 0,
-            delay_line: Vec::new(),
             state: State::default(),
             next_iteration: 0,
         }
-    }
-
-    /// Delays every command by `samples` periods before the plant applies it (an added loop
-    /// latency of `samples * dt`, as a slow transport would). The plant holds its initial
-    /// hover input until the first delayed command arrives.
-    pub fn with_command_delay(mut self, samples: usize) -> Self {
-        self.command_delay = samples;
-        self
     }
 
     /// Starts at iteration `iteration` instead of 0: the noise of iteration k is drawn for index
@@ -104,21 +92,12 @@ impl Twin {
         self.next_iteration += 1;
         self.sim.reset(iteration);
         self.controller.begin_iteration(iteration);
-        let hover = [self.sim.params().mass_kg * self.sim.params().gravity_m_s2, 0.0, 0.0, 0.0];
-        self.delay_line.clear();
-        self.delay_line.resize(self.command_delay, hover);
-        for n in 0..=self.horizon {
+        for _ in 0..=self.horizon {
             self.sim.observe(&mut self.state);
             self.state.seq += 1;
             let command = self.controller.step(&self.state, 0);
             observer.sample(&self.state, &command);
-            let inputs = if self.command_delay == 0 {
-                command.inputs
-            } else {
-                let slot = n % self.command_delay;
-                std::mem::replace(&mut self.delay_line[slot], command.inputs)
-            };
-            self.sim.step(&inputs);
+            self.sim.step(&command.inputs);
         }
         let (report, metrics) = self.controller.end_iteration();
         Iteration { report, metrics }

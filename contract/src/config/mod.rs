@@ -9,6 +9,9 @@
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+mod plant;
+pub use plant::{Air, MAX_DELAY_S, MAX_MOTOR_TIME_CONSTANT_S, Plant, Uncertainty, delay_periods};
+
 /// A config that could not be read or failed validation.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -72,8 +75,19 @@ pub struct Scenario {
     pub seed: u64,
     /// What to fly, for how many iterations.
     pub run: Run,
-    /// The vehicle (paper Table 1).
+    /// The vehicle (paper Table 1): the controller's model of it, and the plant's vehicle unless
+    /// `[plant]` says otherwise.
     pub vehicle: Vehicle,
+    /// Where the vehicle the plant flies differs from the model `[vehicle]` (absent: nowhere).
+    #[serde(skip_serializing_if = "Plant::is_nominal")]
+    pub plant: Plant,
+    /// Wind and turbulence (absent: still air).
+    #[serde(skip_serializing_if = "Air::is_still")]
+    pub air: Air,
+    /// The set of true vehicles the convergence certificate must hold for (absent: the model,
+    /// and `[plant]` when there is one).
+    #[serde(skip_serializing_if = "Uncertainty::is_none")]
+    pub uncertainty: Uncertainty,
     /// The reference trajectory.
     pub trajectory: Trajectory,
     /// Disturbances and measurement noise.
@@ -100,6 +114,9 @@ impl Default for Scenario {
             seed: 1,
             run: Run::default(),
             vehicle: Vehicle::default(),
+            plant: Plant::default(),
+            air: Air::default(),
+            uncertainty: Uncertainty::default(),
             trajectory: Trajectory::default(),
             noise: Noise::default(),
             pid: Pid::default(),
@@ -148,7 +165,7 @@ pub const MAX_FLEET_VEHICLES: u32 = 16;
 
 /// The scenario keys a `[[fleet.vehicle]]` entry may set: the vehicle's physics, its
 /// disturbances and seed, and its control law's own parameters.
-pub const FLEET_MEMBER_KEYS: [&str; 6] = ["seed", "vehicle", "noise", "pid", "ilc", "smc"];
+pub const FLEET_MEMBER_KEYS: [&str; 8] = ["seed", "vehicle", "plant", "air", "noise", "pid", "ilc", "smc"];
 
 /// What the controller flies.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -194,6 +211,19 @@ pub struct Vehicle {
     pub max_rotor_speed_rad_s: f64,
     /// Gravity g [m/s^2], in [0.1, 100] (the Moon's 1.6 to well beyond Jupiter's 25).
     pub gravity_m_s2: f64,
+    /// Time constant of the rotors' first-order lag, from commanded to produced force [s], in
+    /// [0, 1]. Not in the paper (0: the force follows the command within the period).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub motor_time_constant_s: f64,
+    /// Delay from a command to the rotors [s] (transport, flight controller), a whole number of
+    /// periods in [0, 1]. The plant applies each command this late; the controller's lifted model
+    /// includes it. Not in the paper: 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub command_delay_s: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl Default for Vehicle {
@@ -208,6 +238,8 @@ impl Default for Vehicle {
             moment_coeff: 1.489e-7,
             max_rotor_speed_rad_s: 1000.0,
             gravity_m_s2: 9.81,
+            motor_time_constant_s: 0.0,
+            command_delay_s: 0.0,
         }
     }
 }
@@ -362,6 +394,19 @@ impl Default for Pid {
 }
 
 impl Pid {
+    /// The PID a practitioner flies as a baseline: these gains with integral action on every
+    /// position loop, k_i = k_p k_d / 9 (a ninth of the Routh-Hurwitz limit k_p k_d; the ratio of
+    /// a triple real pole, k_p = 3 w^2, k_d = 3 w, k_i = w^3), and the model's weight as thrust
+    /// bias, the integral taking the rest.
+    pub fn with_integral_action(&self) -> Pid {
+        Pid {
+            kiz: self.kpz * self.kdz / 9.0,
+            kixy: self.kpxy * self.kdxy / 9.0,
+            u1_bias: ThrustBias::Hover,
+            ..self.clone()
+        }
+    }
+
     /// The thrust bias in newtons for a given vehicle.
     pub fn u1_bias_n(&self, vehicle: &Vehicle) -> f64 {
         match self.u1_bias {
@@ -448,7 +493,15 @@ pub struct Ilc {
     /// ([`Ilc::averaging_after`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub averaging_after: Option<u32>,
+    /// Identify the loop's delay from the first iteration flown without feedforward and rebuild
+    /// the learning law's model with it (`vehicle.command_delay_s` replaced; up to
+    /// [`MAX_IDENTIFIED_DELAY_S`]). Off: the model keeps `vehicle.command_delay_s`.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub identify_delay: bool,
 }
+
+/// The longest delay the controller looks for in its first iteration's data [s].
+pub const MAX_IDENTIFIED_DELAY_S: f64 = 0.3;
 
 impl Default for Ilc {
     fn default() -> Self {
@@ -464,6 +517,7 @@ impl Default for Ilc {
             divergence_factor: 20.0,
             basis_spacing_samples: 20,
             averaging_after: None,
+            identify_delay: false,
         }
     }
 }
@@ -893,93 +947,8 @@ impl Scenario {
         within("timing.dt_s", tm.dt_s, 1e-4, 0.1, "s")?;
 
         let v = &self.vehicle;
-        within("vehicle.mass_kg", v.mass_kg, 0.01, 1000.0, "kg")?;
-        within("vehicle.jxx_kg_m2", v.jxx_kg_m2, 1e-6, 1e4, "kg m^2")?;
-        within("vehicle.jyy_kg_m2", v.jyy_kg_m2, 1e-6, 1e4, "kg m^2")?;
-        within("vehicle.jzz_kg_m2", v.jzz_kg_m2, 1e-6, 1e4, "kg m^2")?;
-        // A rigid body's principal inertias obey the triangle inequality; the model's gyroscopic
-        // terms (J_a - J_b) / J_c stay within [-1, 1] only then.
-        for (key, j, others) in [
-            ("vehicle.jxx_kg_m2", v.jxx_kg_m2, v.jyy_kg_m2 + v.jzz_kg_m2),
-            ("vehicle.jyy_kg_m2", v.jyy_kg_m2, v.jxx_kg_m2 + v.jzz_kg_m2),
-            ("vehicle.jzz_kg_m2", v.jzz_kg_m2, v.jxx_kg_m2 + v.jyy_kg_m2),
-        ] {
-            if j > others * (1.0 + 1e-9) {
-                return Err(value(
-                    key,
-                    format!(
-                        "{} kg m^2 exceeds the sum of the other two inertias, {} kg m^2; it must be at most that",
-                        Num(j),
-                        Num(others)
-                    ),
-                ));
-            }
-        }
-        within("vehicle.arm_length_m", v.arm_length_m, 0.01, 10.0, "m")?;
-        within("vehicle.thrust_coeff", v.thrust_coeff, 1e-10, 1.0, "N/(rad/s)^2")?;
-        within("vehicle.moment_coeff", v.moment_coeff, 1e-12, 1.0, "N m/(rad/s)^2")?;
-        within("vehicle.max_rotor_speed_rad_s", v.max_rotor_speed_rad_s, 1.0, 1e5, "rad/s")?;
-        within("vehicle.gravity_m_s2", v.gravity_m_s2, 0.1, 100.0, "m/s^2")?;
-        let lift = 4.0 * v.max_rotor_force_n();
-        if lift <= v.hover_thrust_n() {
-            return Err(value(
-                "vehicle.max_rotor_speed_rad_s",
-                format!(
-                    "{} rad/s gives at most {:.3} N of thrust, not enough to hover ({:.3} N)",
-                    Num(v.max_rotor_speed_rad_s),
-                    lift,
-                    v.hover_thrust_n()
-                ),
-            ));
-        }
-        if lift > MAX_THRUST_TO_WEIGHT * v.hover_thrust_n() {
-            return Err(value(
-                "vehicle.max_rotor_speed_rad_s",
-                format!(
-                    "{} rad/s gives {:.4e} N of thrust, {:.0} times the weight; at most {MAX_THRUST_TO_WEIGHT} \
-                     times is allowed (lower it, or vehicle.thrust_coeff)",
-                    Num(v.max_rotor_speed_rad_s),
-                    lift,
-                    lift / v.hover_thrust_n()
-                ),
-            ));
-        }
-
-        // The yaw lever: a propeller's drag acts within its radius (so within the arm), and a
-        // vanishing one makes the mixer turn any yaw command into rotor forces that clip.
-        if !(MIN_YAW_LEVER_M..=v.arm_length_m).contains(&v.yaw_coeff_m()) {
-            return Err(value(
-                "vehicle.moment_coeff",
-                format!(
-                    "gives a yaw lever C_m / C_T = {} m; it must lie in [{MIN_YAW_LEVER_M}, {}] m (up to the \
-                     arm length)",
-                    Num(v.yaw_coeff_m()),
-                    Num(v.arm_length_m)
-                ),
-            ));
-        }
-        // One period at full rotor authority must not spin the vehicle round: the forward-Euler
-        // model (and any controller at this rate) cannot resolve a faster body.
-        let force = v.max_rotor_force_n();
-        for (key, axis, torque, inertia) in [
-            ("vehicle.jxx_kg_m2", "roll", v.arm_length_m * force, v.jxx_kg_m2),
-            ("vehicle.jyy_kg_m2", "pitch", v.arm_length_m * force, v.jyy_kg_m2),
-            ("vehicle.jzz_kg_m2", "yaw", 2.0 * v.yaw_coeff_m() * force, v.jzz_kg_m2),
-        ] {
-            let turn = torque / inertia * tm.dt_s * tm.dt_s;
-            if turn > MAX_TURN_PER_PERIOD_RAD {
-                return Err(value(
-                    key,
-                    format!(
-                        "at full rotor authority the {axis} turns {} rad in one period of timing.dt_s = {} s; \
-                         at most {MAX_TURN_PER_PERIOD_RAD} rad is allowed (a larger inertia, weaker rotors or a \
-                         shorter period)",
-                        Num(turn),
-                        Num(tm.dt_s)
-                    ),
-                ));
-            }
-        }
+        validate_vehicle(v, tm.dt_s)?;
+        plant::validate(self, |v| validate_vehicle(v, tm.dt_s))?;
 
         let t = &self.trajectory;
         if !(t.duration_s > 0.0 && t.duration_s <= MAX_DURATION_S) {
@@ -1321,6 +1290,100 @@ impl std::fmt::Display for Num {
             write!(f, "{:e}", self.0)
         }
     }
+}
+
+/// `[vehicle]`'s bounds (the model's, and the true vehicle's under `[plant]`), sampled at `dt_s`.
+fn validate_vehicle(v: &Vehicle, dt_s: f64) -> Result<(), ConfigError> {
+    within("vehicle.mass_kg", v.mass_kg, 0.01, 1000.0, "kg")?;
+    within("vehicle.jxx_kg_m2", v.jxx_kg_m2, 1e-6, 1e4, "kg m^2")?;
+    within("vehicle.jyy_kg_m2", v.jyy_kg_m2, 1e-6, 1e4, "kg m^2")?;
+    within("vehicle.jzz_kg_m2", v.jzz_kg_m2, 1e-6, 1e4, "kg m^2")?;
+    // A rigid body's principal inertias obey the triangle inequality; the model's gyroscopic
+    // terms (J_a - J_b) / J_c stay within [-1, 1] only then.
+    for (key, j, others) in [
+        ("vehicle.jxx_kg_m2", v.jxx_kg_m2, v.jyy_kg_m2 + v.jzz_kg_m2),
+        ("vehicle.jyy_kg_m2", v.jyy_kg_m2, v.jxx_kg_m2 + v.jzz_kg_m2),
+        ("vehicle.jzz_kg_m2", v.jzz_kg_m2, v.jxx_kg_m2 + v.jyy_kg_m2),
+    ] {
+        if j > others * (1.0 + 1e-9) {
+            return Err(value(
+                key,
+                format!(
+                    "{} kg m^2 exceeds the sum of the other two inertias, {} kg m^2; it must be at most that",
+                    Num(j),
+                    Num(others)
+                ),
+            ));
+        }
+    }
+    within("vehicle.arm_length_m", v.arm_length_m, 0.01, 10.0, "m")?;
+    within("vehicle.thrust_coeff", v.thrust_coeff, 1e-10, 1.0, "N/(rad/s)^2")?;
+    within("vehicle.moment_coeff", v.moment_coeff, 1e-12, 1.0, "N m/(rad/s)^2")?;
+    within("vehicle.max_rotor_speed_rad_s", v.max_rotor_speed_rad_s, 1.0, 1e5, "rad/s")?;
+    within("vehicle.gravity_m_s2", v.gravity_m_s2, 0.1, 100.0, "m/s^2")?;
+    let lift = 4.0 * v.max_rotor_force_n();
+    if lift <= v.hover_thrust_n() {
+        return Err(value(
+            "vehicle.max_rotor_speed_rad_s",
+            format!(
+                "{} rad/s gives at most {:.3} N of thrust, not enough to hover ({:.3} N)",
+                Num(v.max_rotor_speed_rad_s),
+                lift,
+                v.hover_thrust_n()
+            ),
+        ));
+    }
+    if lift > MAX_THRUST_TO_WEIGHT * v.hover_thrust_n() {
+        return Err(value(
+            "vehicle.max_rotor_speed_rad_s",
+            format!(
+                "{} rad/s gives {:.4e} N of thrust, {:.0} times the weight; at most {MAX_THRUST_TO_WEIGHT} \
+                 times is allowed (lower it, or vehicle.thrust_coeff)",
+                Num(v.max_rotor_speed_rad_s),
+                lift,
+                lift / v.hover_thrust_n()
+            ),
+        ));
+    }
+
+    // The yaw lever: a propeller's drag acts within its radius (so within the arm), and a
+    // vanishing one makes the mixer turn any yaw command into rotor forces that clip.
+    if !(MIN_YAW_LEVER_M..=v.arm_length_m).contains(&v.yaw_coeff_m()) {
+        return Err(value(
+            "vehicle.moment_coeff",
+            format!(
+                "gives a yaw lever C_m / C_T = {} m; it must lie in [{MIN_YAW_LEVER_M}, {}] m (up to the \
+                 arm length)",
+                Num(v.yaw_coeff_m()),
+                Num(v.arm_length_m)
+            ),
+        ));
+    }
+    // One period at full rotor authority must not spin the vehicle round: the forward-Euler
+    // model (and any controller at this rate) cannot resolve a faster body.
+    let force = v.max_rotor_force_n();
+    for (key, axis, torque, inertia) in [
+        ("vehicle.jxx_kg_m2", "roll", v.arm_length_m * force, v.jxx_kg_m2),
+        ("vehicle.jyy_kg_m2", "pitch", v.arm_length_m * force, v.jyy_kg_m2),
+        ("vehicle.jzz_kg_m2", "yaw", 2.0 * v.yaw_coeff_m() * force, v.jzz_kg_m2),
+    ] {
+        let turn = torque / inertia * dt_s * dt_s;
+        if turn > MAX_TURN_PER_PERIOD_RAD {
+            return Err(value(
+                key,
+                format!(
+                    "at full rotor authority the {axis} turns {} rad in one period of timing.dt_s = {} s; \
+                     at most {MAX_TURN_PER_PERIOD_RAD} rad is allowed (a larger inertia, weaker rotors or a \
+                     shorter period)",
+                    Num(turn),
+                    Num(dt_s)
+                ),
+            ));
+        }
+    }
+    within("vehicle.motor_time_constant_s", v.motor_time_constant_s, 0.0, MAX_MOTOR_TIME_CONSTANT_S, "s")?;
+    plant::whole_periods("vehicle.command_delay_s", v.command_delay_s, dt_s)?;
+    Ok(())
 }
 
 fn value(key: &'static str, message: String) -> ConfigError {

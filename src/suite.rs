@@ -1,0 +1,438 @@
+//! `rlilc compare --suite mismatch`: every law on plants that are not the controller's model.
+//!
+//! Each case is a trajectory flown by a true vehicle that differs from `[vehicle]` in one term
+//! (`[plant]`, `[air]`); the controller keeps the nominal model. Every row flies the case's
+//! selection seeds (the scenario's seed, +1, ...) and a held-out set of as many seeds after them;
+//! the best fixed gain pair of a small grid is chosen on the selection seeds and reported on the
+//! held-out ones, so it is not scored on the noise it was picked for. Each learning row carries the
+//! convergence certificate of its gains on the case's true vehicle (`Certificate::on`), and the
+//! suite counts the runs the certificate said contract but that grew. `docs/RESULTS.md` reads the
+//! table.
+
+use anyhow::{Result, bail};
+use rlilc_contract::config::{IlcMode, PAPER_LEARNING_GAINS, Plant, Scenario, ThrustBias, TrajectoryKind};
+use rlilc_contract::log_line;
+use rlilc_contract::metrics::MetricDetail;
+use rlilc_contract::wire::Method;
+use rlilc_controller::model::LinearPlant;
+use rlilc_twin::Certificate;
+use std::fmt::Write as _;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// A trajectory and a true vehicle.
+#[derive(Debug, Clone)]
+pub struct Case {
+    /// "circle, inertia x3".
+    pub name: String,
+    /// The scenario: `[vehicle]` the model, `[plant]` and `[air]` the truth.
+    pub scenario: Scenario,
+}
+
+/// One law of a case.
+#[derive(Debug, Clone)]
+struct Law {
+    key: &'static str,
+    scenario: Scenario,
+    iterations: u32,
+}
+
+/// The gain pairs (beta, w) of the norm-optimal law the best fixed pair is chosen from.
+const GRID: [(f64, f64); 12] = [
+    (0.25, 0.0),
+    (0.5, 0.0),
+    (0.75, 0.0),
+    (1.0, 0.0),
+    (0.25, 0.05),
+    (0.5, 0.05),
+    (1.0, 0.05),
+    (0.5, 0.2),
+    (1.0, 0.2),
+    (1.0, 0.5),
+    (0.5, 0.5),
+    (0.25, 0.2),
+];
+
+/// The trajectories: the paper's landing, a hover with the paper's thrust bias, the circle, and a
+/// figure-eight with a 10 s lap (its lateral part at twice the lap frequency: 4 m/s^2, 22 degrees
+/// of tilt, within the 0.6 rad limit; a 6 s lap needs 11 m/s^2, beyond it, and no linear
+/// certificate holds where the tilt saturates).
+fn trajectories(base: &Scenario) -> Vec<(&'static str, Scenario)> {
+    let with = |kind: TrajectoryKind, edit: &dyn Fn(&mut Scenario)| {
+        let mut s = base.clone();
+        s.trajectory.kind = kind;
+        edit(&mut s);
+        s
+    };
+    vec![
+        ("landing", with(TrajectoryKind::Landing, &|_| {})),
+        ("hover", with(TrajectoryKind::Hover, &|s| s.pid.u1_bias = ThrustBias::Paper)),
+        ("circle", with(TrajectoryKind::Circle, &|_| {})),
+        ("figure-eight 10 s", with(TrajectoryKind::FigureEight, &|s| s.trajectory.lap_period_s = 10.0)),
+    ]
+}
+
+/// The true vehicles: each differs from the model in one term.
+fn plants(model: &Scenario) -> Vec<(&'static str, Plant, Option<rlilc_contract::config::Air>)> {
+    let v = &model.vehicle;
+    let plant = |edit: &dyn Fn(&mut Plant)| {
+        let mut p = Plant::default();
+        edit(&mut p);
+        p
+    };
+    let drag = |p: &mut Plant| {
+        p.frame_drag_n_s_m = [0.3, 0.3, 0.3];
+        p.rotor_drag_s_m = 0.01;
+    };
+    let gusty = rlilc_contract::config::Air {
+        wind_m_s: [3.0, 0.0, 0.0],
+        gust_m_s: 1.0,
+        gust_time_constant_s: 2.0,
+        gust_repeating_fraction: 0.5,
+    };
+    vec![
+        ("the model", Plant::default(), None),
+        ("mass x0.8", plant(&|p| p.mass_kg = Some(v.mass_kg * 0.8)), None),
+        ("mass x1.25", plant(&|p| p.mass_kg = Some(v.mass_kg * 1.25)), None),
+        (
+            "inertia x1.5",
+            plant(&|p| {
+                p.jxx_kg_m2 = Some(v.jxx_kg_m2 * 1.5);
+                p.jyy_kg_m2 = Some(v.jyy_kg_m2 * 1.5);
+            }),
+            None,
+        ),
+        (
+            "inertia x3",
+            plant(&|p| {
+                p.jxx_kg_m2 = Some(v.jxx_kg_m2 * 3.0);
+                p.jyy_kg_m2 = Some(v.jyy_kg_m2 * 3.0);
+            }),
+            None,
+        ),
+        ("motor lag 50 ms", plant(&|p| p.motor_time_constant_s = Some(0.05)), None),
+        ("delay 40 ms", plant(&|p| p.command_delay_s = Some(0.04)), None),
+        ("delay 80 ms", plant(&|p| p.command_delay_s = Some(0.08)), None),
+        ("delay 120 ms", plant(&|p| p.command_delay_s = Some(0.12)), None),
+        ("drag", plant(&drag), None),
+        ("wind 3 m/s, gusts 1 m/s", plant(&drag), Some(gusty)),
+    ]
+}
+
+/// Every case of the suite.
+pub fn cases(base: &Scenario) -> Result<Vec<Case>> {
+    let mut out = Vec::new();
+    for (trajectory, s) in trajectories(base) {
+        for (name, plant, air) in plants(&s) {
+            let mut scenario = s.clone();
+            scenario.plant = plant;
+            scenario.air = air.unwrap_or_default();
+            scenario.validate().map_err(|e| anyhow::anyhow!("suite case {trajectory}, {name}: {e}"))?;
+            out.push(Case { name: format!("{trajectory}, {name}"), scenario });
+        }
+    }
+    Ok(out)
+}
+
+/// The laws flown on each case. `pid-i` is the practitioner's PID
+/// ([`rlilc_contract::config::Pid::with_integral_action`]).
+fn laws(case: &Scenario, iterations: u32) -> Vec<Law> {
+    let feedback = |method: Method, integral: bool| {
+        let mut s = case.clone();
+        s.run.method = method;
+        if integral {
+            s.pid = s.pid.with_integral_action();
+        }
+        s
+    };
+    let ilc = |mode: IlcMode, kp: f64, kd: f64, identify: bool| {
+        let mut s = case.clone();
+        s.run.method = Method::Ilc;
+        s.ilc.mode = mode;
+        s.ilc.kp = kp;
+        s.ilc.kd = kd;
+        s.ilc.identify_delay = identify;
+        if mode != case.ilc.mode {
+            s.ilc.averaging_after = None;
+        }
+        s
+    };
+    let (pkp, pkd) = PAPER_LEARNING_GAINS;
+    vec![
+        Law { key: "pid", scenario: feedback(Method::Pid, false), iterations: 5 },
+        Law { key: "pid-i", scenario: feedback(Method::Pid, true), iterations: 5 },
+        Law { key: "smc", scenario: feedback(Method::Smc, false), iterations: 5 },
+        Law { key: "pd-ilc", scenario: ilc(IlcMode::Normalized, pkp, pkd, false), iterations },
+        Law { key: "ilc", scenario: ilc(case.ilc.mode, case.ilc.kp, case.ilc.kd, false), iterations },
+        Law { key: "ilc-id", scenario: ilc(case.ilc.mode, case.ilc.kp, case.ilc.kd, true), iterations },
+    ]
+}
+
+/// Total errors of each iteration of `law` at `seed` [m s], and the delay it identified.
+fn fly(law: &Law, seed: u64) -> (Vec<f64>, Option<usize>) {
+    let mut s = law.scenario.clone();
+    s.seed = seed;
+    let mut twin = rlilc_twin::Twin::new(&s, MetricDetail::Basic);
+    let errors = (0..law.iterations).map(|_| twin.fly_iteration().report.total_error_m_s).collect();
+    (errors, twin.controller().identified_delay())
+}
+
+/// A run grew: its last error is not finite, or half as large again as the smallest it reached
+/// after the first iteration (noise moves a settled run's error by a few percent, not by half).
+fn grew(errors: &[f64]) -> bool {
+    let last = *errors.last().expect("at least one iteration");
+    let least = errors.iter().skip(1).copied().fold(f64::INFINITY, f64::min);
+    !last.is_finite() || errors.len() > 2 && last > 1.5 * least
+}
+
+/// One row of the table.
+#[derive(Debug, Clone)]
+struct Cell {
+    /// Mean final error over the seeds [m s].
+    last: f64,
+    /// Seeds whose run grew.
+    grew: usize,
+    /// The certificate on the true vehicle said it contracts.
+    certified: Option<bool>,
+}
+
+/// What the suite measured.
+#[derive(Debug)]
+pub struct SuiteResult {
+    cases: Vec<String>,
+    keys: Vec<&'static str>,
+    /// `cells[case][law]`, then the best fixed pair (held-out seeds) as the last law.
+    cells: Vec<Vec<Cell>>,
+    best_pairs: Vec<(f64, f64)>,
+    /// The learner's gains per case and the distinct evaluations it flew.
+    learned: Vec<((f64, f64), u64)>,
+    identified: Vec<Option<usize>>,
+    seeds: u64,
+    /// Runs a certificate said contract but that grew, of those certified.
+    false_contracts: usize,
+}
+
+/// Runs the suite over `seeds` selection and `seeds` held-out seeds.
+pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Result<SuiteResult> {
+    if !(1..=100).contains(&seeds) {
+        bail!("--seeds must lie in [1, 100] for the suite, got {seeds}");
+    }
+    let cases = cases(base)?;
+    let laws: Vec<Vec<Law>> = cases.iter().map(|c| laws(&c.scenario, iterations)).collect();
+    let keys: Vec<&'static str> = laws[0].iter().map(|l| l.key).collect();
+    let selection: Vec<u64> = (0..seeds).map(|k| base.seed.wrapping_add(k)).collect();
+    let held_out: Vec<u64> = (seeds..2 * seeds).map(|k| base.seed.wrapping_add(k)).collect();
+    let grid_law = |case: &Case, (kp, kd): (f64, f64)| {
+        let mut s = case.scenario.clone();
+        s.run.method = Method::Ilc;
+        s.ilc.kp = kp;
+        s.ilc.kd = kd;
+        Law { key: "best-fixed", scenario: s, iterations }
+    };
+    // Stage 1: every law on the held-out seeds, and every grid pair on the selection seeds.
+    let mut jobs: Vec<(Law, u64)> = Vec::new();
+    for (c, case) in cases.iter().enumerate() {
+        for law in &laws[c] {
+            jobs.extend(held_out.iter().map(|&s| (law.clone(), s)));
+        }
+        for &pair in &GRID {
+            jobs.extend(selection.iter().map(|&s| (grid_law(case, pair), s)));
+        }
+    }
+    let started = std::time::Instant::now();
+    let results = parallel(&jobs, threads, |(law, seed)| fly(law, *seed));
+    log_line!(
+        "[suite] {} flights series in {:.1} s; certifying",
+        jobs.len(),
+        started.elapsed().as_secs_f64()
+    );
+    let per_case = laws[0].len() * held_out.len() + GRID.len() * selection.len();
+    let mut best_pairs = Vec::new();
+    let mut cells = Vec::new();
+    let mut identified = Vec::new();
+    let mut false_contracts = 0;
+    let mut held_out_best: Vec<(Law, u64)> = Vec::new();
+    for (c, case) in cases.iter().enumerate() {
+        let chunk = &results[c * per_case..(c + 1) * per_case];
+        let (flown, grid) = chunk.split_at(laws[0].len() * held_out.len());
+        let mut row = Vec::new();
+        for (l, law) in laws[c].iter().enumerate() {
+            let runs = &flown[l * held_out.len()..(l + 1) * held_out.len()];
+            let certified =
+                (law.scenario.run.method == Method::Ilc).then(|| certify(law, &case.scenario, runs[0].1));
+            let grown = runs.iter().filter(|(e, _)| grew(e)).count();
+            if certified == Some(true) {
+                false_contracts += grown;
+            }
+            if law.key == "ilc-id" {
+                identified.push(runs[0].1);
+            }
+            row.push(Cell { last: mean_last(runs), grew: grown, certified });
+        }
+        let best = GRID
+            .iter()
+            .enumerate()
+            .map(|(g, &pair)| (pair, mean_last(&grid[g * selection.len()..(g + 1) * selection.len()])))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("a grid")
+            .0;
+        best_pairs.push(best);
+        held_out_best.extend(held_out.iter().map(|&s| (grid_law(case, best), s)));
+        cells.push(row);
+    }
+    // Stage 2: the best pair of each case on its held-out seeds.
+    log_line!("[suite] certified in {:.1} s; flying each case's best pair", started.elapsed().as_secs_f64());
+    // The learner of each case (the paper's Q-learning, in the twin of the true vehicle: what
+    // live learning on the vehicle would see), its gains then flown on the held-out seeds.
+    log_line!("[suite] training the learner on each case ({:.1} s)", started.elapsed().as_secs_f64());
+    let learned =
+        parallel(&cases, threads, |case| learn(&case.scenario)).into_iter().collect::<Result<Vec<_>>>()?;
+    let learned_law = |case: &Case, (kp, kd): (f64, f64)| {
+        let mut law = grid_law(case, (kp, kd));
+        law.key = "rl-ilc";
+        law
+    };
+    for (case, &(gains, _)) in cases.iter().zip(&learned) {
+        held_out_best.extend(held_out.iter().map(|&s| (learned_law(case, gains), s)));
+    }
+    log_line!(
+        "[suite] flying the best pair and the learned gains ({:.1} s)",
+        started.elapsed().as_secs_f64()
+    );
+    let best_results = parallel(&held_out_best, threads, |(law, seed)| fly(law, *seed));
+    let learned_results = best_results.split_at(cases.len() * held_out.len()).1.to_vec();
+    for (c, case) in cases.iter().enumerate() {
+        let runs = &best_results[c * held_out.len()..(c + 1) * held_out.len()];
+        let law = grid_law(case, best_pairs[c]);
+        let certified = certify(&law, &case.scenario, runs[0].1);
+        let grown = runs.iter().filter(|(e, _)| grew(e)).count();
+        if certified {
+            false_contracts += grown;
+        }
+        cells[c].push(Cell { last: mean_last(runs), grew: grown, certified: Some(certified) });
+        let runs = &learned_results[c * held_out.len()..(c + 1) * held_out.len()];
+        let law = learned_law(case, learned[c].0);
+        let certified = certify(&law, &case.scenario, runs[0].1);
+        let grown = runs.iter().filter(|(e, _)| grew(e)).count();
+        if certified {
+            false_contracts += grown;
+        }
+        cells[c].push(Cell { last: mean_last(runs), grew: grown, certified: Some(certified) });
+    }
+    let mut keys = keys;
+    keys.push("best-fixed");
+    keys.push("rl-ilc");
+    Ok(SuiteResult {
+        cases: cases.into_iter().map(|c| c.name).collect(),
+        keys,
+        cells,
+        best_pairs,
+        learned,
+        identified,
+        seeds,
+        false_contracts,
+    })
+}
+
+/// The certificate of `law`'s gains on the case's true vehicle: true when it proves convergence.
+/// A law that identified its delay (`identified`, in the first held-out run) is certified with
+/// the model it rebuilt.
+fn certify(law: &Law, case: &Scenario, identified: Option<usize>) -> bool {
+    let mut model = law.scenario.clone();
+    if let Some(d) = identified.filter(|_| model.ilc.identify_delay) {
+        model.vehicle.command_delay_s = d as f64 * model.timing.dt_s;
+    }
+    model.plant = Plant::default();
+    Certificate::on(&model, &LinearPlant::of(&model, &case.plant)).contracts()
+}
+
+fn mean_last(runs: &[(Vec<f64>, Option<usize>)]) -> f64 {
+    runs.iter().map(|(e, _)| *e.last().expect("iterations")).sum::<f64>() / runs.len() as f64
+}
+
+/// `f` of every item, spread over `threads` workers, in the items' order.
+fn parallel<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let next = AtomicUsize::new(0);
+    let done: Vec<Vec<(usize, R)>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads.max(1))
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let j = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(item) = items.get(j) else { break };
+                        done.push((j, f(item)));
+                    }
+                    done
+                })
+            })
+            .collect();
+        workers.into_iter().map(|w| w.join().expect("a suite worker panicked")).collect()
+    });
+    let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
+    for (j, r) in done.into_iter().flatten() {
+        out[j] = Some(r);
+    }
+    out.into_iter().map(|r| r.expect("every item ran")).collect()
+}
+
+/// The paper's Q-learning on `case` in the twin (its true vehicle), one thread: the greedy
+/// result, as the main job deploys, and the distinct evaluations it flew.
+fn learn(case: &Scenario) -> Result<((f64, f64), u64)> {
+    let mut env = rlilc_learner::env::TwinEnv::new(case, 1);
+    let mut learner = rlilc_learner::qlearning::Learner::new(&case.rl, case.seed);
+    while !learner.done() {
+        learner.run_episode(&mut env, 1)?;
+    }
+    let (point, _) = learner.greedy_result(&mut env)?;
+    Ok((learner.grid().gains(point), learner.evaluations()))
+}
+
+impl SuiteResult {
+    /// The table: final error per case and law (mean over the held-out seeds), with a mark for
+    /// runs that grew and for gains the certificate on the true vehicle does not prove.
+    pub fn render(&self) -> String {
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "mismatch suite: final error [m s], mean of {} held-out seeds; best fixed pair chosen on {} other seeds",
+            self.seeds, self.seeds
+        );
+        let _ = writeln!(
+            out,
+            "  ^ = some runs grew;  ? = the certificate on the true vehicle does not prove convergence"
+        );
+        let _ = write!(out, "{:<34}", "case");
+        for k in &self.keys {
+            let _ = write!(out, "{k:>11}");
+        }
+        let _ = writeln!(out, "  {:>12} {:>12} {:>6}", "best pair", "learned", "delay");
+        for (c, name) in self.cases.iter().enumerate() {
+            let _ = write!(out, "{name:<34}");
+            for cell in &self.cells[c] {
+                let mark = format!(
+                    "{}{}",
+                    if cell.grew > 0 { "^" } else { "" },
+                    if cell.certified == Some(false) { "?" } else { "" }
+                );
+                if cell.last.is_finite() {
+                    let _ = write!(out, "{:>9.3}{:<2}", cell.last, mark);
+                } else {
+                    // A seed whose vehicle left every bound: no mean to show.
+                    let _ = write!(out, "{:>9}{:<2}", "unbounded", mark);
+                }
+            }
+            let (b, w) = self.best_pairs[c];
+            let ((lb, lw), _) = self.learned[c];
+            let delay = self.identified[c].map_or("-".to_string(), |d| format!("{d}"));
+            let _ = writeln!(out, "  ({b:.2}, {w:.2}) ({lb:.2}, {lw:.2}) {delay:>6}");
+        }
+        let evaluations: u64 = self.learned.iter().map(|(_, n)| n).sum();
+        let _ = writeln!(
+            out,
+            "the learner flew {:.0} distinct evaluations per case on average; runs certified to contract that grew: {} (goal 0)",
+            evaluations as f64 / self.learned.len().max(1) as f64,
+            self.false_contracts
+        );
+        out
+    }
+}

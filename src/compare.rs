@@ -40,7 +40,7 @@ pub struct CompareArgs {
     #[arg(long, value_name = "FILE")]
     pub gains: Option<PathBuf>,
 
-    /// Only these rows (by key: pid, pid-i, smc-sign, smc-bl, ilc-faithful, ilc-paper, ilc, rl-ilc,
+    /// Only these rows (by key: pid, pid-i, smc-sign, smc-bl, smc-i, ilc-faithful, ilc-paper, ilc, rl-ilc,
     /// grid-optimum; and ilc-normalized, the PD law at (1, 0), shown only when asked for)
     #[arg(long, value_delimiter = ',', value_name = "KEYS")]
     pub rows: Vec<String>,
@@ -260,6 +260,16 @@ fn rows(base: &Scenario, iterations: u32, learned: Option<&LearnedGains>, wanted
         ),
         row("smc-sign", "SMC (sign)".into(), feedback(Method::Smc, Switching::Sign), 5),
         row("smc-bl", "SMC (boundary layer)".into(), feedback(Method::Smc, Switching::BoundaryLayer), 5),
+        row(
+            "smc-i",
+            "SMC with integral action".into(),
+            {
+                let mut s = feedback(Method::Smc, Switching::BoundaryLayer);
+                s.smc = s.smc.with_integral_action();
+                s
+            },
+            5,
+        ),
         row(
             "ilc-faithful",
             format!("ILC faithful ({pkp}, {pkd})"),

@@ -134,13 +134,17 @@ pub fn cases(base: &Scenario) -> Result<Vec<Case>> {
 }
 
 /// The laws flown on each case. `pid-i` is the practitioner's PID
-/// ([`rlilc_contract::config::Pid::with_integral_action`]).
+/// ([`rlilc_contract::config::Pid::with_integral_action`]), `smc-i` the sliding mode with
+/// integral action on its surface ([`rlilc_contract::config::Smc::with_integral_action`]); `smc`
+/// is the paper's, with the boundary layer of `compare`'s best sliding-mode row.
 fn laws(case: &Scenario, iterations: u32) -> Vec<Law> {
     let feedback = |method: Method, integral: bool| {
         let mut s = case.clone();
         s.run.method = method;
+        s.smc.switching = rlilc_contract::config::Switching::BoundaryLayer;
         if integral {
             s.pid = s.pid.with_integral_action();
+            s.smc = s.smc.with_integral_action();
         }
         s
     };
@@ -161,6 +165,7 @@ fn laws(case: &Scenario, iterations: u32) -> Vec<Law> {
         Law { key: "pid", scenario: feedback(Method::Pid, false), iterations: 5 },
         Law { key: "pid-i", scenario: feedback(Method::Pid, true), iterations: 5 },
         Law { key: "smc", scenario: feedback(Method::Smc, false), iterations: 5 },
+        Law { key: "smc-i", scenario: feedback(Method::Smc, true), iterations: 5 },
         Law { key: "pd-ilc", scenario: ilc(IlcMode::Normalized, pkp, pkd, false), iterations },
         Law { key: "ilc", scenario: ilc(case.ilc.mode, case.ilc.kp, case.ilc.kd, false), iterations },
         Law { key: "ilc-id", scenario: ilc(case.ilc.mode, case.ilc.kp, case.ilc.kd, true), iterations },

@@ -256,6 +256,7 @@ impl Controller {
         self.flying = true;
         self.complete = false;
         self.pid.reset();
+        self.smc.reset();
         self.delayed = None;
         self.recording.clear();
     }

@@ -83,12 +83,15 @@ impl Pid {
     }
 }
 
-/// Sliding-mode position loop: surface s = de + lambda e per axis.
+/// Sliding-mode position loop: surface s = de + lambda e (+ mu integral(e)) per axis.
 #[derive(Debug, Clone)]
 pub struct SlidingMode {
     gains: SmcGains,
     mass_kg: f64,
     gravity_m_s2: f64,
+    dt_s: f64,
+    /// The integral of the error in the surface (`smc.integral` > 0 only) [m s].
+    integral_m_s: Vector3<f64>,
 }
 
 impl SlidingMode {
@@ -98,7 +101,14 @@ impl SlidingMode {
             gains: scenario.smc.clone(),
             mass_kg: scenario.vehicle.mass_kg,
             gravity_m_s2: scenario.vehicle.gravity_m_s2,
+            dt_s: scenario.timing.dt_s,
+            integral_m_s: Vector3::zeros(),
         }
+    }
+
+    /// Clears the integral (start of an iteration).
+    pub fn reset(&mut self) {
+        self.integral_m_s = Vector3::zeros();
     }
 
     #[inline]
@@ -119,12 +129,18 @@ impl SlidingMode {
 
     /// One step: drives s toward 0 with s' = -k sw(s) - c s, using the reference acceleration.
     #[inline]
-    pub fn step(&self, input: &LoopInput) -> Setpoints {
-        let (lam, k, c) = (self.gains.lambda, self.gains.k, self.gains.c);
+    pub fn step(&mut self, input: &LoopInput) -> Setpoints {
+        let (lam, k, c, mu) = (self.gains.lambda, self.gains.k, self.gains.c, self.gains.integral);
         let de = &input.error_rate_m_s;
-        let surface = de + input.error_m * lam;
-        // Desired acceleration along each axis: a_d + lambda de + k sw(s) + c s.
-        let acc = input.ref_accel_m_s2 + de * lam + surface.map(|s| k * self.switch(s)) + surface * c;
+        let mut surface = de + input.error_m * lam;
+        // Desired acceleration along each axis: a_d + lambda de (+ mu e) + k sw(s) + c s.
+        let mut equivalent = input.ref_accel_m_s2 + de * lam;
+        if mu > 0.0 {
+            self.integral_m_s += input.error_m * self.dt_s;
+            surface += self.integral_m_s * mu;
+            equivalent += input.error_m * mu;
+        }
+        let acc = equivalent + surface.map(|s| k * self.switch(s)) + surface * c;
         let g = self.gravity_m_s2;
         Setpoints {
             thrust_n: self.mass_kg * (g - acc.z) / input.tilt_cos,
@@ -208,9 +224,39 @@ mod tests {
     }
 
     #[test]
+    fn sliding_mode_with_integral_action_removes_a_mass_it_does_not_know() {
+        // The vertical axis of a vehicle 25 % heavier than the model, held at its reference:
+        // without integral action the surface settles where k sw(s) + c s balances the missing
+        // thrust; with it the error goes to zero.
+        let settle = |integral: bool| {
+            let mut scenario = Scenario::default();
+            scenario.smc.switching = Switching::BoundaryLayer;
+            if integral {
+                scenario.smc = scenario.smc.with_integral_action();
+            }
+            let mut smc = SlidingMode::new(&scenario);
+            let (g, m_true, dt) = (9.81, 1.25 * scenario.vehicle.mass_kg, 0.01);
+            let (mut z, mut vz) = (0.0f64, 0.0f64);
+            for _ in 0..6000 {
+                let sp = smc.step(&LoopInput {
+                    error_m: Vector3::new(0.0, 0.0, -z),
+                    error_rate_m_s: Vector3::new(0.0, 0.0, -vz),
+                    tilt_cos: 1.0,
+                    ..LoopInput::default()
+                });
+                z += dt * vz;
+                vz += dt * (g - sp.thrust_n / m_true);
+            }
+            z.abs()
+        };
+        assert!(settle(false) > 0.05, "{}", settle(false));
+        assert!(settle(true) < 1e-3, "{}", settle(true));
+    }
+
+    #[test]
     fn sliding_mode_pushes_toward_the_reference_and_feeds_acceleration_forward() {
         let mut scenario = Scenario::default();
-        let smc = SlidingMode::new(&scenario);
+        let mut smc = SlidingMode::new(&scenario);
         let g = scenario.vehicle.gravity_m_s2;
         assert!(smc.step(&input([0.0, 0.0, -1.0])).thrust_n > scenario.vehicle.hover_thrust_n());
         assert!(smc.step(&input([1.0, 0.0, 0.0])).pitch_rad < 0.0);
@@ -221,7 +267,7 @@ mod tests {
         let sp = smc.step(&on);
         assert!((sp.pitch_rad + 0.5 / g).abs() < 1e-12 && (sp.roll_rad + 0.2 / g).abs() < 1e-12);
         scenario.smc.switching = Switching::BoundaryLayer;
-        let smooth = SlidingMode::new(&scenario);
+        let mut smooth = SlidingMode::new(&scenario);
         let tiny = smooth.step(&input([0.0, 0.0, 1e-3]));
         let sign = smc.step(&input([0.0, 0.0, 1e-3]));
         assert!(

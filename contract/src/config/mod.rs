@@ -564,11 +564,25 @@ pub struct Smc {
     pub boundary_layer: f64,
     /// `sign` or `boundary-layer`.
     pub switching: Switching,
+    /// Integral action mu in the surface s = de + lambda e + mu integral(e) [1/s^2], in [0, 1000]:
+    /// on the surface the error obeys e'' + lambda e' + mu e = 0, so any mu > 0 removes a constant
+    /// disturbance (a mass the law does not know); lambda^2 / 4 is critically damped. Not in the
+    /// paper: 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub integral: f64,
 }
 
 impl Default for Smc {
     fn default() -> Self {
-        Self { lambda: 1.0, k: 0.5, c: 1.0, boundary_layer: 0.1, switching: Switching::Sign }
+        Self { lambda: 1.0, k: 0.5, c: 1.0, boundary_layer: 0.1, switching: Switching::Sign, integral: 0.0 }
+    }
+}
+
+impl Smc {
+    /// The sliding mode a fair baseline flies on a vehicle it does not know: the boundary layer
+    /// (no chattering) and integral action at the critically damped lambda^2 / 4.
+    pub fn with_integral_action(&self) -> Smc {
+        Smc { switching: Switching::BoundaryLayer, integral: self.lambda * self.lambda / 4.0, ..self.clone() }
     }
 }
 
@@ -1138,6 +1152,7 @@ impl Scenario {
             ));
         }
         within("smc.boundary_layer", s.boundary_layer, 1e-6, 1000.0, "m/s")?;
+        within("smc.integral", s.integral, 0.0, 1000.0, "1/s^2")?;
 
         let r = &self.rl;
         for (key, x) in [

@@ -441,3 +441,29 @@ impl SuiteResult {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_case_is_valid_and_differs_from_the_model_in_one_term() {
+        let cases = cases(&Scenario::default()).unwrap();
+        assert_eq!(cases.len(), 4 * 11);
+        for case in &cases {
+            let (s, d) = (&case.scenario, Plant::default());
+            assert_eq!(s.vehicle, Scenario::default().vehicle, "{}: the model is kept", case.name);
+            let p = &s.plant;
+            let terms = [
+                p.mass_kg != d.mass_kg,
+                p.jxx_kg_m2 != d.jxx_kg_m2 || p.jyy_kg_m2 != d.jyy_kg_m2,
+                p.motor_time_constant_s != d.motor_time_constant_s,
+                p.command_delay_s != d.command_delay_s,
+                p.frame_drag_n_s_m != d.frame_drag_n_s_m || p.rotor_drag_s_m != d.rotor_drag_s_m,
+            ];
+            let changed = terms.iter().filter(|&&t| t).count();
+            assert_eq!(changed, usize::from(!case.name.ends_with("the model")), "{}: {p:?}", case.name);
+            assert_eq!(!s.air.is_still(), case.name.contains("wind"), "{}", case.name);
+        }
+    }
+}

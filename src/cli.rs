@@ -277,6 +277,18 @@ fn run_launch(args: &LaunchArgs) -> ExitCode {
 fn run_compare(args: &crate::compare::CompareArgs) -> ExitCode {
     let started = std::time::Instant::now();
     if args.suite.is_some() {
+        if args.live
+            || args.csv.is_some()
+            || args.json.is_some()
+            || !args.rows.is_empty()
+            || args.gains.is_some()
+        {
+            log_line!(
+                "rlilc: --suite flies its own rows and trains its own learner in the twin; it takes only \
+                 --seeds, --iterations, --threads and --scenario (not --live, --csv, --json, --rows or --gains)"
+            );
+            return ExitCode::from(EXIT_USAGE);
+        }
         let threads = args.threads.unwrap_or_else(rlilc_contract::supervise::available_cpus);
         let result = args
             .common

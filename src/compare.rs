@@ -217,6 +217,21 @@ fn newest_gains_file() -> Option<PathBuf> {
         .map(|(_, p)| p)
 }
 
+/// `base` flying the learning law `mode` at gains (`kp`, `kd`).
+pub(crate) fn learning_law(base: &Scenario, mode: IlcMode, kp: f64, kd: f64) -> Scenario {
+    let mut s = base.clone();
+    s.run.method = Method::Ilc;
+    s.ilc.mode = mode;
+    s.ilc.kp = kp;
+    s.ilc.kd = kd;
+    // Each law at its own averaging default (a decaying gain would stall the PD laws' slower
+    // convergence, docs/CONTROL.md), whatever the base scenario set for its own law.
+    if mode != base.ilc.mode {
+        s.ilc.averaging_after = None;
+    }
+    s
+}
+
 /// The rows of the table.
 fn rows(base: &Scenario, iterations: u32, learned: Option<&LearnedGains>, wanted: &[String]) -> Vec<Row> {
     let row = |key: &str, label: String, scenario: Scenario, iterations: u32| Row {
@@ -231,19 +246,7 @@ fn rows(base: &Scenario, iterations: u32, learned: Option<&LearnedGains>, wanted
         s.smc.switching = switching;
         s
     };
-    let ilc = |mode: IlcMode, kp: f64, kd: f64| {
-        let mut s = base.clone();
-        s.run.method = Method::Ilc;
-        s.ilc.mode = mode;
-        s.ilc.kp = kp;
-        s.ilc.kd = kd;
-        // Each law at its own averaging default (a decaying gain would stall the PD laws' slower
-        // convergence, docs/CONTROL.md), whatever the base scenario set for its own law.
-        if mode != base.ilc.mode {
-            s.ilc.averaging_after = None;
-        }
-        s
-    };
+    let ilc = |mode: IlcMode, kp: f64, kd: f64| learning_law(base, mode, kp, kd);
     let (pkp, pkd) = PAPER_LEARNING_GAINS;
     // Non-learning rows fly 5 iterations: enough for the noise floor, nothing to converge.
     let mut rows = vec![

@@ -149,15 +149,8 @@ fn laws(case: &Scenario, iterations: u32) -> Vec<Law> {
         s
     };
     let ilc = |mode: IlcMode, kp: f64, kd: f64, identify: bool| {
-        let mut s = case.clone();
-        s.run.method = Method::Ilc;
-        s.ilc.mode = mode;
-        s.ilc.kp = kp;
-        s.ilc.kd = kd;
+        let mut s = crate::compare::learning_law(case, mode, kp, kd);
         s.ilc.identify_delay = identify;
-        if mode != case.ilc.mode {
-            s.ilc.averaging_after = None;
-        }
         s
     };
     let (pkp, pkd) = PAPER_LEARNING_GAINS;
@@ -205,7 +198,7 @@ struct Cell {
 pub struct SuiteResult {
     cases: Vec<String>,
     keys: Vec<&'static str>,
-    /// `cells[case][law]`, then the best fixed pair (held-out seeds) as the last law.
+    /// `cells[case][law]`: the laws of [`laws`], then the best fixed pair and the learned gains.
     cells: Vec<Vec<Cell>>,
     best_pairs: Vec<(f64, f64)>,
     /// The learner's gains per case and the distinct evaluations it flew.
@@ -226,12 +219,10 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
     let keys: Vec<&'static str> = laws[0].iter().map(|l| l.key).collect();
     let selection: Vec<u64> = (0..seeds).map(|k| base.seed.wrapping_add(k)).collect();
     let held_out: Vec<u64> = (seeds..2 * seeds).map(|k| base.seed.wrapping_add(k)).collect();
-    let grid_law = |case: &Case, (kp, kd): (f64, f64)| {
-        let mut s = case.scenario.clone();
-        s.run.method = Method::Ilc;
-        s.ilc.kp = kp;
-        s.ilc.kd = kd;
-        Law { key: "best-fixed", scenario: s, iterations }
+    let grid_law = |case: &Case, (kp, kd): (f64, f64)| Law {
+        key: "best-fixed",
+        scenario: crate::compare::learning_law(&case.scenario, case.scenario.ilc.mode, kp, kd),
+        iterations,
     };
     // Stage 1: every law on the held-out seeds, and every grid pair on the selection seeds.
     let mut jobs: Vec<(Law, u64)> = Vec::new();
@@ -251,27 +242,31 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
         started.elapsed().as_secs_f64()
     );
     let per_case = laws[0].len() * held_out.len() + GRID.len() * selection.len();
+    let mut false_contracts = 0;
+    // A law's cell from its held-out runs; a run that grew under gains certified to contract on
+    // the case's true vehicle is a false contract.
+    let mut score = |law: &Law, case: &Case, runs: &[(Vec<f64>, Option<usize>)]| {
+        let certified =
+            (law.scenario.run.method == Method::Ilc).then(|| certify(law, &case.scenario, runs[0].1));
+        let grown = runs.iter().filter(|(e, _)| grew(e)).count();
+        if certified == Some(true) {
+            false_contracts += grown;
+        }
+        Cell { last: mean_last(runs), grew: grown, certified }
+    };
     let mut best_pairs = Vec::new();
     let mut cells = Vec::new();
     let mut identified = Vec::new();
-    let mut false_contracts = 0;
-    let mut held_out_best: Vec<(Law, u64)> = Vec::new();
     for (c, case) in cases.iter().enumerate() {
         let chunk = &results[c * per_case..(c + 1) * per_case];
         let (flown, grid) = chunk.split_at(laws[0].len() * held_out.len());
         let mut row = Vec::new();
         for (l, law) in laws[c].iter().enumerate() {
             let runs = &flown[l * held_out.len()..(l + 1) * held_out.len()];
-            let certified =
-                (law.scenario.run.method == Method::Ilc).then(|| certify(law, &case.scenario, runs[0].1));
-            let grown = runs.iter().filter(|(e, _)| grew(e)).count();
-            if certified == Some(true) {
-                false_contracts += grown;
-            }
             if law.key == "ilc-id" {
                 identified.push(runs[0].1);
             }
-            row.push(Cell { last: mean_last(runs), grew: grown, certified });
+            row.push(score(law, case, runs));
         }
         let best = GRID
             .iter()
@@ -281,47 +276,33 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
             .expect("a grid")
             .0;
         best_pairs.push(best);
-        held_out_best.extend(held_out.iter().map(|&s| (grid_law(case, best), s)));
         cells.push(row);
     }
-    // Stage 2: the best pair of each case on its held-out seeds.
-    log_line!("[suite] certified in {:.1} s; flying each case's best pair", started.elapsed().as_secs_f64());
-    // The learner of each case (the paper's Q-learning, in the twin of the true vehicle: what
-    // live learning on the vehicle would see), its gains then flown on the held-out seeds.
-    log_line!("[suite] training the learner on each case ({:.1} s)", started.elapsed().as_secs_f64());
-    let learned =
-        parallel(&cases, threads, |case| learn(&case.scenario)).into_iter().collect::<Result<Vec<_>>>()?;
-    let learned_law = |case: &Case, (kp, kd): (f64, f64)| {
-        let mut law = grid_law(case, (kp, kd));
-        law.key = "rl-ilc";
-        law
-    };
-    for (case, &(gains, _)) in cases.iter().zip(&learned) {
-        held_out_best.extend(held_out.iter().map(|&s| (learned_law(case, gains), s)));
-    }
+    // Stage 2: the learner of each case (the paper's Q-learning, in the twin of the true vehicle:
+    // what live learning on that vehicle would see); then each case's best pair and learned gains
+    // on the held-out seeds.
     log_line!(
-        "[suite] flying the best pair and the learned gains ({:.1} s)",
+        "[suite] certified; training the learner on each case ({:.1} s)",
         started.elapsed().as_secs_f64()
     );
-    let best_results = parallel(&held_out_best, threads, |(law, seed)| fly(law, *seed));
-    let learned_results = best_results.split_at(cases.len() * held_out.len()).1.to_vec();
+    let learned =
+        parallel(&cases, threads, |case| learn(&case.scenario)).into_iter().collect::<Result<Vec<_>>>()?;
+    let learned_law = |case: &Case, gains: (f64, f64)| Law { key: "rl-ilc", ..grid_law(case, gains) };
+    let mut second: Vec<(Law, u64)> = Vec::new();
     for (c, case) in cases.iter().enumerate() {
-        let runs = &best_results[c * held_out.len()..(c + 1) * held_out.len()];
-        let law = grid_law(case, best_pairs[c]);
-        let certified = certify(&law, &case.scenario, runs[0].1);
-        let grown = runs.iter().filter(|(e, _)| grew(e)).count();
-        if certified {
-            false_contracts += grown;
+        for law in [grid_law(case, best_pairs[c]), learned_law(case, learned[c].0)] {
+            second.extend(held_out.iter().map(|&s| (law.clone(), s)));
         }
-        cells[c].push(Cell { last: mean_last(runs), grew: grown, certified: Some(certified) });
-        let runs = &learned_results[c * held_out.len()..(c + 1) * held_out.len()];
-        let law = learned_law(case, learned[c].0);
-        let certified = certify(&law, &case.scenario, runs[0].1);
-        let grown = runs.iter().filter(|(e, _)| grew(e)).count();
-        if certified {
-            false_contracts += grown;
-        }
-        cells[c].push(Cell { last: mean_last(runs), grew: grown, certified: Some(certified) });
+    }
+    log_line!(
+        "[suite] flying the best pairs and the learned gains ({:.1} s)",
+        started.elapsed().as_secs_f64()
+    );
+    let flown = parallel(&second, threads, |(law, seed)| fly(law, *seed));
+    // Two laws per case, in case order: the best pair, then the learned gains.
+    for (k, runs) in flown.chunks(held_out.len()).enumerate() {
+        let (c, law) = (k / 2, &second[k * held_out.len()].0);
+        cells[c].push(score(law, &cases[c], runs));
     }
     let mut keys = keys;
     keys.push("best-fixed");

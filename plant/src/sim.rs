@@ -200,38 +200,40 @@ impl Simulator {
         }
         let mut forces = model::mix(&self.last_valid_inputs, self.params.yaw_coeff_m);
         let clipped_rotors = model::clip_rotors(&mut forces, self.params.max_rotor_force_n);
-        self.saturation_count += clipped_rotors as u64;
         let applied = model::unmix(&forces, self.params.yaw_coeff_m);
-        let n = self.sample as u64;
-        let w = Vector3::from_fn(|i, _| {
-            self.noise_streams[stream::ACCEL as usize + i].draw(n)
-                + self.noise_streams[stream::REPEATING_ACCEL as usize + i].draw(n)
-        });
+        let w = self.disturbance();
         self.body = model::euler_step(&self.params, &self.body, &applied, &w, self.dt_s);
-        self.sample += 1;
-        self.last_rotor_force_n = forces;
-        self.last_flags = if clipped_rotors > 0 { state_flags::SATURATED } else { 0 }
-            | if self.rejection_pending { state_flags::COMMAND_REJECTED } else { 0 };
-        self.rejection_pending = false;
-        StepOutcome { clipped_rotors, rejected }
+        self.finish_step(forces, clipped_rotors, rejected)
     }
 
     /// [`Self::step`] of a vehicle with [`Physics`]: the command delayed, the rotors' true
     /// coefficient and lag, drag and wind, the sensing delay.
     fn step_true_vehicle(&mut self, rejected: bool) -> StepOutcome {
-        let physics = self.physics.as_mut().expect("called with physics");
+        let mut physics = self.physics.take().expect("called with physics");
         let reaching = physics.delay_command(self.last_valid_inputs);
         let (forces, clipped_rotors) = physics.rotor_forces(&reaching);
-        self.saturation_count += clipped_rotors as u64;
         let applied = model::unmix(&forces, self.params.yaw_coeff_m);
+        let w = self.disturbance() + physics.acceleration(&self.body, applied[0], self.params.mass_kg);
+        self.body = model::euler_step(&self.params, &self.body, &applied, &w, self.dt_s);
+        let outcome = self.finish_step(forces, clipped_rotors, rejected);
+        self.sensed = physics.advance(self.sample as u64, &self.body);
+        self.physics = Some(physics);
+        outcome
+    }
+
+    /// The process disturbance of this sample, fresh and repeating [m/s^2].
+    fn disturbance(&mut self) -> Vector3<f64> {
         let n = self.sample as u64;
-        let w = Vector3::from_fn(|i, _| {
+        Vector3::from_fn(|i, _| {
             self.noise_streams[stream::ACCEL as usize + i].draw(n)
                 + self.noise_streams[stream::REPEATING_ACCEL as usize + i].draw(n)
-        }) + physics.acceleration(&self.body, applied[0], self.params.mass_kg);
-        self.body = model::euler_step(&self.params, &self.body, &applied, &w, self.dt_s);
+        })
+    }
+
+    /// After the body has moved: the next sample, and what its state reports of this step.
+    fn finish_step(&mut self, forces: [f64; 4], clipped_rotors: u32, rejected: bool) -> StepOutcome {
+        self.saturation_count += clipped_rotors as u64;
         self.sample += 1;
-        self.sensed = physics.advance(self.sample as u64, &self.body);
         self.last_rotor_force_n = forces;
         self.last_flags = if clipped_rotors > 0 { state_flags::SATURATED } else { 0 }
             | if self.rejection_pending { state_flags::COMMAND_REJECTED } else { 0 };

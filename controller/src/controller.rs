@@ -75,6 +75,9 @@ pub struct LearningState {
     pub updates: u32,
     /// The learned feedforward.
     pub feedforward: Feedforward,
+    /// The loop delay `ilc.identify_delay` identified [periods], once it has: the law's model is
+    /// rebuilt with it on a resume.
+    pub identified_delay: Option<u32>,
 }
 
 /// Signals recorded during one iteration, preallocated for the whole horizon.
@@ -472,17 +475,21 @@ impl Controller {
     }
 
     /// Identifies the loop's delay from the iteration just flown (feedback alone) and, when it is
-    /// not the model's, rebuilds the learning law on `scenario` with it, keeping the gains and
-    /// the update count. Between iterations, once per run: it allocates.
-    fn adopt_identified_delay(&mut self, mut scenario: Scenario) {
+    /// not the model's, rebuilds the learning law on `scenario` with it. Between iterations, once
+    /// per run: it allocates.
+    fn adopt_identified_delay(&mut self, scenario: Scenario) {
         let rec = &self.recording;
         let climb: Vec<f64> = rec.true_velocity.iter().map(|v| v[2]).collect();
         let max = (rlilc_contract::config::MAX_IDENTIFIED_DELAY_S / self.dt_s).round() as usize;
         let mass = scenario.vehicle.mass_kg;
-        let Some(delay) = identify::command_delay(&rec.vertical_thrust_n, &climb, max, self.dt_s, mass)
-        else {
-            return;
-        };
+        if let Some(delay) = identify::command_delay(&rec.vertical_thrust_n, &climb, max, self.dt_s, mass) {
+            self.adopt_delay(scenario, delay);
+        }
+    }
+
+    /// Rebuilds the learning law on `scenario` with a loop delay of `delay` periods (unless that
+    /// is the model's already), keeping the gains and the update count.
+    fn adopt_delay(&mut self, mut scenario: Scenario, delay: usize) {
         self.identified_delay = Some(delay);
         let delay_s = delay as f64 * self.dt_s;
         if delay_s == scenario.vehicle.command_delay_s {
@@ -507,6 +514,7 @@ impl Controller {
             diverged: self.diverged,
             updates: self.ilc.updates(),
             feedforward: self.feedforward.clone(),
+            identified_delay: self.identified_delay.map(|d| d as u32),
         }
     }
 
@@ -518,6 +526,12 @@ impl Controller {
                 state.feedforward.horizon() + 1,
                 self.horizon + 1
             ));
+        }
+        if let Some(delay) = state.identified_delay
+            && let Some(scenario) = self.identify_delay.take()
+        {
+            // The law's model as it was rebuilt before the crash (the gains and updates follow).
+            self.adopt_delay(*scenario, delay as usize);
         }
         self.ilc.set_gains(state.kp, state.kd);
         self.ilc.set_updates(state.updates);

@@ -12,7 +12,16 @@ use rlilc_contract::checksum::fnv1a64;
 use std::io::Write;
 use std::path::Path;
 
-const MAGIC: &[u8; 8] = b"RLILCFF2";
+/// Version 3 adds the identified loop delay (version 2 files are refused, named as another
+/// version: remove them to start afresh).
+const MAGIC: &[u8; 8] = b"RLILCFF3";
+
+/// "Not identified" in the file.
+const NO_DELAY: u32 = u32::MAX;
+
+/// The longest identified delay a controller writes [periods]: `MAX_IDENTIFIED_DELAY_S` at the
+/// shortest period a scenario allows.
+const MAX_DELAY_PERIODS: u32 = 3_000;
 
 /// "No end known" in the file (a run whose end the learner's gains were to set).
 const NO_END: u32 = u32::MAX;
@@ -79,6 +88,7 @@ pub fn encode(saved: &Saved, fingerprint: u64) -> Vec<u8> {
     out.extend_from_slice(&state.first_error.unwrap_or(f64::NAN).to_le_bytes());
     out.extend_from_slice(&state.kp.to_le_bytes());
     out.extend_from_slice(&state.kd.to_le_bytes());
+    out.extend_from_slice(&state.identified_delay.unwrap_or(NO_DELAY).to_le_bytes());
     for channel in &state.feedforward.channels {
         for v in channel {
             out.extend_from_slice(&v.to_le_bytes());
@@ -122,6 +132,10 @@ pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<Saved, Persi
     let first = f64_of(take(8)?);
     let kp = f64_of(take(8)?);
     let kd = f64_of(take(8)?);
+    let identified_delay = Some(u32_of(take(4)?)).filter(|&d| d != NO_DELAY);
+    if identified_delay.is_some_and(|d| d > MAX_DELAY_PERIODS) {
+        return Err(format("implausible identified delay"));
+    }
     let mut feedforward = Feedforward::zeros(horizon);
     for channel in &mut feedforward.channels {
         for v in channel.iter_mut() {
@@ -148,6 +162,7 @@ pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<Saved, Persi
         diverged,
         updates,
         feedforward,
+        identified_delay,
     };
     Ok(Saved { state, last_iteration })
 }
@@ -194,6 +209,7 @@ mod tests {
             diverged: false,
             updates: 3,
             feedforward,
+            identified_delay: Some(8),
         };
         Saved { state, last_iteration: Some(9) }
     }

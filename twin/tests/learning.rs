@@ -155,3 +155,28 @@ fn twin_is_deterministic() {
     other.seed = 2;
     assert_ne!(fly(&s, 2)[1].total_error_m_s, fly(&other, 2)[1].total_error_m_s);
 }
+
+/// On a vehicle 40 ms late, a controller that identifies the delay learns with it, and one
+/// resumed from its saved learning state flies on exactly as the uninterrupted one.
+#[test]
+fn an_identified_delay_is_learned_with_and_survives_a_resume() {
+    let mut s = Scenario::default();
+    s.trajectory.duration_s = 20.0;
+    s.plant.command_delay_s = Some(0.04);
+    s.ilc.identify_delay = true;
+    let mut whole = Twin::new(&s, MetricDetail::Basic);
+    let uninterrupted: Vec<f64> = (0..4).map(|_| whole.fly_iteration().report.total_error_m_s).collect();
+    assert_eq!(whole.controller().identified_delay(), Some(4), "40 ms at 10 ms periods");
+    let mut first = Twin::new(&s, MetricDetail::Basic);
+    first.fly(2);
+    let saved = first.controller().learning_state();
+    assert_eq!(saved.identified_delay, Some(4));
+    let mut resumed = Twin::new(&s, MetricDetail::Basic).starting_at(2);
+    resumed.controller_mut().restore(saved).unwrap();
+    let after: Vec<f64> = (0..2).map(|_| resumed.fly_iteration().report.total_error_m_s).collect();
+    assert_eq!(after, uninterrupted[2..], "the resumed law is the rebuilt one");
+    // Without the identification the model misses the delay: the learned error is larger.
+    s.ilc.identify_delay = false;
+    let blind: Vec<f64> = fly(&s, 4).iter().map(|r| r.total_error_m_s).collect();
+    assert!(uninterrupted[3] < blind[3], "identified {uninterrupted:?}, blind {blind:?}");
+}

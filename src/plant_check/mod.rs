@@ -133,6 +133,7 @@ pub fn main(args: PlantCheckArgs) -> ExitCode {
     rlilc_contract::clock::tighten_timer_slack();
     let setup = args.common.load().map_err(|e| e.to_string()).and_then(|loaded| {
         validate(&args)?;
+        judged_physics(&loaded.0)?;
         Ok(loaded)
     });
     let (scenario, endpoint) = match setup {
@@ -173,9 +174,44 @@ fn validate(args: &PlantCheckArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// What the contract promises for this scenario.
+/// The judge's probes predict the paper's rigid body with the true vehicle's mass, inertia and
+/// arm (`[plant]` may change those); rotor lag, delays, a thrust coefficient or offset, drag and
+/// air move the responses in ways it does not predict, so a scenario with them is refused here,
+/// by name, rather than a correct plant failed.
+fn judged_physics(scenario: &Scenario) -> Result<(), String> {
+    let (model, truth, p) = (&scenario.vehicle, scenario.true_vehicle(), &scenario.plant);
+    let mut unjudged = Vec::new();
+    for (key, set) in [
+        ("motor_time_constant_s", truth.motor_time_constant_s > 0.0),
+        ("command_delay_s", truth.command_delay_s > 0.0),
+        ("thrust_coeff", truth.thrust_coeff != model.thrust_coeff),
+        ("moment_coeff", truth.moment_coeff != model.moment_coeff),
+        ("sensing_delay_s", p.sensing_delay_s > 0.0),
+        ("frame_drag_n_s_m", p.frame_drag_n_s_m.iter().any(|&c| c > 0.0)),
+        ("rotor_drag_s_m", p.rotor_drag_s_m > 0.0),
+        ("thrust_offset_n", p.thrust_offset_n != 0.0),
+    ] {
+        if set {
+            unjudged.push(key);
+        }
+    }
+    if !scenario.air.is_still() {
+        unjudged.push("[air]");
+    }
+    if unjudged.is_empty() {
+        return Ok(());
+    }
+    Err(format!(
+        "the scenario's true vehicle has {}, which the judge's probes do not predict; plant-check judges \
+         the contract on the paper's rigid body (mass, inertia and arm may differ from [vehicle]): remove them \
+         from the scenario it is given",
+        unjudged.join(", ")
+    ))
+}
+
+/// What the contract promises for this scenario: the true vehicle's (`[plant]` over `[vehicle]`).
 fn expect(args: &PlantCheckArgs, scenario: &Scenario) -> Expect {
-    let v = &scenario.vehicle;
+    let v = &scenario.true_vehicle();
     Expect {
         clock: scenario.timing.clock,
         dt_s: scenario.timing.dt_s,
@@ -436,4 +472,19 @@ struct TraceRow {
     u2_n: Option<f64>,
     u3_n: Option<f64>,
     u4_n_m: Option<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_true_vehicle_is_judged_by_its_mass_and_physics_the_probes_cannot_predict_are_refused() {
+        let heavier = Scenario::from_toml("[plant]\nmass_kg = 1.875\n", "test").unwrap();
+        assert_eq!(judged_physics(&heavier), Ok(()));
+        let late =
+            Scenario::from_toml("[plant]\ncommand_delay_s = 0.04\nrotor_drag_s_m = 0.01\n", "test").unwrap();
+        let refused = judged_physics(&late).unwrap_err();
+        assert!(refused.contains("command_delay_s, rotor_drag_s_m"), "{refused}");
+    }
 }

@@ -196,14 +196,6 @@ impl Scenario {
     pub fn true_vehicle(&self) -> Vehicle {
         self.plant.vehicle(&self.vehicle)
     }
-
-    /// The scenario whose model is the true vehicle (`[plant]` folded into `[vehicle]`): what the
-    /// certificate of the real plant and the best fixed gains of a case are computed on.
-    pub fn with_true_vehicle_as_model(&self) -> Scenario {
-        let mut s = self.clone();
-        s.vehicle = self.true_vehicle();
-        s
-    }
 }
 
 /// `[vehicle]` keys as `[plant]` keys, for errors found in the true vehicle.

@@ -274,38 +274,39 @@ fn run_launch(args: &LaunchArgs) -> ExitCode {
     code
 }
 
+/// `rlilc compare --suite mismatch` (`crate::suite`).
+fn run_suite(args: &crate::compare::CompareArgs, started: std::time::Instant) -> ExitCode {
+    if args.live || args.csv.is_some() || args.json.is_some() || !args.rows.is_empty() || args.gains.is_some()
+    {
+        log_line!(
+            "rlilc: --suite flies its own rows and trains its own learner in the twin; it takes only \
+             --seeds, --iterations, --threads and --scenario (not --live, --csv, --json, --rows or --gains)"
+        );
+        return ExitCode::from(EXIT_USAGE);
+    }
+    let threads = args.threads.unwrap_or_else(rlilc_contract::supervise::available_cpus);
+    let result = args
+        .common
+        .scenario()
+        .map_err(anyhow::Error::from)
+        .and_then(|base| crate::suite::run(&base, args.seeds, args.iterations, threads));
+    match result {
+        Ok(table) => {
+            print!("{}", table.render());
+            log_line!("[compare] mismatch suite: {:.1} s", started.elapsed().as_secs_f64());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            log_line!("rlilc: {e:#}");
+            ExitCode::from(EXIT_USAGE)
+        }
+    }
+}
+
 fn run_compare(args: &crate::compare::CompareArgs) -> ExitCode {
     let started = std::time::Instant::now();
     if args.suite.is_some() {
-        if args.live
-            || args.csv.is_some()
-            || args.json.is_some()
-            || !args.rows.is_empty()
-            || args.gains.is_some()
-        {
-            log_line!(
-                "rlilc: --suite flies its own rows and trains its own learner in the twin; it takes only \
-                 --seeds, --iterations, --threads and --scenario (not --live, --csv, --json, --rows or --gains)"
-            );
-            return ExitCode::from(EXIT_USAGE);
-        }
-        let threads = args.threads.unwrap_or_else(rlilc_contract::supervise::available_cpus);
-        let result = args
-            .common
-            .scenario()
-            .map_err(anyhow::Error::from)
-            .and_then(|base| crate::suite::run(&base, args.seeds, args.iterations, threads));
-        return match result {
-            Ok(table) => {
-                print!("{}", table.render());
-                log_line!("[compare] mismatch suite: {:.1} s", started.elapsed().as_secs_f64());
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                log_line!("rlilc: {e:#}");
-                ExitCode::from(EXIT_USAGE)
-            }
-        };
+        return run_suite(args, started);
     }
     let mut comparison = match crate::compare::compare(args) {
         Ok(c) => c,

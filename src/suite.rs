@@ -328,7 +328,7 @@ fn certify(law: &Law, case: &Scenario, identified: Option<usize>) -> bool {
         model.vehicle.command_delay_s = d as f64 * model.timing.dt_s;
     }
     model.plant = Plant::default();
-    Certificate::on(&model, &LinearPlant::of(&model, &case.plant)).contracts()
+    Certificate::on(&model, &LinearPlant::of(&model, &case.plant)).monotone()
 }
 
 fn mean_last(runs: &[(Vec<f64>, Option<usize>)]) -> f64 {

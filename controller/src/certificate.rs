@@ -70,14 +70,14 @@ impl Certificate {
         learning.run.method = Method::Ilc;
         let scenario = &learning;
         let ilc = Ilc::new(scenario);
-        let on_model = *plant == LinearPlant::model(scenario);
-        let unbounded = ChannelBound { spectral_norm: f64::INFINITY, spectral_radius: f64::INFINITY };
-        if !on_model && !ClosedLoopModel::of(scenario, plant).decays() {
+        // The loop the law meets, when it is not the one the law was built on.
+        let truth = (*plant != LinearPlant::model(scenario)).then(|| ClosedLoopModel::of(scenario, plant));
+        if truth.as_ref().is_some_and(|t| !t.decays()) {
+            let unbounded = ChannelBound { spectral_norm: f64::INFINITY, spectral_radius: f64::INFINITY };
             return Self { channels: [unbounded; 3], window_samples: 0, feedback_settles: false };
         }
         if let Some(law) = ilc.norm_optimal() {
             let (kp, kd) = (scenario.ilc.kp, scenario.ilc.kd);
-            let truth = (!on_model).then(|| ClosedLoopModel::of(scenario, plant));
             let channels = std::array::from_fn(|c| match &truth {
                 None => {
                     let rho = law.model().contraction(c, kp, kd);
@@ -91,7 +91,7 @@ impl Certificate {
             });
             return Self { channels, window_samples: 0, feedback_settles: true };
         }
-        let model = ClosedLoopModel::of(scenario, plant);
+        let model = truth.unwrap_or_else(|| ClosedLoopModel::new(scenario));
         let dt = scenario.timing.dt_s;
         let window = ((WINDOW_S / dt).round() as usize).min(scenario.horizon_samples() + 1).max(1);
         let channels = std::array::from_fn(|c| {
@@ -107,7 +107,8 @@ impl Certificate {
     /// the samples is not covered).
     pub fn worst_case(scenario: &Scenario) -> WorstCase {
         let nominal = Self::of(scenario);
-        let mut plants = vec![("the model".to_string(), LinearPlant::model(scenario))];
+        let model = LinearPlant::model(scenario);
+        let mut plants = vec![("the model".to_string(), model.clone())];
         if !scenario.plant.is_nominal() {
             plants.push(("[plant]".into(), LinearPlant::of(scenario, &scenario.plant)));
         }
@@ -128,11 +129,7 @@ impl Certificate {
         let count = plants.len();
         let (worst_plant, worst) = plants
             .into_iter()
-            .map(|(name, plant)| {
-                let c =
-                    if plant == LinearPlant::model(scenario) { nominal } else { Self::on(scenario, &plant) };
-                (name, c)
-            })
+            .map(|(name, plant)| (name, if plant == model { nominal } else { Self::on(scenario, &plant) }))
             .max_by(|a, b| a.1.severity().total_cmp(&b.1.severity()))
             .expect("the model is always one");
         WorstCase { nominal, worst, worst_plant, plants: count }
@@ -154,7 +151,11 @@ impl Certificate {
     }
 
     /// Every channel converges monotonically (||T|| < 1 up to rounding: [`BOUNDARY`], so that a
-    /// mode the law leaves alone, which has norm exactly 1 in exact arithmetic, does not count).
+    /// mode the law leaves alone, which has norm exactly 1 in exact arithmetic, does not count):
+    /// the error shrinks every iteration. A radius below 1 with a norm above it converges only in
+    /// the end, after growth a plant at the edge of its model can stall in (the circle at three
+    /// times the inertia: norm 2.35, radius 0.75); with `[uncertainty]` the learner accepts only
+    /// gains monotone on the worst sample.
     pub fn monotone(&self) -> bool {
         self.norm() < 1.0 + BOUNDARY
     }
@@ -168,14 +169,6 @@ impl Certificate {
     /// cannot move, as a lead below the relative degree leaves), and ||T|| is not below 1.
     pub fn undecided(&self) -> bool {
         !self.monotone() && !self.diverges() && self.radius() > 1.0 - BOUNDARY
-    }
-
-    /// Proven to contract: every channel's error shrinks from each iteration to the next
-    /// (||T|| < 1). A radius below 1 with a norm above it converges only in the end, after
-    /// growth that a plant at the edge of its model can stall in (the circle at three times the
-    /// inertia: norm 2.35, radius 0.75); the learner and the controller accept only this.
-    pub fn contracts(&self) -> bool {
-        self.monotone()
     }
 
     /// One line for a table or a log: "||T|| 0.998 (monotone)".
@@ -330,7 +323,7 @@ mod tests {
         // degree of 4: L P is strictly lower triangular, T unit lower triangular, rho exactly 1.
         let c = Certificate::of(&with(IlcMode::Faithful, 0.6, 0.9));
         assert_eq!(c.channels[1].spectral_radius, 1.0, "{c:?}");
-        assert!(c.undecided() && !c.diverges() && !c.contracts(), "{c:?}");
+        assert!(c.undecided() && !c.diverges() && !c.monotone(), "{c:?}");
         assert!(c.verdict().contains("not proven"), "{}", c.verdict());
     }
 
@@ -381,8 +374,8 @@ mod plant_tests {
         let mut s = circle();
         s.uncertainty.inertia_factor = [1.0, 3.0];
         let worst = Certificate::worst_case(&s);
-        assert!(worst.nominal.contracts(), "{worst:?}");
-        assert!(!worst.worst.contracts(), "{worst:?}");
+        assert!(worst.nominal.monotone(), "{worst:?}");
+        assert!(!worst.worst.monotone(), "{worst:?}");
         assert!(worst.worst_plant.contains("inertia x3.000"), "{}", worst.worst_plant);
         // ||T|| 2.352 there, rho 0.745: it converges in the end, not monotonically.
         assert!(worst.worst.norm() > 2.0 && worst.worst.radius() < 1.0, "{worst:?}");

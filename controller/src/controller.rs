@@ -170,6 +170,7 @@ impl Controller {
     /// A controller for `scenario`, computing `detail` metrics at the end of each iteration.
     pub fn new(scenario: &Scenario, detail: MetricDetail) -> Self {
         let horizon = scenario.horizon_samples();
+        let identify = scenario.run.method == Method::Ilc && scenario.ilc.identify_delay;
         Self {
             method: scenario.run.method,
             dt_s: scenario.timing.dt_s,
@@ -186,10 +187,7 @@ impl Controller {
             has_flown: false,
             flying: false,
             complete: false,
-            recording: Recording::new(
-                horizon,
-                scenario.run.method == Method::Ilc && scenario.ilc.identify_delay,
-            ),
+            recording: Recording::new(horizon, identify),
             first_error: None,
             diverged: false,
             divergence_factor: scenario.ilc.divergence_factor,
@@ -197,8 +195,7 @@ impl Controller {
             bounds: GainBounds::of(&scenario.rl),
             next_seq: 0,
             detail,
-            identify_delay: (scenario.run.method == Method::Ilc && scenario.ilc.identify_delay)
-                .then(|| Box::new(scenario.clone())),
+            identify_delay: identify.then(|| Box::new(scenario.clone())),
             identified_delay: None,
         }
     }

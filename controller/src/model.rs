@@ -11,7 +11,7 @@
 
 use crate::feedback::{AttitudeLoop, LoopInput, Pid};
 use nalgebra::Vector3;
-use rlilc_contract::config::{Plant, Scenario, delay_periods};
+use rlilc_contract::config::{Plant, Scenario, delay_periods, rotor_lag_step};
 
 /// The longest impulse response kept [s]: the slowest default loop (horizontal, zeta 0.9,
 /// omega 1 rad/s) has decayed below 1e-6 of its peak well before.
@@ -82,7 +82,7 @@ impl ClosedLoopModel {
 pub struct LinearPlant {
     /// Mass [kg].
     pub mass_kg: f64,
-    /// Roll and pitch inertia [kg m^2].
+    /// Roll inertia [kg m^2].
     pub jxx_kg_m2: f64,
     /// Pitch inertia [kg m^2].
     pub jyy_kg_m2: f64,
@@ -111,14 +111,13 @@ impl LinearPlant {
     /// The true vehicle of `plant` (a `[plant]` section over the model).
     pub fn of(scenario: &Scenario, plant: &Plant) -> Self {
         let (model, truth, dt) = (&scenario.vehicle, plant.vehicle(&scenario.vehicle), scenario.timing.dt_s);
-        let tau = truth.motor_time_constant_s;
         Self {
             mass_kg: truth.mass_kg,
             jxx_kg_m2: truth.jxx_kg_m2,
             jyy_kg_m2: truth.jyy_kg_m2,
             arm_m: truth.arm_length_m,
             thrust_gain: truth.thrust_coeff / model.thrust_coeff,
-            motor_step: if tau > 0.0 { 1.0 - (-dt / tau).exp() } else { 1.0 },
+            motor_step: rotor_lag_step(truth.motor_time_constant_s, dt),
             command_delay: delay_periods(truth.command_delay_s, dt),
             sensing_delay: delay_periods(plant.sensing_delay_s, dt),
             frame_drag_n_s_m: plant.frame_drag_n_s_m,

@@ -108,9 +108,7 @@ impl NormOptimalModel {
             .map(|&l| (1.0 - beta * l / (l + r)).abs())
             .fold(0.0, f64::max)
     }
-}
 
-impl NormOptimalModel {
     /// The iteration matrix of the basis coefficients when the loop the law meets has Markov
     /// parameters `truth` instead of the model's (a true vehicle): theta_{k+1} = T theta_k + c,
     /// T = I - beta (A + r I)^-1 (P Phi)^T (P_true Phi). Returns (rho(T), ||T||_2). On the model

@@ -75,13 +75,14 @@ impl TwinEnv {
         // Gains the certificate proves divergent are never flown with a learned input: the
         // feedback-only first iteration, then the divergence penalty. (The closed form is cheap
         // for the norm-optimal law; the PD laws' lifted SVD is shown by `rlilc compare` instead.)
-        // A scenario that declares the plants it must hold for (`[uncertainty]`) refuses gains that
-        // do not contract on the worst of them (and on `[plant]`), proven, not merely converge.
+        // A scenario that declares the plants it must hold for (`[uncertainty]`) refuses gains not
+        // proven monotone on the worst of them (and on `[plant]`): converging in the end is not
+        // enough there.
         let refused = scenario.ilc.mode == IlcMode::NormOptimal
             && if scenario.uncertainty.is_none() {
                 Certificate::of(&scenario).diverges()
             } else {
-                !Certificate::worst_case(&scenario).worst.contracts()
+                !Certificate::worst_case(&scenario).worst.monotone()
             };
         let iterations = if refused { 1 } else { scenario.run.iterations };
         for _ in 0..iterations {

@@ -8,7 +8,7 @@
 
 use crate::model::{self, BodyState};
 use nalgebra::Vector3;
-use rlilc_contract::config::{Scenario, delay_periods};
+use rlilc_contract::config::{Scenario, delay_periods, rotor_lag_step};
 use rlilc_contract::random::{EVERY_ITERATION, NoiseKey, NoiseStream, stream};
 
 /// A uniform draw in [-sqrt 3, sqrt 3) has unit variance.
@@ -34,6 +34,8 @@ pub struct Physics {
     /// Bodies of the last `sensing_delay` periods (a ring); a state reports the oldest.
     sensed: Vec<BodyState>,
     sensed_head: usize,
+    /// The body a state reports now: the truth of the sensing delay ago.
+    reported: BodyState,
     frame_drag_n_s_m: Vector3<f64>,
     rotor_drag_s_m: f64,
     thrust_offset_n: f64,
@@ -111,38 +113,28 @@ impl Physics {
     /// The terms of `scenario`'s true vehicle, or None when the plant is the model (no `[plant]`
     /// changes that act, still air): the simulator then runs the paper's model alone.
     pub fn new(scenario: &Scenario) -> Option<Self> {
-        let (model, truth, p) = (&scenario.vehicle, scenario.true_vehicle(), &scenario.plant);
-        let dt = scenario.timing.dt_s;
-        let air = Air::new(scenario);
-        let extras = truth.thrust_coeff != model.thrust_coeff
-            || truth.moment_coeff != model.moment_coeff
-            || truth.motor_time_constant_s > 0.0
-            || truth.command_delay_s > 0.0
-            || p.sensing_delay_s > 0.0
-            || p.frame_drag_n_s_m.iter().any(|&c| c > 0.0)
-            || p.rotor_drag_s_m > 0.0
-            || p.thrust_offset_n != 0.0
-            || air.is_some();
-        if !extras {
+        if scenario.terms_beyond_the_paper().is_empty() {
             return None;
         }
-        let tau = truth.motor_time_constant_s;
+        let (model, truth, p) = (&scenario.vehicle, scenario.true_vehicle(), &scenario.plant);
+        let dt = scenario.timing.dt_s;
         Some(Self {
             thrust_gain: truth.thrust_coeff / model.thrust_coeff,
             commanded_force_limit_n: model.thrust_coeff
                 * truth.max_rotor_speed_rad_s
                 * truth.max_rotor_speed_rad_s,
             mixer_yaw_coeff_m: model.yaw_coeff_m(),
-            motor_step: if tau > 0.0 { 1.0 - (-dt / tau).exp() } else { 1.0 },
+            motor_step: rotor_lag_step(truth.motor_time_constant_s, dt),
             rotor_force_n: [0.0; 4],
             command_delay: vec![[0.0; 4]; delay_periods(truth.command_delay_s, dt)],
             delay_head: 0,
             sensed: vec![BodyState::default(); delay_periods(p.sensing_delay_s, dt)],
             sensed_head: 0,
+            reported: BodyState::default(),
             frame_drag_n_s_m: p.frame_drag_n_s_m.into(),
             rotor_drag_s_m: p.rotor_drag_s_m,
             thrust_offset_n: p.thrust_offset_n,
-            air,
+            air: Air::new(scenario),
         })
     }
 
@@ -154,6 +146,7 @@ impl Physics {
         self.delay_head = 0;
         self.sensed.fill(*body);
         self.sensed_head = 0;
+        self.reported = *body;
         if let Some(air) = &mut self.air {
             air.reset(noise);
         }
@@ -195,8 +188,7 @@ impl Physics {
     /// The acceleration drag, wind and the thrust offset add to the paper's model [m/s^2] for
     /// `body` under total thrust `thrust_n` and mass `mass_kg`.
     pub fn acceleration(&self, body: &BodyState, thrust_n: f64, mass_kg: f64) -> Vector3<f64> {
-        let air = self.air.as_ref().map_or_else(Vector3::zeros, Air::velocity);
-        let airspeed = body.velocity_m_s - air;
+        let airspeed = body.velocity_m_s - self.air_velocity();
         let thrust_axis = body.rotation() * Vector3::z();
         let in_rotor_plane = airspeed - thrust_axis * thrust_axis.dot(&airspeed);
         let drag_n = -self.frame_drag_n_s_m.component_mul(&airspeed)
@@ -205,17 +197,23 @@ impl Physics {
     }
 
     /// After the step to sample `next`: the turbulence advances, and `body` joins the sensing
-    /// delay. Returns the body a state reports now (`body` itself without a sensing delay).
-    pub fn advance(&mut self, next: u64, body: &BodyState) -> BodyState {
+    /// delay ([`Self::reported`] is `body` itself without one).
+    pub fn advance(&mut self, next: u64, body: &BodyState) {
         if let Some(air) = &mut self.air {
             air.advance(next);
         }
-        if self.sensed.is_empty() {
-            return *body;
-        }
-        let out = std::mem::replace(&mut self.sensed[self.sensed_head], *body);
-        self.sensed_head = (self.sensed_head + 1) % self.sensed.len();
-        out
+        self.reported = if self.sensed.is_empty() {
+            *body
+        } else {
+            let oldest = std::mem::replace(&mut self.sensed[self.sensed_head], *body);
+            self.sensed_head = (self.sensed_head + 1) % self.sensed.len();
+            oldest
+        };
+    }
+
+    /// The body a state reports now: the truth of the sensing delay ago.
+    pub fn reported(&self) -> &BodyState {
+        &self.reported
     }
 
     /// The air's velocity now [m/s, NED] (still air: zero).
@@ -275,7 +273,12 @@ mod tests {
     fn measurements_report_the_body_the_sensing_delay_ago() {
         let mut p = physics("[plant]\nsensing_delay_s = 0.02\n");
         let body = |x: f64| BodyState::at_rest([x, 0.0, 0.0]);
-        let seen: Vec<f64> = (1..=5).map(|n| p.advance(n, &body(n as f64)).position_m[0]).collect();
+        let seen: Vec<f64> = (1..=5)
+            .map(|n| {
+                p.advance(n, &body(n as f64));
+                p.reported().position_m[0]
+            })
+            .collect();
         assert_eq!(seen, [0.0, 0.0, 1.0, 2.0, 3.0]);
     }
 

@@ -43,9 +43,6 @@ pub struct Simulator {
     /// What the true vehicle has beyond the paper's model (`[plant]`, `[air]`); None: the model
     /// alone, exactly as the paper's equations.
     physics: Option<Box<Physics>>,
-    /// The body the sensors report (the truth of `plant.sensing_delay_s` ago); read only with
-    /// `physics`.
-    sensed: BodyState,
 }
 
 impl Simulator {
@@ -75,7 +72,6 @@ impl Simulator {
                 p.reset(&hover, &initial, NoiseKey::of_run(scenario.seed, 0));
                 Box::new(p)
             }),
-            sensed: initial,
         }
     }
 
@@ -98,7 +94,6 @@ impl Simulator {
         self.sample = 0;
         self.last_flags = 0;
         self.rejection_pending = false;
-        self.sensed = self.body;
         if let Some(physics) = &mut self.physics {
             physics.reset(&hover, &self.body, noise);
         }
@@ -167,7 +162,8 @@ impl Simulator {
     /// `applied_command_seq`, `stale_periods`) and the plant-mode flags to the caller.
     pub fn observe(&mut self, state: &mut State) {
         let n = self.sample as u64;
-        let b = if self.physics.is_some() { &self.sensed } else { &self.body };
+        // The sensors report the truth of the sensing delay ago (the truth itself without one).
+        let b = self.physics.as_ref().map_or(&self.body, |p| p.reported());
         state.iteration = self.iteration;
         state.sample = self.sample;
         state.time_s = self.sample as f64 * self.dt_s;
@@ -216,7 +212,7 @@ impl Simulator {
         let w = self.disturbance() + physics.acceleration(&self.body, applied[0], self.params.mass_kg);
         self.body = model::euler_step(&self.params, &self.body, &applied, &w, self.dt_s);
         let outcome = self.finish_step(forces, clipped_rotors, rejected);
-        self.sensed = physics.advance(self.sample as u64, &self.body);
+        physics.advance(self.sample as u64, &self.body);
         self.physics = Some(physics);
         outcome
     }

@@ -179,25 +179,7 @@ fn validate(args: &PlantCheckArgs) -> Result<(), String> {
 /// air move the responses in ways it does not predict, so a scenario with them is refused here,
 /// by name, rather than a correct plant failed.
 fn judged_physics(scenario: &Scenario) -> Result<(), String> {
-    let (model, truth, p) = (&scenario.vehicle, scenario.true_vehicle(), &scenario.plant);
-    let mut unjudged = Vec::new();
-    for (key, set) in [
-        ("motor_time_constant_s", truth.motor_time_constant_s > 0.0),
-        ("command_delay_s", truth.command_delay_s > 0.0),
-        ("thrust_coeff", truth.thrust_coeff != model.thrust_coeff),
-        ("moment_coeff", truth.moment_coeff != model.moment_coeff),
-        ("sensing_delay_s", p.sensing_delay_s > 0.0),
-        ("frame_drag_n_s_m", p.frame_drag_n_s_m.iter().any(|&c| c > 0.0)),
-        ("rotor_drag_s_m", p.rotor_drag_s_m > 0.0),
-        ("thrust_offset_n", p.thrust_offset_n != 0.0),
-    ] {
-        if set {
-            unjudged.push(key);
-        }
-    }
-    if !scenario.air.is_still() {
-        unjudged.push("[air]");
-    }
+    let unjudged = scenario.terms_beyond_the_paper();
     if unjudged.is_empty() {
         return Ok(());
     }

@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 mod plant;
-pub use plant::{Air, MAX_DELAY_S, MAX_MOTOR_TIME_CONSTANT_S, Plant, Uncertainty, delay_periods};
+pub use plant::{
+    Air, MAX_DELAY_S, MAX_MOTOR_TIME_CONSTANT_S, Plant, Uncertainty, delay_periods, rotor_lag_step,
+};
 
 /// A config that could not be read or failed validation.
 #[derive(Debug, thiserror::Error)]

@@ -191,10 +191,37 @@ pub fn delay_periods(delay_s: f64, dt_s: f64) -> usize {
     (delay_s / dt_s).round() as usize
 }
 
+/// The fraction of the gap to its command a rotor with time constant `tau_s` closes in one
+/// period: 1 - exp(-dt / tau), the exact sampling of dF/dt = (F_cmd - F) / tau (1: no lag).
+pub fn rotor_lag_step(tau_s: f64, dt_s: f64) -> f64 {
+    if tau_s > 0.0 { 1.0 - (-dt_s / tau_s).exp() } else { 1.0 }
+}
+
 impl Scenario {
     /// The vehicle the plant flies: `[vehicle]` with `[plant]`'s changes.
     pub fn true_vehicle(&self) -> Vehicle {
         self.plant.vehicle(&self.vehicle)
+    }
+
+    /// The keys of the terms the true vehicle has beyond the paper's rigid body (whose mass,
+    /// inertia and arm may differ from the model's): rotor lag, delays, a thrust or torque
+    /// coefficient of its own, drag, a thrust offset, moving air. Empty: the paper's equations.
+    pub fn terms_beyond_the_paper(&self) -> Vec<&'static str> {
+        let (model, truth, p) = (&self.vehicle, self.true_vehicle(), &self.plant);
+        [
+            ("motor_time_constant_s", truth.motor_time_constant_s > 0.0),
+            ("command_delay_s", truth.command_delay_s > 0.0),
+            ("thrust_coeff", truth.thrust_coeff != model.thrust_coeff),
+            ("moment_coeff", truth.moment_coeff != model.moment_coeff),
+            ("sensing_delay_s", p.sensing_delay_s > 0.0),
+            ("frame_drag_n_s_m", p.frame_drag_n_s_m.iter().any(|&c| c > 0.0)),
+            ("rotor_drag_s_m", p.rotor_drag_s_m > 0.0),
+            ("thrust_offset_n", p.thrust_offset_n != 0.0),
+            ("[air]", !self.air.is_still()),
+        ]
+        .into_iter()
+        .filter_map(|(key, set)| set.then_some(key))
+        .collect()
     }
 }
 

@@ -1,11 +1,15 @@
-//! The paper's Q-learning schedule (100 episodes x 50 actions, Table 2) in the twin, on every
-//! CPU: wall time and peak memory. The goal: under 30 s and 200 MB on 2 cores.
+//! Both tuners of the default scenario in the twin, on every CPU: the Bayesian search (the
+//! default, 30 evaluations) and the paper's Q-learning schedule (100 episodes x 50 actions, Table
+//! 2); wall time, peak memory, the evaluations and flight time each took to come within 5 % of the
+//! grid search's lowest final error. The goals: under 30 s and 200 MB on 2 cores; the
+//! sample-efficient tuner within 5 % of the best in at most 30 evaluations.
 //!
 //! `cargo bench --bench learner`
 
-use rlilc_contract::config::Scenario;
+use rlilc_contract::config::{Scenario, Tuner};
 use rlilc_learner::env::TwinEnv;
-use rlilc_learner::qlearning::Learner;
+use rlilc_learner::qlearning;
+use rlilc_learner::tuner::{self, Training};
 use std::time::Instant;
 
 /// Peak resident memory of this process so far [kB] (`VmHWM`).
@@ -16,36 +20,54 @@ fn peak_rss_kb() -> Option<u64> {
 }
 
 fn main() {
-    let scenario = Scenario::default();
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let mut env = TwinEnv::new(&scenario, threads);
-    let mut learner = Learner::new(&scenario.rl, scenario.seed);
-    let started = Instant::now();
-    while !learner.done() {
-        learner.run_episode(&mut env, threads).expect("the twin cannot fail");
+    let mut lowest = None;
+    for tuner in [Tuner::Bayes, Tuner::QLearning] {
+        let mut scenario = Scenario::default();
+        scenario.rl.tuner = tuner;
+        let rl = &scenario.rl;
+        let mut env = TwinEnv::new(&scenario, threads);
+        let mut training = Training::new(rl, scenario.seed);
+        let started = Instant::now();
+        while !training.done() {
+            // The Bayesian search picks one pair per round (one vehicle), as the learner does.
+            let at_once = if tuner == Tuner::Bayes { 1 } else { threads };
+            training.step(&mut env, at_once).expect("the twin cannot fail");
+        }
+        let trained = started.elapsed();
+        let (best, reward) = training.best().expect("training evaluated");
+        let (kp, kd) = training.grid().gains(best);
+        println!(
+            "{}, {} iterations per evaluation, {threads} threads: {:.2} s, {} distinct evaluations; learned ({kp:.2}, {kd:.2}), reward {reward:.3}",
+            tuner.name(),
+            rl.iterations_per_evaluation,
+            trained.as_secs_f64(),
+            training.evaluations()
+        );
+        // The grid search once (it is the same for both): the lowest final error of the grid.
+        let lowest = *lowest.get_or_insert_with(|| {
+            let grid_started = Instant::now();
+            let grid = training.grid_search(rl, &mut env, threads * 8).expect("the twin cannot fail");
+            let lowest = grid.values().filter_map(tuner::final_error).fold(f64::INFINITY, f64::min);
+            println!(
+                "grid search ({} points): {:.2} s; lowest final error {lowest:.4} m s",
+                grid.len(),
+                grid_started.elapsed().as_secs_f64()
+            );
+            lowest
+        });
+        let history = training.history();
+        match tuner::evaluations_to_reach(history.iter().map(|(_, s)| *s), lowest) {
+            Some(n) => {
+                let flights = qlearning::iterations_flown(history.iter().take(n as usize).map(|(_, s)| *s));
+                println!(
+                    "  within 5 % of the grid's lowest final error after {n} evaluations ({flights} flights, {:.1} h)",
+                    flights as f64 * scenario.trajectory.duration_s / 3600.0
+                );
+            }
+            None => println!("  never within 5 % of the grid's lowest final error"),
+        }
     }
-    let trained = started.elapsed();
-    let (best, reward) = learner.best().expect("training took actions");
-    let (kp, kd) = learner.grid().gains(best);
-    let grid_started = Instant::now();
-    let (optimum, optimum_reward) = learner.grid_search(&mut env, threads * 8).expect("the twin cannot fail");
-    let searched = grid_started.elapsed();
-    let (okp, okd) = learner.grid().gains(optimum);
-    println!(
-        "Q-learning, {} episodes x {} actions, {} iterations per evaluation, {threads} threads:",
-        scenario.rl.episodes, scenario.rl.actions_per_episode, scenario.rl.iterations_per_evaluation
-    );
-    println!(
-        "  {:.2} s, {} distinct evaluations for {} actions; learned ({kp:.2}, {kd:.2}), reward {reward:.3}",
-        trained.as_secs_f64(),
-        learner.evaluations(),
-        learner.steps().len()
-    );
-    println!(
-        "grid search (the rest of the {} points): {:.2} s; optimum ({okp:.2}, {okd:.2}), reward {optimum_reward:.3}",
-        learner.grid().len(),
-        searched.as_secs_f64()
-    );
     match peak_rss_kb() {
         Some(kb) => println!("peak memory (VmHWM): {:.1} MB", kb as f64 / 1024.0),
         None => println!("peak memory: /proc/self/status not readable"),

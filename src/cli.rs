@@ -34,7 +34,7 @@ pub enum Command {
     /// non-zero. A recorder that dies does not stop the flight. Resources left by killed
     /// processes are swept first, so a launch right after a crash works. With --side
     /// vehicle|ground the pipeline is split over two hosts joined by Zenoh: the vehicle flies,
-    /// the ground station records, learns and watches (docs/GROUND.md).
+    /// the ground station records, learns and watches (docs/GROUND.md; the `link` feature).
     ///
     /// Exit codes: 0 the run completed; 1 the launcher itself failed; 2 bad command line or
     /// scenario; 3 a child process failed (it is named); 130 interrupted.
@@ -89,21 +89,24 @@ pub enum Command {
     Learner(rlilc_learner::process::LearnerArgs),
     /// Run the recorder process (normally started by `launch`): every service into one MCAP file.
     Recorder(rlilc_recorder::process::RecorderArgs),
-    /// Stream the pipeline's channels live to Foxglove (normally started by `launch --live`).
+    /// Stream the pipeline's channels live to Foxglove (normally started by `launch --live`;
+    /// needs the `live` feature).
     ///
     /// A WebSocket server (the Foxglove SDK's) with the channels, names and schemas of a
-    /// recording; in Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT.
-    Live(rlilc_live::LiveArgs),
+    /// recording; in Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT. A build
+    /// without the `live` cargo feature refuses it (exit 2): `cargo build --release --features live`.
+    Live(crate::integrations::LiveArgs),
     /// Carry a vehicle's services to a ground station on another host over Zenoh (normally
-    /// started by `launch --side vehicle|ground`).
+    /// started by `launch --side vehicle|ground`; needs the `link` feature).
     ///
     /// `--side vehicle` sends the vehicle's streams (state, command, loop statistics, iteration
     /// reports, gains in force) and answers the ground's gains requests through the local
     /// controller; `--side ground` publishes them into its own domain under the same names, so
     /// recorder, learner and live view run there unchanged, and serves the gains service there.
     /// Each side names a lost link within the Zenoh lease (1 s) and counts what it missed.
-    /// docs/GROUND.md. Exit codes: 0 stopped by a signal; 1 the session failed; 2 bad arguments.
-    Link(rlilc_link::LinkArgs),
+    /// docs/GROUND.md. Exit codes: 0 stopped by a signal; 1 the session failed; 2 bad arguments,
+    /// or a build without the `link` cargo feature (`cargo build --release --features link`).
+    Link(crate::integrations::LinkArgs),
     /// Summarise a recording: a table, and plots as PNG and SVG.
     ///
     /// Plots: position vs reference and tracking error (chosen iterations), error per iteration
@@ -204,8 +207,8 @@ pub fn run(cli: Cli) -> ExitCode {
         Some(Command::Learner(args)) => rlilc_learner::process::main(args),
         Some(Command::Bench { action }) => rlilc_bench::run(action),
         Some(Command::Recorder(args)) => rlilc_recorder::process::main(args),
-        Some(Command::Live(args)) => rlilc_live::main(args),
-        Some(Command::Link(args)) => rlilc_link::main(args),
+        Some(Command::Live(args)) => crate::integrations::live(args),
+        Some(Command::Link(args)) => crate::integrations::link(args),
         Some(Command::Report(args)) => rlilc_recorder::tools::report_main(args),
         Some(Command::Replay(args)) => crate::replay::main(args),
         Some(Command::Export { format: ExportFormat::Csv(args) }) => {

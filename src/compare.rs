@@ -200,6 +200,8 @@ pub struct Comparison {
     pub errors: Vec<Vec<Vec<Vec<f64>>>>,
     /// The learned-gains file used for the RL-ILC row.
     pub gains_file: Option<String>,
+    /// How those gains were learned: the tuner and the flights it took.
+    pub learned_by: Option<String>,
     /// Thrust bias of every row [N].
     pub u1_bias_n: f64,
     /// `--live`: for each row, whether the processes gave the same per-iteration errors.
@@ -500,6 +502,9 @@ pub fn compare(args: &CompareArgs) -> Result<Comparison> {
         summaries,
         errors,
         gains_file: gains_file.map(|p| p.display().to_string()),
+        learned_by: learned
+            .as_ref()
+            .map(|l| format!("{}; {} evaluations, {} iterations flown", l.source, l.evaluations, l.flights)),
         u1_bias_n: base.u1_bias_n(),
         live_identical: Vec::new(),
     })
@@ -654,7 +659,8 @@ impl Comparison {
         );
         match &self.gains_file {
             Some(f) => {
-                let _ = writeln!(out, "\nRL-ILC gains from {f}");
+                let by = self.learned_by.as_deref().map_or(String::new(), |b| format!(" ({b})"));
+                let _ = writeln!(out, "\nRL-ILC gains from {f}{by}");
             }
             None => {
                 let _ = writeln!(

@@ -14,6 +14,7 @@
 //! vehicle side runs link, plants and controllers; the ground side recorder, live view, link and
 //! learner, and ends when the vehicle's plants say the run is over.
 
+use crate::integrations::{Side, ZenohArgs};
 use crate::summary::{ProcessUse, Status, Summaries, Summary};
 use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::{Override, ProcessArgs};
@@ -25,7 +26,6 @@ use rlilc_contract::steal::StealMeter;
 use rlilc_contract::supervise::{Child, Exit, Program, available_cpus};
 use rlilc_contract::wire::{IterationReport, LoopStats, Method};
 use rlilc_learner::process::{LearnerArgs, LearnerEnv};
-use rlilc_link::{LinkArgs, Side, ZenohArgs};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -125,6 +125,11 @@ pub struct LaunchArgs {
     #[arg(long, value_enum, default_value_t = LearnerEnv::Twin, value_name = "ENV")]
     pub learner_env: LearnerEnv,
 
+    /// After training, the learner also evaluates every point of its grid (1,681 by default) to
+    /// show the fixed-gain optimum in the summary: seconds in the twin, days of flying live.
+    #[arg(long, conflicts_with_all = ["gains", "no_learner"])]
+    pub grid_search: bool,
+
     /// Seconds to wait for each child's services to come up, in (0, 3600]. A bridge's plant
     /// comes up once its vehicle is armed at the trajectory's start: allow for the climb.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
@@ -145,8 +150,9 @@ pub struct LaunchArgs {
 
     /// Stream the pipeline live to Foxglove: a WebSocket server on HOST:PORT (default
     /// 127.0.0.1:8765; port 0 picks a free one and logs it) with the recording's channels and
-    /// schemas. In Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT.
-    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = rlilc_live::DEFAULT_LISTEN)]
+    /// schemas. In Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT. Needs the `live`
+    /// feature (`cargo build --release --features live`).
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::integrations::DEFAULT_LISTEN)]
     pub live: Option<String>,
 
     /// Do not record the run (by default the recorder writes every service into run.mcap in the
@@ -158,7 +164,8 @@ pub struct LaunchArgs {
     /// (docs/GROUND.md): `vehicle` runs the plants and controllers and sends their streams;
     /// `ground` runs the recorder, the learner (its gains deployed across the link, acknowledged
     /// by the vehicle's controller) and the live view, and ends when the vehicle's run does.
-    /// Realtime clock only. Give both sides the same scenario and learner options.
+    /// Realtime clock only. Give both sides the same scenario and learner options. Needs the
+    /// `link` feature (`cargo build --release --features link`).
     #[arg(long, value_enum, value_name = "SIDE")]
     pub side: Option<Side>,
 
@@ -263,8 +270,13 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
             scenario.fleet.vehicles
         )));
     }
+    #[cfg(feature = "live")]
     if let Some(listen) = &args.live {
         rlilc_live::parse_listen(listen).map_err(LaunchError::Usage)?;
+    }
+    #[cfg(not(feature = "live"))]
+    if args.live.is_some() {
+        return Err(LaunchError::Usage(crate::integrations::LIVE_OFF.into()));
     }
     check_side(args, &scenario)?;
     if args.resume && scenario.fleet.vehicles > 1 {
@@ -346,7 +358,17 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
     Ok(outcome)
 }
 
+/// `--side` and the Zenoh options in a build without the ground link: refused.
+#[cfg(not(feature = "link"))]
+fn check_side(args: &LaunchArgs, _: &Scenario) -> Result<(), LaunchError> {
+    if args.side.is_some() || args.zenoh != ZenohArgs::default() {
+        return Err(LaunchError::Usage(crate::integrations::LINK_OFF.into()));
+    }
+    Ok(())
+}
+
 /// `--side` and the Zenoh options: what each side runs, and that the link can be configured.
+#[cfg(feature = "link")]
 fn check_side(args: &LaunchArgs, scenario: &Scenario) -> Result<(), LaunchError> {
     let usage = |why: String| Err(LaunchError::Usage(why));
     let Some(side) = args.side else {
@@ -562,7 +584,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             // Training interrupted, or done but not yet flown: continue from learner-state.json.
             resume: args.resume,
             deploy: true,
-            no_grid_search: false,
+            grid_search: args.grid_search,
             threads: None,
             evaluate: None,
         }
@@ -582,12 +604,17 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         };
         subcommand(Role::Recorder, recorder.to_args())
     });
+    // A build without an integration refused its options in `launch`: it starts none.
+    #[cfg(feature = "live")]
     let live_program = args.live.as_ref().map(|listen| {
         let live = rlilc_live::LiveArgs { common: common.clone(), listen: listen.clone() };
         subcommand(Role::Live, live.to_args())
     });
+    #[cfg(not(feature = "live"))]
+    let live_program: Option<Program> = None;
+    #[cfg(feature = "link")]
     let link_program = args.side.map(|side| {
-        let link = LinkArgs {
+        let link = rlilc_link::LinkArgs {
             common: common.clone(),
             side,
             zenoh: args.zenoh.clone(),
@@ -595,6 +622,8 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         };
         subcommand(Role::Link, link.to_args())
     });
+    #[cfg(not(feature = "link"))]
+    let link_program: Option<Program> = None;
 
     let mut run = Supervisor {
         args,
@@ -937,6 +966,7 @@ impl Supervisor<'_> {
             r.child.stop(STOP_GRACE);
         }
         // The vehicle's link once it has sent the last samples; the ground's before the recorder.
+        #[cfg(feature = "link")]
         if let Some(r) = self.children.iter_mut().find(|r| r.role == Role::Link) {
             std::thread::sleep(Duration::from_millis(4 * rlilc_link::DEFAULT_POLL_MS));
             r.child.stop(STOP_GRACE);

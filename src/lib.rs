@@ -8,6 +8,7 @@
 pub mod cli;
 pub mod compare;
 pub mod contract_export;
+pub mod integrations;
 pub mod launch;
 pub mod plant_check;
 pub mod replay;

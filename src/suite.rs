@@ -9,12 +9,15 @@
 //! suite counts the runs the certificate said contract but that grew. `docs/RESULTS.md` reads the
 //! table.
 
-use anyhow::{Result, bail};
-use rlilc_contract::config::{IlcMode, PAPER_LEARNING_GAINS, Plant, Scenario, ThrustBias, TrajectoryKind};
+use anyhow::{Context, Result, bail};
+use rlilc_contract::config::{
+    IlcMode, PAPER_LEARNING_GAINS, Plant, Scenario, ThrustBias, TrajectoryKind, Tuner,
+};
 use rlilc_contract::log_line;
 use rlilc_contract::metrics::MetricDetail;
 use rlilc_contract::wire::Method;
 use rlilc_controller::model::LinearPlant;
+use rlilc_learner::tuner::{self, Training};
 use rlilc_twin::Certificate;
 use std::fmt::Write as _;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -201,13 +204,17 @@ pub struct SuiteResult {
     /// `cells[case][law]`: the laws of [`laws`], then the best fixed pair and the learned gains.
     cells: Vec<Vec<Cell>>,
     best_pairs: Vec<(f64, f64)>,
-    /// The learner's gains per case and the distinct evaluations it flew.
-    learned: Vec<((f64, f64), u64)>,
+    /// Per case, what each tuner of [`TUNERS`] learned.
+    learned: Vec<Vec<Learned>>,
     identified: Vec<Option<usize>>,
     seeds: u64,
     /// Runs a certificate said contract but that grew, of those certified.
     false_contracts: usize,
 }
+
+/// The tuners of the learning rows, with their keys: the default (Bayesian optimisation) and the
+/// paper's Q-learning, both with the scenario's reward and evaluation length.
+const TUNERS: [(&str, Tuner); 2] = [("rl-ilc", Tuner::Bayes), ("q-learning", Tuner::QLearning)];
 
 /// Runs the suite over `seeds` selection and `seeds` held-out seeds.
 pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Result<SuiteResult> {
@@ -278,19 +285,25 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
         best_pairs.push(best);
         cells.push(row);
     }
-    // Stage 2: the learner of each case (the paper's Q-learning, in the twin of the true vehicle:
-    // what live learning on that vehicle would see); then each case's best pair and learned gains
-    // on the held-out seeds.
+    // Stage 2: the tuners on each case, in the twin of its true vehicle (what live learning on
+    // that vehicle would see); then each case's best pair and learned gains on the held-out seeds.
     log_line!(
-        "[suite] certified; training the learner on each case ({:.1} s)",
+        "[suite] certified; training the tuners on each case ({:.1} s)",
         started.elapsed().as_secs_f64()
     );
-    let learned =
-        parallel(&cases, threads, |case| learn(&case.scenario)).into_iter().collect::<Result<Vec<_>>>()?;
-    let learned_law = |case: &Case, gains: (f64, f64)| Law { key: "rl-ilc", ..grid_law(case, gains) };
+    let trainings: Vec<(usize, Tuner)> =
+        (0..cases.len()).flat_map(|c| TUNERS.iter().map(move |&(_, t)| (c, t))).collect();
+    let learned = parallel(&trainings, threads, |&(c, tuner)| learn(&cases[c].scenario, tuner))
+        .into_iter()
+        .collect::<Result<Vec<_>>>()?;
+    let learned: Vec<Vec<Learned>> = learned.chunks(TUNERS.len()).map(<[Learned]>::to_vec).collect();
     let mut second: Vec<(Law, u64)> = Vec::new();
     for (c, case) in cases.iter().enumerate() {
-        for law in [grid_law(case, best_pairs[c]), learned_law(case, learned[c].0)] {
+        let mut laws = vec![grid_law(case, best_pairs[c])];
+        for (t, &(key, _)) in TUNERS.iter().enumerate() {
+            laws.push(Law { key, ..grid_law(case, learned[c][t].gains) });
+        }
+        for law in laws {
             second.extend(held_out.iter().map(|&s| (law.clone(), s)));
         }
     }
@@ -299,14 +312,14 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
         started.elapsed().as_secs_f64()
     );
     let flown = parallel(&second, threads, |(law, seed)| fly(law, *seed));
-    // Two laws per case, in case order: the best pair, then the learned gains.
+    // Per case, in case order: the best pair, then each tuner's gains.
     for (k, runs) in flown.chunks(held_out.len()).enumerate() {
-        let (c, law) = (k / 2, &second[k * held_out.len()].0);
+        let (c, law) = (k / (1 + TUNERS.len()), &second[k * held_out.len()].0);
         cells[c].push(score(law, &cases[c], runs));
     }
     let mut keys = keys;
     keys.push("best-fixed");
-    keys.push("rl-ilc");
+    keys.extend(TUNERS.iter().map(|(key, _)| *key));
     Ok(SuiteResult {
         cases: cases.into_iter().map(|c| c.name).collect(),
         keys,
@@ -361,16 +374,31 @@ fn parallel<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(&T) -> R +
     out.into_iter().map(|r| r.expect("every item ran")).collect()
 }
 
-/// The paper's Q-learning on `case` in the twin (its true vehicle), one thread: the greedy
-/// result, as the main job deploys, and the distinct evaluations it flew.
-fn learn(case: &Scenario) -> Result<((f64, f64), u64)> {
-    let mut env = rlilc_learner::env::TwinEnv::new(case, 1);
-    let mut learner = rlilc_learner::qlearning::Learner::new(&case.rl, case.seed);
-    while !learner.done() {
-        learner.run_episode(&mut env, 1)?;
+/// What a tuner learned on a case.
+#[derive(Debug, Clone, Copy)]
+struct Learned {
+    gains: (f64, f64),
+    /// Distinct evaluations it flew.
+    evaluations: u64,
+    /// Evaluations until one ended within 5 % of the lowest final error it found.
+    reached: Option<u64>,
+}
+
+/// `tuner` on `case` in the twin (its true vehicle: what live learning on that vehicle would
+/// see), one thread: the best-rewarded pair it evaluated, as the main job deploys.
+fn learn(case: &Scenario, tuner: Tuner) -> Result<Learned> {
+    let mut rl = case.rl.clone();
+    rl.tuner = tuner;
+    let mut env = rlilc_learner::env::TwinEnv::new(&Scenario { rl: rl.clone(), ..case.clone() }, 1);
+    let mut training = Training::new(&rl, case.seed);
+    while !training.done() {
+        training.step(&mut env, 1)?;
     }
-    let (point, _) = learner.greedy_result(&mut env)?;
-    Ok((learner.grid().gains(point), learner.evaluations()))
+    let (point, _) = training.best().context("the tuner evaluated nothing")?;
+    let history = training.history();
+    let lowest = history.iter().filter_map(|(_, s)| tuner::final_error(s)).fold(f64::INFINITY, f64::min);
+    let reached = tuner::evaluations_to_reach(history.iter().map(|(_, s)| *s), lowest);
+    Ok(Learned { gains: training.grid().gains(point), evaluations: training.evaluations(), reached })
 }
 
 impl SuiteResult {
@@ -387,20 +415,27 @@ impl SuiteResult {
             out,
             "  ^ = some runs grew;  ? = the certificate on the true vehicle does not prove convergence"
         );
-        let _ = write!(out, "{:<34}", "case");
+        let _ = write!(out, "{:<42}", "case");
         for k in &self.keys {
             let _ = write!(out, "{k:>11}");
         }
-        let _ = writeln!(out, "  {:>12} {:>12} {:>6}", "best pair", "learned", "delay");
+        let _ = write!(out, "  {:>12}", "best pair");
+        for (key, _) in TUNERS {
+            let _ = write!(out, " {:>12} {:>5}", key, "evals");
+        }
+        let _ = writeln!(out, " {:>6}", "delay");
         for (c, name) in self.cases.iter().enumerate() {
-            let _ = write!(out, "{name:<34}");
+            let _ = write!(out, "{name:<42}");
             for cell in &self.cells[c] {
                 let mark = format!(
                     "{}{}",
                     if cell.grew > 0 { "^" } else { "" },
                     if cell.certified == Some(false) { "?" } else { "" }
                 );
-                if cell.last.is_finite() {
+                if cell.last.is_finite() && cell.last >= 1e5 {
+                    // The unstable cases: their size, not their digits.
+                    let _ = write!(out, "{:>9.2e}{:<2}", cell.last, mark);
+                } else if cell.last.is_finite() {
                     let _ = write!(out, "{:>9.3}{:<2}", cell.last, mark);
                 } else {
                     // A seed whose vehicle left every bound: no mean to show.
@@ -408,18 +443,52 @@ impl SuiteResult {
                 }
             }
             let (b, w) = self.best_pairs[c];
-            let ((lb, lw), _) = self.learned[c];
+            let _ = write!(out, "  {:>12}", format!("({b:.2}, {w:.2})"));
+            for learned in &self.learned[c] {
+                let (lb, lw) = learned.gains;
+                let _ = write!(out, " {:>12} {:>5}", format!("({lb:.2}, {lw:.2})"), learned.evaluations);
+            }
             let delay = self.identified[c].map_or("-".to_string(), |d| format!("{d}"));
-            let _ = writeln!(out, "  ({b:.2}, {w:.2}) ({lb:.2}, {lw:.2}) {delay:>6}");
+            let _ = writeln!(out, " {delay:>6}");
         }
-        let evaluations: u64 = self.learned.iter().map(|(_, n)| n).sum();
-        let _ = writeln!(
-            out,
-            "the learner flew {:.0} distinct evaluations per case on average; runs certified to contract that grew: {} (goal 0)",
-            evaluations as f64 / self.learned.len().max(1) as f64,
-            self.false_contracts
-        );
+        for (t, (key, tuner)) in TUNERS.iter().enumerate() {
+            let n = self.learned.len().max(1) as f64;
+            let evaluations: u64 = self.learned.iter().map(|l| l[t].evaluations).sum();
+            let reached: Vec<u64> = self.learned.iter().filter_map(|l| l[t].reached).collect();
+            let (met, goal) = self.goals(key);
+            let _ = writeln!(
+                out,
+                "{key} ({}): {:.0} evaluations per case on average, its own best reached after {:.1}; \
+                 goal met on {met} of {goal} cases (at most 1.05x best-fixed, and 0.75x the default where that is 1.3x best-fixed or more)",
+                tuner.name(),
+                evaluations as f64 / n,
+                reached.iter().sum::<u64>() as f64 / reached.len().max(1) as f64,
+            );
+        }
+        let _ = writeln!(out, "runs certified to contract that grew: {} (goal 0)", self.false_contracts);
         out
+    }
+
+    /// Cases where the row `key` meets issue 26's goal, and the cases: at most 1.05 times the
+    /// best fixed pair's final error, and where the default (`ilc`) is 1.3 times that or more,
+    /// at most 0.75 times the default.
+    fn goals(&self, key: &str) -> (usize, usize) {
+        let column = |k: &str| self.keys.iter().position(|x| *x == k);
+        let (Some(row), Some(best), Some(default)) = (column(key), column("best-fixed"), column("ilc"))
+        else {
+            return (0, 0);
+        };
+        let met = self
+            .cells
+            .iter()
+            .filter(|cells| {
+                let (learned, best, default) = (cells[row].last, cells[best].last, cells[default].last);
+                let near_best = learned <= 1.05 * best;
+                let beats_default = default < 1.3 * best || learned <= 0.75 * default;
+                learned.is_finite() && near_best && beats_default
+            })
+            .count();
+        (met, self.cells.len())
     }
 }
 

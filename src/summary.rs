@@ -134,6 +134,12 @@ pub struct Baselines {
     /// Feedback only, the PID a practitioner flies: integral action, the weight as thrust bias
     /// ([`rlilc_contract::config::Pid::with_integral_action`]).
     pub pid_integral: Vec<f64>,
+    /// ILC with the scenario's own, fixed (K_P, K_D): what the learned gains replaced.
+    pub default_gains: Vec<f64>,
+    /// The scenario's K_P.
+    pub default_kp: f64,
+    /// The scenario's K_D.
+    pub default_kd: f64,
     /// ILC with the paper's (K_P, K_D) ([`PAPER_LEARNING_GAINS`], on the normalized PD law when
     /// the scenario's law is the norm-optimal one, whose parameters mean something else).
     pub paper_gains: Vec<f64>,
@@ -172,6 +178,9 @@ impl Baselines {
         Some(Self {
             feedback_only: fly(&pid),
             pid_integral: fly(&pid_integral),
+            default_gains: fly(scenario),
+            default_kp: scenario.ilc.kp,
+            default_kd: scenario.ilc.kd,
             paper_gains: fly(&paper),
             paper_kp: paper.ilc.kp,
             paper_kd: paper.ilc.kd,
@@ -305,6 +314,7 @@ impl Summary {
             for (name, errors) in [
                 ("feedback only", &b.feedback_only),
                 ("PID with integral action", &b.pid_integral),
+                ("default gains", &b.default_gains),
                 ("paper gains", &b.paper_gains),
             ] {
                 if let Some((k, x)) = errors.iter().enumerate().find(|&(_, &x)| bad(x)) {
@@ -351,10 +361,12 @@ impl Summary {
             );
         }
         if let Some(l) = &self.learned {
+            let reached =
+                l.reached_best_after.map_or(String::new(), |n| format!(", within 5 % of the best after {n}"));
             let _ = write!(
                 out,
-                "  learned gains ({:.2}, {:.2}), reward {:.3}, {} distinct evaluations",
-                l.kp, l.kd, l.reward, l.evaluations
+                "  learned gains ({:.2}, {:.2}), reward {:.3}, {} evaluations ({} iterations flown{reached})",
+                l.kp, l.kd, l.reward, l.evaluations, l.flights
             );
             match &l.grid_optimum {
                 Some(g) => {
@@ -369,7 +381,9 @@ impl Summary {
         }
         let _ = write!(out, "  iter  total error [m s]  E_k/E_0    rms [m]   max [m]  settle [s]   lag [ms]");
         if let Some(b) = &self.baselines {
-            let _ = write!(out, "  | twin: PID only   PID+I  ({:.1}, {:.1})", b.paper_kp, b.paper_kd);
+            let default = format!("default ({:.2}, {:.2})", b.default_kp, b.default_kd);
+            let paper = format!("paper ({:.1}, {:.1})", b.paper_kp, b.paper_kd);
+            let _ = write!(out, "  | twin: PID only   PID+I {default:>20} {paper:>17}");
         }
         out.push('\n');
         for (k, r) in self.iterations.iter().enumerate() {
@@ -387,8 +401,8 @@ impl Summary {
             if let Some(b) = &self.baselines {
                 let _ = write!(
                     out,
-                    "  | {:>13.4} {:>7.4} {:>11.4}",
-                    b.feedback_only[k], b.pid_integral[k], b.paper_gains[k]
+                    "  | {:>13.4} {:>7.4} {:>20.4} {:>17.4}",
+                    b.feedback_only[k], b.pid_integral[k], b.default_gains[k], b.paper_gains[k]
                 );
             }
             let _ = writeln!(out, "{}", if r.diverged { "  diverged: feedback only" } else { "" });
@@ -611,6 +625,9 @@ mod tests {
         s.baselines = Some(Baselines {
             feedback_only: vec![f64::NAN],
             pid_integral: vec![1.0],
+            default_gains: vec![1.0],
+            default_kp: 1.0,
+            default_kd: 0.0,
             paper_gains: vec![1.0],
             paper_kp: 0.6,
             paper_kd: 0.9,
@@ -626,6 +643,8 @@ mod tests {
             seed: 1,
             evaluations: 1,
             actions: 1,
+            flights: 5,
+            reached_best_after: Some(1),
             grid_optimum: None,
         });
         assert!(s.non_finite().unwrap().contains("learned reward is NaN"));

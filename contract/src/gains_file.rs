@@ -27,8 +27,15 @@ pub struct LearnedGains {
     pub seed: u64,
     /// Distinct evaluations (ILC runs) the learner flew.
     pub evaluations: u64,
-    /// Actions taken.
+    /// Actions taken (Q-learning; the Bayesian tuner's are its evaluations).
     pub actions: u64,
+    /// Iterations flown over all evaluations: what the training cost in flights.
+    #[serde(default)]
+    pub flights: u64,
+    /// Evaluations, in the order flown, until one ended within 5 % of the best final error known
+    /// (the grid search's when it ran, else the training's own best).
+    #[serde(default)]
+    pub reached_best_after: Option<u64>,
     /// The fixed-gain grid-search optimum over the same grid and seed, if it was run.
     pub grid_optimum: Option<GridOptimum>,
 }
@@ -174,6 +181,8 @@ mod tests {
             seed: 1,
             evaluations: 10,
             actions: 20,
+            flights: 50,
+            reached_best_after: Some(4),
             grid_optimum: Some(GridOptimum { kp: 1.0, kd: 0.0, reward: 2.6, points: 1681 }),
         };
         g.write(&path).unwrap();

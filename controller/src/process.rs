@@ -178,12 +178,17 @@ pub fn run(
             let g = *active.payload();
             let (response, verdict) = run.gains_request(&g);
             match verdict {
-                // 4 decimals: the learner's grid points carry float noise (min + 23 * 0.05).
-                Ok(from) => log_line!(
-                    "[controller] gains ({:.4}, {:.4}) accepted, apply from iteration {from}",
-                    g.kp,
-                    g.kd
-                ),
+                Ok(from) => {
+                    // 4 decimals: the learner's grid points carry float noise (min + 23 * 0.05).
+                    log_line!(
+                        "[controller] gains ({:.4}, {:.4}) accepted, apply from iteration {from}",
+                        g.kp,
+                        g.kd
+                    );
+                    // Said at once, not after the next report: the iteration in flight is
+                    // abandoned without one, and the recorder reads this to know it.
+                    publish_gains(&run, from)?;
+                }
                 Err(why) => log_line!("[controller] gains ({}, {}) refused: {why}", g.kp, g.kd),
             }
             active

@@ -65,6 +65,11 @@ impl Grid {
         (self.n_kp, self.n_kd)
     }
 
+    /// The point lies on this grid.
+    pub fn contains(&self, p: Point) -> bool {
+        p.i < self.n_kp && p.j < self.n_kd
+    }
+
     /// Dense index of a point.
     pub fn index(&self, p: Point) -> usize {
         (p.i * self.n_kd + p.j) as usize

@@ -14,20 +14,44 @@ use anyhow::{Context, Result, bail};
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::services::{self, Depth, Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
-use rlilc_contract::wire::{GainsRequest, GainsResponse, IterationReport, refusal};
+use rlilc_contract::wire::{GainsRequest, GainsResponse, IterationReport, State, refusal};
 use std::time::{Duration, Instant};
 
 type GainsClient = services::Client<GainsRequest, GainsResponse>;
 type ReportSub = services::Subscriber<IterationReport>;
+type StateSub = services::Subscriber<State>;
 
 /// Evaluations through the running pipeline: one vehicle, or several flying candidates at once.
 #[derive(Debug)]
 pub struct LiveEnv {
     vehicles: Vec<LiveVehicle>,
     iterations: u32,
-    per_iteration: Duration,
+    patience: Patience,
     noise_seed: u64,
 }
+
+/// How long a flight may go without a sign of progress before the evaluation fails.
+#[derive(Debug, Clone, Copy)]
+enum Patience {
+    /// Lockstep: the plant steps only when its controller answers, so a new state is progress,
+    /// however slow the plant's step (a bridge, a Python plant): this long without a state or a
+    /// report means the loop stopped.
+    Stepping(Duration),
+    /// Realtime: states flow even when nothing flies (the failsafe holds the vehicle), so only
+    /// a report is progress: a trajectory and a half, and 5 s, per iteration.
+    Reporting(Duration),
+}
+
+impl Patience {
+    fn limit(self) -> Duration {
+        match self {
+            Patience::Stepping(d) | Patience::Reporting(d) => d,
+        }
+    }
+}
+
+/// Lockstep: seconds without a new state or report before a live evaluation fails.
+const LOCKSTEP_SILENCE: Duration = Duration::from_secs(10);
 
 /// One vehicle's ports.
 #[derive(Debug)]
@@ -37,6 +61,8 @@ struct LiveVehicle {
     _node: services::IpcNode,
     client: GainsClient,
     reports: ReportSub,
+    /// The plant's states, newest only: a sign the loop is stepping.
+    states: StateSub,
 }
 
 /// An evaluation in flight on one vehicle.
@@ -67,6 +93,7 @@ impl LiveEnv {
                     id: endpoint.vehicle.clone(),
                     client: services.gains.client()?,
                     reports: services.iteration_report.subscriber(Depth::Every)?,
+                    states: services.state.subscriber(Depth::Newest)?,
                     _node: node,
                 })
             })
@@ -74,14 +101,16 @@ impl LiveEnv {
         if vehicles.is_empty() {
             bail!("live evaluations need at least one vehicle");
         }
-        let per_iteration = match scenario.timing.clock {
-            Clock::Realtime => Duration::from_secs_f64(scenario.trajectory.duration_s * 1.5 + 5.0),
-            Clock::Lockstep => Duration::from_secs(30),
+        let patience = match scenario.timing.clock {
+            Clock::Realtime => {
+                Patience::Reporting(Duration::from_secs_f64(scenario.trajectory.duration_s * 1.5 + 5.0))
+            }
+            Clock::Lockstep => Patience::Stepping(LOCKSTEP_SILENCE),
         };
         Ok(Self {
             vehicles,
             iterations: scenario.rl.iterations_per_evaluation,
-            per_iteration,
+            patience,
             noise_seed: scenario.seed,
         })
     }
@@ -111,17 +140,28 @@ impl LiveEnv {
                 e.errors.push(r.total_error_m_s);
                 e.settling.push(r.settling_time_s);
                 e.diverged = r.diverged != 0;
-                flight.deadline = Instant::now() + self.per_iteration;
+                flight.deadline = Instant::now() + self.patience.limit();
                 if e.diverged || e.errors.len() == self.iterations as usize {
                     return Ok(true);
                 }
             }
         }
+        let mut stepped = false;
+        while self.vehicles[v].states.receive().ipc(|| "receive state".into())?.is_some() {
+            stepped = true;
+        }
+        if stepped && matches!(self.patience, Patience::Stepping(_)) {
+            flight.deadline = Instant::now() + self.patience.limit();
+        }
         if Instant::now() > flight.deadline {
+            let what = match self.patience {
+                Patience::Stepping(_) => "no state and no iteration report",
+                Patience::Reporting(_) => "no iteration report",
+            };
             bail!(
-                "no iteration report from vehicle {} within {:?} while evaluating ({}, {})",
+                "{what} from vehicle {} within {:?} while evaluating ({}, {})",
                 self.vehicles[v].id,
-                self.per_iteration,
+                self.patience.limit(),
                 flight.evaluation.kp,
                 flight.evaluation.kd
             );
@@ -196,7 +236,7 @@ impl Environment for LiveEnv {
                         index: next,
                         first,
                         evaluation,
-                        deadline: Instant::now() + self.per_iteration,
+                        deadline: Instant::now() + self.patience.limit(),
                     });
                     next += 1;
                 }

@@ -1,9 +1,11 @@
-//! What the learner writes: the Q-table, every evaluation, the grid search, its resumable state.
+//! What the learner writes: every evaluation, the Q-table (Q-learning), the grid search, its
+//! resumable state.
 //! CSV with a header row; columns are documented in `docs/LEARNING.md`.
 
 use crate::env::Evaluation;
 use crate::grid::{ACTIONS, Point};
-use crate::qlearning::{Learner, Step};
+use crate::qlearning::{Learner, Scored, Step};
+use crate::tuner::Training;
 use anyhow::Context as _;
 use std::path::Path;
 
@@ -15,17 +17,18 @@ pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
 }
 
 /// The format tag of `learner-state.json`.
-const STATE_FORMAT: &str = "rlilc learner state v2";
+const STATE_FORMAT: &str = "rlilc learner state v3";
 
-/// `learner-state.json`: the learner, with the fingerprint of the scenario it learned under and
-/// a checksum of the learner's part, so a resume refuses a foreign or damaged file. The checksum
-/// covers the learner's JSON as serde_json writes it back from the file (key order sorted), so
-/// it is checked on exactly what is parsed.
-pub fn encode_state(learner: &Learner, scenario_fingerprint: u64) -> String {
-    let state = serde_json::to_value(learner).expect("the learner serializes");
+/// `learner-state.json`: the training's state, with its tuner, the fingerprint of the scenario it
+/// learned under and a checksum of the state, so a resume refuses a foreign or damaged file. The
+/// checksum covers the state's JSON as serde_json writes it back from the file (key order
+/// sorted), so it is checked on exactly what is parsed.
+pub fn encode_state(training: &Training, scenario_fingerprint: u64) -> String {
+    let state: serde_json::Value = serde_json::from_str(&training.state()).expect("the state is JSON");
     let canonical = serde_json::to_string(&state).expect("JSON serializes");
     let envelope = serde_json::json!({
         "format": STATE_FORMAT,
+        "tuner": training.tuner().name(),
         "scenario_fingerprint": format!("{scenario_fingerprint:016x}"),
         "checksum": format!("{:016x}", rlilc_contract::checksum::fnv1a64(canonical.as_bytes())),
         "state": state,
@@ -40,7 +43,7 @@ pub fn decode_state(
     rl: &rlilc_contract::config::Rl,
     scenario_fingerprint: u64,
     path: &Path,
-) -> Result<Learner, String> {
+) -> Result<Training, String> {
     let file = path.display();
     let value: serde_json::Value =
         serde_json::from_str(text).map_err(|e| format!("{file} is not a learner state (not JSON: {e})"))?;
@@ -54,7 +57,8 @@ pub fn decode_state(
     if value["checksum"] != format!("{:016x}", rlilc_contract::checksum::fnv1a64(canonical.as_bytes())) {
         return Err(format!("{file} is damaged (checksum mismatch); remove it to train afresh"));
     }
-    Learner::from_json(&canonical, rl).map_err(|e| format!("{file}: {e}"))
+    let tuner = value["tuner"].as_str().unwrap_or("(none)");
+    Training::restore(tuner, &canonical, rl).map_err(|e| format!("{file}: {e}"))
 }
 
 /// `q-table.csv`: one row per grid point, `kp,kd,q_<dkp>_<dkd>` for the 9 actions.
@@ -69,26 +73,56 @@ pub fn q_table_csv(learner: &Learner) -> anyhow::Result<String> {
     table.write(grid.points())
 }
 
-/// `evaluations.csv`: one row per action taken, in order: episode, action, the gains it led to,
-/// reward, diverged, cached (evaluation reused), where a live evaluation flew (vehicle and the
-/// run's iteration it started at; empty in the twin), then E_k and tau_k for each of
-/// `iterations` (empty past a diverged run's last).
-pub fn evaluations_csv(learner: &Learner, iterations: u32) -> anyhow::Result<String> {
-    type Row<'a> = (&'a Step, &'a Evaluation);
-    let mut table = Table::new()
-        .column("episode", |(s, _): &Row| s.episode.to_string())
-        .column("action", |(s, _): &Row| s.action.to_string())
-        .column("kp", |(_, e): &Row| format!("{:.6}", e.kp))
-        .column("kd", |(_, e): &Row| format!("{:.6}", e.kd))
-        .column("reward", |(s, _): &Row| s.reward.to_string())
-        .column("diverged", |(_, e): &Row| u8::from(e.diverged).to_string())
-        .column("cached", |(s, _): &Row| u8::from(s.cached).to_string())
-        .column("vehicle", |(_, e): &Row| e.flown.as_ref().map(|f| f.vehicle.clone()).unwrap_or_default())
-        .column("flown_from_iteration", |(_, e): &Row| {
+/// One row of `evaluations.csv`: the cells that say where in the training it was, its reward
+/// and its evaluation.
+type EvaluationRow<'a> = (Vec<String>, f64, &'a Evaluation);
+
+/// `evaluations.csv`. Q-learning: one row per action taken, in order, led by its episode, action
+/// and whether its evaluation was reused (`cached`); the Bayesian search: one row per evaluation
+/// in the order flown, led by its index. Then the gains, reward, diverged, where a live
+/// evaluation flew (vehicle and the run's iteration it started at; empty in the twin), and E_k
+/// and tau_k for each of `iterations` (empty past a diverged run's last).
+pub fn evaluations_csv(training: &Training, iterations: u32) -> anyhow::Result<String> {
+    let (lead, rows): (&[&str], Vec<EvaluationRow>) = match training {
+        Training::QLearning(learner) => {
+            let rows = learner.steps().iter().map(|step: &Step| {
+                let scored = learner.cache().get(&step.to).with_context(|| {
+                    format!("episode {} action {}: its evaluation is missing", step.episode, step.action)
+                })?;
+                let lead = vec![
+                    step.episode.to_string(),
+                    step.action.to_string(),
+                    u8::from(step.cached).to_string(),
+                ];
+                Ok((lead, step.reward, &scored.evaluation))
+            });
+            (&["episode", "action", "cached"], rows.collect::<anyhow::Result<_>>()?)
+        }
+        Training::Bayes(search) => {
+            let rows = search.history().iter().enumerate();
+            (
+                &["evaluation"],
+                rows.map(|(k, (_, s))| (vec![k.to_string()], s.reward, &s.evaluation)).collect(),
+            )
+        }
+    };
+    let mut table = Table::new();
+    for (c, header) in lead.iter().enumerate() {
+        table = table.column(*header, move |(cells, _, _): &EvaluationRow| cells[c].clone());
+    }
+    table = table
+        .column("kp", |(_, _, e): &EvaluationRow| format!("{:.6}", e.kp))
+        .column("kd", |(_, _, e): &EvaluationRow| format!("{:.6}", e.kd))
+        .column("reward", |(_, r, _): &EvaluationRow| r.to_string())
+        .column("diverged", |(_, _, e): &EvaluationRow| u8::from(e.diverged).to_string())
+        .column("vehicle", |(_, _, e): &EvaluationRow| {
+            e.flown.as_ref().map(|f| f.vehicle.clone()).unwrap_or_default()
+        })
+        .column("flown_from_iteration", |(_, _, e): &EvaluationRow| {
             e.flown.as_ref().map(|f| f.from_iteration.to_string()).unwrap_or_default()
         });
     let padded = |values: fn(&Evaluation) -> &[f64], k: usize| {
-        move |(_, e): &Row| values(e).get(k).map(f64::to_string).unwrap_or_default()
+        move |(_, _, e): &EvaluationRow| values(e).get(k).map(f64::to_string).unwrap_or_default()
     };
     for k in 0..iterations as usize {
         table = table.column(format!("error_{k}_m_s"), padded(|e| &e.errors, k));
@@ -96,20 +130,14 @@ pub fn evaluations_csv(learner: &Learner, iterations: u32) -> anyhow::Result<Str
     for k in 0..iterations as usize {
         table = table.column(format!("settling_{k}_s"), padded(|e| &e.settling, k));
     }
-    let rows = learner.steps().iter().map(|step| {
-        let scored = learner.cache().get(&step.to).with_context(|| {
-            format!("episode {} action {}: its evaluation is missing", step.episode, step.action)
-        })?;
-        Ok((step, &scored.evaluation))
-    });
-    table.write(rows.collect::<anyhow::Result<Vec<Row>>>()?)
+    table.write(rows)
 }
 
 /// `grid.csv`: every evaluated grid point: gains, reward, diverged, last, smallest and first
 /// E_k (the header is [`GridRow`]'s field names).
-pub fn grid_csv(learner: &Learner) -> anyhow::Result<String> {
+pub fn grid_csv<'a>(scored: impl IntoIterator<Item = &'a Scored>) -> anyhow::Result<String> {
     let mut writer = csv::Writer::from_writer(Vec::new());
-    for scored in learner.cache().values() {
+    for scored in scored {
         let e = &scored.evaluation;
         writer.serialize(GridRow {
             kp: e.kp,
@@ -205,12 +233,13 @@ mod tests {
         while !learner.done() {
             learner.run_episode(&mut Short, 1).unwrap();
         }
-        let evaluations = evaluations_csv(&learner, 3).unwrap();
+        let training = Training::QLearning(learner.clone());
+        let evaluations = evaluations_csv(&training, 3).unwrap();
         let mut lines = evaluations.lines();
         assert_eq!(
             lines.next(),
             Some(
-                "episode,action,kp,kd,reward,diverged,cached,vehicle,flown_from_iteration,\
+                "episode,action,cached,kp,kd,reward,diverged,vehicle,flown_from_iteration,\
                  error_0_m_s,error_1_m_s,error_2_m_s,settling_0_s,settling_1_s,settling_2_s"
             )
         );
@@ -218,12 +247,23 @@ mod tests {
         assert_eq!(rows.len(), learner.steps().len());
         assert!(rows.iter().all(|r| r.len() == 15
             && (r[7], r[8]) == ("quad0", "4")
-            && r[2].split('.').nth(1).unwrap().len() == 6));
-        let diverged = rows.iter().find(|r| r[5] == "1").expect("a diverged evaluation");
+            && r[3].split('.').nth(1).unwrap().len() == 6));
+        let diverged = rows.iter().find(|r| r[6] == "1").expect("a diverged evaluation");
         assert_eq!((diverged[9], diverged[10], diverged[11]), ("1", "", ""));
         assert_eq!((diverged[12], diverged[13], diverged[14]), ("60", "", ""));
-        let flown = rows.iter().find(|r| r[5] == "0").expect("a full evaluation");
+        let flown = rows.iter().find(|r| r[6] == "0").expect("a full evaluation");
         assert_eq!(&flown[9..], ["1", "0.5", "0.3333333333333333", "60", "60", "60"]);
+
+        let mut search = crate::bayes::BayesSearch::new(&Rl { budget: 8, ..rl.clone() });
+        while !search.done() {
+            search.run_round(&mut Short, 1).unwrap();
+        }
+        let evaluations = evaluations_csv(&Training::Bayes(search), 3).unwrap();
+        let mut lines = evaluations.lines();
+        assert!(lines.next().unwrap().starts_with("evaluation,kp,kd,reward,diverged,vehicle,"));
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), 8);
+        assert!(rows.iter().enumerate().all(|(k, r)| r.len() == 13 && r[0] == k.to_string()));
 
         let q = q_table_csv(&learner).unwrap();
         let mut lines = q.lines();
@@ -247,11 +287,12 @@ mod tests {
     #[test]
     fn the_state_file_round_trips_and_refuses_foreign_or_damaged_files() {
         let rl = Rl::default();
-        let learner = Learner::new(&rl, 7);
+        let rl = Rl { tuner: rlilc_contract::config::Tuner::QLearning, ..rl };
+        let learner = Training::new(&rl, 7);
         let path = Path::new("learner-state.json");
         let text = encode_state(&learner, 42);
         let back = decode_state(&text, &rl, 42, path).unwrap();
-        assert_eq!(back.to_json(), learner.to_json());
+        assert_eq!(back, learner);
         assert!(decode_state(&text, &rl, 43, path).unwrap_err().contains("another scenario"));
         // Damage inside the learner's part: one digit of the exploration generator changed.
         let at = text.find("\"rng\"").expect("the generator is saved");

@@ -3,26 +3,32 @@
 //! running controller.
 
 use crate::env::{Environment, TwinEnv};
+use crate::grid::Point;
 use crate::live::{self, LiveEnv};
 use crate::output;
 use crate::progress::Progress;
-use crate::qlearning::Learner;
+use crate::qlearning::{Scored, best_of, iterations_flown};
+use crate::tuner::{self, Training};
 use anyhow::{Context, Result};
 use rlilc_contract::cli::{Argv, EXIT_FAILURE, ProcessArgs};
-use rlilc_contract::config::Scenario;
+use rlilc_contract::config::{Scenario, Tuner};
 use rlilc_contract::gains_file::{GridOptimum, LearnedGains};
 use rlilc_contract::log_line;
 use rlilc_contract::services::{Endpoint, IpcContext, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wire::LearnerProgress;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// The learner: Q-learning of the ILC gains (K_P, K_D), paper Table 2.
+/// The learner: tunes the ILC gains (K_P, K_D) on flown evaluations, by Bayesian optimisation
+/// (`[rl] tuner = "bayes"`, the default: `rl.budget` evaluations) or the paper's Q-learning
+/// (`tuner = "q-learning"`, paper Table 2).
 ///
-/// Writes into --out: learner-state.json (after every episode; --resume continues from it),
-/// q-table.csv, evaluations.csv, grid.csv (with the grid search) and learned-gains.toml, which
-/// `rlilc compare` and `rlilc controller --gains` read.
+/// Writes into --out: learner-state.json (after every episode or round; --resume continues from
+/// it), evaluations.csv, grid.csv (every evaluated pair; all of the grid with --grid-search),
+/// q-table.csv (Q-learning) and learned-gains.toml, which `rlilc compare` and `rlilc controller
+/// --gains` read.
 #[derive(Debug, clap::Parser)]
 #[command(name = "rlilc-learner", version, about, long_about)]
 pub struct LearnerArgs {
@@ -48,9 +54,11 @@ pub struct LearnerArgs {
     #[arg(long)]
     pub deploy: bool,
 
-    /// Skip the fixed-gain grid search the learned gains are compared with.
+    /// After training, also evaluate every point of the grid (1,681 evaluations by default), to
+    /// measure the learned gains against the fixed-gain optimum. Off by default: on a real
+    /// vehicle it is days of flying.
     #[arg(long)]
-    pub no_grid_search: bool,
+    pub grid_search: bool,
 
     /// Evaluations run at once (twin). Default: the number of CPUs.
     #[arg(long, value_name = "N")]
@@ -65,14 +73,14 @@ impl LearnerArgs {
     /// The command line that parses back into these options (the launcher starts the learner
     /// with it).
     pub fn to_args(&self) -> Vec<std::ffi::OsString> {
-        let Self { common, env, out, resume, deploy, no_grid_search, threads, evaluate } = self;
+        let Self { common, env, out, resume, deploy, grid_search, threads, evaluate } = self;
         Argv::of::<Self>()
             .common(common)
             .choice("env", Some(*env))
             .value("out", out.as_ref())
             .flag("resume", *resume)
             .flag("deploy", *deploy)
-            .flag("no_grid_search", *no_grid_search)
+            .flag("grid_search", *grid_search)
             .value("threads", threads.map(|n| n.to_string()))
             // `{:?}` writes the shortest digits that read back as the same f64.
             .value("evaluate", evaluate.map(|(kp, kd)| format!("{kp:?},{kd:?}")))
@@ -118,10 +126,10 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
     let scenario = &scenarios[0];
     let threads =
         args.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let flying = evaluating_vehicles(&vehicles, &scenarios);
     let (mut env, parallel): (Box<dyn Environment>, usize) = match args.env {
         LearnerEnv::Twin => (Box::new(TwinEnv::new(scenario, threads)), threads),
         LearnerEnv::Live => {
-            let flying = evaluating_vehicles(&vehicles, &scenarios);
             if flying.len() < vehicles.len() {
                 log_line!(
                     "[learner] evaluating on {} of {} vehicles: the others differ from {} in more than the seed, so their evaluations would not be its",
@@ -146,31 +154,33 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
     let state_path = out.join("learner-state.json");
     let rl = &scenario.rl;
     let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
-    let mut learner = if args.resume && state_path.exists() {
+    let mut training = if args.resume && state_path.exists() {
         let json =
             std::fs::read_to_string(&state_path).with_context(|| format!("read {}", state_path.display()))?;
-        let learner = output::decode_state(&json, rl, fingerprint, &state_path)
+        let training = output::decode_state(&json, rl, fingerprint, &state_path)
             .map_err(anyhow::Error::msg)
             .context("resume")?;
-        log_line!("[learner] resuming from {} at episode {}", state_path.display(), learner.episode());
-        learner
+        let at = training.progress(rl);
+        log_line!("[learner] resuming from {} at {} {}", state_path.display(), at.unit, at.done);
+        training
     } else {
-        Learner::new(rl, scenario.seed)
+        Training::new(rl, scenario.seed)
     };
 
     // Progress goes on the pipeline's bus too (the recorder logs it, `rlilc report` plots it).
     let node = endpoint.node("learner")?;
     let services = Services::open(&node, endpoint)?;
     let progress_pub = services.learner_progress.publisher()?;
-    let publish = |learner: &Learner, kp: f64, kd: f64, reward: f64, done: bool| -> Result<()> {
-        let (best_p, best_r) = learner.best().unwrap_or((learner.start(), f64::NAN));
-        let (best_kp, best_kd) = learner.grid().gains(best_p);
+    let publish = |training: &Training, kp: f64, kd: f64, reward: f64, done: bool| -> Result<()> {
+        let (best_p, best_r) = training.best().unwrap_or((training.start(), f64::NAN));
+        let (best_kp, best_kd) = training.grid().gains(best_p);
+        let at = training.progress(rl);
         progress_pub
             .send_copy(LearnerProgress {
-                episode: learner.episode(),
-                episodes: rl.episodes,
-                actions: learner.steps().len() as u64,
-                evaluations: learner.evaluations(),
+                episode: at.done.min(u32::MAX as u64) as u32,
+                episodes: at.total.min(u32::MAX as u64) as u32,
+                actions: training.actions(),
+                evaluations: training.evaluations(),
                 kp,
                 kd,
                 reward,
@@ -184,96 +194,161 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
         Ok(())
     };
 
+    let plan = match rl.tuner {
+        Tuner::QLearning => format!(
+            "Q-learning, {} episodes x {} actions over a grid {}x{}",
+            rl.episodes,
+            rl.actions_per_episode,
+            training.grid().shape().0,
+            training.grid().shape().1
+        ),
+        Tuner::Bayes => format!(
+            "Bayesian optimisation, {} evaluations over a grid {}x{}",
+            rl.budget,
+            training.grid().shape().0,
+            training.grid().shape().1
+        ),
+    };
     log_line!(
-        "[learner] {} environment ({parallel} at once): {} episodes x {} actions, {} iterations per evaluation, {} reward, grid {}x{} from ({}, {})",
+        "[learner] {} environment ({parallel} at once): {plan}, {} iterations per evaluation ({} s of flight each), {} reward, from ({}, {})",
         env.name(),
-        rl.episodes,
-        rl.actions_per_episode,
         rl.iterations_per_evaluation,
-        match rl.reward {
-            rlilc_contract::config::RewardKind::Paper => "paper",
-            rlilc_contract::config::RewardKind::Bounded => "bounded",
-            rlilc_contract::config::RewardKind::Outcome => "outcome",
-        },
-        learner.grid().shape().0,
-        learner.grid().shape().1,
+        rl.iterations_per_evaluation as f64 * scenario.trajectory.duration_s,
+        rl.reward.name(),
         rl.start_kp,
         rl.start_kd
     );
-    let mut progress = Progress::new(learner.episode(), rl.episodes);
-    while !learner.done() {
+    let at = training.progress(rl);
+    let mut progress = Progress::new(at.done, at.total, at.unit);
+    while !training.done() {
         if signals::stop_requested() {
-            // Stopped as asked, with every finished episode saved: not a failure.
+            // Stopped as asked, with every finished part saved: not a failure.
+            let at = training.progress(rl);
             log_line!(
-                "[learner] stopped on {} at episode {}; {} --resume continues from there",
+                "[learner] stopped on {} at {} {}; {} --resume continues from there",
                 signals::describe(),
-                learner.episode(),
+                at.unit,
+                at.done,
                 state_path.display()
             );
             return Ok(());
         }
-        let before = learner.steps().len();
-        learner.run_episode(env.as_mut(), parallel)?;
-        output::write_atomic(&state_path, &output::encode_state(&learner, fingerprint))
+        let before = training.history().len();
+        let actions_before = match &training {
+            Training::QLearning(l) => l.steps().len(),
+            Training::Bayes(_) => 0,
+        };
+        // Q-learning's result is the same however many evaluations fly at once; the Bayesian
+        // search's rounds are one pair per vehicle that evaluates, in the twin as live, so that
+        // the twin learns what the fleet would, whatever the CPU count.
+        let at_once = match &training {
+            Training::QLearning(_) => parallel,
+            Training::Bayes(_) => flying.len(),
+        };
+        training.step(env.as_mut(), at_once)?;
+        output::write_atomic(&state_path, &output::encode_state(&training, fingerprint))
             .with_context(|| format!("save {}", state_path.display()))?;
-        // One progress message per action, so the recording holds every evaluated pair (the
-        // paper's scatter); sent after the episode, which keeps publishing out of its loop.
-        for step in &learner.steps()[before..] {
-            let (kp, kd) = learner.grid().gains(step.to);
-            publish(&learner, kp, kd, step.reward, false)?;
+        // One progress message per action (Q-learning) or evaluation, so the recording holds
+        // every evaluated pair (the paper's scatter); sent after the part, which keeps publishing
+        // out of its loop.
+        match &training {
+            Training::QLearning(l) => {
+                for step in &l.steps()[actions_before..] {
+                    let (kp, kd) = l.grid().gains(step.to);
+                    publish(&training, kp, kd, step.reward, false)?;
+                }
+            }
+            Training::Bayes(_) => {
+                for (p, scored) in &training.history()[before..] {
+                    let (kp, kd) = training.grid().gains(*p);
+                    publish(&training, kp, kd, scored.reward, false)?;
+                }
+            }
         }
-        let best = learner.best().map(|(p, r)| {
-            let (kp, kd) = learner.grid().gains(p);
+        let best = training.best().map(|(p, r)| {
+            let (kp, kd) = training.grid().gains(p);
             (kp, kd, r)
         });
-        progress.update(learner.episode(), learner.evaluations(), best);
+        let at = training.progress(rl);
+        progress.update(at.done, training.evaluations(), best, flight_time_s(&training, scenario));
     }
 
-    // The learned gains are the best-rewarded pair the training evaluated: the top of the
-    // paper's scatter of "high-value parameters". What the greedy policy alone recommends is
-    // reported beside them.
-    let (learned, reward) = learner.best().expect("training took at least one action");
-    let (kp, kd) = learner.grid().gains(learned);
-    let (greedy, greedy_reward) = learner.greedy_result(env.as_mut())?;
-    let (greedy_kp, greedy_kd) = learner.grid().gains(greedy);
-    let paper = learner.grid().nearest(rl.start_kp, rl.start_kd);
-    let grid_optimum = if args.no_grid_search {
-        None
+    // The learned gains are the best-rewarded pair the training evaluated, the start among them
+    // (so never below it): for Q-learning the top of the paper's scatter of "high-value
+    // parameters"; what its greedy policy alone recommends is reported beside them.
+    let (learned, reward) = training.best().context("training evaluated nothing")?;
+    let (kp, kd) = training.grid().gains(learned);
+    let start = training.start();
+    let start_reward = training.history().iter().find(|(p, _)| *p == start).map(|(_, s)| s.reward);
+    if let Training::QLearning(l) = &mut training {
+        let (greedy, greedy_reward) = l.greedy_result(env.as_mut())?;
+        let (greedy_kp, greedy_kd) = l.grid().gains(greedy);
+        log_line!(
+            "[learner] the greedy policy alone recommends ({greedy_kp:.2}, {greedy_kd:.2}), reward {greedy_reward:.3}"
+        );
+    }
+    let grid = if args.grid_search {
+        log_line!("[learner] grid search over {} points for comparison", training.grid().len());
+        Some(training.grid_search(rl, env.as_mut(), threads * 8)?)
     } else {
-        log_line!("[learner] grid search over {} points for comparison", learner.grid().len());
-        let (best, best_reward) = learner.grid_search(env.as_mut(), threads * 8)?;
-        let (gkp, gkd) = learner.grid().gains(best);
-        Some(GridOptimum { kp: gkp, kd: gkd, reward: best_reward, points: learner.grid().len() as u64 })
+        None
     };
+    let grid_optimum = grid.as_ref().map(|grid| {
+        let (best, best_reward) =
+            best_of(grid.iter().map(|(p, s)| (*p, s.reward))).expect("the grid has points");
+        let (gkp, gkd) = training.grid().gains(best);
+        GridOptimum { kp: gkp, kd: gkd, reward: best_reward, points: grid.len() as u64 }
+    });
+    // "Reached the best": within 5 % of the lowest final error known, the grid's if it ran.
+    let history = training.history();
+    let known = grid.as_ref().map_or_else(
+        || history.iter().filter_map(|(_, s)| tuner::final_error(s)).collect::<Vec<_>>(),
+        |g| g.values().filter_map(tuner::final_error).collect(),
+    );
+    let lowest = known.into_iter().fold(f64::INFINITY, f64::min);
+    let reached = tuner::evaluations_to_reach(history.iter().map(|(_, s)| *s), lowest);
+    let flights = iterations_flown(history.iter().map(|(_, s)| *s));
+    drop(history);
     let gains = LearnedGains {
         kp,
         kd,
         mode: scenario.ilc.mode,
         reward,
-        source: "q-learning: best-rewarded pair evaluated in training".into(),
+        source: format!("{}: best-rewarded pair evaluated in training", rl.tuner.name()),
         seed: scenario.seed,
-        evaluations: learner.evaluations(),
-        actions: learner.steps().len() as u64,
+        evaluations: training.evaluations(),
+        actions: training.actions(),
+        flights,
+        reached_best_after: reached,
         grid_optimum: grid_optimum.clone(),
     };
-    write_results(&out, &learner, &gains, rl.iterations_per_evaluation)?;
-    publish(&learner, kp, kd, reward, true)?;
+    write_results(&out, &training, grid.as_ref(), &gains, rl.iterations_per_evaluation)?;
+    publish(&training, kp, kd, reward, true)?;
 
-    let paper_reward = learner.cache().get(&paper).map(|s| s.reward);
     log_line!(
-        "[learner] learned ({kp:.2}, {kd:.2}), reward {reward:.3}, after {} actions and {} distinct evaluations",
-        learner.steps().len(),
-        learner.evaluations()
+        "[learner] learned ({kp:.2}, {kd:.2}), reward {reward:.3}, after {} distinct evaluations ({flights} iterations, {:.1} h of flight)",
+        training.evaluations(),
+        flight_time_s(&training, scenario) / 3600.0
     );
-    log_line!(
-        "[learner] the greedy policy alone recommends ({greedy_kp:.2}, {greedy_kd:.2}), reward {greedy_reward:.3}"
-    );
-    if let Some(r) = paper_reward {
+    if let Some(r) = start_reward {
         log_line!("[learner] the start ({}, {}) scores {r:.3}", rl.start_kp, rl.start_kd);
+    }
+    let whose = if grid.is_some() { "the grid search's" } else { "the training's" };
+    match reached {
+        Some(n) => {
+            let iterations = iterations_flown(training.history().iter().take(n as usize).map(|(_, s)| *s));
+            log_line!(
+                "[learner] within 5 % of {whose} lowest final error ({lowest:.4} m s) after {n} evaluations ({:.1} h of flight)",
+                iterations as f64 * scenario.trajectory.duration_s / 3600.0
+            )
+        }
+        None => log_line!(
+            "[learner] no evaluation came within 5 % of {whose} lowest final error ({lowest:.4} m s)"
+        ),
     }
     if let Some(g) = &grid_optimum {
         log_line!(
-            "[learner] grid-search optimum ({:.2}, {:.2}) scores {:.3} over {} evaluations; Q-learning reached {:.0} % of it",
+            "[learner] grid-search optimum ({:.2}, {:.2}) scores {:.3} over {} evaluations; the learner reached {:.0} % of it",
             g.kp,
             g.kd,
             g.reward,
@@ -310,12 +385,31 @@ fn evaluating_vehicles(vehicles: &[Endpoint], scenarios: &[Scenario]) -> Vec<End
     vehicles.iter().zip(scenarios).filter(|(_, s)| same(s)).map(|(v, _)| v.clone()).collect()
 }
 
-fn write_results(out: &Path, learner: &Learner, gains: &LearnedGains, iterations: u32) -> Result<()> {
-    let files = [
-        ("q-table.csv", output::q_table_csv(learner)?),
-        ("evaluations.csv", output::evaluations_csv(learner, iterations)?),
-        ("grid.csv", output::grid_csv(learner)?),
-    ];
+/// Seconds of flight the training's evaluations took.
+fn flight_time_s(training: &Training, scenario: &Scenario) -> f64 {
+    let iterations = iterations_flown(training.history().iter().map(|(_, s)| *s));
+    iterations as f64 * scenario.trajectory.duration_s
+}
+
+/// evaluations.csv, grid.csv (the grid search's points, or else the training's), q-table.csv
+/// (Q-learning) and the learned gains.
+fn write_results(
+    out: &Path,
+    training: &Training,
+    grid: Option<&BTreeMap<Point, Scored>>,
+    gains: &LearnedGains,
+    iterations: u32,
+) -> Result<()> {
+    let history = training.history();
+    let grid_csv = match grid {
+        Some(g) => output::grid_csv(g.values())?,
+        None => output::grid_csv(history.iter().map(|(_, s)| *s))?,
+    };
+    let mut files =
+        vec![("evaluations.csv", output::evaluations_csv(training, iterations)?), ("grid.csv", grid_csv)];
+    if let Training::QLearning(l) = training {
+        files.push(("q-table.csv", output::q_table_csv(l)?));
+    }
     for (name, text) in files {
         let path = out.join(name);
         output::write_atomic(&path, &text).with_context(|| format!("write {}", path.display()))?;
@@ -361,7 +455,7 @@ mod argv_tests {
                 "o",
                 "--resume",
                 "--deploy",
-                "--no-grid-search",
+                "--grid-search",
                 "--threads",
                 "3",
                 "--evaluate",

@@ -26,6 +26,32 @@ pub struct Scored {
     pub reward: f64,
 }
 
+impl Scored {
+    /// `evaluation` with its reward under `rl` (the divergence penalty if it diverged).
+    pub fn of(rl: &Rl, evaluation: Evaluation) -> Self {
+        let reward = if evaluation.diverged {
+            rl.divergence_penalty
+        } else {
+            reward::reward(rl, &evaluation.errors, &evaluation.settling)
+        };
+        Self { evaluation, reward }
+    }
+}
+
+/// The highest reward of `rewarded` and where (the first on ties, so an earlier point, such as the
+/// start, keeps its place against a later one that only equals it).
+pub fn best_of(rewarded: impl IntoIterator<Item = (Point, f64)>) -> Option<(Point, f64)> {
+    rewarded.into_iter().fold(None, |best, (p, r)| match best {
+        Some((_, b)) if b >= r => best,
+        _ => Some((p, r)),
+    })
+}
+
+/// Iterations the evaluations flew: what they cost in flights.
+pub fn iterations_flown<'a>(scored: impl IntoIterator<Item = &'a Scored>) -> u64 {
+    scored.into_iter().map(|s| s.evaluation.errors.len() as u64).sum()
+}
+
 /// One action taken during training.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Step {
@@ -62,7 +88,7 @@ pub struct Learner {
     evaluations: u64,
 }
 
-fn default_grid() -> Grid {
+pub(crate) fn default_grid() -> Grid {
     Grid::new(&Rl::default())
 }
 
@@ -146,12 +172,11 @@ impl Learner {
         self.grid.nearest(self.rl.start_kp, self.rl.start_kd)
     }
 
-    /// The best reward seen in training, and where.
+    /// The best reward seen in training, and where: the start (evaluated before the first
+    /// action, so the result is never below it; it wins ties) and every state an action led to.
     pub fn best(&self) -> Option<(Point, f64)> {
-        self.steps.iter().map(|s| (s.to, s.reward)).fold(None, |best, (p, r)| match best {
-            Some((_, b)) if b >= r => best,
-            _ => Some((p, r)),
-        })
+        let start = self.cache.get(&self.start()).map(|s| (self.start(), s.reward));
+        best_of(start.into_iter().chain(self.steps.iter().map(|s| (s.to, s.reward))))
     }
 
     /// epsilon-greedy action at `s`, drawing from `rng`. Ties are broken at random (with the
@@ -180,12 +205,7 @@ impl Learner {
         let gains: Vec<(f64, f64)> = missing.iter().map(|&p| self.grid.gains(p)).collect();
         let evaluations = env.evaluate(&gains)?;
         for (p, evaluation) in missing.into_iter().zip(evaluations) {
-            let reward = if evaluation.diverged {
-                self.rl.divergence_penalty
-            } else {
-                reward::reward(&self.rl, &evaluation.errors, &evaluation.settling)
-            };
-            self.cache.insert(p, Scored { evaluation, reward });
+            self.cache.insert(p, Scored::of(&self.rl, evaluation));
             self.evaluations += 1;
         }
         Ok(())
@@ -195,6 +215,8 @@ impl Learner {
     pub fn run_episode(&mut self, env: &mut dyn Environment, parallel: usize) -> anyhow::Result<()> {
         let episode = self.episode;
         let mut s = self.start();
+        // The start is what the learner must beat: scored before the first action.
+        self.ensure(env, &[s])?;
         let mut action = 0u32;
         'episode: while action < self.rl.actions_per_episode {
             // Plan ahead with a copy of the generator: the steps whose rows no earlier planned
@@ -278,14 +300,7 @@ impl Learner {
         for chunk in points.chunks(batch.max(1)) {
             self.ensure_uncounted(env, chunk)?;
         }
-        let best =
-            points.iter().map(|p| (*p, self.cache[p].reward)).fold(None::<(Point, f64)>, |best, (p, r)| {
-                match best {
-                    Some((_, b)) if b >= r => best,
-                    _ => Some((p, r)),
-                }
-            });
-        Ok(best.expect("the grid has points"))
+        Ok(best_of(points.iter().map(|p| (*p, self.cache[p].reward))).expect("the grid has points"))
     }
 
     /// Like `ensure`, but evaluations for the grid search do not count as the learner's.
@@ -326,29 +341,7 @@ fn greedy(q: &[f64; 9]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A cheap synthetic environment with a known optimum at (1.0, 0.2): the errors shrink the
-    /// faster the closer the gains are to it, and gains above K_P = 1.8 diverge.
-    struct Bowl {
-        calls: usize,
-    }
-
-    impl Environment for Bowl {
-        fn evaluate(&mut self, gains: &[(f64, f64)]) -> anyhow::Result<Vec<Evaluation>> {
-            self.calls += gains.len();
-            Ok(gains
-                .iter()
-                .map(|&(kp, kd)| {
-                    let rate = 0.2 + ((kp - 1.0).powi(2) + (kd - 0.2).powi(2)).min(0.75);
-                    let errors: Vec<f64> = (0..5).map(|k| 10.0 * rate.powi(k)).collect();
-                    Evaluation { kp, kd, settling: vec![60.0; 5], diverged: kp > 1.8, errors, flown: None }
-                })
-                .collect())
-        }
-        fn name(&self) -> &'static str {
-            "bowl"
-        }
-    }
+    use crate::test_env::Bowl;
 
     fn small_rl() -> Rl {
         Rl { episodes: 30, actions_per_episode: 25, ..Rl::default() }

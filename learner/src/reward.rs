@@ -1,15 +1,20 @@
 //! The rewards of an evaluation (an ILC run from zero feedforward), from its per-iteration total
-//! errors E_k and settling times tau_k: the two of `SPEC.md` section 7, and `outcome`, which
-//! scores what a user of the learned gains gets (`docs/LEARNING.md`):
+//! errors E_k and settling times tau_k: the two of `SPEC.md` section 7, and two that score what a
+//! user of the learned gains gets (`docs/LEARNING.md`):
 //!
 //! ```text
-//! R = w_p [ log10(E_0 / E_last) + mean_{k >= 1} log10(E_0 / E_k) ]   (each log10 clipped to [-3, 6])
+//! final:   R = w_p log10(E_0 / E_last)                         (each log10 clipped to [-3, 6])
+//! outcome: R = w_p [ log10(E_0 / E_last) + mean_{k >= 1} log10(E_0 / E_k) ]
 //! ```
 //!
-//! The first term is the final reduction; the second is the area under the convergence curve,
-//! which is larger the sooner the error falls. A ratio-based reward (paper, bounded) pays for
-//! steady relative improvement, and so prefers gains that improve slowly over gains that get
-//! to the floor at once; this one cannot: a run at the floor from iteration 1 scores highest.
+//! `final` asks for the error the learning ends at, the number a user flies with; E_0 is the
+//! feedback-only iteration, the same for every gain pair of a training (its noise is the
+//! evaluation's), so it ranks gains by their last error alone. `outcome` adds the area under the
+//! convergence curve, which is larger the sooner the error falls: over a short evaluation it
+//! prefers a law that gets low fast to one that ends lower (on the circle with three times the
+//! model's inertia, (1, 0) is lowest at iteration 1 and 3.4 times (1, 0.05) at iteration 19). A
+//! ratio-based reward (paper, bounded) pays for steady relative improvement, and so prefers gains
+//! that improve slowly over gains that get to the floor at once.
 //!
 //! Both are built on the same two ratios, with their edge cases defined once here:
 //! - error ratio E_{k+1} / E_k: 1 when both are 0 (nothing changed), 2 when E_k = 0 and E_{k+1} > 0;
@@ -65,8 +70,10 @@ fn sgn(x: f64) -> f64 {
 /// for k = 0..Iter-1.
 pub fn reward(rl: &Rl, errors: &[f64], settling: &[f64]) -> f64 {
     assert_eq!(errors.len(), settling.len());
-    if rl.reward == RewardKind::Outcome {
-        return rl.precision_weight * outcome(errors);
+    match rl.reward {
+        RewardKind::Outcome => return rl.precision_weight * outcome(errors),
+        RewardKind::Final => return rl.precision_weight * final_reduction(errors),
+        RewardKind::Paper | RewardKind::Bounded => {}
     }
     let mut total = 0.0;
     for k in 1..errors.len() {
@@ -81,20 +88,34 @@ pub fn reward(rl: &Rl, errors: &[f64], settling: &[f64]) -> f64 {
                 rl.precision_weight * (1.0 - q).clamp(-1.0, 1.0)
                     + rl.settling_weight * (1.0 - s).clamp(-1.0, 1.0)
             }
-            RewardKind::Outcome => unreachable!("scored above"),
+            RewardKind::Outcome | RewardKind::Final => unreachable!("scored above"),
         };
     }
     total
 }
 
+/// log10(E_0 / E_k) clipped to [-3, 6], with the ratio's edge cases (0 -> 0 is no change, x -> 0
+/// the clip's top).
+fn reduction(first: f64, e: f64) -> f64 {
+    -(error_ratio(first, e).max(1e-300)).log10().clamp(-6.0, 3.0)
+}
+
+/// The final reward's log10 reduction at the last iteration.
+fn final_reduction(errors: &[f64]) -> f64 {
+    match (errors.first(), errors.last()) {
+        (Some(&first), Some(&last)) if errors.len() > 1 => reduction(first, last),
+        _ => 0.0,
+    }
+}
+
 /// The outcome reward's bracket: the final log10 reduction plus the mean one.
 fn outcome(errors: &[f64]) -> f64 {
     let Some((&first, later)) = errors.split_first() else { return 0.0 };
-    let Some(&last) = later.last() else { return 0.0 };
-    // log10(E_0 / E_k), with the ratio's edge cases (0 -> 0 is no change, x -> 0 the clip's top).
-    let reduction = |e: f64| -(error_ratio(first, e).max(1e-300)).log10().clamp(-6.0, 3.0);
-    let mean = later.iter().map(|&e| reduction(e)).sum::<f64>() / later.len() as f64;
-    reduction(last) + mean
+    if later.is_empty() {
+        return 0.0;
+    }
+    let mean = later.iter().map(|&e| reduction(first, e)).sum::<f64>() / later.len() as f64;
+    final_reduction(errors) + mean
 }
 
 #[cfg(test)]
@@ -170,10 +191,28 @@ mod tests {
     }
 
     #[test]
+    fn final_pays_for_the_last_error_only() {
+        let r = |e: &[f64]| reward(&rl(RewardKind::Final), e, &vec![60.0; e.len()]);
+        assert_abs_diff_eq!(r(&[100.0, 10.0, 1.0]), 2.0, epsilon = 1e-12);
+        // Fast but ending higher loses to slow but ending lower: the case `outcome` gets wrong
+        // (the circle at inertia x3, (1, 0) against (1, 0.05), per-iteration errors rounded).
+        let fast = [100.0, 0.99, 0.38, 0.38, 0.38];
+        let slow = [100.0, 1.33, 0.14, 0.12, 0.12];
+        assert!(r(&slow) > r(&fast));
+        let outcome = |e: &[f64]| reward(&rl(RewardKind::Outcome), e, &vec![60.0; e.len()]);
+        let (quick, late) = ([100.0, 0.99, 0.38], [100.0, 20.0, 0.3]);
+        assert!(outcome(&quick) > outcome(&late) && r(&late) > r(&quick), "outcome pays for speed");
+        assert_eq!(r(&[3.0, 3.0]), 0.0, "nothing learned");
+        assert_eq!(r(&[3.0]), 0.0, "a single iteration learns nothing");
+        assert!(r(&[1.0, 100.0]) < 0.0);
+        assert_eq!(r(&[1.0, 0.0]), 6.0, "the clip's top");
+    }
+
+    #[test]
     fn a_ratio_that_overflows_stays_finite() {
         // 1 / 5e-324 is infinite; the paper's term of an infinite ratio would be 0 * inf = NaN.
         assert_eq!(error_ratio(5e-324, 1.0), f64::MAX);
-        for kind in [RewardKind::Paper, RewardKind::Bounded, RewardKind::Outcome] {
+        for kind in [RewardKind::Paper, RewardKind::Bounded, RewardKind::Outcome, RewardKind::Final] {
             let r = reward(&rl(kind), &[5e-324, 1.0], &[5e-324, 60.0]);
             assert!(r.is_finite(), "{kind:?}: {r}");
         }

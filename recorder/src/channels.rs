@@ -139,6 +139,11 @@ pub trait Recorded: Record {
     fn sequence_key(&self) -> Option<u64> {
         None
     }
+    /// The iteration new gains apply from, if the message announces it: the iteration in flight
+    /// when they came is abandoned without a report, so the reports may jump to this one.
+    fn gains_from_iteration(&self) -> Option<u64> {
+        None
+    }
 }
 
 impl Recorded for State {
@@ -177,6 +182,9 @@ impl Recorded for IterationReport {
 
 impl Recorded for CurrentGains {
     const TOPIC: Topic = Topic::CurrentGains;
+    fn gains_from_iteration(&self) -> Option<u64> {
+        Some(self.from_iteration.into())
+    }
 }
 
 impl Recorded for LearnerProgress {

@@ -78,6 +78,13 @@ impl Tracker {
 
     /// Notes a message (its key, if the channel has one) and says whether anything was lost.
     pub fn observe(&mut self, key: Option<u64>) -> Check {
+        self.observe_allowing(key, |_| false)
+    }
+
+    /// [`Self::observe`], where a jump forward to a key `may_jump_to` accepts is in order: the
+    /// publisher skipped the keys between on purpose (iteration reports jump over an iteration
+    /// abandoned for new gains, to the one they apply from).
+    pub fn observe_allowing(&mut self, key: Option<u64>, may_jump_to: impl Fn(u64) -> bool) -> Check {
         self.counts.messages += 1;
         let (Some(key), Some(last)) = (key, self.counts.last_key) else {
             if key.is_some() {
@@ -92,6 +99,7 @@ impl Tracker {
             GapRule::Unchecked => Check::InOrder,
             GapRule::Consecutive if key == expected => Check::InOrder,
             GapRule::NonDecreasing if key == last || key == expected => Check::InOrder,
+            _ if key > expected && may_jump_to(key) => Check::InOrder,
             _ if key > expected => Check::Gap { expected, received: key, missing: key - expected },
             _ => Check::Restart { expected, received: key },
         };
@@ -120,6 +128,20 @@ mod tests {
         let mut t = Tracker::new(rule);
         let checks = keys.iter().map(|&k| t.observe(Some(k))).collect();
         (checks, t.counts())
+    }
+
+    #[test]
+    fn a_jump_to_where_new_gains_apply_is_in_order() {
+        let mut t = Tracker::new(GapRule::Consecutive);
+        let allowed = |k: u64| k == 7;
+        let checks: Vec<Check> = [4, 5, 7, 9].iter().map(|&k| t.observe_allowing(Some(k), allowed)).collect();
+        assert_eq!(checks[..3], [Check::First, Check::InOrder, Check::InOrder]);
+        assert_eq!(
+            checks[3],
+            Check::Gap { expected: 8, received: 9, missing: 1 },
+            "only to where they apply"
+        );
+        assert_eq!((t.counts().gaps, t.counts().missing), (1, 1));
     }
 
     #[test]

@@ -156,6 +156,8 @@ impl Data {
 /// Sequence check of what is in the file (the same rules as the recorder's).
 fn file_counts(rec: &Recording) -> Result<Vec<(Topic, crate::gaps::Counts)>, ReadError> {
     let mut out = Vec::new();
+    let gains_from: std::collections::BTreeSet<u64> =
+        rec.decode::<CurrentGains>()?.iter().map(|m| m.value.from_iteration.into()).collect();
     for topic in Topic::ALL {
         let mut tracker = Tracker::new(topic.rule());
         let keys: Vec<Option<u64>> = match topic {
@@ -170,7 +172,7 @@ fn file_counts(rec: &Recording) -> Result<Vec<(Topic, crate::gaps::Counts)>, Rea
             _ => vec![None; rec.count(topic)],
         };
         for k in keys {
-            tracker.observe(k);
+            tracker.observe_allowing(k, |k| topic == Topic::IterationReport && gains_from.contains(&k));
         }
         out.push((topic, tracker.counts()));
     }

@@ -131,6 +131,9 @@ pub struct RecordingWriter<W: Write + Seek> {
     /// checked on its own: a second sender's messages (a foreign commander, a plant restarted
     /// before its predecessor left) cannot show as gaps in the first's.
     trackers: Vec<Vec<Vec<(u128, Tracker)>>>,
+    /// Per vehicle, the iterations new gains applied from ([`Recorded::gains_from_iteration`]):
+    /// its iteration reports may jump to them.
+    gains_from: Vec<std::collections::BTreeSet<u64>>,
     /// Per-channel message counter, the MCAP `sequence` of channels without their own.
     counters: Vec<[u32; Topic::ALL.len()]>,
     options: WriterOptions,
@@ -210,6 +213,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             mcap,
             channel_ids,
             trackers: vehicles.iter().map(|_| Topic::ALL.into_iter().map(|_| Vec::new()).collect()).collect(),
+            gains_from: vehicles.iter().map(|_| Default::default()).collect(),
             counters: vec![[0; Topic::ALL.len()]; vehicles.len()],
             vehicles: vehicles.iter().map(|v| v.map(str::to_string)).collect(),
             options,
@@ -250,6 +254,9 @@ impl<W: Write + Seek> RecordingWriter<W> {
         let vehicle = vehicle.min(self.vehicles.len() - 1);
         let topic = R::TOPIC;
         let key = message.sequence_key();
+        if let Some(from) = message.gains_from_iteration() {
+            self.gains_from[vehicle].insert(from);
+        }
         let check = self.observe(vehicle, topic, publisher, key);
         self.append(vehicle, log_ns, message, key)?;
         let channel = || topic.channel(self.vehicles[vehicle].as_deref());
@@ -272,8 +279,10 @@ impl<W: Write + Seek> RecordingWriter<W> {
     /// Checks `key` against the sequence of `publisher` on `vehicle`'s `topic`.
     fn observe(&mut self, vehicle: usize, topic: Topic, publisher: u128, key: Option<u64>) -> Check {
         let trackers = &mut self.trackers[vehicle][topic.index()];
+        let gains_from = &self.gains_from[vehicle];
+        let may_jump_to = |k: u64| topic == Topic::IterationReport && gains_from.contains(&k);
         if let Some((_, tracker)) = trackers.iter_mut().find(|(p, _)| *p == publisher) {
-            return tracker.observe(key);
+            return tracker.observe_allowing(key, may_jump_to);
         }
         let before = trackers.last().and_then(|(_, t)| t.counts().last_key);
         let mut tracker = Tracker::new(topic.rule());

@@ -74,6 +74,7 @@ fn total_errors(summary: &serde_json::Value) -> Vec<f64> {
 /// flies the gains, the ground's recorder records the vehicle's 100 Hz stream with 0 gaps and its
 /// live view streams it to a Foxglove client; the ground's summary is the vehicle's.
 #[test]
+#[cfg_attr(not(all(feature = "link", feature = "live")), ignore = "needs --features link,live")]
 fn the_ground_station_records_the_vehicle_over_zenoh_and_deploys_the_learned_gains() {
     let pair = Pair::new(
         "ground-deploy",
@@ -104,11 +105,11 @@ fn the_ground_station_records_the_vehicle_over_zenoh_and_deploys_the_learned_gai
     // Deployed across the link, acknowledged by the vehicle's controller.
     let has = |run: &Finished, text: &str| run.stderr.iter().any(|l| l.contains(text));
     assert!(
-        has(&ground, "[link] quad0: gains (1.0000, 0.2500) acknowledged by the vehicle's controller"),
+        has(&ground, "[link] quad0: gains (0.7500, 0.0000) acknowledged by the vehicle's controller"),
         "{both}"
     );
-    assert!(has(&ground, "[learner] deployed (1.00, 0.25)"), "{both}");
-    assert!(has(&vehicle, "[controller] gains (1.0000, 0.2500) accepted"), "{both}");
+    assert!(has(&ground, "[learner] deployed (0.75, 0.00)"), "{both}");
+    assert!(has(&vehicle, "[controller] gains (0.7500, 0.0000) accepted"), "{both}");
     assert!(has(&ground, "the vehicle's link ended with its run"), "{both}");
     assert!(!both.contains("LOST"), "{both}");
 
@@ -116,7 +117,7 @@ fn the_ground_station_records_the_vehicle_over_zenoh_and_deploys_the_learned_gai
     let (v, g) = (read_json(&vehicle_json), read_json(&ground_json));
     assert_eq!(total_errors(&v).len(), 3, "{v}");
     assert_eq!(total_errors(&g), total_errors(&v), "{both}");
-    assert_eq!(g["learned"]["kp"], 1.0, "{g}");
+    assert_eq!(g["learned"]["kp"], 0.75, "{g}");
 
     // Every state from the link's first, in order, none missing; the three reports.
     let recording = Recording::read(&pair.sandbox.dir.join("ground").join("run.mcap")).unwrap();
@@ -210,6 +211,7 @@ fn pipe(mut from: TcpStream, mut to: TcpStream) {
 /// return, the vehicle flies every iteration regardless, and the ground's recording counts the
 /// states it missed as a gap.
 #[test]
+#[cfg_attr(not(feature = "link"), ignore = "needs --features link")]
 fn a_cut_link_is_named_on_both_sides_and_its_gap_recorded_while_the_vehicle_flies_on() {
     let pair = Pair::new("ground-cut", "[trajectory]\nduration_s = 4.0\n[timing]\nclock = \"realtime\"\n");
     let vehicle_port = free_port();

@@ -121,7 +121,7 @@ fn live_evaluation_matches_the_twin_and_bad_gains_are_refused() {
     let good = evaluate("0.8,0.1");
     assert!(good.status.success(), "{}", String::from_utf8_lossy(&good.stderr));
     let live: rlilc_learner::env::Evaluation = serde_json::from_slice(&good.stdout).unwrap();
-    assert_eq!(live.errors.len(), 5);
+    assert_eq!(live.errors.len(), Scenario::default().rl.iterations_per_evaluation as usize);
 
     for (pair, reason) in [("NaN,0.1", "NaN"), ("5.0,0.0", "outside the configured bounds")] {
         let bad = evaluate(pair);
@@ -165,7 +165,7 @@ fn live_evaluation_matches_the_twin_and_bad_gains_are_refused() {
 #[test]
 fn live_learning_killed_mid_training_resumes_to_the_twins_result() {
     let sandbox = Sandbox::new("resume-live");
-    let scenario = sandbox.file("small.toml", SMALL_LEARNING);
+    let scenario = sandbox.file("small.toml", &format!("{SMALL_LEARNING}iterations_per_evaluation = 5\n"));
     let scenario = scenario.to_str().unwrap();
     let (run_dir, twin_dir) = (sandbox.dir.join("run"), sandbox.dir.join("twin"));
     let common = [
@@ -219,6 +219,87 @@ fn live_learning_killed_mid_training_resumes_to_the_twins_result() {
     }
 }
 
+/// The default tuner (Bayesian optimisation) trained live through the processes on a vehicle that
+/// is not the controller's model (three times its roll and pitch inertia, 40 ms of command
+/// delay): the plant process flies the true vehicle, the controller keeps the nominal model, and
+/// the learner deploys what the twin of that vehicle learns, evaluation for evaluation.
+#[test]
+fn live_bayesian_learning_on_a_mismatched_vehicle_deploys_the_twins_gains() {
+    let sandbox = Sandbox::new("bayes-live");
+    let scenario = sandbox.file(
+        "mismatch.toml",
+        "[trajectory]\nkind = \"circle\"\nduration_s = 4.0\n\
+         [plant]\njxx_kg_m2 = 0.05235\njyy_kg_m2 = 0.05235\ncommand_delay_s = 0.04\n\
+         [rl]\nbudget = 8\niterations_per_evaluation = 3\n",
+    );
+    let scenario = scenario.to_str().unwrap();
+    let (live_dir, twin_dir) = (sandbox.dir.join("live"), sandbox.dir.join("twin"));
+    let json = sandbox.dir.join("summary.json");
+    let run = sandbox.launch(&[
+        "--scenario",
+        scenario,
+        "--learner-env",
+        "live",
+        "--iterations",
+        "2",
+        "--no-recorder",
+        "--run-dir",
+        live_dir.to_str().unwrap(),
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert!(run.stderr.iter().any(|l| l.contains("Bayesian optimisation, 8 evaluations")), "{}", run.log());
+    let twin = output(
+        &mut sandbox.command("learner", &["--scenario", scenario, "--out", twin_dir.to_str().unwrap()]),
+    );
+    assert!(twin.status.success(), "{}", String::from_utf8_lossy(&twin.stderr));
+
+    let read = |dir: &Path, name: &str| std::fs::read_to_string(dir.join(name)).unwrap();
+    assert_eq!(read(&live_dir, "learned-gains.toml"), read(&twin_dir, "learned-gains.toml"));
+    // The same pairs in the same order with the same errors; only where they flew differs
+    // (the vehicle and iteration columns, 5 and 6; the twin's are empty).
+    let rows = |dir: &Path| -> Vec<Vec<String>> {
+        let text = read(dir, "evaluations.csv");
+        text.lines().skip(1).map(|l| l.split(',').map(str::to_string).collect()).collect()
+    };
+    let (live, twin) = (rows(&live_dir), rows(&twin_dir));
+    assert_eq!(live.len(), 8);
+    let without_place = |r: &[String]| [&r[..5], &r[7..]].concat();
+    for (l, t) in live.iter().zip(&twin) {
+        assert_eq!(without_place(l), without_place(t));
+        assert!(t[5].is_empty() && l[5] == "quad0", "{l:?}");
+    }
+    let learned = |dir: &Path| -> (f64, f64) {
+        let text = read(dir, "learned-gains.toml");
+        let v: toml::Value = toml::from_str(&text).unwrap();
+        (v["kp"].as_float().unwrap(), v["kd"].as_float().unwrap())
+    };
+    // The run's 2 iterations after the evaluations flown on it.
+    let summary = read_json(&json);
+    let iterations = summary["iterations"].as_array().unwrap();
+    for it in &iterations[iterations.len() - 2..] {
+        assert_eq!((it["kp"].as_f64().unwrap(), it["kd"].as_f64().unwrap()), learned(&twin_dir));
+    }
+    // The plant flew the true vehicle, not the model: the twin of the nominal vehicle learns from
+    // other errors.
+    let nominal = sandbox.file(
+        "nominal.toml",
+        "[trajectory]\nkind = \"circle\"\nduration_s = 4.0\n[rl]\nbudget = 8\niterations_per_evaluation = 3\n",
+    );
+    let nominal_dir = sandbox.dir.join("nominal");
+    let out = output(&mut sandbox.command(
+        "learner",
+        &["--scenario", nominal.to_str().unwrap(), "--out", nominal_dir.to_str().unwrap()],
+    ));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_ne!(
+        rows(&nominal_dir)[0][7..],
+        twin[0][7..],
+        "the start's errors on the model and on the vehicle"
+    );
+}
+
 /// The main job with a small schedule: the learner trains in the twin, deploys, and the
 /// controller flies the learned gains through the processes.
 #[test]
@@ -248,44 +329,65 @@ fn main_job_trains_deploys_and_flies_the_learned_gains() {
 /// of an uninterrupted training.
 #[test]
 fn learner_killed_mid_training_resumes_from_its_saved_episode() {
-    let sandbox = Sandbox::new("resume-learner");
-    let scenario =
-        sandbox.file("small.toml", "[trajectory]\nduration_s = 20.0\n[rl]\niterations_per_evaluation = 3\n");
-    let scenario = scenario.to_str().unwrap();
-    let (a, b) = (sandbox.dir.join("a"), sandbox.dir.join("b"));
-    let common = ["--scenario", scenario, "--no-grid-search", "--threads", "1"];
-    let whole = output(sandbox.command("learner", &common).args(["--out".as_ref(), a.as_os_str()]));
-    assert!(whole.status.success(), "{}", String::from_utf8_lossy(&whole.stderr));
+    // Both tuners: Q-learning saves after every episode, the Bayesian search after every round.
+    for (tuner, unit, files) in [
+        ("q-learning", "episode", &["evaluations.csv", "q-table.csv", "learned-gains.toml"][..]),
+        ("bayes", "evaluation", &["evaluations.csv", "learned-gains.toml"][..]),
+    ] {
+        let sandbox = Sandbox::new(&format!("resume-learner-{tuner}"));
+        let scenario = sandbox.file(
+            "small.toml",
+            &format!(
+                "[trajectory]\nduration_s = 20.0\n[rl]\ntuner = \"{tuner}\"\niterations_per_evaluation = 3\n"
+            ),
+        );
+        let scenario = scenario.to_str().unwrap();
+        let (a, b) = (sandbox.dir.join("a"), sandbox.dir.join("b"));
+        let common = ["--scenario", scenario, "--threads", "1"];
+        let whole = output(sandbox.command("learner", &common).args(["--out".as_ref(), a.as_os_str()]));
+        assert!(whole.status.success(), "{}", String::from_utf8_lossy(&whole.stderr));
 
-    let interrupted = Running::start({
-        let mut c = sandbox.command("learner", &common);
-        c.args(["--out".as_ref(), b.as_os_str()]);
-        c
-    });
-    let state = b.join("learner-state.json");
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while !state.exists() {
-        assert!(Instant::now() < deadline, "no learner state saved:\n{}", interrupted.lines().join("\n"));
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    kill(interrupted.pid(), libc::SIGKILL);
-    let _ = interrupted.wait(Duration::from_secs(30));
-    let saved: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
-    let episode = saved["state"]["episode"].as_u64().unwrap();
-    assert!(episode < 100, "the kill came after training ended (episode {episode}); nothing was resumed");
+        let interrupted = Running::start({
+            let mut c = sandbox.command("learner", &common);
+            c.args(["--out".as_ref(), b.as_os_str()]);
+            c
+        });
+        let state = b.join("learner-state.json");
+        let deadline = Instant::now() + Duration::from_secs(120);
+        while !state.exists() {
+            assert!(Instant::now() < deadline, "no learner state saved:\n{}", interrupted.lines().join("\n"));
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        kill(interrupted.pid(), libc::SIGKILL);
+        let _ = interrupted.wait(Duration::from_secs(30));
+        let saved: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+        assert_eq!(saved["tuner"], tuner);
+        let done = match tuner {
+            "q-learning" => saved["state"]["episode"].as_u64().unwrap(),
+            _ => saved["state"]["history"].as_array().unwrap().len() as u64,
+        };
+        let total = if tuner == "q-learning" { 100 } else { 30 };
+        assert!(
+            done < total,
+            "{tuner}: the kill came after training ended ({unit} {done}); nothing was resumed"
+        );
 
-    let resumed = output(sandbox.command("learner", &common).args([
-        "--out".as_ref(),
-        b.as_os_str(),
-        "--resume".as_ref(),
-    ]));
-    let err = String::from_utf8_lossy(&resumed.stderr);
-    assert!(resumed.status.success(), "{err}");
-    assert!(err.contains(&format!("at episode {episode}")), "{err}");
-    for file in ["evaluations.csv", "q-table.csv", "learned-gains.toml"] {
-        let (x, y) =
-            (std::fs::read_to_string(a.join(file)).unwrap(), std::fs::read_to_string(b.join(file)).unwrap());
-        assert!(x == y, "{file} differs after resuming");
+        let resumed = output(sandbox.command("learner", &common).args([
+            "--out".as_ref(),
+            b.as_os_str(),
+            "--resume".as_ref(),
+        ]));
+        let err = String::from_utf8_lossy(&resumed.stderr);
+        assert!(resumed.status.success(), "{err}");
+        assert!(err.contains(&format!("at {unit} {done}")), "{err}");
+        for file in files {
+            let (x, y) = (
+                std::fs::read_to_string(a.join(file)).unwrap(),
+                std::fs::read_to_string(b.join(file)).unwrap(),
+            );
+            assert!(x == y, "{tuner}: {file} differs after resuming");
+        }
     }
 }
 

@@ -9,6 +9,7 @@ use tungstenite::{Message, stream::MaybeTlsStream};
 /// A Foxglove client (the SDK's protocol, `foxglove.sdk.v1`) connects to a realtime launch's
 /// live view, finds `/state` advertised with its JSON Schema, subscribes and receives states.
 #[test]
+#[cfg_attr(not(feature = "live"), ignore = "needs --features live")]
 fn the_live_view_serves_states_to_a_foxglove_client() {
     let sandbox = Sandbox::new("live");
     let scenario = sandbox.file("short.toml", "[trajectory]\nduration_s = 6.0\n");

@@ -1,4 +1,8 @@
 //! System tests: the real binaries as separate processes, each test in its own iceoryx2 domain.
+//!
+//! A test of an optional integration (live.rs: `live`; ground.rs: `link`) is ignored in a build
+//! without its feature, by name and saying which feature it needs, never passed: `cargo test
+//! --workspace --all-features` (CI) runs every test.
 
 mod util;
 

@@ -226,9 +226,10 @@ pub fn output(command: &mut Command) -> Output {
     command.output().expect("run rlilc")
 }
 
-/// A small learning problem for the main job's tests (a 5 x 3 grid, 15 actions: seconds, not
-/// minutes): the `[rl]` section, last in a scenario file so that its keys may follow.
-pub const SMALL_LEARNING: &str = "[rl]\nkp_max = 1.0\nkd_max = 0.5\nstep = 0.25\nstart_kp = 0.5\nstart_kd = 0.25\nepisodes = 3\nactions_per_episode = 5\n";
+/// A small learning problem for the main job's tests (the paper's Q-learning on a 5 x 3 grid, 15
+/// actions: seconds, not minutes): the `[rl]` section, last in a scenario file so that its keys
+/// may follow.
+pub const SMALL_LEARNING: &str = "[rl]\ntuner = \"q-learning\"\nkp_max = 1.0\nkd_max = 0.5\nstep = 0.25\nstart_kp = 0.5\nstart_kd = 0.25\nepisodes = 3\nactions_per_episode = 5\n";
 
 /// Parses the launcher's JSON summary.
 pub fn read_json(path: &Path) -> serde_json::Value {

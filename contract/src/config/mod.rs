@@ -596,9 +596,48 @@ pub enum RewardKind {
     Paper,
     /// Bounded per-iteration improvement, 0 when nothing changes.
     Bounded,
-    /// What a user wants of the learning (recommended): the final error reached and how fast,
-    /// as log10 reductions of the evaluation's first error; a divergence is penalized.
+    /// The final error reached and how fast, as log10 reductions of the evaluation's first
+    /// error; a divergence is penalized. Pays for speed: over a short evaluation it can prefer a
+    /// law that gets low fast to one that ends lower.
     Outcome,
+    /// What a user of the learned gains gets (the default): the log10 reduction of the
+    /// evaluation's first error at its last iteration, and nothing for getting there early.
+    Final,
+}
+
+impl RewardKind {
+    /// The name in scenario files and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            RewardKind::Paper => "paper",
+            RewardKind::Bounded => "bounded",
+            RewardKind::Outcome => "outcome",
+            RewardKind::Final => "final",
+        }
+    }
+}
+
+/// How the learner searches the gains (`docs/LEARNING.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Tuner {
+    /// Bayesian optimisation (the default): a Gaussian-process model of the reward over the
+    /// grid, which picks each next pair by its expected improvement; `rl.budget` evaluations.
+    /// Made for a real vehicle, where every evaluation is flights.
+    Bayes,
+    /// The paper's tabular Q-learning: `rl.episodes` x `rl.actions_per_episode` actions over the
+    /// grid, each an evaluation unless cached.
+    QLearning,
+}
+
+impl Tuner {
+    /// The name in scenario files and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Tuner::Bayes => "bayes",
+            Tuner::QLearning => "q-learning",
+        }
+    }
 }
 
 /// Q-learning of (K_P, K_D) (paper Table 2). Each bound of the grid is at most
@@ -627,6 +666,10 @@ pub struct Rl {
     pub gamma: f64,
     /// Exploration rate epsilon. Paper: 0.2.
     pub epsilon: f64,
+    /// `bayes` (default: few evaluations) or `q-learning` (the paper's).
+    pub tuner: Tuner,
+    /// Evaluations the Bayesian tuner flies, start included: 2 to [`MAX_TUNER_BUDGET`].
+    pub budget: u32,
     /// Episodes, at least 1; episodes x actions at most [`MAX_RL_ACTIONS`]. Paper: 100.
     pub episodes: u32,
     /// Actions per episode, at least 1. Paper: 50.
@@ -634,7 +677,8 @@ pub struct Rl {
     /// ILC iterations flown per evaluation ("Iter"), 2 to [`MAX_ITERATIONS_PER_EVALUATION`], and at
     /// most [`MAX_RUN_SAMPLES`] samples per evaluation.
     pub iterations_per_evaluation: u32,
-    /// `outcome` (recommended: final error and speed), `bounded` or `paper`.
+    /// `final` (the default: the error the last iteration reaches), `outcome` (final error and
+    /// speed), `bounded` or `paper`.
     pub reward: RewardKind,
     /// Weight of the precision term (bounded reward; the scale of the outcome reward), in
     /// [-1000, 1000].
@@ -665,10 +709,12 @@ impl Default for Rl {
             alpha: 0.1,
             gamma: 0.9,
             epsilon: 0.2,
+            tuner: Tuner::Bayes,
+            budget: 30,
             episodes: 100,
             actions_per_episode: 50,
-            iterations_per_evaluation: 5,
-            reward: RewardKind::Outcome,
+            iterations_per_evaluation: 10,
+            reward: RewardKind::Final,
             precision_weight: 1.0,
             settling_weight: 0.5,
             divergence_penalty: -10.0,
@@ -826,6 +872,9 @@ pub const MAX_ITERATIONS_PER_EVALUATION: u32 = 100;
 /// Most actions of a whole training, `rl.episodes` x `rl.actions_per_episode` (the paper's
 /// schedule takes 5000); the learner keeps and saves every one.
 pub const MAX_RL_ACTIONS: u64 = 100_000;
+/// Most evaluations of the Bayesian tuner: its model is refitted over all of them each round
+/// (cubic in their number), and past a few hundred a grid search is the better tool.
+pub const MAX_TUNER_BUDGET: u32 = 400;
 /// Most lift of the four rotors as a multiple of the weight: no vehicle accelerates at 100 g.
 pub const MAX_THRUST_TO_WEIGHT: f64 = 100.0;
 /// Most the vehicle may turn in one period at full rotor authority, torque / inertia x dt^2
@@ -1223,6 +1272,9 @@ impl Scenario {
                 ),
             ));
         }
+        if !(2..=MAX_TUNER_BUDGET).contains(&r.budget) {
+            return Err(value("rl.budget", format!("must lie in [2, {MAX_TUNER_BUDGET}], got {}", r.budget)));
+        }
         let per_evaluation = r.iterations_per_evaluation;
         if !(2..=MAX_ITERATIONS_PER_EVALUATION).contains(&per_evaluation) {
             return Err(value(
@@ -1568,6 +1620,16 @@ mod tests {
         // vehicle 1 alone.
         let one = Scenario { fleet: Fleet { vehicles: 1, ..fleet.fleet.clone() }, ..fleet.clone() };
         assert_eq!(one.fleet_scenarios().unwrap(), vec![base]);
+    }
+
+    #[test]
+    fn the_learner_names_are_the_scenario_file_names() {
+        for kind in [RewardKind::Paper, RewardKind::Bounded, RewardKind::Outcome, RewardKind::Final] {
+            assert_eq!(toml::Value::try_from(kind).unwrap().as_str(), Some(kind.name()));
+        }
+        for tuner in [Tuner::Bayes, Tuner::QLearning] {
+            assert_eq!(toml::Value::try_from(tuner).unwrap().as_str(), Some(tuner.name()));
+        }
     }
 
     #[test]

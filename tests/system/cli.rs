@@ -74,6 +74,81 @@ fn config_show_prints_a_scenario_that_parses_back() {
     assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));
 }
 
+/// Each crate's bullet of ARCHITECTURE.md's code map names every module of that crate (each
+/// `src/*.rs` and `src/*/`), so a new module cannot go unmapped.
+#[test]
+fn architecture_map_names_every_module() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let map = std::fs::read_to_string(root.join("ARCHITECTURE.md")).unwrap();
+    let code_map = map.split("## Code map").nth(1).unwrap().split("\n## ").next().unwrap();
+    let mut missing = Vec::new();
+    for bullet in code_map.split("\n- `").skip(1) {
+        let Some((dir, _)) = bullet.split_once("/`") else { continue };
+        let src = if dir == "src" { root.join("src") } else { root.join(dir).join("src") };
+        let Ok(entries) = std::fs::read_dir(&src) else { continue };
+        for entry in entries.map(Result::unwrap) {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let module = match name.strip_suffix(".rs") {
+                Some("lib" | "main") => continue,
+                Some(module) => module.to_string(),
+                None if entry.path().is_dir() => name.clone(),
+                None => continue,
+            };
+            let named = bullet.contains(&format!("`{module}`"))
+                || bullet.contains(&format!("`{module}::"))
+                || bullet.contains(&format!("`{dir}/{module}/`"));
+            if !named {
+                missing.push(format!("{dir}: {module}"));
+            }
+        }
+    }
+    assert!(missing.is_empty(), "ARCHITECTURE.md's code map does not name these modules: {missing:?}");
+}
+
+/// The files ARCHITECTURE.md says hold port code are exactly those that open services or make
+/// ports: a new port elsewhere (in a control law, say) fails here until the map says so.
+#[test]
+fn architecture_lists_every_file_with_port_code() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let map = std::fs::read_to_string(root.join("ARCHITECTURE.md")).unwrap();
+    let paragraph = map.split("Port code lives only in").nth(1).expect("the port-code invariant");
+    let paragraph = paragraph.split(';').next().unwrap();
+    let mut listed: Vec<String> =
+        paragraph.split('`').skip(1).step_by(2).filter(|p| p.ends_with(".rs")).map(str::to_string).collect();
+    listed.sort();
+    const PORT_CALLS: [&str; 7] = [
+        "Services::open",
+        ".subscriber(Depth",
+        ".publisher()",
+        ".client()",
+        ".server()",
+        ".listener()",
+        ".notifier()",
+    ];
+    let mut found = Vec::new();
+    let mut dirs = vec![root.to_path_buf()];
+    while let Some(dir) = dirs.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap().map(Result::unwrap) {
+            let path = entry.path();
+            let relative = path.strip_prefix(root).unwrap().to_string_lossy().into_owned();
+            // The contract defines the ports; tests and fuzz targets are not the product.
+            let skipped = ["target", "tests", "fuzz", "contract", ".git"];
+            if path.is_dir() {
+                if !skipped.contains(&relative.as_str()) && !relative.ends_with("/tests") {
+                    dirs.push(path);
+                }
+            } else if relative.ends_with(".rs") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                if PORT_CALLS.iter().any(|call| text.contains(call)) {
+                    found.push(relative);
+                }
+            }
+        }
+    }
+    found.sort();
+    assert_eq!(listed, found, "ARCHITECTURE.md's port-code files (left) against the tree's (right)");
+}
+
 /// ARCHITECTURE.md's code map names crates by folder (`plant/`): each must exist, and every
 /// workspace member must be in the map, so the map cannot drift from the tree.
 #[test]

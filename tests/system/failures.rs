@@ -13,7 +13,7 @@ fn controller_killed_mid_flight() {
         &["--no-learner", "--clock", "realtime", "--iterations", "1", "--run-dir", run_dir.to_str().unwrap()],
     ));
     running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
-    std::thread::sleep(Duration::from_millis(500));
+    sandbox.wait_for_state(0, 50, Duration::from_secs(30));
     let controller = running.child_pid("controller").expect("controller pid");
     let plant = running.child_pid("plant").expect("plant pid");
     kill(controller, libc::SIGKILL);
@@ -122,7 +122,7 @@ fn controller_killed_in_lockstep_leaves_the_plant_in_failsafe() {
     let sandbox = Sandbox::new("kill-controller-lockstep");
     let running = sandbox.start_launch(&["--no-learner", "--no-recorder", "--iterations", "200"]);
     running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
-    std::thread::sleep(Duration::from_millis(100));
+    sandbox.wait_for_state(0, 10, Duration::from_secs(30));
     kill(running.child_pid("controller").expect("controller pid"), libc::SIGKILL);
     let run = running.wait(Duration::from_secs(60));
     assert_eq!(run.code, Some(3), "{}", run.log());
@@ -139,7 +139,7 @@ fn controller_killed_in_lockstep_leaves_the_plant_in_failsafe() {
 fn another_user_cannot_reach_the_pipeline() {
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } != 0 || !std::path::Path::new("/usr/bin/setpriv").exists() {
-        eprintln!("SKIPPED: acting as another user needs root and setpriv");
+        skip("root", "acting as another user needs root and /usr/bin/setpriv");
         return;
     }
     let sandbox = Sandbox::new("other-user");

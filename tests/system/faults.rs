@@ -49,8 +49,9 @@ fn faults_end_safely_and_say_why() {
         .collect();
     for cycle in 0..cycles {
         let fault = FAULTS[cycle % FAULTS.len()];
-        let delay = Duration::from_millis(200 + rng.below(1000));
-        eprintln!("cycle {cycle}: {fault:?} {} ms into the flight", delay.as_millis());
+        // Somewhere in iterations 3 to 32 of the 60 (a random sample of a 6001-sample iteration).
+        let (iteration, sample) = (3 + rng.below(30) as u32, rng.below(6000) as u32);
+        eprintln!("cycle {cycle}: {fault:?} at iteration {iteration}, sample {sample}");
         let run_dir = sandbox.dir.join(format!("cycle{cycle}"));
         let json = sandbox.dir.join(format!("cycle{cycle}.json"));
         let iterations = ITERATIONS.to_string();
@@ -65,7 +66,7 @@ fn faults_end_safely_and_say_why() {
         ];
         let running = sandbox.start_launch(&args);
         running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
-        std::thread::sleep(delay);
+        sandbox.wait_for_state(iteration, sample, Duration::from_secs(60));
         let roles = ["recorder", "plant", "controller"];
         let pids: Vec<i32> = roles.iter().map(|r| running.child_pid(r).expect("every child named")).collect();
         let pid_of = |role: &str| pids[roles.iter().position(|r| *r == role).unwrap()];
@@ -177,7 +178,7 @@ fn realtime_stops_are_counted_period_by_period() {
             json.to_str().unwrap(),
         ]);
         running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
-        std::thread::sleep(Duration::from_millis(500));
+        sandbox.wait_for_state(0, 50, Duration::from_secs(30));
         let pid = running.child_pid(role).expect("child named");
         kill(pid, libc::SIGSTOP);
         std::thread::sleep(Duration::from_secs(1));

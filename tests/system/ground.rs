@@ -89,8 +89,7 @@ fn the_ground_station_records_the_vehicle_over_zenoh_and_deploys_the_learned_gai
         &endpoint,
         &["--iterations", "3", "--summary-json", ground_json.to_str().unwrap(), "--live", "127.0.0.1:0"],
     );
-    ground.wait_for_line("[launch] started learner", Duration::from_secs(60));
-    std::thread::sleep(Duration::from_secs(1));
+    ground.wait_for_line("[learner] learned", Duration::from_secs(60));
     let vehicle =
         pair.vehicle(&endpoint, &["--iterations", "3", "--summary-json", vehicle_json.to_str().unwrap()]);
     // The monitor on the ground: its live view streams the vehicle's states.
@@ -225,7 +224,7 @@ fn a_cut_link_is_named_on_both_sides_and_its_gap_recorded_while_the_vehicle_flie
     let ground =
         pair.ground(&format!("tcp/127.0.0.1:{}", relay.port), &["--no-learner", "--iterations", "3"]);
     ground.wait_for_line("[link] quad0: the vehicle is connected", Duration::from_secs(30));
-    std::thread::sleep(Duration::from_secs(1));
+    pair.sandbox.wait_for_state(0, 100, Duration::from_secs(30));
     relay.cut();
     ground.wait_for_line("link to the vehicle LOST", Duration::from_secs(10));
     vehicle.wait_for_line("link to the ground station LOST", Duration::from_secs(10));

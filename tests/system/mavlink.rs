@@ -107,7 +107,7 @@ fn controller_loss_is_held_by_the_bridge_and_the_vehicle_stays_in_offboard() {
     let run =
         sandbox.start_launch(&launch_args(scenario.to_str().unwrap(), &bridge, &["--failsafe-grace", "3"]));
     run.wait_for_line("[plant] at the start of iteration 0", Duration::from_secs(60));
-    std::thread::sleep(Duration::from_secs(2));
+    sandbox.wait_for_state(0, 200, Duration::from_secs(30));
     let controller = run.child_pid("controller").expect("the launcher names the controller's pid");
     kill(controller, libc::SIGKILL);
     let run = run.wait(Duration::from_secs(60));

@@ -5,7 +5,6 @@ use crate::util::*;
 use rlilc_contract::services::{Depth, Endpoint, IpcContext, Services};
 use rlilc_contract::wire::{Command, LoopStats, ResetRequest, State, port_id_halves, state_flags};
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 /// Cases the check judges (with --plant-exe; without, all but `stop`).
@@ -229,26 +228,31 @@ fn nan_commands_in(clock: &str) {
     assert_eq!(plant.wait(Duration::from_secs(10)).code, Some(0), "{clock}");
 }
 
-/// The Python plant's interpreter, set up once per test run under the target directory, or
-/// `None` (the test then says it is skipped) when this machine has no Python 3.11+.
+/// The Python plant's interpreter and executable, or `None` (the test then says it is skipped)
+/// when the environment `bridges/python/setup.sh` makes is not there. The tests never install it:
+/// that needs PyPI, and `cargo test` stays off the network (`.ci/run` runs setup.sh first).
 fn python_plant() -> Option<(PathBuf, PathBuf)> {
-    static SETUP: OnceLock<Option<PathBuf>> = OnceLock::new();
     let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-venv");
-    let python = SETUP.get_or_init(|| {
-        let found = std::process::Command::new("python3")
-            .args(["-c", "import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)"])
-            .status();
-        if !found.is_ok_and(|s| s.success()) {
-            eprintln!("SKIPPED: the Python plant tests need python3 >= 3.11, which this machine lacks");
-            return None;
-        }
-        let out =
-            std::process::Command::new(repo.join("bridges/python/setup.sh")).arg(&venv).output().unwrap();
-        assert!(out.status.success(), "bridges/python/setup.sh failed: {out:?}");
-        Some(venv.join("bin/python"))
-    });
-    python.clone().map(|p| (p, repo.join("bridges/python/rlilc-plant-py")))
+    // Where setup.sh puts it and rlilc-plant-py looks for it, unless RLILC_PYTHON says otherwise.
+    let python = std::env::var_os("RLILC_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo.join("target/python-venv/bin/python"));
+    let ready = std::process::Command::new(&python)
+        .args(["-c", "import sys, iceoryx2, numpy; sys.exit(0 if sys.version_info >= (3, 11) else 1)"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ready {
+        skip(
+            "python",
+            &format!(
+                "no Python 3.11+ plant environment with iceoryx2 and numpy at {} (run bridges/python/setup.sh, \
+                 or set RLILC_PYTHON)",
+                python.display()
+            ),
+        );
+        return None;
+    }
+    Some((python, repo.join("bridges/python/rlilc-plant-py")))
 }
 
 #[test]

@@ -231,7 +231,7 @@ fn an_interrupted_launch_leaves_a_finished_recording() {
         &["--no-learner", "--clock", "realtime", "--iterations", "1", "--run-dir", run_dir.to_str().unwrap()],
     ));
     running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
-    std::thread::sleep(Duration::from_millis(1500));
+    sandbox.wait_for_state(0, 150, Duration::from_secs(30));
     kill(running.pid(), libc::SIGINT);
     let run = running.wait(Duration::from_secs(60));
     assert_eq!(run.code, Some(130), "{}", run.log());
@@ -337,7 +337,7 @@ fn a_full_disk_stops_the_recording_not_the_flight() {
         .output()
         .is_ok_and(|o| o.status.success());
     if !mounted {
-        eprintln!("SKIPPED: mounting a small tmpfs needs root");
+        skip("root", "mounting a small tmpfs needs root");
         return;
     }
     struct Unmount(PathBuf);

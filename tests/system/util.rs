@@ -13,6 +13,20 @@ pub fn rlilc() -> &'static str {
     env!("CARGO_BIN_EXE_rlilc")
 }
 
+/// A test this machine lacks a prerequisite for says so by name and returns, or fails where the
+/// prerequisite is required. The line goes straight to the terminal: libtest hides what a passing
+/// test prints, and a skip must not read as a pass. `RLILC_TEST_REQUIRE` names the required ones,
+/// comma-separated (`.ci/run` sets `python`; `all` requires every one).
+pub fn skip(prerequisite: &str, why: &str) {
+    use std::io::Write;
+    let test = std::thread::current().name().unwrap_or("a system test").to_string();
+    let required = std::env::var("RLILC_TEST_REQUIRE").unwrap_or_default();
+    if required.split(',').map(str::trim).any(|r| r == prerequisite || r == "all") {
+        panic!("{test} needs {prerequisite}, which RLILC_TEST_REQUIRE requires: {why}");
+    }
+    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: needs {prerequisite}: {why}");
+}
+
 static NEXT: AtomicU32 = AtomicU32::new(0);
 
 /// A test's private domain and directory.
@@ -64,6 +78,31 @@ impl Sandbox {
         }
         all.extend_from_slice(args);
         Running::start(self.command("launch", &all))
+    }
+
+    /// Waits until vehicle `quad0` of this domain has published the state of `sample` in
+    /// `iteration` (or a later one): a fault injected then lands mid-flight however slow the
+    /// machine, where a fixed sleep could land before the flight or after it. The watching node is
+    /// gone when this returns, so a later launch finds the domain as it was.
+    pub fn wait_for_state(&self, iteration: u32, sample: u32, timeout: Duration) {
+        use rlilc_contract::services::{Depth, Endpoint, Services};
+        let endpoint = Endpoint { domain: self.domain.clone(), vehicle: "quad0".into() };
+        let node = endpoint.node("test-watch").expect("a node in the test's domain");
+        let services = Services::open(&node, &endpoint).expect("the domain's services");
+        let states = services.state.subscriber(Depth::Newest).expect("a state subscriber");
+        let deadline = Instant::now() + timeout;
+        loop {
+            while let Some(state) = states.receive().expect("receive a state") {
+                if (state.iteration, state.sample) >= (iteration, sample) {
+                    return;
+                }
+            }
+            assert!(
+                Instant::now() < deadline,
+                "no state of iteration {iteration}, sample {sample} within {timeout:?}"
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        }
     }
 
     /// Writes a file into the sandbox and returns its path.

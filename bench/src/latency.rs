@@ -227,7 +227,7 @@ fn run(args: &LatencyArgs, mut plan: Plan) -> Result<Vec<Outcome>> {
     let cpus = plan.settings.cpus.clone();
     // Load first: its threads must not inherit a row's pinning (they widen it anyway).
     let load = Load::start(args.load, &cpus)?;
-    let (date_utc, stamp) = sys::utc_now();
+    let (date_utc, stamp) = rlilc_contract::clock::utc_now();
     let info = RunInfo {
         date_utc,
         host: sys::host_name(),

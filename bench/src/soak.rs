@@ -85,7 +85,7 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
     let per_iteration_s = scenario.trajectory.duration_s;
     let iterations =
         ((f64::from(args.minutes) * 60.0 / per_iteration_s).ceil() as u32).clamp(1, MAX_ITERATIONS);
-    let (date_utc, stamp) = sys::utc_now();
+    let (date_utc, stamp) = rlilc_contract::clock::utc_now();
     let run_dir = args.run_dir.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("soak-{stamp}")));
     let summary_path = run_dir.join("soak-summary.json");
     std::fs::create_dir_all(&run_dir).with_context(|| format!("create {}", run_dir.display()))?;

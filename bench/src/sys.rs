@@ -40,19 +40,6 @@ pub fn cpu_model() -> String {
         .unwrap_or_else(|| "unknown CPU".into())
 }
 
-/// Now as ISO 8601 UTC (`2026-08-21T10:00:00Z`) and as a file-name stamp (`20260821-100000`).
-pub fn utc_now() -> (String, String) {
-    let secs =
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    let (y, m, d) = rlilc_contract::cli::civil_from_days(days as i64);
-    let (hh, mm, ss) = (rem / 3600, rem % 3600 / 60, rem % 60);
-    (
-        format!("{y:04}-{m:02}-{d:02}T{hh:02}:{mm:02}:{ss:02}Z"),
-        format!("{y:04}{m:02}{d:02}-{hh:02}{mm:02}{ss:02}"),
-    )
-}
-
 /// Busy threads that compete for the CPUs while the table is measured (`--load N`). They run at
 /// normal priority on every allowed CPU: the point is to show the tail under contention.
 #[derive(Debug)]
@@ -225,14 +212,6 @@ mod tests {
         {
             assert_eq!(PeerReport::parse(bad), None, "{bad}");
         }
-    }
-
-    #[test]
-    fn iso_dates() {
-        let (iso, stamp) = utc_now();
-        assert_eq!(iso.len(), 20, "{iso}");
-        assert!(iso.ends_with('Z') && iso.as_bytes()[10] == b'T', "{iso}");
-        assert_eq!(stamp.len(), 15, "{stamp}");
     }
 
     #[test]

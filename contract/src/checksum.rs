@@ -8,9 +8,11 @@
 
 use crate::config::Scenario;
 
-/// FNV-1a of `bytes`.
+/// FNV-1a of `bytes` (the `fnv` crate's hasher: 64-bit FNV-1a, byte by byte).
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+    let mut hasher = fnv::FnvHasher::default();
+    std::hash::Hasher::write(&mut hasher, bytes);
+    std::hash::Hasher::finish(&hasher)
 }
 
 /// The fingerprint of a scenario: of its TOML with every key (what the launcher hands to its
@@ -35,7 +37,10 @@ mod tests {
             }
         }
         assert_ne!(fnv1a64(&base[..base.len() - 1]), h, "cut short");
+        // The standard vectors: state files written before the hash came from a crate still read.
         assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a64(b"foobar"), 0x8594_4171_f739_67e8);
     }
 
     #[test]

@@ -42,31 +42,8 @@ pub struct ProcessArgs {
 
 /// Where a run's files go when no directory is given: `runs/<yyyymmdd>-<hhmmss>-<pid>` (UTC).
 pub fn default_run_dir() -> PathBuf {
-    // Seconds since the epoch in UTC, formatted without a date crate.
-    let secs =
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    let (y, m, d) = civil_from_days(days as i64);
-    PathBuf::from("runs").join(format!(
-        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{}",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60,
-        std::process::id()
-    ))
-}
-
-/// Gregorian date of a day count since 1970-01-01 (H. Hinnant's algorithm).
-pub fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (yoe + era * 400 + (m <= 2) as i64, m, d)
+    let (_, stamp) = crate::clock::utc_now();
+    PathBuf::from("runs").join(format!("{stamp}-{}", std::process::id()))
 }
 
 /// A scenario or endpoint that cannot be used; processes exit with [`EXIT_USAGE`].
@@ -290,7 +267,6 @@ impl Argv {
 
 #[cfg(test)]
 mod tests {
-    use super::civil_from_days;
     use crate::config::{Clock, WaitStrategy};
     use crate::wire::Method;
 
@@ -332,12 +308,5 @@ mod tests {
         assert_names_agree::<Clock>(|c| c.name());
         assert_names_agree::<WaitStrategy>(|w| w.name());
         assert_names_agree::<Method>(|m| m.name());
-    }
-
-    #[test]
-    fn civil_dates() {
-        assert_eq!(civil_from_days(0), (1970, 1, 1));
-        assert_eq!(civil_from_days(20_799), (2026, 12, 12));
-        assert_eq!(civil_from_days(11_016), (2000, 2, 29));
     }
 }

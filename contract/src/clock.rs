@@ -1,8 +1,11 @@
-//! Monotonic time stamps and absolute-deadline sleep.
+//! Monotonic time stamps and absolute-deadline sleep; wall-clock time for people and hosts.
 //!
 //! Stamps are `CLOCK_MONOTONIC` nanoseconds, comparable between processes on one host (a vDSO
 //! call, tens of ns). Periodic loops sleep to *absolute* deadlines: a relative sleep per period
-//! accumulates its wake-up error and drifts.
+//! accumulates its wake-up error and drifts. Wall-clock (UTC) time only names things (run folders,
+//! benchmark files, a recording's start) and stamps what crosses between hosts.
+
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 /// Now, `CLOCK_MONOTONIC` [ns].
 #[inline]
@@ -34,6 +37,28 @@ pub fn tighten_timer_slack() {
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
 }
 
+/// Nanoseconds since the Unix epoch, UTC (the clock two hosts keep in step by NTP or PTP; 0 for a
+/// system clock set before 1970).
+pub fn unix_ns() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Now in UTC to the second, as ISO 8601 (`2026-08-21T10:00:00Z`) and as a file-name stamp
+/// (`20260821-100000`).
+pub fn utc_now() -> (String, String) {
+    utc_at(SystemTime::now())
+}
+
+fn utc_at(time: SystemTime) -> (String, String) {
+    // humantime formats 1970 to 9999 only (and panics beyond): a clock set wildly wrong is
+    // clamped into that range, never a crash.
+    let last = UNIX_EPOCH + Duration::from_secs(253_402_300_799);
+    let iso = humantime::format_rfc3339_seconds(time.clamp(UNIX_EPOCH, last)).to_string();
+    let digits: String = iso.chars().filter(char::is_ascii_digit).collect();
+    let stamp = format!("{}-{}", &digits[..8], &digits[8..14]);
+    (iso, stamp)
+}
+
 /// CPU time this process has used so far (user + system) [ns].
 pub fn process_cpu_ns() -> u64 {
     let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
@@ -53,5 +78,15 @@ mod tests {
         sleep_until_ns(deadline);
         let b = now_ns();
         assert!(b >= deadline, "woke {} ns early", deadline - b);
+    }
+
+    #[test]
+    fn utc_stamps_name_the_second_and_survive_a_wrong_clock() {
+        let at = |secs: u64| utc_at(UNIX_EPOCH + Duration::from_secs(secs));
+        assert_eq!(at(0), ("1970-01-01T00:00:00Z".into(), "19700101-000000".into()));
+        assert_eq!(at(1_797_850_245), ("2026-12-21T10:50:45Z".into(), "20261221-105045".into()));
+        assert_eq!(at(951_782_400).1, "20000229-000000", "a leap day");
+        assert_eq!(at(u32::MAX as u64 * 100).0, "9999-12-31T23:59:59Z", "past 9999: clamped");
+        assert_eq!(utc_at(UNIX_EPOCH - Duration::from_secs(5)).0, "1970-01-01T00:00:00Z");
     }
 }

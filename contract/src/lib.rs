@@ -12,6 +12,7 @@
 //!   from the CPUs, reported beside the loop's tail.
 //! - [`log`]: status lines on the stderr the launcher's children share, never interleaved.
 //! - [`checksum`]: scenario fingerprints and file checksums for the state files.
+//! - [`gaps`]: sequence checking; every lost sample is counted (recorder, ground link).
 //!
 //! ```
 //! use rlilc_contract::{config::Scenario, trajectory};
@@ -27,6 +28,7 @@ pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod gains_file;
+pub mod gaps;
 pub mod layout;
 pub mod log;
 pub mod metrics;

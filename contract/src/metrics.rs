@@ -276,6 +276,15 @@ pub fn latency_histogram() -> Histogram<u64> {
     h
 }
 
+/// The q-quantile of `sorted` (ascending) by nearest rank: the smallest value with at least a
+/// fraction q of the values at or below it. hdrhistogram's `value_at_quantile` answers the same
+/// (to its precision), so a percentile of raw samples and one of a histogram mean the same thing.
+/// `None` when there are no values.
+pub fn nearest_rank<T: Copy>(sorted: &[T], q: f64) -> Option<T> {
+    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len().max(1));
+    sorted.get(rank - 1).copied()
+}
+
 /// The percentiles of `h` that the wire carries (all zero when it is empty).
 pub fn percentiles(h: &Histogram<u64>) -> LatencyPercentiles {
     if h.is_empty() {
@@ -350,6 +359,16 @@ mod tests {
         let mut hops = LoopLatency::default();
         assert!(hops.is_empty());
         assert_eq!(percentiles(&hops.loop_latency), LatencyPercentiles::default());
+        assert_eq!(nearest_rank::<u64>(&[], 0.5), None);
+        let v: Vec<u64> = (1..=100).collect();
+        assert_eq!(
+            [0.0, 0.5, 0.99, 1.0].map(|q| nearest_rank(&v, q)),
+            [Some(1), Some(50), Some(99), Some(100)]
+        );
+        // The histogram's percentile of the same values agrees.
+        let mut h = latency_histogram();
+        v.iter().for_each(|&x| h.record(x).unwrap());
+        assert_eq!(h.value_at_quantile(0.99), 99);
         // Below 2048 ns the histogram is exact to the nanosecond.
         let c = Command {
             state_published_ns: 100,

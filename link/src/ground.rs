@@ -105,7 +105,7 @@ impl GroundLink {
         let u = &self.uplink;
         let published = match Downlink::of_key(sample.key_expr().as_str()) {
             Some(Downlink::State) => publish(&u.state, &bytes).map(|state| {
-                if let Some(gap) = self.reception.state(state.seq, stamp, keys::unix_ns()) {
+                if let Some(gap) = self.reception.state(state.seq, stamp, rlilc_contract::clock::unix_ns()) {
                     log_line!(
                         "[link] {}: {} state(s) missing after seq {} (the recording shows the gap)",
                         self.endpoint.vehicle,

@@ -2,6 +2,7 @@
 //! the ground) what arrived of the vehicle's states, how late, and what was lost.
 
 use hdrhistogram::Histogram;
+use rlilc_contract::gaps::{Check, Counts, GapRule, Tracker};
 use std::time::{Duration, Instant};
 
 /// The other side of the link for one vehicle, as its liveliness token says.
@@ -101,13 +102,9 @@ impl Presence {
 /// What the ground received of one vehicle's states.
 #[derive(Debug)]
 pub struct Reception {
-    /// States received.
-    pub received: u64,
-    /// States missing between two received ones (by `State::seq`).
-    pub lost: u64,
-    /// Runs of missing states.
-    pub gaps: u64,
-    last_seq: Option<u64>,
+    /// States received, lost between two received ones and their runs, by `State::seq` (the
+    /// recorder's rule for the state channel).
+    sequence: Tracker,
     /// Age of each state on arrival, since the vehicle's plant published it [us].
     age_us: Histogram<u64>,
     /// Time on the wire alone, from the vehicle's link to this one [us].
@@ -120,10 +117,7 @@ impl Default for Reception {
     fn default() -> Self {
         let histogram = || Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid bounds");
         Self {
-            received: 0,
-            lost: 0,
-            gaps: 0,
-            last_seq: None,
+            sequence: Tracker::new(GapRule::Consecutive),
             age_us: histogram(),
             transit_us: histogram(),
             unstamped: 0,
@@ -145,7 +139,6 @@ impl Reception {
     /// Returns the gap it closes, if states were missing before it. A seq at or below the last
     /// (the vehicle's plant restarted) starts counting afresh.
     pub fn state(&mut self, seq: u64, stamp: Option<crate::keys::Stamp>, now_unix_ns: u64) -> Option<Gap> {
-        self.received += 1;
         match stamp {
             Some(s) if now_unix_ns >= s.sent_unix_ns => {
                 let transit_us = (now_unix_ns - s.sent_unix_ns) / 1000;
@@ -154,23 +147,23 @@ impl Reception {
             }
             _ => self.unstamped += 1,
         }
-        let gap = match self.last_seq {
-            Some(last) if seq > last + 1 => Some(Gap { after_seq: last, missing: seq - last - 1 }),
-            _ => None,
-        };
-        if let Some(g) = gap {
-            self.lost += g.missing;
-            self.gaps += 1;
+        match self.sequence.observe(Some(seq)) {
+            Check::Gap { expected, missing, .. } => Some(Gap { after_seq: expected - 1, missing }),
+            Check::First | Check::InOrder | Check::Restart { .. } => None,
         }
-        self.last_seq = Some(seq);
-        gap
+    }
+
+    /// What was received and lost so far.
+    pub fn counts(&self) -> Counts {
+        self.sequence.counts()
     }
 
     /// One line: counts, losses and the age percentiles.
     pub fn describe(&self) -> String {
         let ms = |h: &Histogram<u64>, q: f64| h.value_at_quantile(q) as f64 / 1000.0;
+        let counts = self.counts();
         let mut line =
-            format!("{} states received, {} lost in {} gap(s)", self.received, self.lost, self.gaps);
+            format!("{} states received, {} lost in {} gap(s)", counts.messages, counts.missing, counts.gaps);
         if !self.age_us.is_empty() {
             line += &format!(
                 "; state age on arrival p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (on the wire p50 {:.2} ms)",
@@ -227,7 +220,8 @@ mod tests {
         assert_eq!(r.state(15, None, 0), Some(Gap { after_seq: 11, missing: 3 }));
         // A restarted plant counts from its new seq.
         assert_eq!(r.state(1, stamp(2_000_000_000), 1_000_000_000), None);
-        assert_eq!((r.received, r.lost, r.gaps, r.unstamped), (4, 3, 1, 2));
+        let counts = r.counts();
+        assert_eq!((counts.messages, counts.missing, counts.gaps, r.unstamped), (4, 3, 1, 2));
         let line = r.describe();
         assert!(
             line.starts_with("4 states received, 3 lost in 1 gap(s); state age on arrival p50 1.50 ms"),

@@ -97,14 +97,6 @@ impl Stamp {
     }
 }
 
-/// Nanoseconds since the Unix epoch (the clock both hosts keep in step, by NTP or PTP).
-pub fn unix_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

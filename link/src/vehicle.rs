@@ -67,7 +67,8 @@ impl<T: Payload + PlainBytes> Lane<T> {
     fn forward(&mut self, mut waited: impl FnMut(&T, u64) -> u64) -> Result<()> {
         while let Some(sample) = self.subscriber.receive().ipc(|| "receive a sample to send".into())? {
             let now = clock::now_ns();
-            let stamp = Stamp { sent_unix_ns: keys::unix_ns(), waited_ns: waited(&sample, now) };
+            let stamp =
+                Stamp { sent_unix_ns: rlilc_contract::clock::unix_ns(), waited_ns: waited(&sample, now) };
             self.publisher
                 .put(to_bytes::<T>(&sample).to_vec())
                 .attachment(stamp.to_bytes().to_vec())

@@ -7,8 +7,8 @@
 //! request) and as sample 0 of the next iteration; accepted gains show on `/current_gains`.
 //! The recorder's own progress (for lockstep pacing) is not recorded: the file is its progress.
 
-use crate::gaps::GapRule;
 use crate::json::{GapEvent, Record};
+use rlilc_contract::gaps::GapRule;
 use rlilc_contract::wire::*;
 use serde_json::Value;
 

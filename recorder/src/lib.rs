@@ -3,7 +3,6 @@
 //!
 //! - [`json`]: JSON encoding of each wire message, its JSON Schema, decoding back.
 //! - [`channels`]: the channels of a recording (one per service, plus the gap log).
-//! - [`gaps`]: sequence checking; every lost sample is counted.
 //! - [`writer`]: the MCAP file (metadata, scenario, schemas, bounded LZ4 chunks, summary).
 //! - [`read`]: reading a recording back, also one whose recorder was killed.
 //! - [`report`], [`plot`]: `rlilc report`, a summary table and PNG + SVG plots.
@@ -31,7 +30,6 @@
 
 pub mod channels;
 pub mod export;
-pub mod gaps;
 pub mod json;
 pub mod plot;
 pub mod process;

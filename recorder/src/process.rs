@@ -255,10 +255,7 @@ fn publishers_alive(fleet: &[Services]) -> bool {
 /// vehicle).
 fn run_info(scenario: &Scenario, endpoint: &Endpoint, fleet: &[(Endpoint, Scenario)]) -> RunInfo {
     let started_ns = now_ns();
-    let unix_ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i128)
-        .unwrap_or(0);
+    let unix_ns = rlilc_contract::clock::unix_ns() as i128;
     let m: BTreeMap<String, String> = [
         ("rlilc_version", env!("CARGO_PKG_VERSION").to_string()),
         ("contract_version", services::CONTRACT_VERSION.to_string()),

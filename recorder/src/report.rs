@@ -6,16 +6,13 @@
 //! latency figures. The table also recomputes each iteration's total error from the recorded
 //! states: equal to the controller's own figure when every state of the iteration is in the file.
 //!
-//! Plots: `position` (vs reference, per axis, chosen iterations), `tracking_error`,
-//! `error_per_iteration` (log scale), `command_contributions` (feedforward and feedback of each
-//! command channel), `latency_histogram`, `feedback_lag` (per iteration) and, when a learner
-//! published on `/learner_progress`, `learner_gains`: the evaluated gain pairs coloured by reward.
+//! Plots: one PNG and one SVG per [`ReportFigure`].
 
 use crate::channels::Topic;
-use crate::gaps::Tracker;
 use crate::plot::{self, Bar, Figure, Panel, Scale, Series, Style, color, decimate, viridis};
 use crate::read::{ReadError, Recording, Timed};
 use rlilc_contract::config::Scenario;
+use rlilc_contract::gaps::Tracker;
 use rlilc_contract::metrics;
 use rlilc_contract::trajectory::ReferenceTable;
 use rlilc_contract::wire::*;
@@ -154,7 +151,7 @@ impl Data {
 }
 
 /// Sequence check of what is in the file (the same rules as the recorder's).
-fn file_counts(rec: &Recording) -> Result<Vec<(Topic, crate::gaps::Counts)>, ReadError> {
+fn file_counts(rec: &Recording) -> Result<Vec<(Topic, rlilc_contract::gaps::Counts)>, ReadError> {
     let mut out = Vec::new();
     let gains_from: std::collections::BTreeSet<u64> =
         rec.decode::<CurrentGains>()?.iter().map(|m| m.value.from_iteration.into()).collect();
@@ -179,15 +176,59 @@ fn file_counts(rec: &Recording) -> Result<Vec<(Topic, crate::gaps::Counts)>, Rea
     Ok(out)
 }
 
-fn percentile(sorted: &[u64], q: f64) -> u64 {
-    if sorted.is_empty() {
-        return 0;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
 fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
+}
+
+/// The report's figures, in the order drawn; each is written as `<stem>.png` and `<stem>.svg`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReportFigure {
+    /// The flown path against the reference, per axis, for the chosen iterations.
+    Position,
+    /// The tracking error over time, chosen iterations.
+    TrackingError,
+    /// The total error of each iteration (log scale).
+    ErrorPerIteration,
+    /// Feedforward and feedback of each command channel.
+    CommandContributions,
+    /// The loop's latency.
+    LatencyHistogram,
+    /// The feedback lag per iteration.
+    FeedbackLag,
+    /// The evaluated gain pairs coloured by reward: only when a learner published on
+    /// `/learner_progress`.
+    LearnerGains,
+}
+
+impl ReportFigure {
+    /// Every figure, in the order drawn.
+    pub const ALL: [Self; 7] = [
+        Self::Position,
+        Self::TrackingError,
+        Self::ErrorPerIteration,
+        Self::CommandContributions,
+        Self::LatencyHistogram,
+        Self::FeedbackLag,
+        Self::LearnerGains,
+    ];
+
+    /// The file name without its extension.
+    pub fn stem(self) -> &'static str {
+        match self {
+            Self::Position => "position",
+            Self::TrackingError => "tracking_error",
+            Self::ErrorPerIteration => "error_per_iteration",
+            Self::CommandContributions => "command_contributions",
+            Self::LatencyHistogram => "latency_histogram",
+            Self::FeedbackLag => "feedback_lag",
+            Self::LearnerGains => "learner_gains",
+        }
+    }
+
+    /// Drawn only for a run with a learner.
+    pub fn needs_learner(self) -> bool {
+        self == Self::LearnerGains
+    }
 }
 
 /// Makes the report of `rec` (read from `source`, named in the table).
@@ -224,20 +265,20 @@ pub fn report(rec: &Recording, source: &Path, options: &ReportOptions) -> Result
         .map_err(|source| ReportError::Io { path: summary_path.display().to_string(), source })?;
     files.push(summary_path);
 
-    let mut figures = Vec::new();
-    if let Some(reference) = data.reference() {
-        figures.push(("position", position_figure(&data, &reference, &chosen)));
-        figures.push(("tracking_error", error_figure(&data, &reference, &chosen)));
-    }
-    figures.push(("error_per_iteration", error_per_iteration_figure(&data)));
-    figures.push(("command_contributions", contributions_figure(&data, &chosen)));
-    figures.push(("latency_histogram", latency_figure(&data)));
-    figures.push(("feedback_lag", lag_figure(&data)));
-    if !data.learner.is_empty() {
-        figures.push(("learner_gains", learner_figure(&data.learner)));
-    }
-    for (name, figure) in figures {
-        files.extend(plot::save(&figure, &options.out_dir.join(name))?);
+    let reference = data.reference();
+    for which in ReportFigure::ALL {
+        let figure = match (which, &reference) {
+            (ReportFigure::Position, Some(reference)) => position_figure(&data, reference, &chosen),
+            (ReportFigure::TrackingError, Some(reference)) => error_figure(&data, reference, &chosen),
+            (ReportFigure::Position | ReportFigure::TrackingError, None) => continue,
+            (ReportFigure::ErrorPerIteration, _) => error_per_iteration_figure(&data),
+            (ReportFigure::CommandContributions, _) => contributions_figure(&data, &chosen),
+            (ReportFigure::LatencyHistogram, _) => latency_figure(&data),
+            (ReportFigure::FeedbackLag, _) => lag_figure(&data),
+            (ReportFigure::LearnerGains, _) if data.learner.is_empty() => continue,
+            (ReportFigure::LearnerGains, _) => learner_figure(&data.learner),
+        };
+        files.extend(plot::save(&figure, &options.out_dir.join(which.stem()))?);
     }
     Ok(Report { text, files })
 }
@@ -279,7 +320,7 @@ fn summary_text(rec: &Recording, source: &Path, data: &Data) -> Result<String, R
     );
     let recorder = rec.summary();
     for (topic, c) in file_counts(rec)? {
-        let checked = topic.rule() != crate::gaps::GapRule::Unchecked;
+        let checked = topic.rule() != rlilc_contract::gaps::GapRule::Unchecked;
         let col = |v: u64| if checked { v.to_string() } else { "-".into() };
         let _ = writeln!(
             out,
@@ -362,8 +403,8 @@ fn summary_text(rec: &Recording, source: &Path, data: &Data) -> Result<String, R
             out,
             "  state published -> command published, {} recorded commands: p50 {:.1} us  p99 {:.1} us  max {:.1} us",
             answer.len(),
-            us(percentile(&answer, 0.5)),
-            us(percentile(&answer, 0.99)),
+            us(metrics::nearest_rank(&answer, 0.5).unwrap_or(0)),
+            us(metrics::nearest_rank(&answer, 0.99).unwrap_or(0)),
             us(*answer.last().unwrap_or(&0))
         );
     }
@@ -787,17 +828,9 @@ mod tests {
         )
         .unwrap();
         let files = names(&r.files);
-        for stem in [
-            "position",
-            "tracking_error",
-            "error_per_iteration",
-            "command_contributions",
-            "latency_histogram",
-            "feedback_lag",
-            "learner_gains",
-        ] {
+        for figure in ReportFigure::ALL {
             for ext in ["png", "svg"] {
-                let name = format!("{stem}.{ext}");
+                let name = format!("{}.{ext}", figure.stem());
                 assert!(files.contains(&name), "{name} in {files:?}");
                 assert!(std::fs::metadata(dir.join(&name)).unwrap().len() > 1000, "{name}");
             }
@@ -808,7 +841,8 @@ mod tests {
             "{}",
             r.text
         );
-        let svg = std::fs::read_to_string(dir.join("learner_gains.svg")).unwrap();
+        let svg =
+            std::fs::read_to_string(dir.join(format!("{}.svg", ReportFigure::LearnerGains.stem()))).unwrap();
         assert!(svg.contains("30 evaluations, coloured by reward") && svg.contains("reward"));
         // Both iterations recomputed from the recorded states equal the reports.
         assert_eq!(r.text.matches("= reported").count(), 2, "{}", r.text);
@@ -828,7 +862,7 @@ mod tests {
             &ReportOptions { iterations: Some(vec![1]), out_dir: dir.clone() },
         )
         .unwrap();
-        assert!(!names(&r.files).iter().any(|f| f.starts_with("learner_gains")));
+        assert!(!names(&r.files).iter().any(|f| f.starts_with(ReportFigure::LearnerGains.stem())));
         assert!(!r.text.contains("learner:"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -860,15 +894,6 @@ mod tests {
             r.text
         );
         std::fs::remove_dir_all(&dir).unwrap();
-    }
-
-    #[test]
-    fn percentiles_of_sorted_values() {
-        let v: Vec<u64> = (1..=100).collect();
-        assert_eq!(percentile(&v, 0.5), 51);
-        assert_eq!(percentile(&v, 0.99), 99);
-        assert_eq!(percentile(&v, 1.0), 100);
-        assert_eq!(percentile(&[], 0.5), 0);
     }
 
     #[test]

@@ -17,9 +17,9 @@
 //! nanoseconds; the metadata key `unix_minus_monotonic_ns` converts them to wall-clock time.
 
 use crate::channels::{Recorded, Topic};
-use crate::gaps::{Check, Counts, Tracker};
 use crate::json::GapEvent;
 use mcap::records::{MessageHeader, Metadata};
+use rlilc_contract::gaps::{Check, Counts, Tracker};
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
@@ -397,7 +397,7 @@ pub fn summary_metadata(totals: &Totals, ended: &str) -> BTreeMap<String, String
         });
     for (t, topic, c) in channels {
         m.insert(format!("{t}.messages"), c.messages.to_string());
-        if topic.rule() != crate::gaps::GapRule::Unchecked {
+        if topic.rule() != rlilc_contract::gaps::GapRule::Unchecked {
             m.insert(format!("{t}.gaps"), c.gaps.to_string());
             m.insert(format!("{t}.missing"), c.missing.to_string());
             m.insert(format!("{t}.restarts"), c.restarts.to_string());

@@ -316,14 +316,12 @@ fn intervals(trace: &Trace, keep: impl Fn(&Seen, &Seen) -> bool) -> Vec<f64> {
         .collect()
 }
 
-/// The q-quantile of `values` (nearest rank); NaN for none.
+/// The q-quantile of `values` (nearest rank, `metrics::nearest_rank`); NaN for none (every caller
+/// judges a case not reached before it asks).
 fn quantile(values: &[f64], q: f64) -> f64 {
-    if values.is_empty() {
-        return f64::NAN;
-    }
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
-    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
+    rlilc_contract::metrics::nearest_rank(&v, q).unwrap_or(f64::NAN)
 }
 
 fn ms(s: f64) -> String {

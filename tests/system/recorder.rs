@@ -9,6 +9,7 @@ use rlilc_contract::trajectory::ReferenceTable;
 use rlilc_contract::wire::*;
 use rlilc_recorder::channels::Topic;
 use rlilc_recorder::read::Recording;
+use rlilc_recorder::report::ReportFigure;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -261,20 +262,14 @@ fn report_and_export_read_what_the_launcher_records() {
     assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("file: complete"), "{stdout}");
     assert_eq!(stdout.matches("= reported").count(), 2, "{stdout}");
-    for stem in [
-        "position",
-        "tracking_error",
-        "error_per_iteration",
-        "command_contributions",
-        "latency_histogram",
-        "feedback_lag",
-    ] {
+    for figure in ReportFigure::ALL {
         for ext in ["png", "svg"] {
-            let file = out_dir.join(format!("{stem}.{ext}"));
-            assert!(std::fs::metadata(&file).map(|m| m.len() > 1000).unwrap_or(false), "{}", file.display());
+            let file = out_dir.join(format!("{}.{ext}", figure.stem()));
+            // Every figure, but the learner's: no learner ran.
+            let written = std::fs::metadata(&file).map(|m| m.len() > 1000).unwrap_or(false);
+            assert_eq!(written, !figure.needs_learner(), "{}", file.display());
         }
     }
-    assert!(!out_dir.join("learner_gains.png").exists(), "no learner ran");
 
     let csv_dir = sandbox.dir.join("csv");
     let out = output(&mut tool(

@@ -1,4 +1,5 @@
-//! Sequence checking per channel: every sample lost between publisher and recorder is counted.
+//! Sequence checking per channel: every sample lost between a publisher and an observer (the
+//! recorder, the ground station's link) is counted, by the one rule of each channel.
 //!
 //! A subscriber whose queue is full loses its *oldest* samples (safe overflow: the pipeline
 //! never waits for an observer), so a loss shows up as a jump in the publisher's sequence

@@ -356,42 +356,10 @@ const MAX_NOISE_MULTIPLES: usize = 16;
 /// Runs the comparison in-process.
 pub fn compare(args: &CompareArgs) -> Result<Comparison> {
     let base = args.common.scenario()?;
-    if !(1..=MAX_SEEDS).contains(&args.seeds) || !(2..=MAX_ITERATIONS).contains(&args.iterations) {
-        bail!(
-            "--seeds must lie in [1, {MAX_SEEDS}] and --iterations in [2, {MAX_ITERATIONS}], got {} and {}",
-            args.seeds,
-            args.iterations
-        );
-    }
-    if args.noise.len() > MAX_NOISE_MULTIPLES || args.noise.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
-        bail!("--noise takes at most {MAX_NOISE_MULTIPLES} multiples, each finite and not negative");
-    }
+    check_bounds(args)?;
     let gains_file = args.gains.clone().or_else(newest_gains_file);
-    let learned = match &gains_file {
-        Some(path) => {
-            // The gains service's rule: a file the controller would refuse is not flown here either.
-            let gains = LearnedGains::read(path)?;
-            let bounds = GainBounds::of(&base.rl);
-            let optimum = gains.grid_optimum.as_ref().map(|o| (o.kp, o.kd));
-            for (kp, kd) in std::iter::once((gains.kp, gains.kd)).chain(optimum) {
-                bounds.check(kp, kd).with_context(|| {
-                    format!("{}: (K_P, K_D) = ({kp}, {kd}) cannot be flown", path.display())
-                })?;
-            }
-            Some(gains)
-        }
-        None => None,
-    };
-    let mut rows = rows(&base, args.iterations, learned.as_ref(), &args.rows);
-    if !args.rows.is_empty() {
-        for key in &args.rows {
-            if !rows.iter().any(|r| &r.key == key) {
-                let known: Vec<&str> = rows.iter().map(|r| r.key.as_str()).collect();
-                bail!("no row {key:?}; rows: {}", known.join(", "));
-            }
-        }
-        rows.retain(|r| args.rows.contains(&r.key));
-    }
+    let learned = gains_file.as_deref().map(|path| read_flyable_gains(path, &base)).transpose()?;
+    let rows = select_rows(rows(&base, args.iterations, learned.as_ref(), &args.rows), &args.rows)?;
     let seeds: Vec<u64> = (0..args.seeds).map(|k| base.seed.wrapping_add(k)).collect();
     // The scenario's own noise is always measured: it is the main table's.
     let mut noise = args.noise.clone();
@@ -399,81 +367,9 @@ pub fn compare(args: &CompareArgs) -> Result<Comparison> {
         noise.push(1.0);
     }
     let main_noise = noise.iter().position(|&m| m == 1.0).expect("1.0 is in the list");
-
-    // Every (row, noise, seed) is an independent job: spread them over the threads. A row that
-    // flies exactly what an earlier one flies (the learned gains are often the grid optimum, or
-    // the default) is flown once and shown twice.
-    let (n_noise, n_seeds) = (noise.len(), seeds.len());
-    let flown_as: Vec<usize> = (0..rows.len())
-        .map(|r| {
-            (0..r)
-                .find(|&o| rows[o].scenario == rows[r].scenario && rows[o].iterations == rows[r].iterations)
-                .unwrap_or(r)
-        })
-        .collect();
-    let jobs: Vec<(usize, usize, usize)> = (0..rows.len())
-        .filter(|&r| flown_as[r] == r)
-        .flat_map(|r| (0..n_noise).flat_map(move |n| (0..n_seeds).map(move |s| (r, n, s))))
-        .collect();
     let threads = args.threads.unwrap_or_else(rlilc_contract::supervise::available_cpus).max(1);
-    let next = AtomicUsize::new(0);
-    let mut results: Vec<Option<Vec<IterationReport>>> = vec![None; jobs.len()];
-    let chunks: Vec<Vec<(usize, Vec<IterationReport>)>> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..threads)
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut done = Vec::new();
-                    loop {
-                        let j = next.fetch_add(1, Ordering::Relaxed);
-                        let Some(&(r, n, s)) = jobs.get(j) else { break };
-                        done.push((j, fly(&rows[r], seeds[s], noise[n])));
-                    }
-                    done
-                })
-            })
-            .collect();
-        workers.into_iter().map(|w| w.join().expect("a comparison worker panicked")).collect()
-    });
-    for (j, reports) in chunks.into_iter().flatten() {
-        results[j] = Some(reports);
-    }
-    let mut by: Vec<Vec<Vec<Vec<IterationReport>>>> =
-        vec![vec![vec![Vec::new(); seeds.len()]; noise.len()]; rows.len()];
-    for (j, &(r, n, s)) in jobs.iter().enumerate() {
-        by[r][n][s] = results[j].take().expect("every job ran");
-    }
-    for (r, &o) in flown_as.iter().enumerate() {
-        if o != r {
-            by[r] = by[o].clone();
-        }
-    }
-    // A table never shows a NaN or infinity silently: name the flight that gave it.
-    for (r, per_noise) in by.iter().enumerate() {
-        for (n, per_seed) in per_noise.iter().enumerate() {
-            for (s, reports) in per_seed.iter().enumerate() {
-                for rep in reports {
-                    let values = [rep.total_error_m_s, rep.rms_m, rep.max_error_m, rep.settling_time_s]
-                        .into_iter()
-                        .chain([rep.lag_ls_s, rep.lag_xcorr_s])
-                        .chain(rep.axis_error_m_s)
-                        .chain(rep.chattering);
-                    if values.into_iter().any(|x| !x.is_finite()) {
-                        bail!(
-                            "row {} at noise x{:?}, seed {}, iteration {}: a metric is not a finite number \
-                             (total error {:?}, rms {:?}, chattering {:?})",
-                            rows[r].key,
-                            noise[n],
-                            seeds[s],
-                            rep.iteration,
-                            rep.total_error_m_s,
-                            rep.rms_m,
-                            rep.chattering
-                        );
-                    }
-                }
-            }
-        }
-    }
+    let by = fly_every_row(&rows, &seeds, &noise, threads);
+    ensure_finite(&by, &rows, &noise, &seeds)?;
 
     let pid = rows.iter().position(|r| r.key == "pid");
     let summaries = rows
@@ -508,6 +404,133 @@ pub fn compare(args: &CompareArgs) -> Result<Comparison> {
         u1_bias_n: base.u1_bias_n(),
         live_identical: Vec::new(),
     })
+}
+
+/// The options' bounds: every one named, before anything flies.
+fn check_bounds(args: &CompareArgs) -> Result<()> {
+    if !(1..=MAX_SEEDS).contains(&args.seeds) || !(2..=MAX_ITERATIONS).contains(&args.iterations) {
+        bail!(
+            "--seeds must lie in [1, {MAX_SEEDS}] and --iterations in [2, {MAX_ITERATIONS}], got {} and {}",
+            args.seeds,
+            args.iterations
+        );
+    }
+    if args.noise.len() > MAX_NOISE_MULTIPLES || args.noise.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
+        bail!("--noise takes at most {MAX_NOISE_MULTIPLES} multiples, each finite and not negative");
+    }
+    Ok(())
+}
+
+/// A learned-gains file, refused where the controller's gains service would refuse it: a file
+/// the controller would not fly is not flown here either.
+fn read_flyable_gains(path: &Path, base: &Scenario) -> Result<LearnedGains> {
+    let gains = LearnedGains::read(path)?;
+    let bounds = GainBounds::of(&base.rl);
+    let optimum = gains.grid_optimum.as_ref().map(|o| (o.kp, o.kd));
+    for (kp, kd) in std::iter::once((gains.kp, gains.kd)).chain(optimum) {
+        bounds
+            .check(kp, kd)
+            .with_context(|| format!("{}: (K_P, K_D) = ({kp}, {kd}) cannot be flown", path.display()))?;
+    }
+    Ok(gains)
+}
+
+/// The rows `wanted` asks for (all of them when it is empty), each name checked.
+fn select_rows(mut rows: Vec<Row>, wanted: &[String]) -> Result<Vec<Row>> {
+    if wanted.is_empty() {
+        return Ok(rows);
+    }
+    for key in wanted {
+        if !rows.iter().any(|r| &r.key == key) {
+            let known: Vec<&str> = rows.iter().map(|r| r.key.as_str()).collect();
+            bail!("no row {key:?}; rows: {}", known.join(", "));
+        }
+    }
+    rows.retain(|r| wanted.contains(&r.key));
+    Ok(rows)
+}
+
+/// Every flight's iteration reports, by `[row][noise][seed]`.
+type ReportsByRow = Vec<Vec<Vec<Vec<IterationReport>>>>;
+
+/// Every row's reports, `[row][noise][seed]`. Every (row, noise, seed) is an independent job:
+/// they are spread over `threads`. A row that flies exactly what an earlier one flies (the
+/// learned gains are often the grid optimum, or the default) is flown once and shown twice.
+fn fly_every_row(rows: &[Row], seeds: &[u64], noise: &[f64], threads: usize) -> ReportsByRow {
+    let (n_noise, n_seeds) = (noise.len(), seeds.len());
+    let flown_as: Vec<usize> = (0..rows.len())
+        .map(|r| {
+            (0..r)
+                .find(|&o| rows[o].scenario == rows[r].scenario && rows[o].iterations == rows[r].iterations)
+                .unwrap_or(r)
+        })
+        .collect();
+    let jobs: Vec<(usize, usize, usize)> = (0..rows.len())
+        .filter(|&r| flown_as[r] == r)
+        .flat_map(|r| (0..n_noise).flat_map(move |n| (0..n_seeds).map(move |s| (r, n, s))))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let mut results: Vec<Option<Vec<IterationReport>>> = vec![None; jobs.len()];
+    let chunks: Vec<Vec<(usize, Vec<IterationReport>)>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let j = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(&(r, n, s)) = jobs.get(j) else { break };
+                        done.push((j, fly(&rows[r], seeds[s], noise[n])));
+                    }
+                    done
+                })
+            })
+            .collect();
+        workers.into_iter().map(|w| w.join().expect("a comparison worker panicked")).collect()
+    });
+    for (j, reports) in chunks.into_iter().flatten() {
+        results[j] = Some(reports);
+    }
+    let mut by: ReportsByRow = vec![vec![vec![Vec::new(); n_seeds]; n_noise]; rows.len()];
+    for (j, &(r, n, s)) in jobs.iter().enumerate() {
+        by[r][n][s] = results[j].take().expect("every job ran");
+    }
+    for (r, &o) in flown_as.iter().enumerate() {
+        if o != r {
+            by[r] = by[o].clone();
+        }
+    }
+    by
+}
+
+/// A table never shows a NaN or infinity silently: the flight that gave one is named.
+fn ensure_finite(by: &ReportsByRow, rows: &[Row], noise: &[f64], seeds: &[u64]) -> Result<()> {
+    for (r, per_noise) in by.iter().enumerate() {
+        for (n, per_seed) in per_noise.iter().enumerate() {
+            for (s, reports) in per_seed.iter().enumerate() {
+                for rep in reports {
+                    let values = [rep.total_error_m_s, rep.rms_m, rep.max_error_m, rep.settling_time_s]
+                        .into_iter()
+                        .chain([rep.lag_ls_s, rep.lag_xcorr_s])
+                        .chain(rep.axis_error_m_s)
+                        .chain(rep.chattering);
+                    if values.into_iter().any(|x| !x.is_finite()) {
+                        bail!(
+                            "row {} at noise x{:?}, seed {}, iteration {}: a metric is not a finite number \
+                             (total error {:?}, rms {:?}, chattering {:?})",
+                            rows[r].key,
+                            noise[n],
+                            seeds[s],
+                            rep.iteration,
+                            rep.total_error_m_s,
+                            rep.rms_m,
+                            rep.chattering
+                        );
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 fn summarize(

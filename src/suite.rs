@@ -223,68 +223,10 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
     }
     let cases = cases(base)?;
     let laws: Vec<Vec<Law>> = cases.iter().map(|c| laws(&c.scenario, iterations)).collect();
-    let keys: Vec<&'static str> = laws[0].iter().map(|l| l.key).collect();
-    let selection: Vec<u64> = (0..seeds).map(|k| base.seed.wrapping_add(k)).collect();
-    let held_out: Vec<u64> = (seeds..2 * seeds).map(|k| base.seed.wrapping_add(k)).collect();
-    let grid_law = |case: &Case, (kp, kd): (f64, f64)| Law {
-        key: "best-fixed",
-        scenario: crate::compare::learning_law(&case.scenario, case.scenario.ilc.mode, kp, kd),
-        iterations,
-    };
-    // Stage 1: every law on the held-out seeds, and every grid pair on the selection seeds.
-    let mut jobs: Vec<(Law, u64)> = Vec::new();
-    for (c, case) in cases.iter().enumerate() {
-        for law in &laws[c] {
-            jobs.extend(held_out.iter().map(|&s| (law.clone(), s)));
-        }
-        for &pair in &GRID {
-            jobs.extend(selection.iter().map(|&s| (grid_law(case, pair), s)));
-        }
-    }
+    let seeds_of = |range: std::ops::Range<u64>| range.map(|k| base.seed.wrapping_add(k)).collect::<Vec<_>>();
+    let seeds = Seeds { selection: seeds_of(0..seeds), held_out: seeds_of(seeds..2 * seeds), iterations };
     let started = std::time::Instant::now();
-    let results = parallel(&jobs, threads, |(law, seed)| fly(law, *seed));
-    log_line!(
-        "[suite] {} flights series in {:.1} s; certifying",
-        jobs.len(),
-        started.elapsed().as_secs_f64()
-    );
-    let per_case = laws[0].len() * held_out.len() + GRID.len() * selection.len();
-    let mut false_contracts = 0;
-    // A law's cell from its held-out runs; a run that grew under gains certified to contract on
-    // the case's true vehicle is a false contract.
-    let mut score = |law: &Law, case: &Case, runs: &[(Vec<f64>, Option<usize>)]| {
-        let certified =
-            (law.scenario.run.method == Method::Ilc).then(|| certify(law, &case.scenario, runs[0].1));
-        let grown = runs.iter().filter(|(e, _)| grew(e)).count();
-        if certified == Some(true) {
-            false_contracts += grown;
-        }
-        Cell { last: mean_last(runs), grew: grown, certified }
-    };
-    let mut best_pairs = Vec::new();
-    let mut cells = Vec::new();
-    let mut identified = Vec::new();
-    for (c, case) in cases.iter().enumerate() {
-        let chunk = &results[c * per_case..(c + 1) * per_case];
-        let (flown, grid) = chunk.split_at(laws[0].len() * held_out.len());
-        let mut row = Vec::new();
-        for (l, law) in laws[c].iter().enumerate() {
-            let runs = &flown[l * held_out.len()..(l + 1) * held_out.len()];
-            if law.key == "ilc-id" {
-                identified.push(runs[0].1);
-            }
-            row.push(score(law, case, runs));
-        }
-        let best = GRID
-            .iter()
-            .enumerate()
-            .map(|(g, &pair)| (pair, mean_last(&grid[g * selection.len()..(g + 1) * selection.len()])))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .expect("a grid")
-            .0;
-        best_pairs.push(best);
-        cells.push(row);
-    }
+    let mut stage = fly_laws_and_grid(&cases, &laws, &seeds, threads, started);
     // Stage 2: the tuners on each case, in the twin of its true vehicle (what live learning on
     // that vehicle would see); then each case's best pair and learned gains on the held-out seeds.
     log_line!(
@@ -299,12 +241,12 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
     let learned: Vec<Vec<Learned>> = learned.chunks(TUNERS.len()).map(<[Learned]>::to_vec).collect();
     let mut second: Vec<(Law, u64)> = Vec::new();
     for (c, case) in cases.iter().enumerate() {
-        let mut laws = vec![grid_law(case, best_pairs[c])];
+        let mut laws = vec![seeds.grid_law(case, stage.best_pairs[c])];
         for (t, &(key, _)) in TUNERS.iter().enumerate() {
-            laws.push(Law { key, ..grid_law(case, learned[c][t].gains) });
+            laws.push(Law { key, ..seeds.grid_law(case, learned[c][t].gains) });
         }
         for law in laws {
-            second.extend(held_out.iter().map(|&s| (law.clone(), s)));
+            second.extend(seeds.held_out.iter().map(|&s| (law.clone(), s)));
         }
     }
     log_line!(
@@ -313,23 +255,113 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
     );
     let flown = parallel(&second, threads, |(law, seed)| fly(law, *seed));
     // Per case, in case order: the best pair, then each tuner's gains.
-    for (k, runs) in flown.chunks(held_out.len()).enumerate() {
-        let (c, law) = (k / (1 + TUNERS.len()), &second[k * held_out.len()].0);
-        cells[c].push(score(law, &cases[c], runs));
+    for (k, runs) in flown.chunks(seeds.held_out.len()).enumerate() {
+        let (c, law) = (k / (1 + TUNERS.len()), &second[k * seeds.held_out.len()].0);
+        stage.cells[c].push(score(law, &cases[c], runs, &mut stage.false_contracts));
     }
-    let mut keys = keys;
+    let mut keys: Vec<&'static str> = laws[0].iter().map(|l| l.key).collect();
     keys.push("best-fixed");
     keys.extend(TUNERS.iter().map(|(key, _)| *key));
     Ok(SuiteResult {
         cases: cases.into_iter().map(|c| c.name).collect(),
         keys,
-        cells,
-        best_pairs,
+        cells: stage.cells,
+        best_pairs: stage.best_pairs,
         learned,
-        identified,
-        seeds,
-        false_contracts,
+        identified: stage.identified,
+        seeds: seeds.selection.len() as u64,
+        false_contracts: stage.false_contracts,
     })
+}
+
+/// The suite's seeds: the grid's pairs are chosen on `selection`, every row is scored on
+/// `held_out`.
+struct Seeds {
+    selection: Vec<u64>,
+    held_out: Vec<u64>,
+    iterations: u32,
+}
+
+impl Seeds {
+    /// The norm-optimal law at a fixed pair of the grid.
+    fn grid_law(&self, case: &Case, (kp, kd): (f64, f64)) -> Law {
+        Law {
+            key: "best-fixed",
+            scenario: crate::compare::learning_law(&case.scenario, case.scenario.ilc.mode, kp, kd),
+            iterations: self.iterations,
+        }
+    }
+}
+
+/// What stage 1 found: each case's cells of the fixed laws, its best grid pair, the delay
+/// `ilc-id` identified, and the false contracts so far.
+struct StageOne {
+    cells: Vec<Vec<Cell>>,
+    best_pairs: Vec<(f64, f64)>,
+    identified: Vec<Option<usize>>,
+    false_contracts: usize,
+}
+
+/// Stage 1: every law on the held-out seeds, and every grid pair on the selection seeds.
+fn fly_laws_and_grid(
+    cases: &[Case],
+    laws: &[Vec<Law>],
+    seeds: &Seeds,
+    threads: usize,
+    started: std::time::Instant,
+) -> StageOne {
+    let (selection, held_out) = (&seeds.selection, &seeds.held_out);
+    let mut jobs: Vec<(Law, u64)> = Vec::new();
+    for (c, case) in cases.iter().enumerate() {
+        for law in &laws[c] {
+            jobs.extend(held_out.iter().map(|&s| (law.clone(), s)));
+        }
+        for &pair in &GRID {
+            jobs.extend(selection.iter().map(|&s| (seeds.grid_law(case, pair), s)));
+        }
+    }
+    let results = parallel(&jobs, threads, |(law, seed)| fly(law, *seed));
+    log_line!(
+        "[suite] {} flights series in {:.1} s; certifying",
+        jobs.len(),
+        started.elapsed().as_secs_f64()
+    );
+    let per_case = laws[0].len() * held_out.len() + GRID.len() * selection.len();
+    let mut stage =
+        StageOne { cells: Vec::new(), best_pairs: Vec::new(), identified: Vec::new(), false_contracts: 0 };
+    for (c, case) in cases.iter().enumerate() {
+        let chunk = &results[c * per_case..(c + 1) * per_case];
+        let (flown, grid) = chunk.split_at(laws[0].len() * held_out.len());
+        let mut row = Vec::new();
+        for (l, law) in laws[c].iter().enumerate() {
+            let runs = &flown[l * held_out.len()..(l + 1) * held_out.len()];
+            if law.key == "ilc-id" {
+                stage.identified.push(runs[0].1);
+            }
+            row.push(score(law, case, runs, &mut stage.false_contracts));
+        }
+        let best = GRID
+            .iter()
+            .enumerate()
+            .map(|(g, &pair)| (pair, mean_last(&grid[g * selection.len()..(g + 1) * selection.len()])))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("a grid")
+            .0;
+        stage.best_pairs.push(best);
+        stage.cells.push(row);
+    }
+    stage
+}
+
+/// A law's cell from its held-out runs; a run that grew under gains certified to contract on the
+/// case's true vehicle is a false contract, added to `false_contracts`.
+fn score(law: &Law, case: &Case, runs: &[(Vec<f64>, Option<usize>)], false_contracts: &mut usize) -> Cell {
+    let certified = (law.scenario.run.method == Method::Ilc).then(|| certify(law, &case.scenario, runs[0].1));
+    let grown = runs.iter().filter(|(e, _)| grew(e)).count();
+    if certified == Some(true) {
+        *false_contracts += grown;
+    }
+    Cell { last: mean_last(runs), grew: grown, certified }
 }
 
 /// The certificate of `law`'s gains on the case's true vehicle: true when it proves convergence.

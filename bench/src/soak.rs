@@ -91,22 +91,7 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
     std::fs::create_dir_all(&run_dir).with_context(|| format!("create {}", run_dir.display()))?;
 
     let exe = std::env::current_exe().context("locate the rlilc executable")?;
-    let mut launch = Command::new(&exe);
-    launch.args(["launch", "--clock", "realtime", "--no-learner", "--iterations"]);
-    launch
-        .arg(iterations.to_string())
-        .arg("--run-dir")
-        .arg(&run_dir)
-        .arg("--summary-json")
-        .arg(&summary_path);
-    launch.args(["--domain", &args.common.domain, "--vehicle", &args.common.vehicle]);
-    if let Some(path) = &args.common.scenario {
-        launch.arg("--scenario").arg(path);
-    }
-    if let Some(seed) = args.common.seed {
-        launch.arg("--seed").arg(seed.to_string());
-    }
-    launch.args(&args.launch_args);
+    let mut launch = launch_command(&exe, args, iterations, &run_dir, &summary_path);
     log_line!(
         "[soak] {iterations} iterations of {per_iteration_s} s ({:.1} min of flight) with {} busy thread(s); \
          the launcher's summary follows",
@@ -144,20 +129,7 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
     } else {
         None
     };
-    let mut plots = None;
-    if recording.is_file() {
-        let report =
-            Command::new(&exe).arg("report").arg(&recording).output().context("start rlilc report")?;
-        let said = String::from_utf8_lossy(&report.stdout);
-        match said.lines().rev().find(|l| l.contains("wrote")) {
-            Some(line) if report.status.success() => plots = Some(line.trim().to_string()),
-            _ => log_line!(
-                "[soak] rlilc report {} failed ({}); the numbers stand",
-                recording.display(),
-                report.status
-            ),
-        }
-    }
+    let plots = if recording.is_file() { report_plots(&exe, &recording)? } else { None };
     let csv = args.csv.clone().unwrap_or_else(|| PathBuf::from("runs").join("soak.csv"));
     let mut row = SoakCsvRow::of(&summary, args, &date_utc, cpus.len(), goals.iter().all(|g| g.met))?;
     if let Some([answers, ticks]) = tallies {
@@ -170,14 +142,66 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
         row.on_time_tick_steal_pct = pct(ticks.fast.stolen_pct());
     }
     append_csv(&csv, &row)?;
+    print!("{}", render(args, &goals, &summary, tallies, &csv, plots));
+    Ok(ExitCode::SUCCESS)
+}
 
+/// `rlilc launch` of the soak: realtime, no learner, `iterations` long, into `run_dir`.
+fn launch_command(
+    exe: &Path,
+    args: &SoakArgs,
+    iterations: u32,
+    run_dir: &Path,
+    summary_path: &Path,
+) -> Command {
+    let mut launch = Command::new(exe);
+    launch.args(["launch", "--clock", "realtime", "--no-learner", "--iterations"]);
+    launch.arg(iterations.to_string()).arg("--run-dir").arg(run_dir).arg("--summary-json").arg(summary_path);
+    launch.args(["--domain", &args.common.domain, "--vehicle", &args.common.vehicle]);
+    if let Some(path) = &args.common.scenario {
+        launch.arg("--scenario").arg(path);
+    }
+    if let Some(seed) = args.common.seed {
+        launch.arg("--seed").arg(seed.to_string());
+    }
+    launch.args(&args.launch_args);
+    launch
+}
+
+/// `rlilc report` of the soak's recording: the line that says where the plots went, or `None`
+/// (said why) when the report failed: the numbers stand without it.
+fn report_plots(exe: &Path, recording: &Path) -> Result<Option<String>> {
+    let report = Command::new(exe).arg("report").arg(recording).output().context("start rlilc report")?;
+    let said = String::from_utf8_lossy(&report.stdout);
+    Ok(match said.lines().rev().find(|l| l.contains("wrote")) {
+        Some(line) if report.status.success() => Some(line.trim().to_string()),
+        _ => {
+            log_line!(
+                "[soak] rlilc report {} failed ({}); the numbers stand",
+                recording.display(),
+                report.status
+            );
+            None
+        }
+    })
+}
+
+/// The soak's verdict for the terminal: each goal, where the tail comes from, the files.
+fn render(
+    args: &SoakArgs,
+    goals: &[Goal],
+    summary: &serde_json::Value,
+    tallies: Option<[Tally; 2]>,
+    csv: &Path,
+    plots: Option<String>,
+) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "\nsoak goals ({} min, {} busy thread(s)):", args.minutes, args.load);
-    for g in &goals {
+    for g in goals {
         let _ =
             writeln!(out, "  {:<58} {:>22}  {}", g.what, g.measured, if g.met { "met" } else { "MISSED" });
     }
-    let steal_said = match host_steal(&summary) {
+    let steal_said = match host_steal(summary) {
         Some(cpus) => format!("host steal during the launch: {}", steal::describe(&cpus)),
         None => "the host's steal is unknown".into(),
     };
@@ -205,8 +229,7 @@ fn run(args: &SoakArgs) -> Result<ExitCode> {
     if let Some(plots) = plots {
         let _ = writeln!(out, "report (plots, latency histogram): {plots}");
     }
-    print!("{out}");
-    Ok(ExitCode::SUCCESS)
+    out
 }
 
 /// The slow samples of the soak's recording, looked up in the steal readings: slow answers,

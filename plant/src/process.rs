@@ -123,7 +123,6 @@ pub fn run_vehicle<V: Vehicle>(
 ) -> Result<()> {
     let node = endpoint.node("plant")?;
     let services = Services::open(&node, endpoint)?;
-    let period_ns = (scenario.timing.dt_s * 1e9).round() as u64;
     let waiter = Waiter::new(
         scenario.timing.plant_wait,
         Duration::from_micros(scenario.timing.spin_budget_us),
@@ -153,68 +152,15 @@ pub fn run_vehicle<V: Vehicle>(
         endpoint.service_name("*")
     );
 
-    let mut next_tick = now_ns() + period_ns;
+    let mut ticks = Ticks::new(scenario);
     plant.publish()?;
     while !signals::stop_requested() {
-        match (plant.core.mode(), scenario.timing.clock) {
-            (Mode::Flying, Clock::Lockstep) => {
-                // Lockstep has no deadline, only a watchdog: a controller descheduled on a loaded
-                // machine must not change the physics, so the plant waits far longer than a
-                // period before it calls the commands stale.
-                let timeout = Duration::from_secs_f64(scenario.timing.lockstep_timeout_s);
-                match plant.wait_for_command(&waiter, timeout)? {
-                    Some(Inbox::Answer(_)) => {
-                        log_transition(plant.core.answered());
-                        plant.publish()?;
-                    }
-                    Some(Inbox::Reset) => {
-                        plant.serve_resets()?;
-                    }
-                    None if signals::stop_requested() => break,
-                    None => {
-                        // No answer for the stale limit: fail safe, and from now on keep time.
-                        log_transition(plant.core.watchdog_expired());
-                        plant.publish()?;
-                        next_tick = now_ns() + period_ns;
-                    }
-                }
-            }
-            _ => {
-                // Realtime, idle or failsafe: one tick per period on absolute deadlines. Until the
-                // tick, wait for the answer to the state just published (and stamp it).
-                let remaining = next_tick.saturating_sub(now_ns());
-                if plant.core.flying() && plant.core.answer() == Answer::None {
-                    plant.wait_for_command(&waiter, Duration::from_nanos(remaining))?;
-                }
-                let lead_ns = scenario.timing.tick_spin_us * 1000;
-                if !sleep_until_ns(next_tick.saturating_sub(lead_ns)) && signals::stop_requested() {
-                    break;
-                }
-                if lead_ns > 0 {
-                    // Timer wake-ups on a VM are late by 100+ us, and the first send after 10 ms
-                    // asleep costs 5-10 us of cold caches: wake early and spin to the tick
-                    // (timing.tick_spin_us), walking the send path (loan and return a sample)
-                    // now and then so it is warm when the tick comes.
-                    rlilc_contract::wait::spin_until_warm(next_tick, || plant.warm_up());
-                }
-                let woke = now_ns();
-                let late_by = woke.abs_diff(next_tick);
-                next_tick += period_ns;
-                // Overslept a whole period or more (descheduled, stopped, a debugger): count
-                // the ticks slept through and re-anchor on now.
-                let missed = if woke > next_tick { (woke - next_tick) / period_ns + 1 } else { 0 };
-                if missed > 0 {
-                    next_tick = woke + period_ns;
-                }
-                plant.core.woke(late_by, missed);
-                plant.core.vehicle_mut().health()?;
-                plant.drain_commands()?;
-                if plant.serve_resets()? {
-                    continue;
-                }
-                log_transition(plant.core.tick());
-                plant.publish()?;
-            }
+        let go_on = match (plant.core.mode(), scenario.timing.clock) {
+            (Mode::Flying, Clock::Lockstep) => plant.lockstep_step(scenario, &waiter, &mut ticks)?,
+            _ => plant.tick(&waiter, &mut ticks)?,
+        };
+        if !go_on {
+            break;
         }
     }
     let stats = plant.core.stats(false);
@@ -228,6 +174,21 @@ pub fn run_vehicle<V: Vehicle>(
     }
     log_line!("[plant] stopping on {}", signals::describe());
     Ok(())
+}
+
+/// The plant's periodic clock: the next tick's absolute deadline.
+struct Ticks {
+    next_ns: u64,
+    period_ns: u64,
+    /// How long before a tick to wake and spin to it (`timing.tick_spin_us`).
+    lead_ns: u64,
+}
+
+impl Ticks {
+    fn new(scenario: &Scenario) -> Self {
+        let period_ns = (scenario.timing.dt_s * 1e9).round() as u64;
+        Self { next_ns: now_ns() + period_ns, period_ns, lead_ns: scenario.timing.tick_spin_us * 1000 }
+    }
 }
 
 /// Logs a change of the plant's mode.
@@ -248,6 +209,70 @@ fn log_transition(transition: Option<Transition>) {
 }
 
 impl<V: Vehicle> Plant<V> {
+    /// One lockstep step: wait for the answer to the last state (or a reset), then publish the
+    /// next. False when a stop was requested.
+    fn lockstep_step(&mut self, scenario: &Scenario, waiter: &Waiter, ticks: &mut Ticks) -> Result<bool> {
+        // Lockstep has no deadline, only a watchdog: a controller descheduled on a loaded
+        // machine must not change the physics, so the plant waits far longer than a period
+        // before it calls the commands stale.
+        let timeout = Duration::from_secs_f64(scenario.timing.lockstep_timeout_s);
+        match self.wait_for_command(waiter, timeout)? {
+            Some(Inbox::Answer(_)) => {
+                log_transition(self.core.answered());
+                self.publish()?;
+            }
+            Some(Inbox::Reset) => {
+                self.serve_resets()?;
+            }
+            None if signals::stop_requested() => return Ok(false),
+            None => {
+                // No answer for the stale limit: fail safe, and from now on keep time.
+                log_transition(self.core.watchdog_expired());
+                self.publish()?;
+                ticks.next_ns = now_ns() + ticks.period_ns;
+            }
+        }
+        Ok(true)
+    }
+
+    /// One tick of a realtime, idle or failsafe plant, on absolute deadlines: until the tick,
+    /// wait for the answer to the state just published (and stamp it), then step and publish.
+    /// False when a stop was requested.
+    fn tick(&mut self, waiter: &Waiter, ticks: &mut Ticks) -> Result<bool> {
+        let remaining = ticks.next_ns.saturating_sub(now_ns());
+        if self.core.flying() && self.core.answer() == Answer::None {
+            self.wait_for_command(waiter, Duration::from_nanos(remaining))?;
+        }
+        if !sleep_until_ns(ticks.next_ns.saturating_sub(ticks.lead_ns)) && signals::stop_requested() {
+            return Ok(false);
+        }
+        if ticks.lead_ns > 0 {
+            // Timer wake-ups on a VM are late by 100+ us, and the first send after 10 ms asleep
+            // costs 5-10 us of cold caches: wake early and spin to the tick (timing.tick_spin_us),
+            // walking the send path (loan and return a sample) now and then so it is warm when
+            // the tick comes.
+            rlilc_contract::wait::spin_until_warm(ticks.next_ns, || self.warm_up());
+        }
+        let woke = now_ns();
+        let late_by = woke.abs_diff(ticks.next_ns);
+        ticks.next_ns += ticks.period_ns;
+        // Overslept a whole period or more (descheduled, stopped, a debugger): count the ticks
+        // slept through and re-anchor on now.
+        let missed = if woke > ticks.next_ns { (woke - ticks.next_ns) / ticks.period_ns + 1 } else { 0 };
+        if missed > 0 {
+            ticks.next_ns = woke + ticks.period_ns;
+        }
+        self.core.woke(late_by, missed);
+        self.core.vehicle_mut().health()?;
+        self.drain_commands()?;
+        if self.serve_resets()? {
+            return Ok(true);
+        }
+        log_transition(self.core.tick());
+        self.publish()?;
+        Ok(true)
+    }
+
     /// Publishes the next state and wakes the controller.
     fn publish(&mut self) -> Result<(), IpcError> {
         if let Some(pacer) = &mut self.pacer {

@@ -398,30 +398,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
 
     let (tx, rx) = mpsc::channel::<Vec<Received>>();
     let backlog = Arc::new(AtomicUsize::new(0));
-    let writer_backlog = backlog.clone();
-    let writer_thread = std::thread::Builder::new()
-        .name("recorder-writer".into())
-        .spawn({
-            let output = output.to_path_buf();
-            move || {
-                let end = write_loop(writer, rx, writer_backlog);
-                if let Err(e) = &end {
-                    // Said at once: the receiver stops at its next hand-over, the process after.
-                    let mut why = e.to_string();
-                    let mut source = std::error::Error::source(e);
-                    while let Some(s) = source {
-                        why = format!("{why}: {s}");
-                        source = s.source();
-                    }
-                    log_line!(
-                        "[recorder] error: cannot write {}: {why}; recording stopped (what was written reads back)",
-                        output.display()
-                    );
-                }
-                end
-            }
-        })
-        .context("start the writer thread")?;
+    let writer_thread = spawn_writer(writer, rx, backlog.clone(), output)?;
     let recorded: Vec<String> = fleet.iter().map(|(e, _)| e.service_name("*")).collect();
     log_line!(
         "[recorder] up: recording {} into {}, polling every {:.1} ms",
@@ -430,52 +407,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
         poll.as_secs_f64() * 1e3
     );
 
-    let mut capacity = 256;
-    let mut paused = false;
-    let mut warned = false;
-    let mut stop_since: Option<std::time::Instant> = None;
-    let received = loop {
-        // A stop request ends the recording once the pipeline's publishers are gone (the
-        // launcher stops the recorder last, so at once), or after STOP_LINGER: a Ctrl-C at the
-        // terminal reaches every process at the same moment, and the plant's last failsafe
-        // states and final loop stats are still worth having. Whether they are gone is read
-        // before the poll, so what they sent before leaving is in this last poll.
-        let stop = signals::stop_requested();
-        if stop && stop_since.is_none() {
-            stop_since = Some(std::time::Instant::now());
-        }
-        let lingered = stop_since.is_some_and(|t| t.elapsed() >= STOP_LINGER);
-        let last_poll = stop && (lingered || !publishers_alive(&services));
-        let held = backlog.load(Ordering::Relaxed);
-        // Hysteresis: once paused, resume only when the writer has made some room.
-        paused = if paused { held + RESUME_MARGIN >= MAX_BACKLOG } else { held >= MAX_BACKLOG };
-        if !paused {
-            let mut batch = Vec::with_capacity(capacity);
-            let drained =
-                inboxes.iter_mut().enumerate().try_for_each(|(k, inbox)| inbox.drain(k, &mut batch, held));
-            if let Err(e) = drained {
-                break Err(anyhow::Error::from(e));
-            }
-            if !batch.is_empty() {
-                capacity = capacity.max(batch.len());
-                backlog.fetch_add(batch.len(), Ordering::Relaxed);
-                if tx.send(batch).is_err() {
-                    // The writer ended early: its error is reported below.
-                    break Ok(());
-                }
-            }
-        } else if !warned {
-            warned = true;
-            log_line!(
-                "[recorder] the writer is {MAX_BACKLOG} samples behind: pausing until it catches up \
-                 (a lockstep plant waits; elsewhere losses are counted as gaps)"
-            );
-        }
-        if last_poll {
-            break Ok(());
-        }
-        std::thread::sleep(poll);
-    };
+    let received = receive(&services, &mut inboxes, &tx, &backlog, poll);
     drop(tx);
     let end = writer_thread.join().map_err(|_| anyhow::anyhow!("the writer thread panicked"))?;
     let end = end.with_context(|| format!("write {}", output.display()))?;
@@ -497,6 +429,95 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, output: &Path, poll: Durati
         end.max_backlog
     );
     Ok(())
+}
+
+/// The writer thread: writes every batch `rx` hands over into the file, and says at once why it
+/// stopped if it could not.
+fn spawn_writer(
+    writer: RecordingWriter<BufWriter<std::fs::File>>,
+    rx: mpsc::Receiver<Vec<Received>>,
+    backlog: Arc<AtomicUsize>,
+    output: &Path,
+) -> Result<std::thread::JoinHandle<Result<WriterEnd, WriteError>>> {
+    let output = output.to_path_buf();
+    std::thread::Builder::new()
+        .name("recorder-writer".into())
+        .spawn(move || {
+            let end = write_loop(writer, rx, backlog);
+            if let Err(e) = &end {
+                // Said at once: the receiver stops at its next hand-over, the process after.
+                let mut why = e.to_string();
+                let mut source = std::error::Error::source(e);
+                while let Some(s) = source {
+                    why = format!("{why}: {s}");
+                    source = s.source();
+                }
+                log_line!(
+                    "[recorder] error: cannot write {}: {why}; recording stopped (what was written reads back)",
+                    output.display()
+                );
+            }
+            end
+        })
+        .context("start the writer thread")
+}
+
+/// Polls every vehicle's services and hands what arrived to the writer, until a stop request
+/// (and the publishers' end, or [`STOP_LINGER`]); pauses while the writer is [`MAX_BACKLOG`]
+/// samples behind.
+fn receive(
+    services: &[Services],
+    inboxes: &mut [Inbox],
+    tx: &mpsc::Sender<Vec<Received>>,
+    backlog: &AtomicUsize,
+    poll: Duration,
+) -> Result<()> {
+    let mut capacity = 256;
+    let mut paused = false;
+    let mut warned = false;
+    let mut stop_since: Option<std::time::Instant> = None;
+    loop {
+        // A stop request ends the recording once the pipeline's publishers are gone (the
+        // launcher stops the recorder last, so at once), or after STOP_LINGER: a Ctrl-C at the
+        // terminal reaches every process at the same moment, and the plant's last failsafe
+        // states and final loop stats are still worth having. Whether they are gone is read
+        // before the poll, so what they sent before leaving is in this last poll.
+        let stop = signals::stop_requested();
+        if stop && stop_since.is_none() {
+            stop_since = Some(std::time::Instant::now());
+        }
+        let lingered = stop_since.is_some_and(|t| t.elapsed() >= STOP_LINGER);
+        let last_poll = stop && (lingered || !publishers_alive(services));
+        let held = backlog.load(Ordering::Relaxed);
+        // Hysteresis: once paused, resume only when the writer has made some room.
+        paused = if paused { held + RESUME_MARGIN >= MAX_BACKLOG } else { held >= MAX_BACKLOG };
+        if !paused {
+            let mut batch = Vec::with_capacity(capacity);
+            let drained =
+                inboxes.iter_mut().enumerate().try_for_each(|(k, inbox)| inbox.drain(k, &mut batch, held));
+            if let Err(e) = drained {
+                return Err(anyhow::Error::from(e));
+            }
+            if !batch.is_empty() {
+                capacity = capacity.max(batch.len());
+                backlog.fetch_add(batch.len(), Ordering::Relaxed);
+                if tx.send(batch).is_err() {
+                    // The writer ended early: its error is reported by `run`.
+                    return Ok(());
+                }
+            }
+        } else if !warned {
+            warned = true;
+            log_line!(
+                "[recorder] the writer is {MAX_BACKLOG} samples behind: pausing until it catches up \
+                 (a lockstep plant waits; elsewhere losses are counted as gaps)"
+            );
+        }
+        if last_poll {
+            return Ok(());
+        }
+        std::thread::sleep(poll);
+    }
 }
 
 #[cfg(test)]

@@ -87,6 +87,35 @@ impl Plant {
             gravity_m_s2: model.gravity_m_s2,
         }
     }
+
+    /// Checks the section against the model `[vehicle]` at the period `dt_s`: the true vehicle
+    /// passes `[vehicle]`'s own check (its errors named by the `[plant]` key), then the terms
+    /// beyond it.
+    pub(super) fn validate(&self, model: &Vehicle, dt_s: f64) -> Result<(), ConfigError> {
+        self.vehicle(model).validate(dt_s).map_err(|e| match e {
+            ConfigError::Value { key, message } => {
+                let key = PLANT_KEYS.iter().find(|(v, _)| *v == key).map_or(key, |(_, p)| p);
+                ConfigError::Value {
+                    key,
+                    message: format!("{message} (the true vehicle: [vehicle] with [plant]'s changes)"),
+                }
+            }
+            other => other,
+        })?;
+        whole_periods("plant.sensing_delay_s", self.sensing_delay_s, dt_s)?;
+        for x in self.frame_drag_n_s_m {
+            within("plant.frame_drag_n_s_m", x, 0.0, 100.0, "N s/m")?;
+        }
+        within("plant.rotor_drag_s_m", self.rotor_drag_s_m, 0.0, 10.0, "s/m")?;
+        let weight = model.hover_thrust_n();
+        within("plant.thrust_offset_n", self.thrust_offset_n, -weight, weight, "N (+-1 weight)")?;
+        Ok(())
+    }
+
+    /// Frame or rotor drag, through which alone the air acts on the vehicle.
+    fn has_drag(&self) -> bool {
+        self.frame_drag_n_s_m.iter().any(|&c| c > 0.0) || self.rotor_drag_s_m > 0.0
+    }
 }
 
 /// The air the vehicle flies through. It acts only through the plant's drag.
@@ -115,6 +144,26 @@ impl Air {
     /// Still air: the TOML leaves the section out.
     pub fn is_still(&self) -> bool {
         *self == Self::default()
+    }
+
+    /// Checks the section; moving air needs `plant`'s drag to act on the vehicle.
+    pub(super) fn validate(&self, plant: &Plant) -> Result<(), ConfigError> {
+        for x in self.wind_m_s {
+            within("air.wind_m_s", x, -50.0, 50.0, "m/s")?;
+        }
+        within("air.gust_m_s", self.gust_m_s, 0.0, 20.0, "m/s")?;
+        within("air.gust_time_constant_s", self.gust_time_constant_s, 0.05, 600.0, "s")?;
+        within("air.gust_repeating_fraction", self.gust_repeating_fraction, 0.0, 1.0, "")?;
+        let moving = self.wind_m_s.iter().any(|&w| w != 0.0) || self.gust_m_s > 0.0;
+        if moving && !plant.has_drag() {
+            return Err(value(
+                "air.wind_m_s",
+                "the air moves the vehicle only through drag: set plant.frame_drag_n_s_m or plant.rotor_drag_s_m \
+                 (a real frame's is about 0.1-0.5 N s/m)"
+                    .into(),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -183,6 +232,41 @@ impl Uncertainty {
             out.push(plant(ranges.map(|r| 0.5 * (r[0] + r[1]))));
         }
         out
+    }
+
+    /// Checks the section: each range within its bounds, the delays whole periods of `dt_s`, and
+    /// every plant of the set around the model `[vehicle]` a valid vehicle.
+    pub(super) fn validate(&self, model: &Vehicle, dt_s: f64) -> Result<(), ConfigError> {
+        for (key, range, lo, hi) in [
+            ("uncertainty.mass_factor", self.mass_factor, 0.1, 10.0),
+            ("uncertainty.inertia_factor", self.inertia_factor, 0.1, 10.0),
+            ("uncertainty.motor_time_constant_s", self.motor_time_constant_s, 0.0, MAX_MOTOR_TIME_CONSTANT_S),
+            ("uncertainty.command_delay_s", self.command_delay_s, 0.0, MAX_DELAY_S),
+        ] {
+            within(key, range[0], lo, hi, "")?;
+            within(key, range[1], lo, hi, "")?;
+            if range[1] < range[0] {
+                return Err(value(
+                    key,
+                    format!("[{}, {}] is not a range: low above high", Num(range[0]), Num(range[1])),
+                ));
+            }
+        }
+        for x in self.command_delay_s {
+            whole_periods("uncertainty.command_delay_s", x, dt_s)?;
+        }
+        for (k, sample) in self.samples(model, dt_s).iter().enumerate() {
+            sample.vehicle(model).validate(dt_s).map_err(|e| {
+                value(
+                    "uncertainty",
+                    format!(
+                        "the set's plant {} (a corner or the centre of the box) is not a valid vehicle: {e}",
+                        k + 1
+                    ),
+                )
+            })?;
+        }
+        Ok(())
     }
 }
 
@@ -254,88 +338,10 @@ pub(super) fn whole_periods(key: &'static str, delay_s: f64, dt_s: f64) -> Resul
     Ok(())
 }
 
-/// Validates `[plant]`, `[air]` and `[uncertainty]`; `check_vehicle` is `[vehicle]`'s own check,
-/// which the true vehicle passes too (its errors named by the `[plant]` key).
-pub(super) fn validate(
-    scenario: &Scenario,
-    check_vehicle: impl Fn(&Vehicle) -> Result<(), ConfigError>,
-) -> Result<(), ConfigError> {
-    let dt = scenario.timing.dt_s;
-    let p = &scenario.plant;
-    check_vehicle(&scenario.true_vehicle()).map_err(|e| match e {
-        ConfigError::Value { key, message } => {
-            let key = PLANT_KEYS.iter().find(|(v, _)| *v == key).map_or(key, |(_, p)| p);
-            ConfigError::Value {
-                key,
-                message: format!("{message} (the true vehicle: [vehicle] with [plant]'s changes)"),
-            }
-        }
-        other => other,
-    })?;
-    whole_periods("plant.sensing_delay_s", p.sensing_delay_s, dt)?;
-    for x in p.frame_drag_n_s_m {
-        within("plant.frame_drag_n_s_m", x, 0.0, 100.0, "N s/m")?;
-    }
-    within("plant.rotor_drag_s_m", p.rotor_drag_s_m, 0.0, 10.0, "s/m")?;
-    let weight = scenario.vehicle.hover_thrust_n();
-    within("plant.thrust_offset_n", p.thrust_offset_n, -weight, weight, "N (+-1 weight)")?;
-
-    let a = &scenario.air;
-    for x in a.wind_m_s {
-        within("air.wind_m_s", x, -50.0, 50.0, "m/s")?;
-    }
-    within("air.gust_m_s", a.gust_m_s, 0.0, 20.0, "m/s")?;
-    within("air.gust_time_constant_s", a.gust_time_constant_s, 0.05, 600.0, "s")?;
-    within("air.gust_repeating_fraction", a.gust_repeating_fraction, 0.0, 1.0, "")?;
-    let moving = a.wind_m_s.iter().any(|&w| w != 0.0) || a.gust_m_s > 0.0;
-    let drag = p.frame_drag_n_s_m.iter().any(|&c| c > 0.0) || p.rotor_drag_s_m > 0.0;
-    if moving && !drag {
-        return Err(value(
-            "air.wind_m_s",
-            "the air moves the vehicle only through drag: set plant.frame_drag_n_s_m or plant.rotor_drag_s_m \
-             (a real frame's is about 0.1-0.5 N s/m)"
-                .into(),
-        ));
-    }
-
-    let u = &scenario.uncertainty;
-    for (key, range, lo, hi) in [
-        ("uncertainty.mass_factor", u.mass_factor, 0.1, 10.0),
-        ("uncertainty.inertia_factor", u.inertia_factor, 0.1, 10.0),
-        ("uncertainty.motor_time_constant_s", u.motor_time_constant_s, 0.0, MAX_MOTOR_TIME_CONSTANT_S),
-        ("uncertainty.command_delay_s", u.command_delay_s, 0.0, MAX_DELAY_S),
-    ] {
-        within(key, range[0], lo, hi, "")?;
-        within(key, range[1], lo, hi, "")?;
-        if range[1] < range[0] {
-            return Err(value(
-                key,
-                format!("[{}, {}] is not a range: low above high", Num(range[0]), Num(range[1])),
-            ));
-        }
-    }
-    for x in u.command_delay_s {
-        whole_periods("uncertainty.command_delay_s", x, dt)?;
-    }
-    for (k, sample) in u.samples(&scenario.vehicle, dt).iter().enumerate() {
-        let mut s = scenario.clone();
-        s.plant = sample.clone();
-        check_vehicle(&s.true_vehicle()).map_err(|e| {
-            value(
-                "uncertainty",
-                format!(
-                    "the set's plant {} (a corner or the centre of the box) is not a valid vehicle: {e}",
-                    k + 1
-                ),
-            )
-        })?;
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::assert_refused;
 
     #[test]
     fn without_the_sections_the_plant_is_the_model() {
@@ -394,5 +400,171 @@ mod tests {
         assert_eq!(samples.len(), 5, "4 corners and the centre");
         let jxx: Vec<f64> = samples.iter().map(|p| p.jxx_kg_m2.unwrap() / 1.745e-2).collect();
         assert!(jxx.iter().any(|&f| (f - 3.0).abs() < 1e-12) && jxx.iter().any(|&f| (f - 2.0).abs() < 1e-12));
+    }
+
+    #[test]
+    fn the_defaults_pass() {
+        let model = Vehicle::default();
+        Plant::default().validate(&model, 0.01).unwrap();
+        Air::default().validate(&Plant::default()).unwrap();
+        Uncertainty::default().validate(&model, 0.01).unwrap();
+    }
+
+    #[test]
+    fn each_bound_of_the_plant_names_its_key() {
+        let (model, ok) = (Vehicle::default(), Plant::default());
+        let true_vehicle = "(the true vehicle: [vehicle] with [plant]'s changes)";
+        for (bad, key, says) in [
+            (Plant { mass_kg: Some(-1.0), ..ok.clone() }, "plant.mass_kg", true_vehicle),
+            (Plant { jzz_kg_m2: Some(1.0), ..ok.clone() }, "plant.jzz_kg_m2", "exceeds the sum"),
+            (
+                Plant { max_rotor_speed_rad_s: Some(100.0), ..ok.clone() },
+                "plant.max_rotor_speed_rad_s",
+                "hover",
+            ),
+            (
+                Plant { motor_time_constant_s: Some(2.0), ..ok.clone() },
+                "plant.motor_time_constant_s",
+                "got 2",
+            ),
+            (Plant { command_delay_s: Some(0.015), ..ok.clone() }, "plant.command_delay_s", "whole number"),
+            (Plant { sensing_delay_s: -0.01, ..ok.clone() }, "plant.sensing_delay_s", "[0, 1] s, got -0.01"),
+            (Plant { sensing_delay_s: 2.0, ..ok.clone() }, "plant.sensing_delay_s", "got 2"),
+            (Plant { sensing_delay_s: 0.015, ..ok.clone() }, "plant.sensing_delay_s", "whole number"),
+            (
+                Plant { frame_drag_n_s_m: [0.0, -0.1, 0.0], ..ok.clone() },
+                "plant.frame_drag_n_s_m",
+                "got -0.1",
+            ),
+            (
+                Plant { frame_drag_n_s_m: [101.0, 0.0, 0.0], ..ok.clone() },
+                "plant.frame_drag_n_s_m",
+                "[0, 100] N s/m",
+            ),
+            (Plant { rotor_drag_s_m: -0.1, ..ok.clone() }, "plant.rotor_drag_s_m", "got -0.1"),
+            (
+                Plant { rotor_drag_s_m: f64::NAN, ..ok.clone() },
+                "plant.rotor_drag_s_m",
+                "[0, 10] s/m, got NaN",
+            ),
+            (Plant { thrust_offset_n: -15.0, ..ok.clone() }, "plant.thrust_offset_n", "[-14.715, 14.715] N"),
+            (Plant { thrust_offset_n: 100.0, ..ok.clone() }, "plant.thrust_offset_n", "got 100"),
+        ] {
+            assert_refused(bad.validate(&model, 0.01), key, says);
+        }
+    }
+
+    #[test]
+    fn each_bound_of_the_air_names_its_key() {
+        let ok = Air::default();
+        let drag = Plant { frame_drag_n_s_m: [0.3; 3], ..Plant::default() };
+        for (bad, plant, key, says) in [
+            (Air { wind_m_s: [-51.0, 0.0, 0.0], ..ok.clone() }, &drag, "air.wind_m_s", "[-50, 50] m/s"),
+            (Air { wind_m_s: [0.0, 0.0, 51.0], ..ok.clone() }, &drag, "air.wind_m_s", "got 51"),
+            (Air { gust_m_s: -1.0, ..ok.clone() }, &drag, "air.gust_m_s", "[0, 20] m/s, got -1"),
+            (Air { gust_m_s: 21.0, ..ok.clone() }, &drag, "air.gust_m_s", "got 21"),
+            (
+                Air { gust_time_constant_s: 0.04, ..ok.clone() },
+                &drag,
+                "air.gust_time_constant_s",
+                "[0.05, 600] s",
+            ),
+            (Air { gust_time_constant_s: 601.0, ..ok.clone() }, &drag, "air.gust_time_constant_s", "got 601"),
+            (
+                Air { gust_repeating_fraction: -0.1, ..ok.clone() },
+                &drag,
+                "air.gust_repeating_fraction",
+                "[0, 1]",
+            ),
+            (
+                Air { gust_repeating_fraction: 2.0, ..ok.clone() },
+                &drag,
+                "air.gust_repeating_fraction",
+                "got 2",
+            ),
+            (
+                Air { wind_m_s: [3.0, 0.0, 0.0], ..ok.clone() },
+                &Plant::default(),
+                "air.wind_m_s",
+                "only through drag",
+            ),
+            (Air { gust_m_s: 1.0, ..ok.clone() }, &Plant::default(), "air.wind_m_s", "only through drag"),
+        ] {
+            assert_refused(bad.validate(plant), key, says);
+        }
+        let rotor_drag = Plant { rotor_drag_s_m: 0.1, ..Plant::default() };
+        Air { wind_m_s: [3.0, -2.0, 0.0], gust_m_s: 1.0, ..ok }.validate(&rotor_drag).unwrap();
+    }
+
+    #[test]
+    fn each_bound_of_the_uncertainty_names_its_key() {
+        let (model, ok) = (Vehicle::default(), Uncertainty::default());
+        for (bad, key, says) in [
+            (Uncertainty { mass_factor: [0.05, 1.0], ..ok.clone() }, "uncertainty.mass_factor", "[0.1, 10]"),
+            (Uncertainty { mass_factor: [1.0, 11.0], ..ok.clone() }, "uncertainty.mass_factor", "got 11"),
+            (
+                Uncertainty { mass_factor: [1.25, 0.8], ..ok.clone() },
+                "uncertainty.mass_factor",
+                "low above high",
+            ),
+            (
+                Uncertainty { inertia_factor: [0.05, 1.0], ..ok.clone() },
+                "uncertainty.inertia_factor",
+                "got 0.05",
+            ),
+            (
+                Uncertainty { inertia_factor: [1.0, 11.0], ..ok.clone() },
+                "uncertainty.inertia_factor",
+                "got 11",
+            ),
+            (
+                Uncertainty { inertia_factor: [2.0, 1.0], ..ok.clone() },
+                "uncertainty.inertia_factor",
+                "[2, 1] is not",
+            ),
+            (
+                Uncertainty { motor_time_constant_s: [-0.1, 0.0], ..ok.clone() },
+                "uncertainty.motor_time_constant_s",
+                "got -0.1",
+            ),
+            (
+                Uncertainty { motor_time_constant_s: [0.0, 1.1], ..ok.clone() },
+                "uncertainty.motor_time_constant_s",
+                "[0, 1], got 1.1",
+            ),
+            (
+                Uncertainty { motor_time_constant_s: [0.1, 0.0], ..ok.clone() },
+                "uncertainty.motor_time_constant_s",
+                "low above high",
+            ),
+            (
+                Uncertainty { command_delay_s: [-0.1, 0.0], ..ok.clone() },
+                "uncertainty.command_delay_s",
+                "got -0.1",
+            ),
+            (
+                Uncertainty { command_delay_s: [0.0, 1.1], ..ok.clone() },
+                "uncertainty.command_delay_s",
+                "got 1.1",
+            ),
+            (
+                Uncertainty { command_delay_s: [0.1, 0.0], ..ok.clone() },
+                "uncertainty.command_delay_s",
+                "low above",
+            ),
+            (
+                Uncertainty { command_delay_s: [0.0, 0.013], ..ok.clone() },
+                "uncertainty.command_delay_s",
+                "whole",
+            ),
+            (
+                Uncertainty { mass_factor: [1.0, 10.0], ..ok.clone() },
+                "uncertainty",
+                "the set's plant 2 (a corner or the centre of the box) is not a valid vehicle: invalid value for \
+                 `vehicle.max_rotor_speed_rad_s`",
+            ),
+        ] {
+            assert_refused(bad.validate(&model, 0.01), key, says);
+        }
     }
 }

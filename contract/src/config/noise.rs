@@ -3,7 +3,7 @@
 use super::{ConfigError, within};
 use serde::{Deserialize, Serialize};
 
-/// Bounded random disturbances (uniform), seeded by [`Scenario::seed`].
+/// Bounded random disturbances (uniform), seeded by [`Scenario::seed`](super::Scenario::seed).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Noise {

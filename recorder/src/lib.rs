@@ -4,7 +4,7 @@
 //! - [`json`]: JSON encoding of each wire message, its JSON Schema, decoding back.
 //! - [`channels`]: the channels of a recording (one per service, plus the gap log).
 //! - [`writer`]: the MCAP file (metadata, scenario, schemas, bounded LZ4 chunks, summary).
-//! - [`read`]: reading a recording back, also one whose recorder was killed.
+//! - [`read`]: reading a recording back, also one whose recorder was killed or a damaged one.
 //! - [`report`], [`plot`]: `rlilc report`, a summary table and PNG + SVG plots.
 //! - [`export`]: `rlilc export csv`, one CSV file per channel.
 //! - [`tools`]: the `rlilc report` and `rlilc export csv` commands.

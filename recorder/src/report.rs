@@ -299,18 +299,13 @@ fn summary_text(rec: &Recording, source: &Path, data: &Data) -> Result<String, R
         get("contract_version"),
         get("iceoryx2_version")
     );
-    match (&rec.damage, rec.finished) {
-        (None, true) => {
+    match rec.incomplete() {
+        None => {
             let ended = rec.summary().and_then(|s| s.get("ended")).map(String::as_str).unwrap_or("?");
             let _ = writeln!(out, "  file: complete ({} chunks; recording ended by {ended})", rec.chunks);
         }
-        (Some(why), _) => {
-            let _ =
-                writeln!(out, "  file: INCOMPLETE (recorder killed?): {why}; everything before is reported");
-        }
-        (None, false) => {
-            let _ =
-                writeln!(out, "  file: INCOMPLETE: no summary section; {} complete chunks read", rec.chunks);
+        Some(why) => {
+            let _ = writeln!(out, "  file: INCOMPLETE: {why}; everything read is reported");
         }
     }
     let _ = writeln!(

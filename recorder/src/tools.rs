@@ -1,7 +1,8 @@
 //! The command-line tools over recordings: `rlilc report` and `rlilc export csv`.
 //!
-//! Exit codes: 0 done (also for an incomplete recording: what it holds is reported); 1 an output
-//! could not be written; 2 the recording cannot be read (missing, not MCAP) or a bad option.
+//! Exit codes: 0 done (also for an incomplete or damaged recording: what it holds is reported,
+//! and what was lost said in one line); 1 an output could not be written; 2 the recording cannot
+//! be read (missing, not MCAP) or a bad option.
 
 use crate::export;
 use crate::read::{ReadError, Recording};
@@ -14,7 +15,8 @@ use std::process::ExitCode;
 /// `rlilc report`: a summary table and plots of a recording.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReportArgs {
-    /// The recording (an MCAP file written by the recorder; an incomplete one works too).
+    /// The recording (an MCAP file written by the recorder; an incomplete or damaged one works
+    /// too: what was lost is said).
     #[arg(value_name = "RUN.mcap")]
     pub recording: PathBuf,
 

@@ -363,3 +363,85 @@ fn a_full_disk_stops_the_recording_not_the_flight() {
     let recording = Recording::read(&run_dir.join("run.mcap")).unwrap();
     assert!(!recording.finished && recording.chunks > 0 && recording.incomplete().is_some());
 }
+
+/// The report: one flipped byte a quarter into a real recording lost every chunk after
+/// it, and a file missing its last byte passed for complete. Now `export csv` and `report` read
+/// every other chunk, exit 0 as documented and say in one line what was lost, per channel; the
+/// file cut by a byte is incomplete.
+#[test]
+fn a_damaged_recording_loses_only_its_damaged_chunk_and_says_so() {
+    let sandbox = Sandbox::new("record-damage");
+    // Realtime: a chunk per 40 ms of log time, so the file has about a hundred.
+    let scenario =
+        sandbox.file("short.toml", "[trajectory]\nduration_s = 4.0\n[timing]\nclock = \"realtime\"\n");
+    let (run, json) = sandbox.fly(1, &["--scenario", scenario.to_str().unwrap()]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    let bytes = std::fs::read(recording_of(&json)).unwrap();
+    let intact = Recording::from_bytes(&bytes).unwrap();
+    assert!(intact.finished, "{:?}", intact.damage);
+
+    // A byte a quarter into the file, moved into the compressed data of the chunk there.
+    let chunks = mcap::Summary::read(&bytes).unwrap().unwrap().chunk_indexes;
+    assert!(chunks.len() > 20, "{} chunks", chunks.len());
+    let quarter = bytes.len() as u64 / 4;
+    let victim = chunks.iter().find(|c| c.chunk_start_offset + c.chunk_length > quarter).unwrap();
+    let data_start = victim.compressed_data_offset().unwrap();
+    let at = quarter.clamp(data_start, data_start + victim.compressed_size - 1) as usize;
+    let mut damaged = bytes.clone();
+    damaged[at] ^= 0x20;
+    let damaged_path = sandbox.dir.join("damaged.mcap");
+    std::fs::write(&damaged_path, &damaged).unwrap();
+    let rec = Recording::read(&damaged_path).unwrap();
+    assert!(!rec.finished && rec.damage.chunks == 1 && rec.damage.messages_counted, "{:?}", rec.damage);
+    let lost: u64 = rec.damage.messages.values().sum();
+    assert!(lost > 0, "{:?}", rec.damage);
+    assert_eq!(rec.messages.len() as u64 + lost, intact.messages.len() as u64);
+    let state_lost = rec.damage.messages.get(&rec.channel_id("/state").unwrap()).copied().unwrap_or(0);
+    assert_eq!(rec.count(Topic::State) as u64 + state_lost, intact.count(Topic::State) as u64);
+
+    let damaged_arg = damaged_path.to_str().unwrap();
+    let csv_dir = sandbox.dir.join("csv");
+    let out =
+        output(&mut tool(&sandbox, "export", &["csv", damaged_arg, "--out", csv_dir.to_str().unwrap()]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let said: Vec<&str> = err.lines().filter(|l| l.contains("messages lost")).collect();
+    assert_eq!(said.len(), 1, "one line:\n{err}");
+    assert!(said[0].contains("is incomplete") && said[0].contains("damaged: 1 stretch"), "{err}");
+    if state_lost > 0 {
+        assert!(said[0].contains(&format!("/state {state_lost}")), "{err}");
+    }
+    let rows = std::fs::read_to_string(csv_dir.join("state.csv")).unwrap().lines().count() - 1;
+    assert_eq!(rows, rec.count(Topic::State), "every state of every other chunk is exported");
+
+    let report_dir = sandbox.dir.join("report");
+    let out = output(&mut tool(&sandbox, "report", &[damaged_arg, "--out", report_dir.to_str().unwrap()]));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let said: Vec<&str> = stdout.lines().filter(|l| l.contains("messages lost")).collect();
+    assert!(said.len() == 1 && said[0].contains("file: INCOMPLETE"), "{stdout}");
+
+    // One byte short: the end magic is cut, and nothing passes it off as complete.
+    let cut_path = sandbox.dir.join("cut.mcap");
+    std::fs::write(&cut_path, &bytes[..bytes.len() - 1]).unwrap();
+    let out = output(&mut tool(
+        &sandbox,
+        "report",
+        &[cut_path.to_str().unwrap(), "--out", report_dir.to_str().unwrap()],
+    ));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("file: INCOMPLETE") && stdout.contains("end magic"),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("file: complete"), "{stdout}");
+    let out = output(&mut tool(
+        &sandbox,
+        "export",
+        &["csv", cut_path.to_str().unwrap(), "--out", csv_dir.to_str().unwrap()],
+    ));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && err.contains("is incomplete"), "{err}");
+    let rows = std::fs::read_to_string(csv_dir.join("state.csv")).unwrap().lines().count() - 1;
+    assert_eq!(rows, intact.count(Topic::State), "the data section is whole");
+}

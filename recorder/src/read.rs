@@ -544,17 +544,46 @@ impl<'a> Reader<'a> {
     }
 
     /// Where the header record ends, or why the file is not MCAP.
-    fn header(&self) -> Result<usize, String> {
-        if !self.bytes.starts_with(mcap::MAGIC) {
+    /// Where the header record ends. Its length has no CRC: when what it claims is not followed
+    /// by a record, the header's own two strings (profile, library) say where it ends, so that
+    /// one damaged length byte does not lose the records after it (or the whole file).
+    fn header(&mut self) -> Result<usize, String> {
+        let bytes = self.bytes;
+        if !bytes.starts_with(mcap::MAGIC) {
             return Err("no MCAP magic at its start".into());
         }
         let start = mcap::MAGIC.len();
-        match frame_at(self.bytes, start, self.bytes.len()) {
-            Some(f) if f.opcode == op::HEADER => match parse(f.opcode, f.body) {
-                Ok(_) => Ok(f.next),
-                Err(e) => Err(format!("malformed MCAP header: {e}")),
-            },
-            _ => Err("no MCAP header".into()),
+        if bytes.get(start) != Some(&op::HEADER) {
+            return Err("no MCAP header".into());
+        }
+        let body = start + FRAME_BYTES;
+        let by_strings = (|| {
+            let profile = usize::try_from(u32_at(bytes, body)?).ok()?;
+            let library_at = body.checked_add(4)?.checked_add(profile)?;
+            let library = usize::try_from(u32_at(bytes, library_at)?).ok()?;
+            library_at.checked_add(4)?.checked_add(library).filter(|&next| next <= bytes.len())
+        })();
+        let claimed = frame_at(bytes, start, bytes.len()).map(|f| f.next);
+        let damaged_length = |reader: &mut Self, next: usize| {
+            let why = "the header's length is damaged (its strings say where it ends)";
+            reader.rec.damage.skipped(start + 1, 8, why.into());
+            next
+        };
+        let next = match (claimed, by_strings) {
+            // Agreeing, or what the header claims is followed by a record: the header is whole
+            // (whatever follows it the walk judges).
+            (Some(next), Some(strings)) if next == strings => next,
+            (Some(next), _) if chains(bytes, next, bytes.len()) => next,
+            (_, Some(next)) if chains(bytes, next, bytes.len()) => damaged_length(self, next),
+            (Some(next), _) => next,
+            (None, Some(next)) => damaged_length(self, next),
+            (None, None) => {
+                return Err("no MCAP header (neither its length nor its strings fit the file)".into());
+            }
+        };
+        match parse(op::HEADER, &bytes[body..next]) {
+            Ok(_) => Ok(next),
+            Err(e) => Err(format!("malformed MCAP header: {e}")),
         }
     }
 
@@ -1608,9 +1637,10 @@ mod tests {
         assert_eq!(rec.damage.stretch_count, 0, "{why}");
     }
 
-    /// Every byte flipped in turn (every 7th, in the finished file and the killed one): never a
-    /// panic, never a message that was not written, at most one chunk's messages lost, and
-    /// never a loss that goes unsaid.
+    /// A byte flipped in turn (each of the first 512, where the header and the first records
+    /// are, then every 29th: a stride prime to every record size, in the finished file and the
+    /// killed one): never a panic, never a message that was not written, at most one chunk's
+    /// messages lost, and never a loss that goes unsaid. (Every 7th byte took 45 s of CI.)
     #[test]
     fn any_flipped_byte_loses_at_most_one_chunk_and_never_silently() {
         let (finished, killed) = damageable();
@@ -1622,12 +1652,18 @@ mod tests {
             .unwrap();
         let written = ids(&intact.messages);
         for (name, bytes) in [("finished", &finished), ("killed", &killed)] {
-            for at in (0..bytes.len()).step_by(7) {
+            for at in (0..bytes.len()).filter(|&at| at < 512 || at % 29 == 0) {
                 let mut damaged = bytes.clone();
                 damaged[at] ^= 0x5a;
-                let Ok(rec) = Recording::from_bytes(&damaged) else {
-                    assert!(at < 64, "{name}: byte {at} is past the header, yet the file is refused");
-                    continue;
+                let rec = match Recording::from_bytes(&damaged) {
+                    Ok(rec) => rec,
+                    Err(e) => {
+                        assert!(
+                            at < 64,
+                            "{name}: byte {at} is past the header, yet the file is refused: {e}"
+                        );
+                        continue;
+                    }
                 };
                 let read = ids(&rec.messages);
                 // In file order, each one written.

@@ -31,13 +31,17 @@ pub enum Command {
     /// waits for; forwards Ctrl-C; when a
     /// child dies, names it and how, stops the others (the plant after the controller, flying
     /// its failsafe meanwhile, and the recorder last, so it records everything) and exits
-    /// non-zero. A recorder that dies does not stop the flight. Resources left by killed
-    /// processes are swept first, so a launch right after a crash works. With --side
-    /// vehicle|ground the pipeline is split over two hosts joined by Zenoh: the vehicle flies,
-    /// the ground station records, learns and watches (docs/GROUND.md; the `link` feature).
+    /// non-zero. A recorder or live view that dies does not stop the flight, but the launch
+    /// still ends failed, naming it. Resources left by killed processes are swept first, so a
+    /// launch right after a crash works. --resume reads the run directory's state files before
+    /// anything starts (a damaged one, or one outside the scenario's bounds, is refused with
+    /// exit 2; with none it says so and starts afresh). With --side vehicle|ground the pipeline
+    /// is split over two hosts joined by Zenoh: the vehicle flies, the ground station records,
+    /// learns and watches (docs/GROUND.md; the `link` feature).
     ///
-    /// Exit codes: 0 the run completed; 1 the launcher itself failed; 2 bad command line or
-    /// scenario; 3 a child process failed (it is named); 130 interrupted.
+    /// Exit codes: 0 the run completed; 1 the launcher itself failed; 2 bad command line,
+    /// scenario, gains or state file; 3 a child process failed, the recorder and the live view
+    /// included (it is named); 130 interrupted.
     Launch(LaunchArgs),
     /// The paper's comparison table (PID, SMC, ILC, RL-ILC) with measured numbers.
     ///
@@ -93,7 +97,9 @@ pub enum Command {
     /// needs the `live` feature).
     ///
     /// A WebSocket server (the Foxglove SDK's) with the channels, names and schemas of a
-    /// recording; in Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT. A build
+    /// recording; in Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT. Read-only:
+    /// it only subscribes. It listens on this machine only unless --expose lets --listen name
+    /// another address, and then says in a WARNING line what anyone who reaches it sees. A build
     /// without the `live` cargo feature refuses it (exit 2): `cargo build --release --features live`.
     Live(crate::integrations::LiveArgs),
     /// Carry a vehicle's services to a ground station on another host over Zenoh (normally

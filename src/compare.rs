@@ -9,6 +9,7 @@ use anyhow::{Context, Result, bail};
 use rlilc_contract::cli::ProcessArgs;
 use rlilc_contract::config::{IlcMode, MAX_ITERATIONS, PAPER_LEARNING_GAINS, Scenario, Switching};
 use rlilc_contract::gains_file::{GainBounds, LearnedGains};
+use rlilc_contract::log::escape_controls;
 use rlilc_contract::metrics::{self, MetricDetail};
 use rlilc_contract::wire::{IterationReport, Method};
 use rlilc_twin::Certificate;
@@ -682,7 +683,11 @@ impl Comparison {
         );
         match &self.gains_file {
             Some(f) => {
-                let by = self.learned_by.as_deref().map_or(String::new(), |b| format!(" ({b})"));
+                // The learner's `source` is a file's string: escaped for the terminal.
+                let by = self
+                    .learned_by
+                    .as_deref()
+                    .map_or(String::new(), |b| format!(" ({})", escape_controls(b)));
                 let _ = writeln!(out, "\nRL-ILC gains from {f}{by}");
             }
             None => {

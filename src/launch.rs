@@ -6,8 +6,9 @@
 //! reports, then start each child (the recorder first, unless `--no-recorder`) and wait until
 //! its services are up before the next. While they run, any child that dies is named with how it
 //! died; the others are stopped (the plant after a grace period in which its failsafe holds the
-//! vehicle, the recorder last) and the launcher exits non-zero; a recorder that dies is reported
-//! and the flight goes on. When the controller finishes, the rest are stopped and the summary
+//! vehicle, the recorder last) and the launcher exits non-zero; an observer that dies (the
+//! recorder, the live view) is reported, the flight goes on, and the launch still ends failed
+//! (exit 3, a FAILED line naming it), like any child's death. When the controller finishes, the rest are stopped and the summary
 //! printed. A fleet (`--vehicles N`) is N such vehicles, each its own plant and controller, with
 //! one recorder and one learner; the run ends when every controller has finished. With `--side`
 //! the pipeline is split over two hosts joined by a link process on each (`docs/GROUND.md`): the
@@ -150,10 +151,17 @@ pub struct LaunchArgs {
 
     /// Stream the pipeline live to Foxglove: a WebSocket server on HOST:PORT (default
     /// 127.0.0.1:8765; port 0 picks a free one and logs it) with the recording's channels and
-    /// schemas. In Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT. Needs the `live`
+    /// schemas. In Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT. A host other
+    /// than a loopback address (127.0.0.1, ::1, localhost) needs --live-expose. Needs the `live`
     /// feature (`cargo build --release --features live`).
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::integrations::DEFAULT_LISTEN)]
     pub live: Option<String>,
+
+    /// Let --live listen on a non-loopback address (0.0.0.0, a LAN address, a host name): every
+    /// channel of the pipeline is then served, read-only, to anyone who can reach it, with no
+    /// authentication or encryption; the live view says so in a WARNING line.
+    #[arg(long, requires = "live")]
+    pub live_expose: bool,
 
     /// Do not record the run (by default the recorder writes every service into run.mcap in the
     /// run directory; `rlilc report` and `rlilc export csv` read it).
@@ -272,10 +280,11 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
     }
     #[cfg(feature = "live")]
     if let Some(listen) = &args.live {
-        rlilc_live::parse_listen(listen).map_err(LaunchError::Usage)?;
+        rlilc_live::check_listen(listen, args.live_expose, LAUNCH_LIVE_OPTIONS)
+            .map_err(LaunchError::Usage)?;
     }
     #[cfg(not(feature = "live"))]
-    if args.live.is_some() {
+    if args.live.is_some() || args.live_expose {
         return Err(LaunchError::Usage(crate::integrations::LIVE_OFF.into()));
     }
     check_side(args, &scenario)?;
@@ -347,7 +356,14 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
         rlilc_contract::gains_file::LearnedGains::read_for(path, &scenario)
             .map_err(|e| LaunchError::Usage(format!("invalid value for --gains: {e}")))?;
     }
-    let outcome = supervise(args, &scenario, &endpoint)?;
+    let run_dir = args.run_dir.clone().unwrap_or_else(rlilc_contract::cli::default_run_dir);
+    let resume = if args.resume {
+        let learner_runs = scenario.run.method == Method::Ilc && !args.no_learner && args.gains.is_none();
+        Some(Resume::read(&run_dir, &scenario, learner_runs)?)
+    } else {
+        None
+    };
+    let outcome = supervise(args, &scenario, &endpoint, run_dir, resume)?;
     let (Outcome::Completed(summary) | Outcome::ChildFailed(summary) | Outcome::Interrupted(summary)) =
         &outcome;
     if let Some(what) = summary.non_finite() {
@@ -356,6 +372,68 @@ pub fn launch(args: &LaunchArgs) -> Result<Outcome, LaunchError> {
         )));
     }
     Ok(outcome)
+}
+
+/// How `launch` names the live view's options.
+#[cfg(feature = "live")]
+const LAUNCH_LIVE_OPTIONS: rlilc_live::ListenOptions =
+    rlilc_live::ListenOptions { listen: "--live", expose: "--live-expose" };
+
+/// The controller's learning state in the run directory (each vehicle's directory in a fleet).
+const CONTROLLER_STATE_FILE: &str = "controller-state.bin";
+
+/// What `--resume` found in the run directory, read and held to the scenario's bounds before
+/// anything starts: a file that is damaged, foreign or out of bounds is bad input (exit 2).
+struct Resume {
+    /// The controller's saved learning, if there is a state file.
+    controller: Option<rlilc_controller::persist::Saved>,
+    /// The learner's state is there and the learner is to resume from it (the controller has
+    /// no run to fly on from).
+    learner: bool,
+}
+
+impl Resume {
+    /// Reads the state files of the single-vehicle run in `run_dir` (a fleet is not resumed; the
+    /// learner's only when `learner_runs`, the launch training one) and says in one line when
+    /// there is nothing to resume: the launch then starts afresh, as a crash-and-restart loop
+    /// that always passes `--resume` expects of its first launch.
+    fn read(run_dir: &std::path::Path, scenario: &Scenario, learner_runs: bool) -> Result<Self, LaunchError> {
+        let usage = |e: String| LaunchError::Usage(format!("--resume: {e}"));
+        let vehicle = scenario.fleet_scenarios().map_err(|e| usage(e.to_string()))?.remove(0);
+        let controller_file = run_dir.join(CONTROLLER_STATE_FILE);
+        let expected = rlilc_controller::persist::Expected::of(&vehicle);
+        let controller = rlilc_controller::persist::load(&controller_file, &expected).map_err(|e| {
+            if e.is_bad_file() { usage(e.to_string()) } else { LaunchError::Other(anyhow::Error::new(e)) }
+        })?;
+        // The learner runs again only when the controller has no run to fly on from (no file, or
+        // one saved during the learner's live evaluations): only then is its file read.
+        let learner_file = run_dir.join(rlilc_learner::process::LEARNER_STATE_FILE);
+        let learner = match &controller {
+            _ if !learner_runs => false,
+            Some(saved) if saved.last_iteration.is_some() => false,
+            _ => rlilc_learner::process::read_state(&learner_file, &vehicle)
+                .map_err(|e| match e.downcast_ref::<rlilc_learner::output::BadStateFile>() {
+                    Some(bad) => usage(bad.to_string()),
+                    None => LaunchError::Other(e),
+                })?
+                .is_some(),
+        };
+        match (&controller, learner) {
+            (None, false) => log_line!(
+                "[launch] --resume: nothing to resume in {} (no {CONTROLLER_STATE_FILE}, no {}): starting afresh",
+                run_dir.display(),
+                rlilc_learner::process::LEARNER_STATE_FILE
+            ),
+            (None, true) => log_line!(
+                "[launch] --resume: no {CONTROLLER_STATE_FILE} in {}: the learner resumes its training from {}, \
+                 the controller starts afresh",
+                run_dir.display(),
+                rlilc_learner::process::LEARNER_STATE_FILE
+            ),
+            (Some(_), _) => {}
+        }
+        Ok(Self { controller, learner })
+    }
 }
 
 /// `--side` and the Zenoh options in a build without the ground link: refused.
@@ -405,7 +483,13 @@ fn check_side(args: &LaunchArgs, scenario: &Scenario) -> Result<(), LaunchError>
     rlilc_link::config::zenoh_config(&args.zenoh).map(drop).map_err(LaunchError::Usage)
 }
 
-fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Result<Outcome> {
+fn supervise(
+    args: &LaunchArgs,
+    scenario: &Scenario,
+    endpoint: &Endpoint,
+    run_dir: PathBuf,
+    resume: Option<Resume>,
+) -> Result<Outcome> {
     let started = Instant::now();
     signals::install();
     // A fleet of one is the single-vehicle run: its files and services as they always were.
@@ -423,7 +507,6 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
         );
     }
 
-    let run_dir = args.run_dir.clone().unwrap_or_else(rlilc_contract::cli::default_run_dir);
     std::fs::create_dir_all(&run_dir)
         .with_context(|| format!("create run directory {}", run_dir.display()))?;
     // Recorder and learner read the fleet's scenario; a single vehicle's is its own (its
@@ -468,7 +551,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             endpoint: member_endpoint,
             scenario: member_scenario,
             scenario_file,
-            state_file: dir.join("controller-state.bin"),
+            state_file: dir.join(CONTROLLER_STATE_FILE),
             services,
             inbox,
             done: false,
@@ -487,12 +570,7 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     // On --resume, what the interrupted run saved says what is left to do. A controller that
     // had flown resumes from its state file, gains and feedforward included: its learner's work
     // (train, deploy) is done, and deploying again would reset the feedforward and stretch the run.
-    let fingerprint = rlilc_contract::checksum::scenario_fingerprint(&members[0].scenario);
-    let resumed = if args.resume {
-        rlilc_controller::persist::load(&state_file, fingerprint).context("resume the controller")?
-    } else {
-        None
-    };
+    let resumed = resume.as_ref().and_then(|r| r.controller.clone());
     // A state saved while a live learner's evaluations flew has no run length yet (only the
     // deployment sets it) and holds a candidate's gains: nothing to fly on from. The learner
     // resumes its training instead, and the controller waits for the learned gains afresh.
@@ -581,8 +659,9 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
             common: common.clone(),
             env: args.learner_env,
             out: Some(run_dir.clone()),
-            // Training interrupted, or done but not yet flown: continue from learner-state.json.
-            resume: args.resume,
+            // Training interrupted, or done but not yet flown: continue from learner-state.json
+            // (read and checked above; with none, the launch said so and the learner starts afresh).
+            resume: resume.as_ref().is_some_and(|r| r.learner),
             deploy: true,
             grid_search: args.grid_search,
             threads: None,
@@ -607,7 +686,8 @@ fn supervise(args: &LaunchArgs, scenario: &Scenario, endpoint: &Endpoint) -> Res
     // A build without an integration refused its options in `launch`: it starts none.
     #[cfg(feature = "live")]
     let live_program = args.live.as_ref().map(|listen| {
-        let live = rlilc_live::LiveArgs { common: common.clone(), listen: listen.clone() };
+        let live =
+            rlilc_live::LiveArgs { common: common.clone(), listen: listen.clone(), expose: args.live_expose };
         subcommand(Role::Live, live.to_args())
     });
     #[cfg(not(feature = "live"))]
@@ -735,7 +815,7 @@ struct Supervisor<'a> {
     recording: Option<PathBuf>,
     /// The recorder died before the end: the recording is incomplete.
     recorder_lost: bool,
-    /// The live view died: reported once, the flight goes on.
+    /// The live view died: reported, the flight goes on, the run counts as failed.
     live_lost: bool,
     /// The vehicle's link died: reported, the flight goes on, the run counts as failed.
     link_lost: bool,
@@ -894,11 +974,15 @@ impl Supervisor<'_> {
                         .get_or_insert_with(|| format!("the link (pid {pid}) {exit} during the run"));
                 }
                 Some((Role::Live, _, _, pid, exit)) => {
-                    // Only a view: the flight and its recording go on.
+                    // Only a view: the flight and its recording go on, and the launch fails at
+                    // the end, as when the recorder dies: every child's death is a failed run.
                     log_line!(
                         "[launch] live view (pid {pid}) {exit}; the flight goes on, no longer streamed"
                     );
                     self.live_lost = true;
+                    self.why_failed.get_or_insert_with(|| {
+                        format!("the live view (pid {pid}) {exit} during the run; the flight went on, no longer streamed")
+                    });
                 }
                 Some((_, _, label, pid, exit)) => {
                     log_line!("[launch] {label} (pid {pid}) {exit}; stopping the pipeline");
@@ -975,7 +1059,7 @@ impl Supervisor<'_> {
             r.child.stop(RECORDER_STOP_GRACE);
         }
         self.drain()?;
-        let mut failed = end == End::Failed || self.recorder_lost || self.link_lost;
+        let mut failed = end == End::Failed || self.recorder_lost || self.live_lost || self.link_lost;
         for r in self.children.iter().filter(|r| !already_ended.contains(&r.child.pid)) {
             if let Some(exit) = r.child.exit
                 && !exit.success()

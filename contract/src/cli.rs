@@ -22,13 +22,14 @@ pub struct ProcessArgs {
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
 
-    /// iceoryx2 domain (file prefix): processes only see peers of the same domain.
-    #[arg(long, default_value = DEFAULT_DOMAIN, value_name = "NAME")]
+    /// iceoryx2 domain (file prefix): processes only see peers of the same domain. 1-48
+    /// characters of [A-Za-z0-9_-], not starting with '-'.
+    #[arg(long, default_value = DEFAULT_DOMAIN, value_name = "NAME", value_parser = parse_domain)]
     pub domain: String,
 
     /// Vehicle id: the namespace of the service names (rlilc/v1/<vehicle>/...), so several
-    /// vehicles can run side by side.
-    #[arg(long, default_value = DEFAULT_VEHICLE, value_name = "ID")]
+    /// vehicles can run side by side. 1-48 characters of [A-Za-z0-9_-], not starting with '-'.
+    #[arg(long, default_value = DEFAULT_VEHICLE, value_name = "ID", value_parser = parse_vehicle)]
     pub vehicle: String,
 
     /// Override `timing.clock`: lockstep (as fast as possible) or realtime (100 Hz).
@@ -38,6 +39,17 @@ pub struct ProcessArgs {
     /// Override `seed`.
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
+}
+
+/// `--domain`, checked where it is parsed ([`crate::services::check_id`]): a bad one is a usage
+/// error naming the option, before anything starts.
+fn parse_domain(text: &str) -> Result<String, String> {
+    crate::services::check_id("domain", text).map(|()| text.to_string())
+}
+
+/// `--vehicle`, checked where it is parsed, like `--domain`.
+fn parse_vehicle(text: &str) -> Result<String, String> {
+    crate::services::check_id("vehicle id", text).map(|()| text.to_string())
 }
 
 /// Where a run's files go when no directory is given: `runs/<yyyymmdd>-<hhmmss>-<pid>` (UTC).
@@ -301,6 +313,24 @@ mod tests {
             ["--scenario", "/r/scenario.toml", "--domain", "d", "--vehicle", super::DEFAULT_VEHICLE]
                 .map(std::ffi::OsString::from)
         );
+    }
+
+    /// A bad `--vehicle` or `--domain` is a usage error where it is parsed, naming the option:
+    /// `--vehicle=-x` once passed and then read as an option by the child it was handed to.
+    #[test]
+    fn ids_are_checked_where_they_are_parsed() {
+        use clap::Parser;
+        for (option, value) in
+            [("--vehicle", "-x"), ("--vehicle", "a/b"), ("--domain", "-d"), ("--domain", "")]
+        {
+            let e = Process::try_parse_from(["p", &format!("{option}={value}")]).unwrap_err();
+            assert_eq!(e.kind(), clap::error::ErrorKind::ValueValidation, "{option}={value}");
+            assert_eq!(e.exit_code(), i32::from(super::EXIT_USAGE), "{option}={value}");
+            let shown = e.to_string();
+            assert!(shown.contains(option) && shown.contains("[A-Za-z0-9_-]"), "{shown}");
+        }
+        let ok = Process::try_parse_from(["p", "--vehicle=x-1", "--domain=d_2"]).unwrap().common;
+        assert_eq!((ok.vehicle.as_str(), ok.domain.as_str()), ("x-1", "d_2"));
     }
 
     #[test]

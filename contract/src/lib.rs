@@ -10,7 +10,10 @@
 //! - [`supervise`]: child processes tied to their parent, and CPU placement, for whoever starts
 //!   others (the launcher, plant-check, the benchmarks); [`steal`]: the time a hypervisor took
 //!   from the CPUs, reported beside the loop's tail.
-//! - [`log`]: status lines on the stderr the launcher's children share, never interleaved.
+//! - [`log`]: status lines on the stderr the launcher's children share, never interleaved, and
+//!   the one escape of control characters for a file's strings on a terminal.
+//! - [`limits`]: the bound past which an input is refused rather than clipped (the plant's
+//!   commands, a state file's feedforward).
 //! - [`checksum`]: scenario fingerprints and file checksums for the state files.
 //! - [`gaps`]: sequence checking; every lost sample is counted (recorder, ground link).
 //!
@@ -30,6 +33,7 @@ pub mod config;
 pub mod gains_file;
 pub mod gaps;
 pub mod layout;
+pub mod limits;
 pub mod log;
 pub mod metrics;
 pub mod random;

@@ -5,14 +5,43 @@
 //! between two pieces ("killed by signal [plant] FAILSAFE ... 9 (SIGKILL)"). A line formatted
 //! first and written once is atomic on a pipe up to `PIPE_BUF` (4096 bytes), so lines from
 //! different processes never mix. Use [`log_line!`](crate::log_line) wherever `eprintln!` would do.
+//!
+//! Status lines quote what files say (a scenario's values in its errors, a gains file's source,
+//! a state file's tuner, a recording's metadata). A control character in such a string would
+//! reach the terminal as it is: an ANSI escape recolours or rewrites the screen, a newline forges
+//! a line of its own. So [`escape_controls`] is the one rule for a file's string on a terminal,
+//! and every status line goes through it whole; what is printed on stdout uses it where a file's
+//! string is formatted.
 
+use std::borrow::Cow;
 use std::io::Write;
 
-/// Formats `args` plus a newline and writes it to stderr in one call. A failed write (stderr
-/// closed because the launcher is gone) is ignored: a status line is not worth dying for.
+/// `text` with every control character (`char::is_control`: C0, DEL and C1, newlines and tabs
+/// included) written as its Rust escape (`\u{1b}`, `\n`), the rest unchanged; borrowed when there
+/// is none, which is the usual case.
+pub fn escape_controls(text: &str) -> Cow<'_, str> {
+    if !text.chars().any(char::is_control) {
+        return Cow::Borrowed(text);
+    }
+    let mut out = String::with_capacity(text.len() + 8);
+    for c in text.chars() {
+        if c.is_control() {
+            out.extend(c.escape_debug());
+        } else {
+            out.push(c);
+        }
+    }
+    Cow::Owned(out)
+}
+
+/// Formats `args` plus a newline and writes it to stderr in one call, control characters
+/// escaped ([`escape_controls`]: one status line stays one line, whatever it quotes). A failed
+/// write (stderr closed because the launcher is gone) is ignored: a status line is not worth
+/// dying for.
 #[doc(hidden)]
 pub fn write_stderr_line(args: std::fmt::Arguments<'_>) {
-    let mut line = args.to_string();
+    let formatted = args.to_string();
+    let mut line = escape_controls(&formatted).into_owned();
     line.push('\n');
     let _ = std::io::stderr().lock().write_all(line.as_bytes());
 }
@@ -23,4 +52,22 @@ macro_rules! log_line {
     ($($arg:tt)*) => {
         $crate::log::write_stderr_line(format_args!($($arg)*))
     };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::escape_controls;
+
+    #[test]
+    fn control_characters_are_escaped_and_the_rest_kept() {
+        let check = |text: &str, shown: &str| assert_eq!(escape_controls(text), shown, "{text:?}");
+        check("quad0", "quad0");
+        check("Grüße, 東京 \"quoted\" back\\slash", "Grüße, 東京 \"quoted\" back\\slash");
+        check("\u{1b}[31mred\u{1b}[0m", "\\u{1b}[31mred\\u{1b}[0m");
+        check("two\nlines\r", "two\\nlines\\r");
+        check("tab\there", "tab\\there");
+        check("\u{7f}\u{9b}", "\\u{7f}\\u{9b}");
+        check("\0", "\\0");
+        assert!(matches!(escape_controls("plain"), std::borrow::Cow::Borrowed(_)));
+    }
 }

@@ -201,21 +201,30 @@ impl Default for Endpoint {
     }
 }
 
+/// The rule for a domain or a vehicle id (`what` names which in the error): 1 to 48 characters
+/// of `[A-Za-z0-9_-]`, not starting with `-`. Each is a file-name and a service-name segment, and
+/// the launcher hands it to its children as an option's value (`--vehicle ID`), where a leading
+/// `-` would read as an option of its own.
+pub fn check_id(what: &str, id: &str) -> Result<(), String> {
+    let ok = !id.is_empty()
+        && id.len() <= 48
+        && !id.starts_with('-')
+        && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        return Ok(());
+    }
+    Err(format!(
+        "{what} {:?} must be 1-48 characters of [A-Za-z0-9_-], not starting with '-'",
+        crate::config::shorten(id)
+    ))
+}
+
 impl Endpoint {
-    /// Checks that both parts are usable as file-name and service-name segments.
+    /// Checks that both parts are usable as file-name and service-name segments
+    /// ([`check_id`]).
     pub fn validate(&self) -> Result<(), String> {
-        let ok = |s: &str| {
-            !s.is_empty()
-                && s.len() <= 48
-                && s.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
-        };
-        if !ok(&self.domain) {
-            return Err(format!("domain {:?} must be 1-48 characters of [A-Za-z0-9_-]", self.domain));
-        }
-        if !ok(&self.vehicle) {
-            return Err(format!("vehicle id {:?} must be 1-48 characters of [A-Za-z0-9_-]", self.vehicle));
-        }
-        Ok(())
+        check_id("domain", &self.domain)?;
+        check_id("vehicle id", &self.vehicle)
     }
 
     /// The endpoints of a fleet of `vehicles` with this id, in the same domain: the first is this
@@ -643,6 +652,25 @@ mod tests {
         assert_eq!(ids("alpha", 1).unwrap(), ["alpha"]);
         let long = "v".repeat(47);
         assert!(ids(&long, 2).unwrap_err().contains("1-48 characters"));
+    }
+
+    #[test]
+    fn ids_are_segments_and_never_read_as_options() {
+        let check = |id: &str, ok: bool| assert_eq!(super::check_id("vehicle id", id).is_ok(), ok, "{id:?}");
+        check("quad0", true);
+        check("a-b_C9", true);
+        check("x-", true);
+        check("-x", false);
+        check("--vehicle", false);
+        check("", false);
+        check(&"v".repeat(48), true);
+        check(&"v".repeat(49), false);
+        check("a/b", false);
+        check("a b", false);
+        check("\u{1b}[31m", false);
+        check("quad\u{e9}", false);
+        let e = super::check_id("domain", "-x").unwrap_err();
+        assert!(e.starts_with("domain \"-x\"") && e.contains("not starting with '-'"), "{e}");
     }
 
     fn manifest(path: &Path) -> toml::Table {

@@ -72,6 +72,15 @@ impl Feedforward {
     pub fn horizon(&self) -> usize {
         self.channels[0].len() - 1
     }
+
+    /// The first value beyond its channel's limit (|v| > limit, or not finite), as
+    /// (channel, sample, value): a feedforward no vehicle can fly
+    /// ([`rlilc_contract::limits::feedforward_limits`]).
+    pub fn beyond(&self, limits: &[f64; 3]) -> Option<(usize, usize, f64)> {
+        self.channels.iter().zip(limits).enumerate().find_map(|(c, (channel, &limit))| {
+            channel.iter().position(|v| !(v.is_finite() && v.abs() <= limit)).map(|n| (c, n, channel[n]))
+        })
+    }
 }
 
 /// The learning law, with its gains and scratch space.

@@ -4,11 +4,16 @@
 //! after every iteration (a crash mid-write leaves the previous file intact). It records the
 //! fingerprint of the scenario it was learned under (resuming under another is refused), the
 //! iteration the run ends with, and ends in a checksum of everything before it (a damaged file
-//! is refused, never flown); the values are checked too, so a file of NaNs is refused as well.
+//! is refused, never flown). A checksum catches damage, not a file written by hand with a
+//! checksum to match, so every value is also held to the bounds the scenario's own inputs are
+//! ([`Expected`]): the gains to the gains service's rule, the feedforward to what the vehicle can
+//! fly, the lengths to the scenario's horizon. A file outside them is refused, naming the field.
 
 use crate::controller::LearningState;
 use crate::ilc::Feedforward;
 use rlilc_contract::checksum::fnv1a64;
+use rlilc_contract::config::Scenario;
+use rlilc_contract::gains_file::GainBounds;
 use std::io::Write;
 use std::path::Path;
 
@@ -63,6 +68,19 @@ pub enum PersistError {
         /// What was wrong.
         reason: &'static str,
     },
+    /// A value no controller of this scenario writes: out of its bounds, not finite, or of
+    /// another length than its horizon.
+    #[error(
+        "{path}: {field} {reason}; no controller of this scenario writes that: remove it to start afresh"
+    )]
+    Field {
+        /// The file.
+        path: String,
+        /// Which value, as the file's layout names it (`kp, kd`, `feedforward`, ...).
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// Written under another scenario.
     #[error(
         "{path} was learned under another scenario; remove it (or use another --state-file) to start afresh"
@@ -71,6 +89,100 @@ pub enum PersistError {
         /// The file.
         path: String,
     },
+}
+
+impl PersistError {
+    /// True when the file is at fault (damaged, foreign or out of bounds: bad input, exit 2), not
+    /// the reading or writing of it.
+    pub fn is_bad_file(&self) -> bool {
+        !matches!(self, Self::Io { .. })
+    }
+}
+
+/// What a state file may hold for one scenario: the bounds its loaded values must keep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Expected {
+    /// The scenario's fingerprint ([`rlilc_contract::checksum::scenario_fingerprint`]).
+    pub fingerprint: u64,
+    /// The horizon N: the feedforward holds N + 1 samples per channel.
+    pub horizon: usize,
+    /// The gains a controller of the scenario starts with (`ilc.kp`, `ilc.kd`).
+    pub scenario_gains: (f64, f64),
+    /// The gains service's rule for every other pair ([`GainBounds`], the scenario's `[rl]`).
+    pub gain_bounds: GainBounds,
+    /// The largest |feedforward| per channel ([`rlilc_contract::limits::feedforward_limits`]).
+    pub feedforward_limits: [f64; 3],
+}
+
+impl Expected {
+    /// The bounds of `scenario`.
+    pub fn of(scenario: &Scenario) -> Self {
+        Self {
+            fingerprint: rlilc_contract::checksum::scenario_fingerprint(scenario),
+            horizon: scenario.horizon_samples(),
+            scenario_gains: (scenario.ilc.kp, scenario.ilc.kd),
+            gain_bounds: GainBounds::of(&scenario.rl),
+            feedforward_limits: rlilc_contract::limits::feedforward_limits(scenario),
+        }
+    }
+
+    /// Checks the values of a state of the expected horizon; the error names the field.
+    fn check(&self, state: &LearningState) -> Result<(), (&'static str, String)> {
+        let (kp, kd) = (state.kp, state.kd);
+        // Either the scenario's own gains or a pair the gains service would accept: nothing else
+        // reaches a controller.
+        if (kp, kd) != self.scenario_gains
+            && let Err(why) = self.gain_bounds.check(kp, kd)
+        {
+            return Err((
+                "kp, kd",
+                format!(
+                    "= ({}, {}): {why} (the scenario's rl.kp_min..rl.kp_max, rl.kd_min..rl.kd_max, the \
+                     gains service's rule), and not the scenario's ilc.kp, ilc.kd",
+                    Shown(kp),
+                    Shown(kd)
+                ),
+            ));
+        }
+        if let Some(first) = state.first_error
+            && !(first.is_finite() && first >= 0.0)
+        {
+            return Err((
+                "first_error",
+                format!("= {}: a total error is finite and not negative", Shown(first)),
+            ));
+        }
+        if let Some((c, n, v)) = state.feedforward.beyond(&self.feedforward_limits) {
+            let (name, unit) = [("thrust", "N"), ("pitch", "rad"), ("roll", "rad")][c];
+            let limit = self.feedforward_limits[c];
+            let why = if v.is_finite() {
+                format!(
+                    "beyond {limit:.3} {unit}, {} times what the vehicle's rotors give: the plant would refuse \
+                     the commands (rlilc_contract::limits)",
+                    rlilc_contract::limits::IMPLAUSIBLE_FACTOR
+                )
+            } else {
+                "not a finite number".to_string()
+            };
+            return Err(("feedforward", format!("{name} sample {n} = {} {unit}: {why}", Shown(v))));
+        }
+        Ok(())
+    }
+}
+
+/// A value from a file as an error shows it: a number, or what a non-finite one is (an error
+/// never prints NaN).
+struct Shown(f64);
+
+impl std::fmt::Display for Shown {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            v if v.is_nan() => f.write_str("not a number"),
+            v if v.is_infinite() => f.write_str(if v > 0.0 { "infinity" } else { "-infinity" }),
+            // Debug: the shortest digits that read back, 1e300 rather than 301 of them.
+            v => write!(f, "{v:?}"),
+        }
+    }
 }
 
 /// Serializes a learning state and the run's last iteration.
@@ -99,8 +211,9 @@ pub fn encode(saved: &Saved, fingerprint: u64) -> Vec<u8> {
     out
 }
 
-/// Parses a state file's bytes; `path` only names the file in errors.
-pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<Saved, PersistError> {
+/// Parses a state file's bytes and holds its values to `expected`; `path` only names the file
+/// in errors.
+pub fn decode(bytes: &[u8], expected: &Expected, path: &str) -> Result<Saved, PersistError> {
     let format = |reason| PersistError::Format { path: path.to_string(), reason };
     if bytes.len() < 8 || &bytes[..8] != MAGIC {
         return Err(format("not a state file of this version"));
@@ -118,13 +231,23 @@ pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<Saved, Persi
     let u64_of = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8 bytes"));
     let u32_of = |b: &[u8]| u32::from_le_bytes(b.try_into().expect("4 bytes"));
     let f64_of = |b: &[u8]| f64::from_le_bytes(b.try_into().expect("8 bytes"));
-    if u64_of(take(8)?) != fingerprint {
+    if u64_of(take(8)?) != expected.fingerprint {
         return Err(PersistError::OtherScenario { path: path.to_string() });
     }
-    let horizon = u64_of(take(8)?) as usize;
-    if horizon > 10_000_000 {
-        return Err(format("implausible horizon"));
+    let field = |field, reason| PersistError::Field { path: path.to_string(), field, reason };
+    let horizon = u64_of(take(8)?);
+    // Checked before the feedforward is allocated for it.
+    if horizon != expected.horizon as u64 {
+        return Err(field(
+            "horizon",
+            format!(
+                "= {horizon}: the scenario's horizon is {} (its feedforward {} samples per channel)",
+                expected.horizon,
+                expected.horizon + 1
+            ),
+        ));
     }
+    let horizon = expected.horizon;
     let next_iteration = u32_of(take(4)?);
     let last_iteration = Some(u32_of(take(4)?)).filter(|&l| l != NO_END);
     let diverged = u32_of(take(4)?) != 0;
@@ -133,8 +256,8 @@ pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<Saved, Persi
     let kp = f64_of(take(8)?);
     let kd = f64_of(take(8)?);
     let identified_delay = Some(u32_of(take(4)?)).filter(|&d| d != NO_DELAY);
-    if identified_delay.is_some_and(|d| d > MAX_DELAY_PERIODS) {
-        return Err(format("implausible identified delay"));
+    if let Some(d) = identified_delay.filter(|&d| d > MAX_DELAY_PERIODS) {
+        return Err(field("identified_delay", format!("= {d} periods: at most {MAX_DELAY_PERIODS}")));
     }
     let mut feedforward = Feedforward::zeros(horizon);
     for channel in &mut feedforward.channels {
@@ -145,15 +268,7 @@ pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<Saved, Persi
     if at != body.len() {
         return Err(format("trailing bytes"));
     }
-    // What a controller writes: finite gains and feedforward (a divergent run drops its
-    // feedforward), a finite first error or none.
-    let finite = kp.is_finite()
-        && kd.is_finite()
-        && (first.is_nan() || first.is_finite())
-        && feedforward.channels.iter().flatten().all(|v| v.is_finite());
-    if !finite {
-        return Err(format("it holds values that are not finite"));
-    }
+    // NaN in the file is "no first error yet"; what else it holds is checked below.
     let state = LearningState {
         next_iteration,
         kp,
@@ -164,6 +279,7 @@ pub fn decode(bytes: &[u8], fingerprint: u64, path: &str) -> Result<Saved, Persi
         feedforward,
         identified_delay,
     };
+    expected.check(&state).map_err(|(name, reason)| field(name, reason))?;
     Ok(Saved { state, last_iteration })
 }
 
@@ -184,10 +300,10 @@ pub fn save(path: &Path, saved: &Saved, fingerprint: u64) -> Result<(), PersistE
     written.map_err(io)
 }
 
-/// Reads a state file; `Ok(None)` when there is none yet.
-pub fn load(path: &Path, fingerprint: u64) -> Result<Option<Saved>, PersistError> {
+/// Reads a state file, held to `expected`; `Ok(None)` when there is none yet.
+pub fn load(path: &Path, expected: &Expected) -> Result<Option<Saved>, PersistError> {
     match std::fs::read(path) {
-        Ok(bytes) => decode(&bytes, fingerprint, &path.display().to_string()).map(Some),
+        Ok(bytes) => decode(&bytes, expected, &path.display().to_string()).map(Some),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
         Err(source) => Err(PersistError::Io { action: "read", path: path.display().to_string(), source }),
     }
@@ -214,14 +330,19 @@ mod tests {
         Saved { state, last_iteration: Some(9) }
     }
 
+    /// The default scenario's bounds with the sample's horizon, under `fingerprint`.
+    fn expected(fingerprint: u64) -> Expected {
+        Expected { fingerprint, horizon: 10, ..Expected::of(&Scenario::default()) }
+    }
+
     #[test]
     fn round_trip() {
         let s = sample();
-        assert_eq!(decode(&encode(&s, 42), 42, "x").unwrap(), s);
+        assert_eq!(decode(&encode(&s, 42), &expected(42), "x").unwrap(), s);
         let mut none = sample();
         none.state.first_error = None;
         none.last_iteration = None;
-        assert_eq!(decode(&encode(&none, 1), 1, "x").unwrap(), none);
+        assert_eq!(decode(&encode(&none, 1), &expected(1), "x").unwrap(), none);
         assert!(!s.complete());
         assert!(Saved { state: LearningState { next_iteration: 10, ..s.state.clone() }, ..s }.complete());
     }
@@ -229,10 +350,13 @@ mod tests {
     #[test]
     fn refuses_other_scenarios_and_damage() {
         let bytes = encode(&sample(), 42);
-        assert!(matches!(decode(&bytes, 43, "x"), Err(PersistError::OtherScenario { .. })));
-        assert!(matches!(decode(&bytes[..bytes.len() - 1], 42, "x"), Err(PersistError::Format { .. })));
-        assert!(matches!(decode(b"garbage!garbage!", 42, "x"), Err(PersistError::Format { .. })));
-        assert!(matches!(decode(b"RLILCFF2", 42, "x"), Err(PersistError::Format { .. })));
+        assert!(matches!(decode(&bytes, &expected(43), "x"), Err(PersistError::OtherScenario { .. })));
+        assert!(matches!(
+            decode(&bytes[..bytes.len() - 1], &expected(42), "x"),
+            Err(PersistError::Format { .. })
+        ));
+        assert!(matches!(decode(b"garbage!garbage!", &expected(42), "x"), Err(PersistError::Format { .. })));
+        assert!(matches!(decode(b"RLILCFF2", &expected(42), "x"), Err(PersistError::Format { .. })));
     }
 
     /// Any flipped bit is caught by the checksum: the file is refused, not flown.
@@ -242,21 +366,76 @@ mod tests {
         for i in (0..bytes.len()).step_by(7) {
             let mut damaged = bytes.clone();
             damaged[i] ^= 0x10;
-            let e = decode(&damaged, 42, "x").unwrap_err().to_string();
+            let e = decode(&damaged, &expected(42), "x").unwrap_err().to_string();
             assert!(e.contains("x"), "{e}");
         }
     }
 
-    /// A file of NaNs with a valid checksum (written by hand, not by a controller) is refused.
+    /// A file written by hand with a checksum to match (what `encode` gives) but values no
+    /// controller of the scenario writes is refused at load, naming the file and the field: the
+    /// gains to the gains service's rule, the feedforward to what the vehicle can fly, the
+    /// lengths to the scenario's horizon.
     #[test]
-    fn non_finite_values_are_refused() {
-        let mut s = sample();
-        s.state.feedforward.channels[1][2] = f64::NAN;
-        let e = decode(&encode(&s, 42), 42, "x").unwrap_err().to_string();
-        assert!(e.contains("not finite"), "{e}");
-        let mut s = sample();
-        s.state.kp = f64::INFINITY;
-        assert!(decode(&encode(&s, 42), 42, "x").is_err());
+    fn values_outside_the_scenarios_bounds_are_refused_with_a_consistent_checksum() {
+        let refused = |change: &dyn Fn(&mut Saved), field: &str, says: &str| {
+            let mut s = sample();
+            change(&mut s);
+            let e = decode(&encode(&s, 42), &expected(42), "run/controller-state.bin").unwrap_err();
+            assert!(matches!(e, PersistError::Field { .. }) && e.is_bad_file(), "{field}: {e:?}");
+            let shown = e.to_string();
+            assert!(
+                shown.starts_with(&format!("run/controller-state.bin: {field} ")) && shown.contains(says),
+                "{field}: {shown}"
+            );
+        };
+        let ff = |channel: usize, n: usize, v: f64| {
+            move |s: &mut Saved| s.state.feedforward.channels[channel][n] = v
+        };
+        refused(&|s| (s.state.kp, s.state.kd) = (1e300, -5.0), "kp, kd", "outside the configured bounds");
+        refused(&|s| s.state.kp = 2.01, "kp, kd", "rl.kp_min");
+        refused(&|s| s.state.kd = -0.01, "kp, kd", "rl.kd_min");
+        refused(&|s| s.state.kp = f64::INFINITY, "kp, kd", "NaN or infinite");
+        refused(&|s| s.state.kd = f64::NAN, "kp, kd", "NaN or infinite");
+        refused(&ff(0, 3, 1e300), "feedforward", "thrust sample 3 = 1e300 N: beyond 442.000 N");
+        refused(&ff(0, 0, -443.0), "feedforward", "thrust sample 0");
+        refused(
+            &ff(0, 10, f64::INFINITY),
+            "feedforward",
+            "thrust sample 10 = infinity N: not a finite number",
+        );
+        refused(&ff(1, 2, f64::NAN), "feedforward", "pitch sample 2 = not a number rad: not a finite number");
+        refused(&ff(2, 2, f64::NEG_INFINITY), "feedforward", "roll sample 2 = -infinity rad");
+        refused(&|s| s.state.first_error = Some(f64::INFINITY), "first_error", "finite");
+        refused(&|s| s.state.first_error = Some(-1.0), "first_error", "not negative");
+        refused(
+            &|s| s.state.feedforward = Feedforward::zeros(11),
+            "horizon",
+            "= 11: the scenario's horizon is 10",
+        );
+        refused(&|s| s.state.feedforward = Feedforward::zeros(9), "horizon", "= 9");
+        refused(&|s| s.state.identified_delay = Some(MAX_DELAY_PERIODS + 1), "identified_delay", "at most");
+        refused(&|s| s.state.feedforward = Feedforward::zeros(0), "horizon", "= 0");
+    }
+
+    /// What a controller of the scenario flies is accepted: the bounds inclusive, the scenario's
+    /// own gains even outside `[rl]` (a scenario may start from `ilc.kp` up to 100).
+    #[test]
+    fn what_a_controller_writes_is_accepted() {
+        let accepted = |change: &dyn Fn(&mut Saved), expected: &Expected| {
+            let mut s = sample();
+            change(&mut s);
+            assert_eq!(decode(&encode(&s, 42), expected, "x").unwrap(), s);
+        };
+        let plain = expected(42);
+        accepted(&|s| (s.state.kp, s.state.kd) = (2.0, 0.0), &plain);
+        accepted(&|s| s.state.feedforward.channels[0][0] = -441.9, &plain);
+        // An angle flies clamped by the attitude limiter however large: learning in saturation
+        // grows it past the limit (`rlilc compare` reaches 15.5 rad).
+        accepted(&|s| s.state.feedforward.channels[1][0] = 1e300, &plain);
+        accepted(&|s| s.state.feedforward.channels[2][9] = -15.5, &plain);
+        accepted(&|s| s.state.first_error = Some(0.0), &plain);
+        let own_gains = Expected { scenario_gains: (5.0, 3.0), ..plain };
+        accepted(&|s| (s.state.kp, s.state.kd) = (5.0, 3.0), &own_gains);
     }
 
     #[test]
@@ -264,12 +443,13 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("rlilc-persist-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("ff.bin");
-        assert!(load(&path, 7).unwrap().is_none());
+        assert!(load(&path, &expected(7)).unwrap().is_none());
         save(&path, &sample(), 7).unwrap();
-        assert_eq!(load(&path, 7).unwrap().unwrap(), sample());
+        assert_eq!(load(&path, &expected(7)).unwrap().unwrap(), sample());
         // A write that fails leaves no temporary file behind.
         let blocked = dir.join("ff.bin").join("state.bin");
-        assert!(save(&blocked, &sample(), 7).is_err());
+        let e = save(&blocked, &sample(), 7).unwrap_err();
+        assert!(!e.is_bad_file());
         assert!(!blocked.with_extension("tmp").exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -33,7 +33,10 @@ pub struct ControllerArgs {
     pub wait: Option<rlilc_contract::config::WaitStrategy>,
 
     /// Learning state file: saved after every iteration and, if present at start, resumed from
-    /// (the feedforward survives a controller crash). Without it nothing is saved.
+    /// (the feedforward survives a controller crash). Without it nothing is saved. A file is
+    /// held to the scenario's bounds (gains the gains service accepts or the scenario's own,
+    /// a feedforward the vehicle can fly, the scenario's horizon): one outside them, damaged or
+    /// of another scenario is refused, naming the field (exit 2).
     #[arg(long, value_name = "FILE")]
     pub state_file: Option<PathBuf>,
 
@@ -85,7 +88,17 @@ pub fn main(args: ControllerArgs) -> ExitCode {
             }
         }
     }
-    match run(&scenario, &endpoint, args.state_file.as_deref(), args.await_gains) {
+    // A state file is input like the scenario: one that is damaged, foreign or out of the
+    // scenario's bounds is refused before anything flies.
+    let expected = persist::Expected::of(&scenario);
+    let resumed = match args.state_file.as_deref().map(|path| persist::load(path, &expected)).transpose() {
+        Ok(resumed) => resumed.flatten(),
+        Err(e) => {
+            log_line!("[controller] error: {e}");
+            return ExitCode::from(if e.is_bad_file() { EXIT_USAGE } else { EXIT_FAILURE });
+        }
+    };
+    match run(&scenario, &endpoint, args.state_file.as_deref(), resumed, args.await_gains) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             log_line!("[controller] error: {e:#}");
@@ -97,12 +110,15 @@ pub fn main(args: ControllerArgs) -> ExitCode {
 type Client = services::Client<ResetRequest, ResetResponse>;
 type Pending = services::PendingResponse<ResetRequest, ResetResponse>;
 
-/// Runs the controller until the run ends or a signal arrives. Where the run is, and what each
-/// state, answer and request means for it, is the [`Sequencer`]'s; this is the port code.
+/// Runs the controller until the run ends or a signal arrives, saving its learning into
+/// `state_file` after every iteration; `resumed` is what that file held at start
+/// ([`persist::load`]). Where the run is, and what each state, answer and request means for it,
+/// is the [`Sequencer`]'s; this is the port code.
 pub fn run(
     scenario: &Scenario,
     endpoint: &Endpoint,
     state_file: Option<&std::path::Path>,
+    resumed: Option<persist::Saved>,
     await_gains: bool,
 ) -> Result<()> {
     let node = endpoint.node("controller")?;
@@ -110,7 +126,7 @@ pub fn run(
     let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
     let mut run = Sequencer::new(scenario, await_gains);
     if let Some(path) = state_file
-        && let Some(saved) = persist::load(path, fingerprint)?
+        && let Some(saved) = resumed
     {
         let s = &saved.state;
         log_line!(

@@ -57,8 +57,20 @@ impl BayesSearch {
             serde_json::from_str(json).map_err(|e| format!("not a Bayesian search state: {e}"))?;
         search.grid = Grid::new(rl);
         search.rl = rl.clone();
-        if let Some((p, _)) = search.history.iter().find(|(p, _)| !search.grid.contains(*p)) {
-            return Err(format!("saved evaluation at {p:?} lies outside the configured grid"));
+        for (k, (p, scored)) in search.history.iter().enumerate() {
+            if !search.grid.contains(*p) {
+                return Err(format!(
+                    "history[{k}]: saved evaluation at {p:?} lies outside the configured grid"
+                ));
+            }
+            scored.check_loaded(rl).map_err(|e| format!("history[{k}] at {p:?}: {e}"))?;
+        }
+        if search.history.len() > search.rl.budget as usize {
+            return Err(format!(
+                "history holds {} evaluations, the budget is {} (rl.budget)",
+                search.history.len(),
+                search.rl.budget
+            ));
         }
         Ok(search)
     }

@@ -36,29 +36,43 @@ pub fn encode_state(training: &Training, scenario_fingerprint: u64) -> String {
     serde_json::to_string(&envelope).expect("JSON serializes")
 }
 
+/// A `learner-state.json` that cannot be resumed from: of another format or scenario, damaged,
+/// or holding values no learner of the scenario records (the message names the file and the
+/// field). Bad input: the learner exits with [`rlilc_contract::cli::EXIT_USAGE`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct BadStateFile(pub String);
+
 /// Reads back what [`encode_state`] wrote, refusing a file of another format, another
-/// scenario, or one damaged since; `path` names the file in errors.
+/// scenario, one damaged since, or one whose values no learner of `rl` records (a checksum to
+/// match does not make a hand-written file's values acceptable); `path` names the file in
+/// errors.
 pub fn decode_state(
     text: &str,
     rl: &rlilc_contract::config::Rl,
     scenario_fingerprint: u64,
     path: &Path,
-) -> Result<Training, String> {
+) -> Result<Training, BadStateFile> {
     let file = path.display();
-    let value: serde_json::Value =
-        serde_json::from_str(text).map_err(|e| format!("{file} is not a learner state (not JSON: {e})"))?;
+    let bad = |message: String| BadStateFile(message);
+    let value: serde_json::Value = serde_json::from_str(text)
+        .map_err(|e| bad(format!("{file} is not a learner state (not JSON: {e})")))?;
     if value["format"] != STATE_FORMAT {
-        return Err(format!("{file} is not a learner state of this version (format {})", value["format"]));
+        return Err(bad(format!(
+            "{file} is not a learner state of this version (format {})",
+            value["format"]
+        )));
     }
     if value["scenario_fingerprint"] != format!("{scenario_fingerprint:016x}") {
-        return Err(format!("{file} was learned under another scenario; remove it to train afresh"));
+        return Err(bad(format!("{file} was learned under another scenario; remove it to train afresh")));
     }
     let canonical = serde_json::to_string(&value["state"]).expect("JSON serializes");
     if value["checksum"] != format!("{:016x}", rlilc_contract::checksum::fnv1a64(canonical.as_bytes())) {
-        return Err(format!("{file} is damaged (checksum mismatch); remove it to train afresh"));
+        return Err(bad(format!("{file} is damaged (checksum mismatch); remove it to train afresh")));
     }
     let tuner = value["tuner"].as_str().unwrap_or("(none)");
-    Training::restore(tuner, &canonical, rl).map_err(|e| format!("{file}: {e}"))
+    Training::restore(tuner, &canonical, rl)
+        .map_err(|e| bad(format!("{file}: {e}; remove it to train afresh")))
 }
 
 /// `q-table.csv`: one row per grid point, `kp,kd,q_<dkp>_<dkd>` for the 9 actions.
@@ -284,6 +298,104 @@ mod tests {
         assert!(q.iter().any(|&v| v != 0.0), "the start state was learned from");
     }
 
+    /// A `learner-state.json` edited by hand and given a checksum to match is refused when it
+    /// holds what no learner of the scenario records (gains outside the grid's bounds, lengths
+    /// that disagree, points off the grid), the error naming the file and the field.
+    #[test]
+    fn a_state_with_a_matching_checksum_and_values_out_of_bounds_is_refused() {
+        use serde_json::{Value, json};
+        let rl = Rl {
+            episodes: 2,
+            actions_per_episode: 40,
+            tuner: rlilc_contract::config::Tuner::QLearning,
+            ..Rl::default()
+        };
+        let mut learner = Learner::new(&rl, 3);
+        while !learner.done() {
+            learner.run_episode(&mut Short, 1).unwrap();
+        }
+        let bayes_rl = Rl { budget: 8, tuner: rlilc_contract::config::Tuner::Bayes, ..rl.clone() };
+        let mut search = crate::bayes::BayesSearch::new(&bayes_rl);
+        while !search.done() {
+            search.run_round(&mut Short, 1).unwrap();
+        }
+        let path = Path::new("run/learner-state.json");
+        let edited = |training: &Training, rl: &Rl, edit: &dyn Fn(&mut Value)| {
+            let mut file: Value = serde_json::from_str(&encode_state(training, 42)).unwrap();
+            edit(&mut file["state"]);
+            let canonical = serde_json::to_string(&file["state"]).unwrap();
+            file["checksum"] =
+                format!("{:016x}", rlilc_contract::checksum::fnv1a64(canonical.as_bytes())).into();
+            decode_state(&file.to_string(), rl, 42, path)
+        };
+        let (q, b) = (Training::QLearning(learner), Training::Bayes(search));
+        assert_eq!(edited(&q, &rl, &|_| {}).unwrap(), q, "unedited, the file comes back");
+        assert_eq!(edited(&b, &bayes_rl, &|_| {}).unwrap(), b);
+        let refused = |training: &Training, rl: &Rl, edit: &dyn Fn(&mut Value), says: &str| {
+            let e = edited(training, rl, edit).unwrap_err().0;
+            assert!(e.starts_with("run/learner-state.json: ") && e.contains(says), "{says}: {e}");
+        };
+        fn cached(state: &mut Value) -> &mut Value {
+            &mut state["cache"][0][1]["evaluation"]
+        }
+        refused(
+            &q,
+            &rl,
+            &|s| {
+                cached(s)["kp"] = json!(1e300);
+                cached(s)["kd"] = json!(-5.0);
+            },
+            "evaluation.kp, evaluation.kd = (1e300, -5.0): gains outside the configured bounds",
+        );
+        refused(
+            &q,
+            &rl,
+            &|s| cached(s)["errors"] = json!([1.0, 0.5]),
+            "evaluation.errors, evaluation.settling hold 2 and",
+        );
+        refused(
+            &q,
+            &rl,
+            &|s| {
+                cached(s)["errors"] = json!(vec![1.0; 11]);
+                cached(s)["settling"] = json!(vec![1.0; 11]);
+            },
+            "1 to 10 (rl.iterations_per_evaluation)",
+        );
+        refused(&q, &rl, &|s| cached(s)["errors"][0] = json!(-1.0), "evaluation.errors[0] = -1.0");
+        refused(
+            &q,
+            &rl,
+            &|s| cached(s)["flown"]["vehicle"] = json!("\u{1b}[31m"),
+            "evaluation.flown.vehicle",
+        );
+        refused(&q, &rl, &|s| s["cache"][0][0] = json!({"i": 41, "j": 0}), "outside the configured grid");
+        refused(
+            &q,
+            &rl,
+            &|s| s["steps"][0]["to"] = json!({"i": 1000, "j": 0}),
+            "steps[0] (episode 0, action 0)",
+        );
+        refused(&q, &rl, &|s| s["episode"] = json!(3), "episode = 3: the training has 2 (rl.episodes)");
+        refused(&q, &rl, &|s| s["evaluations"] = json!(0), "evaluations = 0");
+        refused(
+            &b,
+            &bayes_rl,
+            &|s| s["history"][2][1]["evaluation"]["kd"] = json!(2.5),
+            "history[2] at Point",
+        );
+        refused(&b, &bayes_rl, &|s| s["history"][0][0]["j"] = json!(99), "history[0]: saved evaluation at");
+        refused(
+            &b,
+            &bayes_rl,
+            &|s| {
+                let first = s["history"][0].clone();
+                s["history"].as_array_mut().unwrap().push(first);
+            },
+            "history holds 9 evaluations, the budget is 8 (rl.budget)",
+        );
+    }
+
     #[test]
     fn the_state_file_round_trips_and_refuses_foreign_or_damaged_files() {
         let rl = Rl::default();
@@ -293,15 +405,15 @@ mod tests {
         let text = encode_state(&learner, 42);
         let back = decode_state(&text, &rl, 42, path).unwrap();
         assert_eq!(back, learner);
-        assert!(decode_state(&text, &rl, 43, path).unwrap_err().contains("another scenario"));
+        assert!(decode_state(&text, &rl, 43, path).unwrap_err().0.contains("another scenario"));
         // Damage inside the learner's part: one digit of the exploration generator changed.
         let at = text.find("\"rng\"").expect("the generator is saved");
         let digit = at + text[at..].find(|c: char| c.is_ascii_digit()).unwrap();
         let mut damaged = text.clone().into_bytes();
         damaged[digit] = if damaged[digit] == b'1' { b'2' } else { b'1' };
         let e = decode_state(std::str::from_utf8(&damaged).unwrap(), &rl, 42, path).unwrap_err();
-        assert!(e.contains("checksum"), "{e}");
-        assert!(decode_state("{}", &rl, 42, path).unwrap_err().contains("not a learner state"));
+        assert!(e.0.contains("checksum"), "{e}");
+        assert!(decode_state("{}", &rl, 42, path).unwrap_err().0.contains("not a learner state"));
         assert!(decode_state("not json", &rl, 42, path).is_err());
     }
 }

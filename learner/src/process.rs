@@ -5,12 +5,12 @@
 use crate::env::{Environment, TwinEnv};
 use crate::grid::Point;
 use crate::live::{self, LiveEnv};
-use crate::output;
+use crate::output::{self, BadStateFile};
 use crate::progress::Progress;
 use crate::qlearning::{Scored, best_of, iterations_flown};
 use crate::tuner::{self, Training};
 use anyhow::{Context, Result};
-use rlilc_contract::cli::{Argv, EXIT_FAILURE, ProcessArgs};
+use rlilc_contract::cli::{Argv, EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::config::{Scenario, Tuner};
 use rlilc_contract::gains_file::{GridOptimum, LearnedGains};
 use rlilc_contract::log_line;
@@ -46,6 +46,9 @@ pub struct LearnerArgs {
     pub out: Option<PathBuf>,
 
     /// Continue the training saved in --out (learner-state.json) instead of starting afresh.
+    /// The file is held to the scenario's bounds (gains inside [rl], one error per iteration
+    /// flown, points on the grid): one outside them is refused, naming the field (exit 2). With
+    /// no such file the learner says so in one line and trains afresh.
     #[arg(long)]
     pub resume: bool,
 
@@ -103,7 +106,25 @@ fn parse_pair(s: &str) -> Result<(f64, f64), String> {
     Ok((num(a)?, num(b)?))
 }
 
-/// Entry point; maps failures to exit codes.
+/// The training's saved state in `--out`, written after every episode or round.
+pub const LEARNER_STATE_FILE: &str = "learner-state.json";
+
+/// Reads the training saved at `path` for `scenario` (the fleet's first vehicle's, which the
+/// learner trains on); `Ok(None)` when there is none. A file that is not one, of another
+/// scenario, damaged, or out of the scenario's bounds is a [`BadStateFile`] (exit 2); the
+/// launcher reads it too, before anything flies.
+pub fn read_state(path: &Path, scenario: &Scenario) -> Result<Option<Training>> {
+    let json = match std::fs::read_to_string(path) {
+        Ok(json) => json,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("read {}", path.display())),
+    };
+    let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
+    Ok(Some(output::decode_state(&json, &scenario.rl, fingerprint, path)?))
+}
+
+/// Entry point; maps failures to exit codes (a state file that cannot be resumed from is bad
+/// input, [`EXIT_USAGE`]).
 pub fn main(args: LearnerArgs) -> ExitCode {
     let (scenario, endpoint) = match args.common.start_process("learner", &[]) {
         Ok(v) => v,
@@ -113,7 +134,8 @@ pub fn main(args: LearnerArgs) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             log_line!("[learner] error: {e:#}");
-            ExitCode::from(EXIT_FAILURE)
+            let bad_input = e.downcast_ref::<BadStateFile>().is_some();
+            ExitCode::from(if bad_input { EXIT_USAGE } else { EXIT_FAILURE })
         }
     }
 }
@@ -151,20 +173,22 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
 
     let out = args.out.clone().unwrap_or_else(rlilc_contract::cli::default_run_dir);
     std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
-    let state_path = out.join("learner-state.json");
+    let state_path = out.join(LEARNER_STATE_FILE);
     let rl = &scenario.rl;
     let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
-    let mut training = if args.resume && state_path.exists() {
-        let json =
-            std::fs::read_to_string(&state_path).with_context(|| format!("read {}", state_path.display()))?;
-        let training = output::decode_state(&json, rl, fingerprint, &state_path)
-            .map_err(anyhow::Error::msg)
-            .context("resume")?;
-        let at = training.progress(rl);
-        log_line!("[learner] resuming from {} at {} {}", state_path.display(), at.unit, at.done);
-        training
-    } else {
-        Training::new(rl, scenario.seed)
+    let resumed = if args.resume { read_state(&state_path, scenario)? } else { None };
+    let mut training = match resumed {
+        Some(training) => {
+            let at = training.progress(rl);
+            log_line!("[learner] resuming from {} at {} {}", state_path.display(), at.unit, at.done);
+            training
+        }
+        None => {
+            if args.resume {
+                log_line!("[learner] --resume: no {} to resume from; training afresh", state_path.display());
+            }
+            Training::new(rl, scenario.seed)
+        }
     };
 
     // Progress goes on the pipeline's bus too (the recorder logs it, `rlilc report` plots it).

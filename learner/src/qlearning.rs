@@ -14,6 +14,7 @@ use crate::env::{Environment, Evaluation};
 use crate::grid::{ACTIONS, Grid, Point};
 use crate::reward;
 use rlilc_contract::config::Rl;
+use rlilc_contract::gains_file::GainBounds;
 use rlilc_contract::random::SplitMix64;
 use std::collections::BTreeMap;
 
@@ -35,6 +36,43 @@ impl Scored {
             reward::reward(rl, &evaluation.errors, &evaluation.settling)
         };
         Self { evaluation, reward }
+    }
+
+    /// Checks an evaluation read from a state file against what a learner of `rl` records: its
+    /// gains inside the grid's bounds ([`GainBounds`], the rule for gains a controller flies),
+    /// one error and one settling time per iteration flown (1 to `rl.iterations_per_evaluation`),
+    /// none negative, a finite reward. The error names the field.
+    pub(crate) fn check_loaded(&self, rl: &Rl) -> Result<(), String> {
+        let e = &self.evaluation;
+        GainBounds::of(rl)
+            .check(e.kp, e.kd)
+            .map_err(|why| format!("evaluation.kp, evaluation.kd = ({:?}, {:?}): {why}", e.kp, e.kd))?;
+        let most = rl.iterations_per_evaluation as usize;
+        if e.errors.is_empty() || e.errors.len() > most || e.settling.len() != e.errors.len() {
+            return Err(format!(
+                "evaluation.errors, evaluation.settling hold {} and {} values: one each per iteration flown, \
+                 1 to {most} (rl.iterations_per_evaluation)",
+                e.errors.len(),
+                e.settling.len()
+            ));
+        }
+        // `>=` refuses NaN as well.
+        if let Some(k) = e.errors.iter().position(|v| !(*v >= 0.0)) {
+            return Err(format!("evaluation.errors[{k}] = {:?}: a total error is not negative", e.errors[k]));
+        }
+        if let Some(k) = e.settling.iter().position(|v| !(*v >= 0.0)) {
+            return Err(format!(
+                "evaluation.settling[{k}] = {:?}: a settling time is not negative",
+                e.settling[k]
+            ));
+        }
+        if let Some(flown) = &e.flown {
+            rlilc_contract::services::check_id("evaluation.flown.vehicle", &flown.vehicle)?;
+        }
+        if !self.reward.is_finite() {
+            return Err("reward is not a finite number".into());
+        }
+        Ok(())
     }
 }
 
@@ -124,7 +162,48 @@ impl Learner {
                 learner.grid.len()
             ));
         }
+        learner.check_loaded()?;
         Ok(learner)
+    }
+
+    /// Checks what a state file held beyond its shape: every value inside what a learner of
+    /// its `rl` records (the error names the field).
+    fn check_loaded(&self) -> Result<(), String> {
+        if let Some(i) = self.q.iter().position(|row| !row.iter().all(|v| v.is_finite())) {
+            return Err(format!("q[{i}] holds a value that is not a finite number"));
+        }
+        if self.episode > self.rl.episodes {
+            return Err(format!(
+                "episode = {}: the training has {} (rl.episodes)",
+                self.episode, self.rl.episodes
+            ));
+        }
+        for (p, scored) in &self.cache {
+            if !self.grid.contains(*p) {
+                return Err(format!("cache entry at {p:?} lies outside the configured grid"));
+            }
+            scored.check_loaded(&self.rl).map_err(|e| format!("cache entry at {p:?}: {e}"))?;
+        }
+        if let Some((k, step)) = self
+            .steps
+            .iter()
+            .enumerate()
+            .find(|(_, s)| !self.cache.contains_key(&s.to) || !s.reward.is_finite())
+        {
+            return Err(format!(
+                "steps[{k}] (episode {}, action {}) leads to {:?}, which has no evaluation, or has a reward that is \
+                 not a finite number",
+                step.episode, step.action, step.to
+            ));
+        }
+        if self.evaluations < self.cache.len() as u64 {
+            return Err(format!(
+                "evaluations = {}: fewer than the {} evaluated points it holds",
+                self.evaluations,
+                self.cache.len()
+            ));
+        }
+        Ok(())
     }
 
     /// The state as JSON (what the learner saves after every episode).

@@ -35,10 +35,65 @@ pub struct LiveArgs {
     pub common: ProcessArgs,
 
     /// Where the WebSocket server listens, HOST:PORT (port 0: any free port, logged). Foxglove
-    /// connects to ws://HOST:PORT. Anyone who reaches the port sees the pipeline: keep it on
-    /// 127.0.0.1 unless the network is yours.
+    /// connects to ws://HOST:PORT. Anyone who reaches the port sees the pipeline, so a host other
+    /// than a loopback address (127.0.0.1, ::1, localhost) is refused unless --expose is given.
     #[arg(long, default_value = DEFAULT_LISTEN, value_name = "HOST:PORT")]
     pub listen: String,
+
+    /// Serve on a non-loopback --listen address (0.0.0.0, a LAN address, a host name): every
+    /// channel of the pipeline, read-only, to anyone who can reach it, with no authentication
+    /// or encryption. Said in a WARNING line when the server starts.
+    #[arg(long)]
+    pub expose: bool,
+}
+
+/// The names of the two options that set where the view listens and allow it off this
+/// machine, as the command the user typed calls them (`rlilc live` or `launch`).
+#[derive(Debug, Clone, Copy)]
+pub struct ListenOptions {
+    /// `--listen` (`rlilc live`) or `--live` (`launch`).
+    pub listen: &'static str,
+    /// `--expose` (`rlilc live`) or `--live-expose` (`launch`).
+    pub expose: &'static str,
+}
+
+/// `rlilc live`'s option names.
+pub const LIVE_OPTIONS: ListenOptions = ListenOptions { listen: "--listen", expose: "--expose" };
+
+/// What the view serves, for the refusal and the warning: every channel, read-only (it only
+/// subscribes; Foxglove's publishing, parameters, services and asset requests are not offered).
+const EXPOSED: &str = "every channel of the pipeline (states, commands, loop statistics, iteration reports, \
+                       gains, learner progress), read-only, with no authentication or encryption";
+
+/// True when `host` is this machine only: a loopback address (127.0.0.0/8, ::1) or `localhost`.
+/// Any other name may resolve to an address others reach.
+pub fn is_loopback(host: &str) -> bool {
+    host.eq_ignore_ascii_case("localhost")
+        || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+}
+
+/// Checks where the view is to listen: `HOST:PORT` ([`parse_listen`]) on a loopback address,
+/// or anywhere else only when `expose` was given. Returns the host and port; the error names
+/// the options.
+pub fn check_listen(listen: &str, expose: bool, options: ListenOptions) -> Result<(String, u16), String> {
+    let (host, port) = parse_listen(listen).map_err(|e| format!("{} {e}", options.listen))?;
+    if !is_loopback(&host) && !expose {
+        return Err(format!(
+            "{} {listen:?} is not a loopback address: the live view would serve {EXPOSED} to anyone who can \
+             reach it. Add {} to mean that, or listen on {DEFAULT_LISTEN}",
+            options.listen, options.expose
+        ));
+    }
+    Ok((host, port))
+}
+
+/// The warning line of a view listening off this machine (`None` on a loopback address).
+pub fn exposure_warning(host: &str, port: u16, channels: &str) -> Option<String> {
+    (!is_loopback(host)).then(|| {
+        format!(
+            "[live] WARNING: exposed on ws://{host}:{port}: {EXPOSED} ({channels}), to anyone who can reach it"
+        )
+    })
 }
 
 /// Foxglove's usual port, on this machine only.
@@ -47,19 +102,20 @@ pub const DEFAULT_LISTEN: &str = "127.0.0.1:8765";
 impl LiveArgs {
     /// The command line that parses back into these options (the launcher starts it with it).
     pub fn to_args(&self) -> Vec<std::ffi::OsString> {
-        let Self { common, listen } = self;
-        Argv::of::<Self>().common(common).value("listen", Some(listen)).into_args()
+        let Self { common, listen, expose } = self;
+        Argv::of::<Self>().common(common).value("listen", Some(listen)).flag("expose", *expose).into_args()
     }
 }
 
-/// `HOST:PORT` split, the port a number; the error names what is wrong.
+/// `HOST:PORT` split, the port a number; the error says what is wrong with it (the caller
+/// names the option).
 pub fn parse_listen(listen: &str) -> Result<(String, u16), String> {
     let (host, port) = listen
         .rsplit_once(':')
-        .ok_or_else(|| format!("--listen {listen:?}: expected HOST:PORT, e.g. {DEFAULT_LISTEN}"))?;
-    let port = port.parse().map_err(|_| format!("--listen {listen:?}: the port must be 0 to 65535"))?;
+        .ok_or_else(|| format!("{listen:?}: expected HOST:PORT, e.g. {DEFAULT_LISTEN}"))?;
+    let port = port.parse().map_err(|_| format!("{listen:?}: the port must be 0 to 65535"))?;
     if host.is_empty() {
-        return Err(format!("--listen {listen:?}: the host is missing, e.g. {DEFAULT_LISTEN}"));
+        return Err(format!("{listen:?}: the host is missing, e.g. {DEFAULT_LISTEN}"));
     }
     Ok((host.trim_start_matches('[').trim_end_matches(']').to_string(), port))
 }
@@ -71,7 +127,7 @@ pub fn main(args: LiveArgs) -> ExitCode {
         Ok(v) => v,
         Err(code) => return code,
     };
-    let (host, port) = match parse_listen(&args.listen) {
+    let (host, port) = match check_listen(&args.listen, args.expose, LIVE_OPTIONS) {
         Ok(v) => v,
         Err(e) => {
             log_line!("[live] error: {e}");
@@ -178,10 +234,13 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, host: &str, port: u16) -> R
         let vehicle_feeds = VehicleFeeds::open(&services, vehicle, &ctx)?;
         feeds.push((services, vehicle_feeds));
     }
+    let channels = endpoints.iter().map(|e| e.service_name("*")).collect::<Vec<_>>().join(", ");
+    if let Some(warning) = exposure_warning(host, server.port(), &channels) {
+        log_line!("{warning}");
+    }
     log_line!(
-        "[live] Foxglove live view on ws://{host}:{} (Open connection, Foxglove WebSocket), channels of {}",
-        server.port(),
-        endpoints.iter().map(|e| e.service_name("*")).collect::<Vec<_>>().join(", ")
+        "[live] Foxglove live view on ws://{host}:{} (Open connection, Foxglove WebSocket), channels of {channels}",
+        server.port()
     );
     let mut buf = Vec::with_capacity(2048);
     let mut forwarded = 0u64;
@@ -198,4 +257,57 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, host: &str, port: u16) -> R
         signals::describe()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_loopback_listens_without_expose() {
+        let check = |listen: &str, expose: bool| check_listen(listen, expose, LIVE_OPTIONS);
+        for listen in ["127.0.0.1:8765", "127.0.0.2:0", "localhost:1", "LOCALHOST:1", "[::1]:8765"] {
+            assert!(check(listen, false).is_ok(), "{listen}");
+        }
+        for listen in ["0.0.0.0:8765", "[::]:0", "192.168.1.5:8765", "example.org:80", "10.0.0.1:0"] {
+            let e = check(listen, false).unwrap_err();
+            assert!(e.contains("not a loopback address") && e.contains("--expose"), "{listen}: {e}");
+            assert!(e.contains("every channel of the pipeline") && e.contains("read-only"), "{e}");
+            assert!(check(listen, true).is_ok(), "{listen} with --expose");
+        }
+        assert_eq!(check("[::]:9", true).unwrap(), ("::".to_string(), 9));
+        let launch = ListenOptions { listen: "--live", expose: "--live-expose" };
+        let e = check_listen("0.0.0.0:1", false, launch).unwrap_err();
+        assert!(e.starts_with("--live \"0.0.0.0:1\"") && e.contains("Add --live-expose"), "{e}");
+        assert!(
+            check_listen("nohost", true, launch)
+                .unwrap_err()
+                .starts_with("--live \"nohost\": expected HOST:PORT")
+        );
+        assert!(check("a:99999", true).unwrap_err().contains("0 to 65535"));
+        assert!(check(":80", true).unwrap_err().contains("host is missing"));
+    }
+
+    #[test]
+    fn an_exposed_view_warns_naming_what_it_serves() {
+        assert_eq!(exposure_warning("127.0.0.1", 8765, "rlilc/v1/quad0/*"), None);
+        let w = exposure_warning("0.0.0.0", 8765, "rlilc/v1/quad0/*").unwrap();
+        assert!(
+            w.starts_with("[live] WARNING: exposed on ws://0.0.0.0:8765: every channel of the pipeline"),
+            "{w}"
+        );
+        assert!(
+            w.contains("read-only")
+                && w.contains("rlilc/v1/quad0/*")
+                && w.contains("anyone who can reach it")
+        );
+    }
+
+    #[test]
+    fn the_command_line_parses_back() {
+        rlilc_contract::cli::assert_parses_back(
+            &["--listen", "0.0.0.0:0", "--expose", "--vehicle", "v2"],
+            LiveArgs::to_args,
+        );
+    }
 }

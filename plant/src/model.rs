@@ -5,6 +5,7 @@
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rlilc_contract::config::Vehicle;
+use rlilc_contract::limits::{IMPLAUSIBLE_FACTOR, input_reach};
 
 /// Physical parameters in the form the equations use.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -71,18 +72,12 @@ impl BodyState {
     }
 }
 
-/// How far past what the rotors can produce an input may ask before it is refused rather than
-/// clipped. A controller that saturates asks a little more than the rotors give, and clipping
-/// (counted) is the physics of that; ten times the reach is no control law's answer but a bug or
-/// a foreign sender (a 1e9 N thrust, say), and is refused like a NaN.
-pub const IMPLAUSIBLE_FACTOR: f64 = 10.0;
-
 /// True when every input is finite and within [`IMPLAUSIBLE_FACTOR`] times what the rotors can
-/// produce: |U1| <= 4 F, |U2|, |U3| <= F, |U4| <= 2 kappa F, with F the largest rotor force.
+/// produce (`rlilc_contract::limits`, the bound the controller's feedforward keeps too): |U1| <=
+/// 4 F, |U2|, |U3| <= F, |U4| <= 2 kappa F, with F the largest rotor force.
 pub fn plausible(p: &Params, u: &[f64; 4]) -> bool {
-    let f = IMPLAUSIBLE_FACTOR * p.max_rotor_force_n;
-    let reach = [4.0 * f, f, f, 2.0 * p.yaw_coeff_m * f];
-    u.iter().zip(reach).all(|(x, r)| x.is_finite() && x.abs() <= r)
+    let limits = input_reach(IMPLAUSIBLE_FACTOR * p.max_rotor_force_n, p.yaw_coeff_m);
+    u.iter().zip(limits).all(|(x, limit)| x.is_finite() && x.abs() <= limit)
 }
 
 /// Rotor forces from the control inputs U = (U1, U2, U3, U4), before clipping.

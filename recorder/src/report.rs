@@ -13,6 +13,7 @@ use crate::plot::{self, Bar, Figure, Panel, Scale, Series, Style, color, decimat
 use crate::read::{ReadError, Recording, Timed};
 use rlilc_contract::config::Scenario;
 use rlilc_contract::gaps::Tracker;
+use rlilc_contract::log::escape_controls;
 use rlilc_contract::metrics;
 use rlilc_contract::trajectory::ReferenceTable;
 use rlilc_contract::wire::*;
@@ -286,7 +287,8 @@ pub fn report(rec: &Recording, source: &Path, options: &ReportOptions) -> Result
 fn summary_text(rec: &Recording, source: &Path, data: &Data) -> Result<String, ReportError> {
     let mut out = String::new();
     let meta = rec.run_metadata().cloned().unwrap_or_default();
-    let get = |k: &str| meta.get(k).cloned().unwrap_or_else(|| "?".into());
+    // The file's strings, escaped for the terminal (a recording may come from anywhere).
+    let get = |k: &str| meta.get(k).map_or_else(|| "?".into(), |v| escape_controls(v).into_owned());
     let _ = writeln!(out, "rlilc report: {}", source.display());
     let _ = writeln!(
         out,
@@ -301,11 +303,12 @@ fn summary_text(rec: &Recording, source: &Path, data: &Data) -> Result<String, R
     );
     match rec.incomplete() {
         None => {
-            let ended = rec.summary().and_then(|s| s.get("ended")).map(String::as_str).unwrap_or("?");
+            let ended =
+                escape_controls(rec.summary().and_then(|s| s.get("ended")).map_or("?", String::as_str));
             let _ = writeln!(out, "  file: complete ({} chunks; recording ended by {ended})", rec.chunks);
         }
         Some(why) => {
-            let _ = writeln!(out, "  file: INCOMPLETE: {why}; everything read is reported");
+            let _ = writeln!(out, "  file: INCOMPLETE: {}; everything read is reported", escape_controls(&why));
         }
     }
     let _ = writeln!(
@@ -331,8 +334,8 @@ fn summary_text(rec: &Recording, source: &Path, data: &Data) -> Result<String, R
         let _ = writeln!(
             out,
             "  the recorder counted {} gaps ({} samples missing) while recording",
-            s.get("gaps").map(String::as_str).unwrap_or("?"),
-            s.get("missing").map(String::as_str).unwrap_or("?")
+            escape_controls(s.get("gaps").map_or("?", String::as_str)),
+            escape_controls(s.get("missing").map_or("?", String::as_str))
         );
     }
     if let Some(s) = &data.scenario {

@@ -67,8 +67,13 @@ pub fn report_main(args: ReportArgs) -> ExitCode {
         Err(code) => return code,
     };
     let out_dir = args.out.unwrap_or_else(|| beside(&args.recording, "-report"));
-    // A fleet's recording is reported vehicle by vehicle, each as if recorded alone.
+    // A fleet's recording is reported vehicle by vehicle, each as if recorded alone, each into a
+    // directory named after it: a name no launcher gives (`../x`, a control character) is refused.
     let fleet = recording.vehicles();
+    if let Some(e) = fleet.iter().find_map(|v| rlilc_contract::services::check_id("vehicle id", v).err()) {
+        log_line!("rlilc report: {}: {e} (a recording's channel metadata)", args.recording.display());
+        return ExitCode::from(EXIT_USAGE);
+    }
     let views: Vec<(PathBuf, Recording)> = match (&args.vehicle, fleet.is_empty()) {
         (None, true) => vec![(out_dir, recording)],
         (Some(v), true) => {
@@ -97,7 +102,7 @@ pub fn report_main(args: ReportArgs) -> ExitCode {
         if let Some(vehicle) =
             view.run_metadata().and_then(|m| m.get("vehicle")).filter(|_| !fleet.is_empty())
         {
-            println!("\nvehicle {vehicle}:");
+            println!("\nvehicle {}:", rlilc_contract::log::escape_controls(vehicle));
         }
         let options = ReportOptions { iterations: args.iterations.clone(), out_dir: out_dir.clone() };
         match report::report(&view, &args.recording, &options) {

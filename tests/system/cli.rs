@@ -24,6 +24,43 @@ fn negative_mass_is_refused_with_exit_2_naming_the_key() {
     }
 }
 
+/// `--vehicle=-x` once passed the launcher and failed in the child it was handed to (read there
+/// as an option, exit 3); every process now refuses a bad id where it parses it, naming the
+/// option, before anything starts.
+#[test]
+fn bad_vehicle_and_domain_ids_are_refused_where_they_are_parsed() {
+    let sandbox = Sandbox::new("bad-ids");
+    for sub in ["launch", "plant", "controller", "learner", "recorder"] {
+        for option in ["--vehicle=-x", "--vehicle=a/b", "--domain=-d", "--domain="] {
+            let out = output(&mut sandbox.command(sub, &[option]));
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{sub} {option}: {err}");
+            let name = option.split('=').next().unwrap();
+            assert!(
+                err.contains(&format!("for '{name} ")) && err.contains("[A-Za-z0-9_-]"),
+                "{sub} {option}: {err}"
+            );
+            assert!(!err.contains("[launch] started"), "{sub} {option}: nothing starts:\n{err}");
+        }
+    }
+}
+
+/// A scenario's strings reach the terminal with their control characters escaped: an ANSI
+/// escape in a value is shown as `\u{1b}`, never sent to the terminal as it is.
+#[test]
+fn a_scenarios_control_characters_are_escaped_on_the_terminal() {
+    let sandbox = Sandbox::new("escaped");
+    let bad = sandbox.file("bad.toml", "[run]\nmethod = \"\\u001b[31mred\\u001b[0m\\nforged\"\n");
+    for sub in ["launch", "plant", "controller", "learner"] {
+        let out = output(&mut sandbox.command(sub, &["--scenario", bad.to_str().unwrap()]));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{sub}: {err}");
+        assert!(!err.contains('\u{1b}'), "{sub}: an escape reached the terminal: {err:?}");
+        assert!(err.contains("\\u{1b}[31mred"), "{sub}: shown escaped: {err}");
+        assert_eq!(err.lines().count(), 1, "{sub}: one line, the newline escaped too: {err:?}");
+    }
+}
+
 #[test]
 fn every_binary_explains_its_options() {
     for (bin, options) in [

@@ -416,3 +416,141 @@ fn compare_live_matches_in_process() {
         assert!(stdout.contains(&format!("live check {key}: processes match")), "{stdout}");
     }
 }
+
+/// `--resume` with nothing saved in the run directory says so in one line and starts afresh
+/// (what a crash-and-restart loop that always passes `--resume` expects of its first launch).
+#[test]
+fn resume_with_no_state_file_says_so_and_starts_afresh() {
+    let sandbox = Sandbox::new("resume-nothing");
+    let scenario = sandbox.file("short.toml", "[trajectory]\nduration_s = 2.0\n");
+    let run_dir = sandbox.dir.join("run");
+    let run = sandbox.launch(&[
+        "--no-learner",
+        "--no-recorder",
+        "--iterations",
+        "1",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+        "--resume",
+    ]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    let said: Vec<&String> = run.stderr.iter().filter(|l| l.contains("--resume")).collect();
+    assert_eq!(said.len(), 1, "one line:\n{}", run.log());
+    assert!(
+        said[0].starts_with("[launch] --resume: nothing to resume in")
+            && said[0].contains("no controller-state.bin, no learner-state.json")
+            && said[0].ends_with("starting afresh"),
+        "{}",
+        said[0]
+    );
+    assert!(run.stderr.iter().any(|l| l.contains("[controller] run complete")), "{}", run.log());
+    assert!(run_dir.join("controller-state.bin").exists(), "the fresh run saves its state");
+}
+
+/// A state file written by hand with a checksum to match (the regression: gains (1e300, -5) were
+/// accepted, a 1e300 feedforward flown for an iteration) is refused at load, naming the file and
+/// the field, with exit 2: by the launcher's --resume before anything starts, and by the
+/// controller and the learner themselves.
+#[test]
+fn state_files_out_of_the_scenarios_bounds_are_refused_with_exit_2() {
+    use rlilc_controller::persist::{self, Expected, Saved};
+    let sandbox = Sandbox::new("resume-bounds");
+    let text = "[run]\niterations = 2\n[trajectory]\nduration_s = 2.0\n";
+    let scenario_file = sandbox.file("short.toml", text);
+    let scenario = Scenario::from_toml(text, "short.toml").unwrap();
+    let run_dir = sandbox.dir.join("run");
+    std::fs::create_dir_all(&run_dir).unwrap();
+    let state_file = run_dir.join("controller-state.bin");
+    let expected = Expected::of(&scenario);
+    let horizon = scenario.horizon_samples();
+    let fresh = rlilc_controller::controller::LearningState {
+        next_iteration: 1,
+        kp: 1.0,
+        kd: 0.0,
+        first_error: Some(5.0),
+        diverged: false,
+        updates: 1,
+        feedforward: rlilc_controller::ilc::Feedforward::zeros(horizon),
+        identified_delay: None,
+    };
+    // With the learner, so that the launch reads both files (nothing flies: it refuses first).
+    let launch = || {
+        let args = ["--no-recorder", "--scenario", scenario_file.to_str().unwrap()];
+        sandbox.launch(&[&args[..], &["--run-dir", run_dir.to_str().unwrap(), "--resume"]].concat())
+    };
+    let cases: [(&str, Box<dyn Fn(&mut Saved)>, &str); 4] = [
+        (
+            "gains",
+            Box::new(|s| (s.state.kp, s.state.kd) = (1e300, -5.0)),
+            "kp, kd = (1e300, -5.0): gains outside",
+        ),
+        (
+            "feedforward",
+            Box::new(|s| s.state.feedforward.channels[0][7] = 1e300),
+            "feedforward thrust sample 7",
+        ),
+        (
+            "non-finite",
+            Box::new(|s| s.state.feedforward.channels[2][0] = f64::NAN),
+            "roll sample 0 = not a number",
+        ),
+        (
+            "lengths",
+            Box::new(move |s| s.state.feedforward = rlilc_controller::ilc::Feedforward::zeros(horizon + 1)),
+            "horizon = 201",
+        ),
+    ];
+    for (case, change, says) in cases {
+        let mut saved = Saved { state: fresh.clone(), last_iteration: Some(1) };
+        change(&mut saved);
+        std::fs::write(&state_file, persist::encode(&saved, expected.fingerprint)).unwrap();
+        let run = launch();
+        assert_eq!(run.code, Some(2), "{case}: {}", run.log());
+        let line = format!("rlilc: --resume: {}: ", state_file.display());
+        assert!(run.stderr.iter().any(|l| l.starts_with(&line) && l.contains(says)), "{case}: {}", run.log());
+        assert!(
+            !run.stderr.iter().any(|l| l.contains("[launch] started")),
+            "{case}: nothing starts:\n{}",
+            run.log()
+        );
+        let controller = output(&mut sandbox.command(
+            "controller",
+            &["--scenario", scenario_file.to_str().unwrap(), "--state-file", state_file.to_str().unwrap()],
+        ));
+        let err = String::from_utf8_lossy(&controller.stderr);
+        assert_eq!(controller.status.code(), Some(2), "{case}: {err}");
+        assert!(
+            err.contains(&format!("[controller] error: {}: ", state_file.display())) && err.contains(says),
+            "{case}: {err}"
+        );
+    }
+    std::fs::remove_file(&state_file).unwrap();
+
+    // The learner's file: an evaluation of gains outside the grid's bounds, checksum consistent.
+    let learner_file = run_dir.join("learner-state.json");
+    let training = rlilc_learner::tuner::Training::new(&scenario.rl, scenario.seed);
+    let mut file: serde_json::Value =
+        serde_json::from_str(&rlilc_learner::output::encode_state(&training, expected.fingerprint)).unwrap();
+    file["state"]["history"] = serde_json::json!([[{"i": 0, "j": 0}, {
+        "evaluation": {"kp": 1e300, "kd": -5.0, "errors": [1.0], "settling": [1.0], "diverged": false},
+        "reward": 1.0
+    }]]);
+    let canonical = serde_json::to_string(&file["state"]).unwrap();
+    file["checksum"] = format!("{:016x}", rlilc_contract::checksum::fnv1a64(canonical.as_bytes())).into();
+    std::fs::write(&learner_file, file.to_string()).unwrap();
+    let says =
+        "history[0] at Point { i: 0, j: 0 }: evaluation.kp, evaluation.kd = (1e300, -5.0): gains outside";
+    let run = launch();
+    assert_eq!(run.code, Some(2), "{}", run.log());
+    let line = format!("rlilc: --resume: {}: ", learner_file.display());
+    assert!(run.stderr.iter().any(|l| l.starts_with(&line) && l.contains(says)), "{}", run.log());
+    let learner = output(&mut sandbox.command(
+        "learner",
+        &["--scenario", scenario_file.to_str().unwrap(), "--out", run_dir.to_str().unwrap(), "--resume"],
+    ));
+    let err = String::from_utf8_lossy(&learner.stderr);
+    assert_eq!(learner.status.code(), Some(2), "{err}");
+    assert!(err.contains(&learner_file.display().to_string()) && err.contains(says), "{err}");
+}

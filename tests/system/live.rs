@@ -91,3 +91,72 @@ pub fn foxglove_states(url: &str, count: usize, log: impl Fn() -> String) -> Vec
     assert!(state_channel.is_some());
     states
 }
+
+/// A live view off this machine is refused unless asked for by name (`--live-expose`), before
+/// anything starts; asked for, it says in a WARNING line what it serves to whom. Killed
+/// mid-flight, it ends the launch like a killed recorder: the flight goes on, then a FAILED line
+/// naming it and exit 3.
+#[test]
+#[cfg_attr(not(feature = "live"), ignore = "needs --features live")]
+fn an_exposed_live_view_is_asked_for_by_name_and_its_death_fails_the_launch() {
+    let sandbox = Sandbox::new("live-exposed");
+    let scenario = sandbox.file("short.toml", "[trajectory]\nduration_s = 4.0\n");
+    let mut args = vec![
+        "--no-learner",
+        "--no-recorder",
+        "--clock",
+        "realtime",
+        "--realtime-priority",
+        "0",
+        "--iterations",
+        "2",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--live",
+        "0.0.0.0:0",
+    ];
+    let refused = sandbox.launch(&args);
+    assert_eq!(refused.code, Some(2), "{}", refused.log());
+    assert!(
+        refused.stderr.iter().any(|l| l.contains("--live \"0.0.0.0:0\" is not a loopback address")
+            && l.contains("every channel of the pipeline")
+            && l.contains("--live-expose")),
+        "{}",
+        refused.log()
+    );
+    assert!(
+        !refused.stderr.iter().any(|l| l.contains("[launch] started")),
+        "nothing started:\n{}",
+        refused.log()
+    );
+
+    args.push("--live-expose");
+    let running = sandbox.start_launch(&args);
+    let warning = running.wait_for_line("[live] WARNING: exposed on ws://0.0.0.0:", Duration::from_secs(60));
+    assert!(
+        warning.contains("every channel of the pipeline")
+            && warning.contains("read-only")
+            && warning.contains("rlilc/v1/quad0/*")
+            && warning.contains("anyone who can reach it"),
+        "{warning}"
+    );
+    running.wait_for_line("[plant] flying", Duration::from_secs(60));
+    let live = running.child_pid("live").expect("the live view's pid");
+    kill(live, libc::SIGKILL);
+    let run = running.wait(Duration::from_secs(120));
+    assert_eq!(run.code, Some(3), "a dead live view fails the launch:\n{}", run.log());
+    assert!(
+        run.stderr
+            .iter()
+            .any(|l| l.contains("live view") && l.contains("SIGKILL") && l.contains("flight goes on")),
+        "{}",
+        run.log()
+    );
+    assert!(
+        run.stderr.iter().any(|l| l.contains("[controller] run complete")),
+        "the flight went on:\n{}",
+        run.log()
+    );
+    assert!(run.stdout.contains("FAILED: the live view (pid"), "the summary names it:\n{}", run.log());
+    assert!(!alive(live));
+}

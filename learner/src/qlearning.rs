@@ -56,11 +56,11 @@ impl Scored {
                 e.settling.len()
             ));
         }
-        // `>=` refuses NaN as well.
-        if let Some(k) = e.errors.iter().position(|v| !(*v >= 0.0)) {
+        let negative = |v: &f64| v.is_nan() || *v < 0.0;
+        if let Some(k) = e.errors.iter().position(negative) {
             return Err(format!("evaluation.errors[{k}] = {:?}: a total error is not negative", e.errors[k]));
         }
-        if let Some(k) = e.settling.iter().position(|v| !(*v >= 0.0)) {
+        if let Some(k) = e.settling.iter().position(negative) {
             return Err(format!(
                 "evaluation.settling[{k}] = {:?}: a settling time is not negative",
                 e.settling[k]

@@ -480,7 +480,8 @@ fn state_files_out_of_the_scenarios_bounds_are_refused_with_exit_2() {
         let args = ["--no-recorder", "--scenario", scenario_file.to_str().unwrap()];
         sandbox.launch(&[&args[..], &["--run-dir", run_dir.to_str().unwrap(), "--resume"]].concat())
     };
-    let cases: [(&str, Box<dyn Fn(&mut Saved)>, &str); 4] = [
+    type Change = Box<dyn Fn(&mut Saved)>;
+    let cases: [(&str, Change, &str); 4] = [
         (
             "gains",
             Box::new(|s| (s.state.kp, s.state.kd) = (1e300, -5.0)),

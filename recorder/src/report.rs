@@ -308,7 +308,8 @@ fn summary_text(rec: &Recording, source: &Path, data: &Data) -> Result<String, R
             let _ = writeln!(out, "  file: complete ({} chunks; recording ended by {ended})", rec.chunks);
         }
         Some(why) => {
-            let _ = writeln!(out, "  file: INCOMPLETE: {}; everything read is reported", escape_controls(&why));
+            let _ =
+                writeln!(out, "  file: INCOMPLETE: {}; everything read is reported", escape_controls(&why));
         }
     }
     let _ = writeln!(

@@ -224,9 +224,9 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
     let cases = cases(base)?;
     let laws: Vec<Vec<Law>> = cases.iter().map(|c| laws(&c.scenario, iterations)).collect();
     let seeds_of = |range: std::ops::Range<u64>| range.map(|k| base.seed.wrapping_add(k)).collect::<Vec<_>>();
-    let seeds = Seeds { selection: seeds_of(0..seeds), held_out: seeds_of(seeds..2 * seeds), iterations };
+    let plan = Plan { selection: seeds_of(0..seeds), held_out: seeds_of(seeds..2 * seeds), iterations };
     let started = std::time::Instant::now();
-    let mut stage = fly_laws_and_grid(&cases, &laws, &seeds, threads, started);
+    let mut stage = fly_laws_and_grid(&cases, &laws, &plan, threads, started);
     // Stage 2: the tuners on each case, in the twin of its true vehicle (what live learning on
     // that vehicle would see); then each case's best pair and learned gains on the held-out seeds.
     log_line!(
@@ -241,12 +241,12 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
     let learned: Vec<Vec<Learned>> = learned.chunks(TUNERS.len()).map(<[Learned]>::to_vec).collect();
     let mut second: Vec<(Law, u64)> = Vec::new();
     for (c, case) in cases.iter().enumerate() {
-        let mut laws = vec![seeds.grid_law(case, stage.best_pairs[c])];
+        let mut laws = vec![plan.grid_law(case, stage.best_pairs[c])];
         for (t, &(key, _)) in TUNERS.iter().enumerate() {
-            laws.push(Law { key, ..seeds.grid_law(case, learned[c][t].gains) });
+            laws.push(Law { key, ..plan.grid_law(case, learned[c][t].gains) });
         }
         for law in laws {
-            second.extend(seeds.held_out.iter().map(|&s| (law.clone(), s)));
+            second.extend(plan.held_out.iter().map(|&s| (law.clone(), s)));
         }
     }
     log_line!(
@@ -255,8 +255,8 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
     );
     let flown = parallel(&second, threads, |(law, seed)| fly(law, *seed));
     // Per case, in case order: the best pair, then each tuner's gains.
-    for (k, runs) in flown.chunks(seeds.held_out.len()).enumerate() {
-        let (c, law) = (k / (1 + TUNERS.len()), &second[k * seeds.held_out.len()].0);
+    for (k, runs) in flown.chunks(plan.held_out.len()).enumerate() {
+        let (c, law) = (k / (1 + TUNERS.len()), &second[k * plan.held_out.len()].0);
         stage.cells[c].push(score(law, &cases[c], runs, &mut stage.false_contracts));
     }
     let mut keys: Vec<&'static str> = laws[0].iter().map(|l| l.key).collect();
@@ -269,20 +269,20 @@ pub fn run(base: &Scenario, seeds: u64, iterations: u32, threads: usize) -> Resu
         best_pairs: stage.best_pairs,
         learned,
         identified: stage.identified,
-        seeds: seeds.selection.len() as u64,
+        seeds: plan.selection.len() as u64,
         false_contracts: stage.false_contracts,
     })
 }
 
-/// The suite's seeds: the grid's pairs are chosen on `selection`, every row is scored on
-/// `held_out`.
-struct Seeds {
+/// What the suite flies each law with: the grid's pairs are chosen on the `selection` seeds,
+/// every row is scored on the `held_out` ones, learning laws fly `iterations`.
+struct Plan {
     selection: Vec<u64>,
     held_out: Vec<u64>,
     iterations: u32,
 }
 
-impl Seeds {
+impl Plan {
     /// The norm-optimal law at a fixed pair of the grid.
     fn grid_law(&self, case: &Case, (kp, kd): (f64, f64)) -> Law {
         Law {
@@ -306,18 +306,18 @@ struct StageOne {
 fn fly_laws_and_grid(
     cases: &[Case],
     laws: &[Vec<Law>],
-    seeds: &Seeds,
+    plan: &Plan,
     threads: usize,
     started: std::time::Instant,
 ) -> StageOne {
-    let (selection, held_out) = (&seeds.selection, &seeds.held_out);
+    let (selection, held_out) = (&plan.selection, &plan.held_out);
     let mut jobs: Vec<(Law, u64)> = Vec::new();
     for (c, case) in cases.iter().enumerate() {
         for law in &laws[c] {
             jobs.extend(held_out.iter().map(|&s| (law.clone(), s)));
         }
         for &pair in &GRID {
-            jobs.extend(selection.iter().map(|&s| (seeds.grid_law(case, pair), s)));
+            jobs.extend(selection.iter().map(|&s| (plan.grid_law(case, pair), s)));
         }
     }
     let results = parallel(&jobs, threads, |(law, seed)| fly(law, *seed));

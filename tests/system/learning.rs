@@ -5,7 +5,7 @@ use crate::util::*;
 use rlilc_contract::config::Scenario;
 use rlilc_contract::metrics::MetricDetail;
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 fn errors_of(summary: &serde_json::Value) -> Vec<f64> {
     summary["iterations"].as_array().unwrap().iter().map(|i| i["total_error"].as_f64().unwrap()).collect()
@@ -180,11 +180,7 @@ fn live_learning_killed_mid_training_resumes_to_the_twins_result() {
     ];
     let first = sandbox.start_launch(&common);
     let state = run_dir.join("learner-state.json");
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while !state.exists() {
-        assert!(Instant::now() < deadline, "no learner state saved:\n{}", first.lines().join("\n"));
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    first.wait_for_file(&state, Duration::from_secs(120));
     kill(first.child_pid("controller").unwrap(), libc::SIGKILL);
     let first = first.wait(Duration::from_secs(60));
     assert_eq!(first.code, Some(3), "{}", first.log());
@@ -353,11 +349,7 @@ fn learner_killed_mid_training_resumes_from_its_saved_episode() {
             c
         });
         let state = b.join("learner-state.json");
-        let deadline = Instant::now() + Duration::from_secs(120);
-        while !state.exists() {
-            assert!(Instant::now() < deadline, "no learner state saved:\n{}", interrupted.lines().join("\n"));
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        interrupted.wait_for_file(&state, Duration::from_secs(120));
         kill(interrupted.pid(), libc::SIGKILL);
         let _ = interrupted.wait(Duration::from_secs(30));
         let saved: serde_json::Value =

@@ -197,6 +197,21 @@ impl Running {
         }
     }
 
+    /// Waits until this process has written `path` (its first save, say); panics after
+    /// `timeout` with its log.
+    pub fn wait_for_file(&self, path: &Path, timeout: Duration) {
+        let deadline = Instant::now() + timeout;
+        while !path.exists() {
+            assert!(
+                Instant::now() < deadline,
+                "no {} within {timeout:?}:\n{}",
+                path.display(),
+                self.lines().join("\n")
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
     /// The pid the launcher reported for a role ("[launch] started plant (pid N)").
     pub fn child_pid(&self, role: &str) -> Option<i32> {
         let prefix = format!("[launch] started {role} (pid ");

@@ -2,22 +2,28 @@
 
 use crate::launch::{self, EXIT_CHILD_FAILED, LaunchArgs, LaunchError, Outcome};
 use clap::{Parser, Subcommand};
-use rlilc_contract::cli::{EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::cli::{EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_USAGE, ScenarioArgs};
 use rlilc_contract::log_line;
 use std::process::ExitCode;
 
 /// RL-ILC quadrotor pipeline over iceoryx2 shared memory.
 ///
 /// Without a subcommand it runs `launch` with the built-in scenario, the main job: the learner
-/// tunes the ILC gains by Q-learning in the in-process twin and deploys them; the controller
+/// tunes the ILC gains (Bayesian optimisation; `rl.tuner` picks the paper's Q-learning) in the
+/// in-process twin and deploys them; the controller
 /// flies the paper's 60 s landing with PID + iterative-learning feedforward through separate
 /// recorder, plant and controller processes; a summary shows the error per iteration (next to
-/// feedback only and the paper's gains) and the loop latency.
+/// feedback only and the paper's gains) and the loop latency. Launch's options work here too
+/// (`rlilc --iterations 5` is `rlilc launch --iterations 5`).
 #[derive(Debug, Parser)]
-#[command(name = "rlilc", version, about, long_about)]
+#[command(name = "rlilc", version, about, long_about, args_conflicts_with_subcommands = true)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Option<Command>,
+
+    /// The main job's options: those of `rlilc launch`.
+    #[command(flatten)]
+    pub launch: LaunchArgs,
 }
 
 /// Subcommands.
@@ -89,7 +95,8 @@ pub enum Command {
     },
     /// Run the controller process (normally started by `launch`).
     Controller(rlilc_controller::process::ControllerArgs),
-    /// Train the Q-learning tuner of the ILC gains (started by `launch` for the main job).
+    /// Tune the ILC gains (`rl.tuner`: Bayesian optimisation or Q-learning; started by `launch` for
+    /// the main job).
     Learner(rlilc_learner::process::LearnerArgs),
     /// Run the recorder process (normally started by `launch`): every service into one MCAP file.
     Recorder(rlilc_recorder::process::RecorderArgs),
@@ -190,15 +197,15 @@ pub enum ContractAction {
 #[derive(Debug, Subcommand)]
 pub enum ConfigAction {
     /// Print the effective scenario as TOML: every key, with the defaults filled in.
-    Show(ProcessArgs),
+    Show(ScenarioArgs),
     /// Validate a scenario; exit 2 naming the first bad key.
-    Check(ProcessArgs),
+    Check(ScenarioArgs),
 }
 
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> ExitCode {
     match cli.command {
-        None => run_launch(&LaunchArgs::parse_from(["launch"])),
+        None => run_launch(&cli.launch),
         Some(Command::Launch(args)) => run_launch(&args),
         Some(Command::Config { action }) => config(action),
         Some(Command::Contract { action: ContractAction::Export(args) }) => {
@@ -223,17 +230,6 @@ pub fn run(cli: Cli) -> ExitCode {
     }
 }
 
-impl LaunchArgs {
-    fn parse_from<I: IntoIterator<Item = &'static str>>(args: I) -> Self {
-        #[derive(Parser)]
-        struct Wrapper {
-            #[command(flatten)]
-            launch: LaunchArgs,
-        }
-        Wrapper::parse_from(args).launch
-    }
-}
-
 fn config(action: ConfigAction) -> ExitCode {
     let (args, show) = match action {
         ConfigAction::Show(a) => (a, true),
@@ -242,7 +238,7 @@ fn config(action: ConfigAction) -> ExitCode {
     match args.scenario() {
         Ok(scenario) => {
             if show {
-                print!("{}", scenario.to_toml());
+                print!("{}", scenario.to_annotated_toml());
             } else {
                 println!("scenario is valid");
             }
@@ -325,7 +321,7 @@ fn run_compare(args: &crate::compare::CompareArgs) -> ExitCode {
         }
     };
     if args.live
-        && let Err(e) = crate::compare::check_live(&mut comparison, args)
+        && let Err(e) = crate::compare::check_live(&mut comparison)
     {
         log_line!("rlilc: {e:#}");
         return ExitCode::from(EXIT_FAILURE);

@@ -6,7 +6,7 @@
 //! per-iteration errors agree exactly). Columns are defined in `docs/RESULTS.md`.
 
 use anyhow::{Context, Result, bail};
-use rlilc_contract::cli::ProcessArgs;
+use rlilc_contract::cli::ScenarioArgs;
 use rlilc_contract::config::{IlcMode, MAX_ITERATIONS, PAPER_LEARNING_GAINS, Scenario, Switching};
 use rlilc_contract::gains_file::{GainBounds, LearnedGains};
 use rlilc_contract::log::escape_controls;
@@ -22,7 +22,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 #[derive(Debug, Clone, clap::Args)]
 pub struct CompareArgs {
     #[command(flatten)]
-    pub common: ProcessArgs,
+    pub common: ScenarioArgs,
 
     /// Seeds per row (seed, seed+1, ...), the same for every method; 1 to 1000.
     #[arg(long, default_value_t = 10, value_name = "N")]
@@ -358,7 +358,18 @@ const MAX_NOISE_MULTIPLES: usize = 16;
 pub fn compare(args: &CompareArgs) -> Result<Comparison> {
     let base = args.common.scenario()?;
     check_bounds(args)?;
-    let gains_file = args.gains.clone().or_else(newest_gains_file);
+    let gains_file = args.gains.clone().or_else(|| {
+        let newest = newest_gains_file();
+        if let Some(path) = &newest {
+            // Said before the flights, not only under the table: a stale run's gains would
+            // otherwise be compared without the user knowing which.
+            rlilc_contract::log_line!(
+                "[compare] RL-ILC flies the gains of the newest run: {} (--gains FILE chooses another)",
+                path.display()
+            );
+        }
+        newest
+    });
     let learned = gains_file.as_deref().map(|path| read_flyable_gains(path, &base)).transpose()?;
     let rows = select_rows(rows(&base, args.iterations, learned.as_ref(), &args.rows), &args.rows)?;
     let seeds: Vec<u64> = (0..args.seeds).map(|k| base.seed.wrapping_add(k)).collect();
@@ -443,6 +454,12 @@ fn select_rows(mut rows: Vec<Row>, wanted: &[String]) -> Result<Vec<Row>> {
     }
     for key in wanted {
         if !rows.iter().any(|r| &r.key == key) {
+            if key == "rl-ilc" {
+                bail!(
+                    "no row \"rl-ilc\": it flies learned gains, and none were found (no --gains and no \
+                     runs/*/learned-gains.toml; run `cargo run --release` or `rlilc learner` first, or pass --gains FILE)"
+                );
+            }
             let known: Vec<&str> = rows.iter().map(|r| r.key.as_str()).collect();
             bail!("no row {key:?}; rows: {}", known.join(", "));
         }
@@ -618,25 +635,18 @@ impl Comparison {
             self.seeds[self.seeds.len() - 1],
             self.u1_bias_n
         );
+        // Two tables of at most 120 columns (a terminal's width) with the default rows, rather
+        // than one of 200.
+        let w = self.summaries.iter().map(|s| s.label.chars().count()).max().unwrap_or(0).max("method".len());
         let _ = writeln!(
             out,
-            "\n{:<34} {:>16} {:>16} {:>15} {:>8} {:>8} {:>20} {:>13} {:>14} {:>22} {:>22}",
-            "method",
-            "E first [m s]",
-            "E last [m s]",
-            "vs PID",
-            "K 1%",
-            "K 0.2%",
-            "certificate ||T||",
-            "settle [s]",
-            "TV(U1) [N/s]",
-            "lag first LS/xc [ms]",
-            "lag last LS/xc [ms]"
+            "\n{:<w$} {:>16} {:>16} {:>15} {:>6} {:>7}",
+            "method", "E first [m s]", "E last [m s]", "vs PID", "K 1%", "K 0.2%"
         );
         for s in &self.summaries {
             let _ = writeln!(
                 out,
-                "{:<34} {:>16} {:>16} {:>15} {:>8} {:>8} {:>20} {:>13} {:>14} {:>22} {:>22}{}",
+                "{:<w$} {:>16} {:>16} {:>15} {:>6} {:>7}",
                 s.label,
                 s.first_error.show(3),
                 s.last_error.show(3),
@@ -651,16 +661,32 @@ impl Comparison {
                 },
                 s.converged_1pct.show(),
                 s.converged_02pct.show(),
+            );
+        }
+        let _ = writeln!(
+            out,
+            "\n{:<w$} {:>28} {:>10} {:>13} {:>14} {:>14}",
+            "method", "certificate ||T||", "settle [s]", "TV(U1) [N/s]", "lag 1st [ms]", "lag last [ms]"
+        );
+        for s in &self.summaries {
+            let _ = writeln!(
+                out,
+                "{:<w$} {:>28} {:>10} {:>13} {:>14} {:>14}",
+                s.label,
                 s.certificate.as_ref().map_or("-", |c| c.verdict.as_str()),
                 s.settling_time.show(1),
                 s.chattering_u1.show(2),
                 format!("{:.1} / {:.1}", 1e3 * s.lag_first.mean, 1e3 * s.lag_xcorr_first.mean),
                 format!("{:.1} / {:.1}", 1e3 * s.lag_last.mean, 1e3 * s.lag_xcorr_last.mean),
-                if s.diverged > 0 {
-                    format!("  diverged in {}/{} seeds (guard: feedback only)", s.diverged, self.seeds.len())
-                } else {
-                    String::new()
-                }
+            );
+        }
+        for s in self.summaries.iter().filter(|s| s.diverged > 0) {
+            let _ = writeln!(
+                out,
+                "{}: diverged in {}/{} seeds (the guard flew feedback only from then on)",
+                s.label,
+                s.diverged,
+                self.seeds.len()
             );
         }
         let _ =
@@ -670,7 +696,7 @@ impl Comparison {
         }
         let _ = writeln!(out);
         for s in &self.summaries {
-            let _ = write!(out, "{:<34}", s.label);
+            let _ = write!(out, "{:<w$}", s.label);
             for f in &s.floor_by_noise {
                 let _ = write!(out, " {:>18}", f.show(3));
             }
@@ -678,8 +704,8 @@ impl Comparison {
         }
         let _ = writeln!(
             out,
-            "\nSMC feeds the reference acceleration forward; PID does not (SPEC section 6). Lags: LS = least squares on \
-             the error (a constant offset aliases into it), xc = velocity cross-correlation."
+            "\nSMC feeds the reference acceleration forward; PID does not (SPEC section 6).\nLags: least squares on the \
+             error (a constant offset aliases into it) / velocity cross-correlation."
         );
         match &self.gains_file {
             Some(f) => {
@@ -781,7 +807,7 @@ struct CsvRow<'a> {
 
 /// `--live`: flies each row's first seed through `rlilc launch` and compares per-iteration
 /// errors with the in-process ones.
-pub fn check_live(comparison: &mut Comparison, args: &CompareArgs) -> Result<()> {
+pub fn check_live(comparison: &mut Comparison) -> Result<()> {
     let exe = std::env::current_exe().context("locate the rlilc executable")?;
     let dir = std::env::temp_dir().join(format!("rlilc-compare-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -796,7 +822,11 @@ pub fn check_live(comparison: &mut Comparison, args: &CompareArgs) -> Result<()>
         let status = std::process::Command::new(&exe)
             .arg("launch")
             .args(["--scenario".as_ref(), scenario_file.as_os_str()])
-            .args(["--no-learner", "--domain", &format!("{}cmp{}_", args.common.domain, std::process::id())])
+            .args([
+                "--no-learner",
+                "--domain",
+                &format!("{}cmp{}_", rlilc_contract::services::DEFAULT_DOMAIN, std::process::id()),
+            ])
             .args(["--summary-json".as_ref(), summary.as_os_str()])
             .args(["--run-dir".as_ref(), dir.join(&row.key).as_os_str()])
             .stderr(std::process::Stdio::null())

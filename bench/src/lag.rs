@@ -6,7 +6,7 @@
 //! would add) to show what feedback pays for latency and what learning gets back.
 
 use anyhow::{Context, Result, bail};
-use rlilc_contract::cli::ProcessArgs;
+use rlilc_contract::cli::ScenarioArgs;
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE};
 use rlilc_contract::config::{Scenario, TrajectoryKind};
 use rlilc_contract::log_line;
@@ -22,7 +22,7 @@ use std::process::ExitCode;
 #[derive(Debug, Clone, clap::Args)]
 pub struct LagArgs {
     #[command(flatten)]
-    pub common: ProcessArgs,
+    pub common: ScenarioArgs,
 
     /// Iterations per run.
     #[arg(long, default_value_t = 10, value_name = "N")]

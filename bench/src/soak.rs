@@ -158,10 +158,10 @@ fn launch_command(
     launch.args(["launch", "--clock", "realtime", "--no-learner", "--iterations"]);
     launch.arg(iterations.to_string()).arg("--run-dir").arg(run_dir).arg("--summary-json").arg(summary_path);
     launch.args(["--domain", &args.common.domain, "--vehicle", &args.common.vehicle]);
-    if let Some(path) = &args.common.scenario {
+    if let Some(path) = &args.common.source.scenario {
         launch.arg("--scenario").arg(path);
     }
-    if let Some(seed) = args.common.seed {
+    if let Some(seed) = args.common.source.seed {
         launch.arg("--seed").arg(seed.to_string());
     }
     launch.args(&args.launch_args);

@@ -14,23 +14,15 @@ pub const EXIT_FAILURE: u8 = 1;
 /// Exit code when interrupted by SIGINT/SIGTERM (128 + SIGINT).
 pub const EXIT_INTERRUPTED: u8 = 130;
 
-/// Options shared by every rlilc process.
+/// Which scenario, and the overrides every command that reads one takes: what a command that
+/// flies in-process (`compare`, `bench lag`, `config show`) needs, without the endpoint options
+/// that would do nothing there.
 #[derive(Debug, Clone, clap::Args)]
-pub struct ProcessArgs {
+pub struct ScenarioArgs {
     /// Scenario file (TOML). Without it, the built-in default scenario (the paper's landing).
     /// `rlilc config show` prints every key with its default.
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
-
-    /// iceoryx2 domain (file prefix): processes only see peers of the same domain. 1-48
-    /// characters of [A-Za-z0-9_-], not starting with '-'.
-    #[arg(long, default_value = DEFAULT_DOMAIN, value_name = "NAME", value_parser = parse_domain)]
-    pub domain: String,
-
-    /// Vehicle id: the namespace of the service names (rlilc/v1/<vehicle>/...), so several
-    /// vehicles can run side by side. 1-48 characters of [A-Za-z0-9_-], not starting with '-'.
-    #[arg(long, default_value = DEFAULT_VEHICLE, value_name = "ID", value_parser = parse_vehicle)]
-    pub vehicle: String,
 
     /// Override `timing.clock`: lockstep (as fast as possible) or realtime (100 Hz).
     #[arg(long, value_enum, value_name = "CLOCK")]
@@ -41,9 +33,27 @@ pub struct ProcessArgs {
     pub seed: Option<u64>,
 }
 
+/// Options shared by every rlilc process: the scenario and the endpoint it flies on.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ProcessArgs {
+    /// The scenario and its overrides.
+    #[command(flatten)]
+    pub source: ScenarioArgs,
+
+    /// iceoryx2 domain (file prefix): processes only see peers of the same domain. 1-48
+    /// characters of [A-Za-z0-9_-], not starting with '-'.
+    #[arg(long, default_value = DEFAULT_DOMAIN, value_name = "NAME", value_parser = parse_domain)]
+    pub domain: String,
+
+    /// Vehicle id: the namespace of the service names (rlilc/v1/<vehicle>/...), so several
+    /// vehicles can run side by side. 1-48 characters of [A-Za-z0-9_-], not starting with '-'.
+    #[arg(long, default_value = DEFAULT_VEHICLE, value_name = "ID", value_parser = parse_vehicle)]
+    pub vehicle: String,
+}
+
 /// `--domain`, checked where it is parsed ([`crate::services::check_id`]): a bad one is a usage
 /// error naming the option, before anything starts.
-fn parse_domain(text: &str) -> Result<String, String> {
+pub fn parse_domain(text: &str) -> Result<String, String> {
     crate::services::check_id("domain", text).map(|()| text.to_string())
 }
 
@@ -70,7 +80,7 @@ pub enum SetupError {
 }
 
 /// A scenario key set on the command line. Every process applies its options this one way,
-/// through [`ProcessArgs::scenario_with`], so each override is validated with the rest of the
+/// through [`ScenarioArgs::scenario_with`], so each override is validated with the rest of the
 /// scenario (two spinners are refused however they were asked for) and an error names the
 /// option.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -121,7 +131,7 @@ impl Override {
 /// An option and the override it asks for; `None` when the option was not given.
 pub type OptionOverride = (&'static str, Option<Override>);
 
-impl ProcessArgs {
+impl ScenarioArgs {
     /// Reads the scenario (file or built-in), applies `--clock` and `--seed`, validates.
     pub fn scenario(&self) -> Result<Scenario, ConfigError> {
         self.scenario_with(&[])
@@ -149,6 +159,18 @@ impl ProcessArgs {
             e => e,
         })?;
         Ok(scenario)
+    }
+}
+
+impl ProcessArgs {
+    /// Reads the scenario (file or built-in), applies `--clock` and `--seed`, validates.
+    pub fn scenario(&self) -> Result<Scenario, ConfigError> {
+        self.source.scenario()
+    }
+
+    /// [`ScenarioArgs::scenario_with`].
+    pub fn scenario_with(&self, options: &[OptionOverride]) -> Result<Scenario, ConfigError> {
+        self.source.scenario_with(options)
     }
 
     /// The domain and vehicle.
@@ -187,11 +209,9 @@ impl ProcessArgs {
     /// launcher wrote, overrides included): what a child process gets.
     pub fn for_child(&self, scenario_file: &std::path::Path) -> Self {
         Self {
-            scenario: Some(scenario_file.to_path_buf()),
+            source: ScenarioArgs { scenario: Some(scenario_file.to_path_buf()), clock: None, seed: None },
             domain: self.domain.clone(),
             vehicle: self.vehicle.clone(),
-            clock: None,
-            seed: None,
         }
     }
 
@@ -263,7 +283,7 @@ impl Argv {
 
     /// The options every process shares ([`ProcessArgs`], flattened into `T`).
     pub fn common(self, common: &ProcessArgs) -> Self {
-        let ProcessArgs { scenario, domain, vehicle, clock, seed } = common;
+        let ProcessArgs { source: ScenarioArgs { scenario, clock, seed }, domain, vehicle } = common;
         self.value("scenario", scenario.as_ref())
             .value("domain", Some(domain))
             .value("vehicle", Some(vehicle))

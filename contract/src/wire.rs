@@ -131,7 +131,9 @@ impl State {
 /// Which control law produced a command (wire code of [`Command::method`]). Its names (scenario
 /// files, `--method`, tables) are [`Method::name`]'s; serde and clap derive the same from the
 /// variants (a test checks they agree).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, JsonSchema, clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 #[repr(u32)]
 pub enum Method {

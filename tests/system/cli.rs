@@ -97,6 +97,35 @@ fn every_binary_explains_its_options() {
     }
 }
 
+/// The main job takes launch's options without the subcommand; commands that fly in-process
+/// do not list the endpoint options, which would do nothing there.
+#[test]
+fn options_are_where_they_act() {
+    let out = rlilc_with(&["--help"]);
+    let help = String::from_utf8_lossy(&out.stdout);
+    for o in ["--iterations", "--domain", "--summary-json", "launch"] {
+        assert!(help.contains(o), "rlilc --help lacks {o}:\n{help}");
+    }
+    // Parsed and validated as launch's: the same error as `rlilc launch --iterations 0`.
+    for prefix in [&[][..], &["launch"][..]] {
+        let args: Vec<&str> = prefix.iter().copied().chain(["--iterations", "0"]).collect();
+        let out = rlilc_with(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("--iterations"), "{args:?}: {err}");
+    }
+    for command in [&["compare"][..], &["config", "show"], &["config", "check"], &["bench", "lag"]] {
+        let args: Vec<&str> = command.iter().copied().chain(["--help"]).collect();
+        let help = String::from_utf8_lossy(&rlilc_with(&args).stdout).into_owned();
+        assert!(help.contains("--scenario"), "{args:?}:\n{help}");
+        for o in ["--domain", "--vehicle"] {
+            assert!(!help.contains(o), "{args:?} lists {o}, which does nothing there:\n{help}");
+        }
+        let args: Vec<&str> = command.iter().copied().chain(["--domain", "x"]).collect();
+        assert_eq!(rlilc_with(&args).status.code(), Some(2), "{args:?}");
+    }
+}
+
 fn rlilc_with(args: &[&str]) -> std::process::Output {
     output(std::process::Command::new(rlilc()).args(args))
 }
@@ -108,6 +137,9 @@ fn config_show_prints_a_scenario_that_parses_back() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("mass_kg = 1.5"), "{text}");
+    // Each key's description is above it, and the fleet's keys are shown (commented out).
+    assert!(text.contains("# Mass m [kg], in [0.01, 1000]. Paper: 1.5.\nmass_kg = 1.5"), "{text}");
+    assert!(text.contains("# [fleet]\n") && text.contains("# vehicles = 1\n"), "{text}");
     let file = sandbox.file("shown.toml", &text);
     let check = rlilc_with(&["config", "check", "--scenario", file.to_str().unwrap()]);
     assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));

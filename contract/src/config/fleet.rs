@@ -1,6 +1,7 @@
 //! `[fleet]`: several vehicles in one launch, and each vehicle's own scenario.
 
 use super::{ConfigError, Scenario, shorten, value};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Vehicles flown side by side by one launch: each its own plant and controller under
@@ -8,7 +9,7 @@ use serde::{Deserialize, Serialize};
 /// learner for all. Vehicle k (1-based) flies this scenario with seed `seed + k - 1` and the
 /// changes of the k-th `[[fleet.vehicle]]` entry, if there is one; vehicle 1 with no entry is
 /// exactly the single-vehicle run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Fleet {
     /// How many vehicles, 1 to [`MAX_FLEET_VEHICLES`].
@@ -18,6 +19,7 @@ pub struct Fleet {
     /// scenario of the keys a vehicle may have of its own, [`FLEET_MEMBER_KEYS`] (e.g.
     /// `seed = 7`, `vehicle = { mass_kg = 0.6 }`, `noise = { accel_m_s2 = 0.2 }`,
     /// `pid = { u1_bias = "hover" }`). Run length, clock, trajectory and learning are the fleet's.
+    #[schemars(with = "Vec<serde_json::Map<String, serde_json::Value>>")]
     pub vehicle: Vec<toml::Table>,
 }
 

@@ -2,10 +2,11 @@
 //! learner's grid shares.
 
 use super::{ConfigError, MAX_ITERATIONS, Num, value, within};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// How the ILC learning gains are scaled.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum IlcMode {
     /// The paper literally: L_P = K_P, L_D = K_D on every channel, no Q-filter.
@@ -30,7 +31,7 @@ impl IlcMode {
 }
 
 /// How the D term of the learning law is formed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum IlcForm {
     /// e(n+lead) - e(n+lead-1): K_D in the units of K_P (Bristow's survey).
@@ -40,7 +41,7 @@ pub enum IlcForm {
 }
 
 /// PD-type ILC (SPEC section 5).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Ilc {
     /// `norm-optimal` (recommended: model-based), `normalized` (PD-type on each loop's DC inverse,

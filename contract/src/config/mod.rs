@@ -9,6 +9,7 @@
 //! Each section lives in its own module with its defaults and its own validation (a method of
 //! the section, given what it needs of the others); [`Scenario::validate`] calls them in order.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -19,6 +20,7 @@ mod pid;
 mod plant;
 mod rl;
 mod run;
+mod show;
 mod smc;
 mod timing;
 mod trajectory;
@@ -98,7 +100,7 @@ pub enum ConfigError {
 }
 
 /// The whole scenario. Every section has defaults; an empty file is the default scenario.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scenario {
     /// Seed of every random draw (noise). Same seed, same run, bit for bit.

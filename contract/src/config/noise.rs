@@ -1,10 +1,11 @@
 //! `[noise]`: the bounded random disturbances and measurement noise.
 
 use super::{ConfigError, within};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Bounded random disturbances (uniform), seeded by [`Scenario::seed`](super::Scenario::seed).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Noise {
     /// Measurement noise on each position axis: uniform in +-a [m], a in [0, 100].

@@ -2,10 +2,11 @@
 //! sliding mode's linear part passes too.
 
 use super::{ConfigError, Num, Vehicle, above_zero_within, value, within};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Thrust bias of the altitude loop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum ThrustBias {
     /// The paper's initial U1 = 10 N (Table 3), below the weight: the vehicle sags at first.
@@ -18,7 +19,7 @@ pub enum ThrustBias {
 /// [0, [`MAX_FEEDBACK_GAIN`]], and each loop (attitude, yaw, altitude, horizontal) must be stable
 /// when sampled at `timing.dt_s` (Jury's test; roughly k_p > 0, k_p dt < k_d, k_d dt well below 1),
 /// with each integral gain below k_p k_d (Routh-Hurwitz).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Pid {
     /// Altitude proportional gain k_pz [1/s^2].

@@ -8,6 +8,7 @@
 //! gives each term's equation, units and sources.
 
 use super::{ConfigError, Num, Scenario, Vehicle, value, within};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The longest delay of the loop a scenario may declare [s].
@@ -17,7 +18,7 @@ pub const MAX_MOTOR_TIME_CONSTANT_S: f64 = 1.0;
 
 /// Where the true vehicle differs from `[vehicle]`. Every key of `[vehicle]` may be set here
 /// (absent: the model's value); the rest are physics no model of the controller has.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Plant {
     /// True mass [kg] (`vehicle.mass_kg`'s bounds).
@@ -119,7 +120,7 @@ impl Plant {
 }
 
 /// The air the vehicle flies through. It acts only through the plant's drag.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Air {
     /// Constant wind, the air's velocity [m/s, NED], each axis in [-50, 50].
@@ -170,7 +171,7 @@ impl Air {
 /// The plants the convergence certificate must hold for, around the model `[vehicle]`: each
 /// range `[low, high]`. The certificate is evaluated on every corner of the box and its centre
 /// (`rlilc_controller::certificate`), and on `[plant]` when there is one.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Uncertainty {
     /// True mass over the model's, in [0.1, 10].

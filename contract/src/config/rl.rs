@@ -2,10 +2,11 @@
 //! grid, schedule and reward.
 
 use super::{ConfigError, MAX_LEARNING_GAIN, Num, run::run_samples, unit_interval, value, within};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The Q-learning reward (SPEC section 7).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum RewardKind {
     /// The paper's formula read literally, with every edge case defined.
@@ -34,7 +35,7 @@ impl RewardKind {
 }
 
 /// How the learner searches the gains (`docs/LEARNING.md`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Tuner {
     /// Bayesian optimisation (the default): a Gaussian-process model of the reward over the
@@ -58,7 +59,7 @@ impl Tuner {
 
 /// Q-learning of (K_P, K_D) (paper Table 2). Each bound of the grid is at most
 /// [`MAX_LEARNING_GAIN`] in magnitude, and the grid has at most [`MAX_GRID_POINTS`] points.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Rl {
     /// Smallest K_P of the grid.

@@ -2,10 +2,11 @@
 //! (a learner's evaluation is a run too).
 
 use super::{ConfigError, value};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// What the controller flies.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Run {
     /// Control law: `pid`, `ilc` or `smc`.

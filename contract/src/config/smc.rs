@@ -1,10 +1,11 @@
 //! `[smc]`: the sliding-mode baseline (SPEC section 6).
 
 use super::{ConfigError, Num, above_zero_within, is_zero, pid::loop_stable, value, within};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The switching function of the sliding-mode controller.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Switching {
     /// sign(s): chatters, as the paper reports.
@@ -14,7 +15,7 @@ pub enum Switching {
 }
 
 /// Sliding-mode baseline (SPEC section 6). It uses the reference acceleration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Smc {
     /// Surface slope lambda in s = de + lambda e [1/s], in (0, 1000].

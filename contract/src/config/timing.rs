@@ -1,11 +1,12 @@
 //! `[timing]`: the clock, the sample time and how each process waits for its peer.
 
 use super::{ConfigError, Num, above_zero_within, value, within};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// How time advances. Its names (scenario files, `--clock`, summaries) are [`Clock::name`]'s;
 /// serde and clap derive the same from the variants (a test checks they agree).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Clock {
     /// 100 Hz on absolute deadlines; the newest command is held (zero-order hold).
@@ -25,7 +26,7 @@ impl Clock {
 }
 
 /// How a process waits for its peer's next message. Named like [`Clock`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitStrategy {
     /// Busy-poll: lowest latency, a whole core. At most one process may spin on 2 cores.
@@ -64,7 +65,7 @@ impl WaitStrategy {
 }
 
 /// Clock, sample time and waiting strategies.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Timing {
     /// `lockstep` (tests, training, sweeps) or `realtime` (100 Hz).

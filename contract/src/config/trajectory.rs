@@ -1,10 +1,11 @@
 //! `[trajectory]`: the reference every iteration flies, and its horizon in periods.
 
 use super::{ConfigError, Num, above_zero_within, value, within};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Shape of the reference trajectory.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum TrajectoryKind {
     /// The paper's landing from 120 m (SPEC section 3).
@@ -18,7 +19,7 @@ pub enum TrajectoryKind {
 }
 
 /// The reference trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Trajectory {
     /// `landing` (paper), `hover`, `circle` or `figure-eight`.

@@ -2,10 +2,11 @@
 //! vehicle unless `[plant]` says otherwise) and the rotor limit the paper does not give.
 
 use super::{ConfigError, MAX_MOTOR_TIME_CONSTANT_S, Num, is_zero, plant, value, within};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Vehicle parameters (paper Table 1) and the rotor limit the paper does not give.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Vehicle {
     /// Mass m [kg], in [0.01, 1000]. Paper: 1.5.

@@ -101,6 +101,34 @@ pub struct Bar {
     pub top: f64,
 }
 
+/// One cell of a heat map: the rectangle `[x0, x1] x [y0, y1]` in the colour [`viridis`]`(t)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cell {
+    /// Left edge.
+    pub x0: f64,
+    /// Right edge.
+    pub x1: f64,
+    /// Bottom edge.
+    pub y0: f64,
+    /// Top edge.
+    pub y1: f64,
+    /// Position on the colour scale, 0 to 1.
+    pub t: f64,
+}
+
+/// A line in three dimensions, `[x, y, z]` with y drawn upwards.
+#[derive(Debug, Clone)]
+pub struct Series3 {
+    /// Legend text (empty: not in the legend).
+    pub label: String,
+    /// Colour.
+    pub color: Rgb,
+    /// [`Style::Line`] or [`Style::Dashed`].
+    pub style: Style,
+    /// The data.
+    pub points: Vec<[f64; 3]>,
+}
+
 /// One chart.
 #[derive(Debug, Clone, Default)]
 pub struct Panel {
@@ -118,7 +146,14 @@ pub struct Panel {
     pub series: Vec<Series>,
     /// Bars (a histogram), drawn under the series, in the first palette colour.
     pub bars: Vec<Bar>,
-    /// Draw a legend of the labelled series.
+    /// A heat map, drawn under the bars and series; its scale is `color_bar`.
+    pub cells: Vec<Cell>,
+    /// Lines in three dimensions: when there are any, the panel is a 3D chart of these (with
+    /// `x_label`, `y_label` and `z_label`) instead of a 2D one.
+    pub series_3d: Vec<Series3>,
+    /// Z axis label of a 3D panel (with unit).
+    pub z_label: String,
+    /// Draw a legend of the labelled series, beside the chart (never over the data).
     pub legend: bool,
     /// A colour bar beside the chart: its label and the values at 0 and 1 of [`viridis`].
     pub color_bar: Option<(String, f64, f64)>,
@@ -261,33 +296,138 @@ pub fn tick(v: f64) -> String {
     }
 }
 
+/// Width of the legend column beside a chart [px].
+const LEGEND_WIDTH: u32 = 200;
+/// Width of the colour bar column beside a chart [px].
+const COLOR_BAR_WIDTH: u32 = 130;
+
+/// A legend entry: its text, colour and how its series is drawn.
+type LegendEntry<'a> = (&'a str, Rgb, Style);
+
 fn draw_panel<DB: DrawingBackend>(panel: &Panel, area: &DrawingArea<DB, Shift>) -> Result<(), String> {
-    let (main, bar_area) = match panel.color_bar {
-        Some(_) => {
-            let (w, _) = area.dim_in_pixel();
-            let (main, bar) = area.split_horizontally(w.saturating_sub(110));
-            (main, Some(bar))
-        }
-        None => (area.clone(), None),
+    let entries: Vec<LegendEntry<'_>> = panel
+        .series
+        .iter()
+        .map(|s| (s.label.as_str(), s.color, s.style))
+        .chain(panel.series_3d.iter().map(|s| (s.label.as_str(), s.color, s.style)))
+        .filter(|(label, _, _)| !label.is_empty())
+        .collect();
+    let mut main = area.clone();
+    let mut side = |width: u32| {
+        let (w, _) = main.dim_in_pixel();
+        let (left, right) = main.split_horizontally(w.saturating_sub(width));
+        main = left;
+        right
     };
+    let bar_area = panel.color_bar.as_ref().map(|_| side(COLOR_BAR_WIDTH));
+    let legend_area = (panel.legend && !entries.is_empty()).then(|| side(LEGEND_WIDTH));
+    if panel.series_3d.is_empty() {
+        draw_2d(panel, &main)?;
+    } else {
+        draw_3d(panel, &main)?;
+    }
+    if let Some(legend_area) = legend_area {
+        draw_legend(&legend_area, &entries)?;
+    }
+    if let (Some(bar_area), Some((label, lo, hi))) = (bar_area, &panel.color_bar) {
+        draw_color_bar(&bar_area, label, *lo, *hi)?;
+    }
+    Ok(())
+}
+
+fn draw_2d<DB: DrawingBackend>(panel: &Panel, main: &DrawingArea<DB, Shift>) -> Result<(), String> {
     let xs = panel.series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
     let xs = xs.chain(panel.bars.iter().flat_map(|b| [b.x0, b.x1]));
+    let xs = xs.chain(panel.cells.iter().flat_map(|c| [c.x0, c.x1]));
     let ys = panel.series.iter().flat_map(|s| s.points.iter().map(|p| p.1));
     let ys = ys.chain(panel.bars.iter().map(|b| b.top));
+    let ys = ys.chain(panel.cells.iter().flat_map(|c| [c.y0, c.y1]));
     let (x0, x1) = axis_range(xs, panel.x_scale);
     let (mut y0, y1) = axis_range(ys, panel.y_scale);
     if !panel.bars.is_empty() && panel.y_scale == Scale::Linear {
         y0 = 0.0;
     }
     match (panel.x_scale, panel.y_scale) {
-        (Scale::Linear, Scale::Linear) => draw_chart(panel, &main, x0..x1, y0..y1)?,
-        (Scale::Linear, Scale::Log) => draw_chart(panel, &main, x0..x1, (y0..y1).log_scale())?,
-        (Scale::Log, Scale::Linear) => draw_chart(panel, &main, (x0..x1).log_scale(), y0..y1)?,
-        (Scale::Log, Scale::Log) => draw_chart(panel, &main, (x0..x1).log_scale(), (y0..y1).log_scale())?,
+        (Scale::Linear, Scale::Linear) => draw_chart(panel, main, x0..x1, y0..y1),
+        (Scale::Linear, Scale::Log) => draw_chart(panel, main, x0..x1, (y0..y1).log_scale()),
+        (Scale::Log, Scale::Linear) => draw_chart(panel, main, (x0..x1).log_scale(), y0..y1),
+        (Scale::Log, Scale::Log) => draw_chart(panel, main, (x0..x1).log_scale(), (y0..y1).log_scale()),
     }
-    if let (Some(bar_area), Some((label, lo, hi))) = (bar_area, &panel.color_bar) {
-        draw_color_bar(&bar_area, label, *lo, *hi)?;
+}
+
+/// The legend, one entry per line, in its own column.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[LegendEntry<'_>],
+) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    for (i, (label, (r, g, b), style)) in entries.iter().enumerate() {
+        let y = 48 + 18 * i as i32;
+        let c = RGBColor(*r, *g, *b);
+        match style {
+            Style::Points => area.draw(&Circle::new((16, y), 4, c.filled())).map_err(e)?,
+            Style::Dashed => area
+                .draw(&plotters::element::DashedPathElement::new(
+                    vec![(4, y), (28, y)],
+                    5,
+                    3,
+                    c.stroke_width(1),
+                ))
+                .map_err(e)?,
+            Style::Line => {
+                area.draw(&PathElement::new(vec![(4, y), (28, y)], c.stroke_width(2))).map_err(e)?
+            }
+        }
+        area.draw(&Text::new(*label, (34, y - 7), (FAMILY, 12))).map_err(e)?;
     }
+    Ok(())
+}
+
+/// A 3D chart of the panel's `series_3d`, seen from above and aside.
+fn draw_3d<DB: DrawingBackend>(panel: &Panel, area: &DrawingArea<DB, Shift>) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let range = |axis: usize| {
+        axis_range(panel.series_3d.iter().flat_map(|s| s.points.iter().map(move |p| p[axis])), Scale::Linear)
+    };
+    let ((x0, x1), (y0, y1), (z0, z1)) = (range(0), range(1), range(2));
+    let mut chart = ChartBuilder::on(area)
+        .caption(&panel.title, (FAMILY, 16))
+        .margin(10)
+        .build_cartesian_3d(x0..x1, y0..y1, z0..z1)
+        .map_err(e)?;
+    chart.with_projection(|mut p| {
+        p.pitch = 0.45;
+        p.yaw = 0.6;
+        p.scale = 0.8;
+        p.into_matrix()
+    });
+    let fmt = |v: &f64| tick(*v);
+    chart
+        .configure_axes()
+        .label_style((FAMILY, 11))
+        .light_grid_style(RGBColor(238, 238, 238))
+        .bold_grid_style(RGBColor(210, 210, 210))
+        .x_formatter(&fmt)
+        .y_formatter(&fmt)
+        .z_formatter(&fmt)
+        .draw()
+        .map_err(e)?;
+    for s in &panel.series_3d {
+        let c = RGBColor(s.color.0, s.color.1, s.color.2);
+        let points = s.points.iter().map(|p| (p[0], p[1], p[2]));
+        match s.style {
+            Style::Dashed => {
+                chart.draw_series(DashedLineSeries::new(points, 6, 4, c.stroke_width(1))).map_err(e)?;
+            }
+            Style::Line | Style::Points => {
+                chart.draw_series(LineSeries::new(points, c.stroke_width(2))).map_err(e)?;
+            }
+        }
+    }
+    // plotters draws no axis titles in 3D: say which axis is which under the chart.
+    let (_, h) = area.dim_in_pixel();
+    let axes = format!("x: {}   y: {}   z: {}", panel.x_label, panel.y_label, panel.z_label);
+    area.draw(&Text::new(axes, (12, h as i32 - 20), (FAMILY, 12))).map_err(e)?;
     Ok(())
 }
 
@@ -325,6 +465,12 @@ where
         // Bars on a log axis start a little below the smallest count shown (1).
         Scale::Log => 0.5,
     };
+    chart
+        .draw_series(panel.cells.iter().map(|cell| {
+            let (r, g, b) = viridis(cell.t);
+            Rectangle::new([(cell.x0, cell.y0), (cell.x1, cell.y1)], RGBColor(r, g, b).filled())
+        }))
+        .map_err(e)?;
     let (r, g, b) = color(0);
     chart
         .draw_series(panel.bars.iter().map(|bar| {
@@ -336,13 +482,15 @@ where
         .map_err(e)?;
     for s in &panel.series {
         let c = RGBColor(s.color.0, s.color.1, s.color.2);
-        let drawn = match s.style {
+        match s.style {
             Style::Line => {
-                chart.draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2))).map_err(e)?
+                chart.draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2))).map_err(e)?;
             }
-            Style::Dashed => chart
-                .draw_series(DashedLineSeries::new(s.points.iter().copied(), 6, 4, c.stroke_width(1)))
-                .map_err(e)?,
+            Style::Dashed => {
+                chart
+                    .draw_series(DashedLineSeries::new(s.points.iter().copied(), 6, 4, c.stroke_width(1)))
+                    .map_err(e)?;
+            }
             Style::Points => {
                 let colors = s.point_colors.clone().unwrap_or_else(|| vec![s.color; s.points.len()]);
                 chart
@@ -352,33 +500,9 @@ where
                             .zip(colors)
                             .map(|(p, (r, g, b))| Circle::new(*p, 5, RGBColor(r, g, b).filled())),
                     )
-                    .map_err(e)?
+                    .map_err(e)?;
             }
-        };
-        if !s.label.is_empty() {
-            let style = s.style;
-            drawn.label(s.label.as_str()).legend(move |(x, y)| match style {
-                Style::Points => Circle::new((x + 10, y), 4, c.filled()).into_dyn(),
-                Style::Dashed => plotters::element::DashedPathElement::new(
-                    vec![(x, y), (x + 20, y)],
-                    5,
-                    3,
-                    c.stroke_width(1),
-                )
-                .into_dyn(),
-                Style::Line => PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)).into_dyn(),
-            });
         }
-    }
-    if panel.legend && panel.series.iter().any(|s| !s.label.is_empty()) {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.3))
-            .label_font((FAMILY, 12))
-            .draw()
-            .map_err(e)?;
     }
     let plotting = chart.plotting_area();
     for (i, note) in panel.notes.iter().enumerate() {
@@ -404,8 +528,8 @@ fn draw_color_bar<DB: DrawingBackend>(
     let mut chart = ChartBuilder::on(area)
         .margin_top(36)
         .margin_bottom(52)
-        .margin_right(4)
-        .y_label_area_size(58)
+        .margin_right(8)
+        .y_label_area_size(78)
         .build_cartesian_2d(0.0..1.0, lo..hi)
         .map_err(e)?;
     let fmt = |v: &f64| tick(*v);
@@ -562,6 +686,36 @@ mod tests {
                     color_bar: Some(("reward".into(), -1.0, 2.0)),
                     ..Panel::default()
                 },
+                Panel {
+                    title: "map".into(),
+                    cells: (0..20)
+                        .map(|i| Cell {
+                            x0: i as f64,
+                            x1: i as f64 + 1.0,
+                            y0: 0.0,
+                            y1: 1.0,
+                            t: i as f64 / 19.0,
+                        })
+                        .collect(),
+                    color_bar: Some(("log10 |e| [m]".into(), -3.0, 0.0)),
+                    ..Panel::default()
+                },
+                Panel {
+                    title: "helix".into(),
+                    x_label: "east [m]".into(),
+                    y_label: "height [m]".into(),
+                    z_label: "north [m]".into(),
+                    series_3d: vec![Series3 {
+                        label: "path".into(),
+                        color: color(0),
+                        style: Style::Line,
+                        points: (0..200)
+                            .map(|i| [(i as f64 * 0.1).cos(), i as f64 * 0.01, (i as f64 * 0.1).sin()])
+                            .collect(),
+                    }],
+                    legend: true,
+                    ..Panel::default()
+                },
             ],
         };
         let [png, svg] = save(&figure, &dir.join("fig")).unwrap();
@@ -572,6 +726,8 @@ mod tests {
         assert_eq!((reader.info().width, reader.info().height), (800, 600));
         let text = std::fs::read_to_string(&svg).unwrap();
         assert!(text.starts_with("<svg") && text.contains("scatter") && text.contains("reward"));
+        // The legends are beside their charts, the 3D panel names its axes.
+        assert!(text.contains("dashed") && text.contains("path") && text.contains("z: north [m]"), "{text}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

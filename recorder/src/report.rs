@@ -9,7 +9,9 @@
 //! Plots: one PNG and one SVG per [`ReportFigure`].
 
 use crate::channels::Topic;
-use crate::plot::{self, Bar, Figure, Panel, Scale, Series, Style, color, decimate, viridis};
+use crate::plot::{
+    self, Bar, Cell, Figure, Panel, Rgb, Scale, Series, Series3, Style, color, decimate, viridis,
+};
 use crate::read::{ReadError, Recording, Timed};
 use rlilc_contract::config::Scenario;
 use rlilc_contract::gaps::Tracker;
@@ -184,30 +186,40 @@ fn us(ns: u64) -> f64 {
 /// The report's figures, in the order drawn; each is written as `<stem>.png` and `<stem>.svg`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ReportFigure {
-    /// The flown path against the reference, per axis, for the chosen iterations.
-    Position,
-    /// The tracking error over time, chosen iterations.
+    /// The flown path against the reference seen from above, from the side and in 3D, for the
+    /// chosen iterations.
+    Path,
+    /// The tracking error over time per axis, chosen iterations.
     TrackingError,
+    /// The error's norm over time for every iteration (log scale), and as an iteration x time map.
+    ErrorNorm,
     /// The total error of each iteration (log scale).
     ErrorPerIteration,
     /// Feedforward and feedback of each command channel.
     CommandContributions,
+    /// Roll, pitch and yaw over time, chosen iterations.
+    Attitude,
+    /// The rotor forces against their limits, and the saturated samples per iteration.
+    RotorForces,
     /// The loop's latency.
     LatencyHistogram,
     /// The feedback lag per iteration.
     FeedbackLag,
-    /// The evaluated gain pairs coloured by reward: only when a learner published on
-    /// `/learner_progress`.
+    /// The evaluated gain pairs coloured by reward, and the reward per evaluation: only when a
+    /// learner published on `/learner_progress`.
     LearnerGains,
 }
 
 impl ReportFigure {
     /// Every figure, in the order drawn.
-    pub const ALL: [Self; 7] = [
-        Self::Position,
+    pub const ALL: [Self; 10] = [
+        Self::Path,
         Self::TrackingError,
+        Self::ErrorNorm,
         Self::ErrorPerIteration,
         Self::CommandContributions,
+        Self::Attitude,
+        Self::RotorForces,
         Self::LatencyHistogram,
         Self::FeedbackLag,
         Self::LearnerGains,
@@ -216,10 +228,13 @@ impl ReportFigure {
     /// The file name without its extension.
     pub fn stem(self) -> &'static str {
         match self {
-            Self::Position => "position",
+            Self::Path => "path",
             Self::TrackingError => "tracking_error",
+            Self::ErrorNorm => "error_norm",
             Self::ErrorPerIteration => "error_per_iteration",
             Self::CommandContributions => "command_contributions",
+            Self::Attitude => "attitude",
+            Self::RotorForces => "rotor_forces",
             Self::LatencyHistogram => "latency_histogram",
             Self::FeedbackLag => "feedback_lag",
             Self::LearnerGains => "learner_gains",
@@ -269,11 +284,14 @@ pub fn report(rec: &Recording, source: &Path, options: &ReportOptions) -> Result
     let reference = data.reference();
     for which in ReportFigure::ALL {
         let figure = match (which, &reference) {
-            (ReportFigure::Position, Some(reference)) => position_figure(&data, reference, &chosen),
+            (ReportFigure::Path, Some(reference)) => path_figure(&data, reference, &chosen),
             (ReportFigure::TrackingError, Some(reference)) => error_figure(&data, reference, &chosen),
-            (ReportFigure::Position | ReportFigure::TrackingError, None) => continue,
+            (ReportFigure::ErrorNorm, Some(reference)) => error_norm_figure(&data, reference),
+            (ReportFigure::Path | ReportFigure::TrackingError | ReportFigure::ErrorNorm, None) => continue,
             (ReportFigure::ErrorPerIteration, _) => error_per_iteration_figure(&data),
             (ReportFigure::CommandContributions, _) => contributions_figure(&data, &chosen),
+            (ReportFigure::Attitude, _) => attitude_figure(&data, &chosen),
+            (ReportFigure::RotorForces, _) => rotor_figure(&data, &chosen),
             (ReportFigure::LatencyHistogram, _) => latency_figure(&data),
             (ReportFigure::FeedbackLag, _) => lag_figure(&data),
             (ReportFigure::LearnerGains, _) if data.learner.is_empty() => continue,
@@ -428,47 +446,89 @@ fn time_axis(data: &Data, flight: &Flight, value: impl Fn(&State) -> f64) -> Vec
 
 const AXIS_NAMES: [&str; 3] = ["x (north)", "y (east)", "z (down)"];
 
-fn position_figure(data: &Data, reference: &ReferenceTable, chosen: &[u32]) -> Figure {
-    let panels = (0..3)
-        .map(|axis| {
+/// Ground truth in the viewer's axes: east, up, north (NED's y, -z, x).
+fn east_up_north(p: [f64; 3]) -> [f64; 3] {
+    [p[1], -p[2], p[0]]
+}
+
+/// About 1500 evenly spaced points of a path (decimation by sample index: a path's x is not
+/// ordered, so [`decimate`] does not apply).
+fn thin<T: Copy>(points: &[T]) -> Vec<T> {
+    let step = points.len().div_ceil(1500).max(1);
+    let mut out: Vec<T> = points.iter().step_by(step).copied().collect();
+    if let Some(last) = points.last()
+        && !(points.len() - 1).is_multiple_of(step)
+    {
+        out.push(*last);
+    }
+    out
+}
+
+fn path_figure(data: &Data, reference: &ReferenceTable, chosen: &[u32]) -> Figure {
+    let reference: Vec<[f64; 3]> =
+        thin(reference.points()).iter().map(|p| east_up_north(p.position_m)).collect();
+    let flown: Vec<(String, Rgb, Vec<[f64; 3]>)> = chosen
+        .iter()
+        .enumerate()
+        .map(|(i, k)| {
+            let states: Vec<[f64; 3]> =
+                data.flights[k].states.iter().flatten().map(|s| east_up_north(s.true_position_m)).collect();
+            (format!("iteration {k}"), color(i), thin(&states))
+        })
+        .collect();
+    // Each view: (title, x label, y label, the two coordinates of [east, up, north] it shows).
+    let views = [
+        ("seen from above", "east [m]", "north [m]", (0, 2)),
+        ("seen from the side (looking west)", "north [m]", "height [m]", (2, 1)),
+    ];
+    let mut panels: Vec<Panel> = views
+        .iter()
+        .map(|&(title, x_label, y_label, (a, b))| {
             let mut series = vec![Series::new(
                 "reference",
                 (0, 0, 0),
                 Style::Dashed,
-                decimate(
-                    &reference
-                        .points()
-                        .iter()
-                        .enumerate()
-                        .map(|(n, p)| (n as f64 * data.dt, p.position_m[axis]))
-                        .collect::<Vec<_>>(),
-                    1500,
-                ),
+                reference.iter().map(|p| (p[a], p[b])).collect(),
             )];
-            for (i, k) in chosen.iter().enumerate() {
-                let flight = &data.flights[k];
+            for (label, c, points) in &flown {
                 series.push(Series::new(
-                    format!("iteration {k}"),
-                    color(i),
+                    label.clone(),
+                    *c,
                     Style::Line,
-                    time_axis(data, flight, |s| s.true_position_m[axis]),
+                    points.iter().map(|p| (p[a], p[b])).collect(),
                 ));
             }
             Panel {
-                title: format!("{} position vs reference", AXIS_NAMES[axis]),
-                x_label: "t [s]".into(),
-                y_label: format!("{} [m]", &AXIS_NAMES[axis][..1]),
+                title: title.into(),
+                x_label: x_label.into(),
+                y_label: y_label.into(),
                 series,
-                legend: axis == 0,
+                legend: a == 0,
                 ..Panel::default()
             }
         })
         .collect();
+    let mut series_3d =
+        vec![Series3 { label: String::new(), color: (0, 0, 0), style: Style::Dashed, points: reference }];
+    series_3d.extend(flown.into_iter().map(|(_, c, points)| Series3 {
+        label: String::new(),
+        color: c,
+        style: Style::Line,
+        points,
+    }));
+    panels.push(Panel {
+        title: "in 3D".into(),
+        x_label: "east [m]".into(),
+        y_label: "height [m]".into(),
+        z_label: "north [m]".into(),
+        series_3d,
+        ..Panel::default()
+    });
     Figure {
-        title: "Position vs reference (ground truth, NED: z down)".into(),
+        title: "Flown path against the reference (ground truth; height = -z of NED)".into(),
         panels,
-        columns: 1,
-        size: (1100, 1000),
+        columns: 3,
+        size: (1800, 620),
     }
 }
 
@@ -501,6 +561,182 @@ fn error_figure(data: &Data, reference: &ReferenceTable, chosen: &[u32]) -> Figu
         panels,
         columns: 1,
         size: (1100, 1000),
+    }
+}
+
+/// |e|(t) of one flight [m], one value per recorded sample: (t, |p_d - p|).
+fn error_norm(data: &Data, reference: &ReferenceTable, flight: &Flight) -> Vec<(f64, f64)> {
+    flight
+        .states
+        .iter()
+        .flatten()
+        .map(|s| {
+            let p = reference.at(s.sample as usize).position_m;
+            let e: f64 = (0..3).map(|a| (p[a] - s.true_position_m[a]).powi(2)).sum();
+            (s.sample as f64 * data.dt, e.sqrt())
+        })
+        .collect()
+}
+
+/// Time bins of the error map.
+const MAP_BINS: usize = 240;
+
+fn error_norm_figure(data: &Data, reference: &ReferenceTable) -> Figure {
+    let flown: Vec<(u32, Vec<(f64, f64)>)> =
+        data.flights.iter().map(|(k, flight)| (*k, error_norm(data, reference, flight))).collect();
+    let last = flown.last().map_or(0, |(k, _)| *k).max(1) as f64;
+    let lines: Vec<Series> = flown
+        .iter()
+        .map(|(k, e)| {
+            let positive: Vec<(f64, f64)> = e.iter().copied().filter(|p| p.1 > 0.0).collect();
+            Series::new("", viridis(*k as f64 / last), Style::Line, decimate(&positive, 800))
+        })
+        .collect();
+    // The map: each iteration's mean |e| in each time bin, coloured by its log.
+    let span = (data.horizon as f64 + 1.0) * data.dt;
+    let width = span / MAP_BINS as f64;
+    let mut means: Vec<(u32, usize, f64)> = Vec::new();
+    for (k, e) in &flown {
+        let mut sums = vec![(0.0, 0u32); MAP_BINS];
+        for &(t, v) in e {
+            let bin = ((t / width) as usize).min(MAP_BINS - 1);
+            sums[bin].0 += v;
+            sums[bin].1 += 1;
+        }
+        means.extend(
+            sums.iter()
+                .enumerate()
+                .filter(|(_, (_, n))| *n > 0)
+                .map(|(b, (sum, n))| (*k, b, sum / *n as f64)),
+        );
+    }
+    let logs = || means.iter().map(|m| m.2).filter(|v| *v > 0.0).map(f64::log10);
+    let (lo, hi) = (logs().fold(f64::INFINITY, f64::min), logs().fold(f64::NEG_INFINITY, f64::max));
+    let (lo, hi) = if lo < hi {
+        (lo, hi)
+    } else if lo.is_finite() {
+        (lo - 0.5, lo + 0.5)
+    } else {
+        (-3.0, 0.0)
+    };
+    let cells = means
+        .iter()
+        .map(|&(k, b, mean)| Cell {
+            x0: b as f64 * width,
+            x1: (b + 1) as f64 * width,
+            y0: k as f64 - 0.5,
+            y1: k as f64 + 0.5,
+            t: if mean > 0.0 { (mean.log10() - lo) / (hi - lo) } else { 0.0 },
+        })
+        .collect();
+    Figure {
+        title: "Tracking error norm |e| = |p_d - p| (ground truth)".into(),
+        panels: vec![
+            Panel {
+                title: "every iteration, log scale (colour: iteration, dark = first)".into(),
+                x_label: "t [s]".into(),
+                y_label: "|e| [m]".into(),
+                y_scale: Scale::Log,
+                series: lines,
+                color_bar: Some(("iteration".into(), 0.0, last)),
+                ..Panel::default()
+            },
+            Panel {
+                title: format!("iteration x time: mean |e| over {:.2} s bins", width),
+                x_label: "t [s]".into(),
+                y_label: "iteration k".into(),
+                cells,
+                color_bar: Some(("log10 |e| [m]".into(), lo, hi)),
+                ..Panel::default()
+            },
+        ],
+        columns: 1,
+        size: (1100, 1000),
+    }
+}
+
+fn attitude_figure(data: &Data, chosen: &[u32]) -> Figure {
+    const ANGLES: [&str; 3] = ["roll phi", "pitch theta", "yaw psi"];
+    let panels = (0..3)
+        .map(|axis| Panel {
+            title: ANGLES[axis].into(),
+            x_label: "t [s]".into(),
+            y_label: format!("{} [rad]", ANGLES[axis].split(' ').nth(1).unwrap_or_default()),
+            series: chosen
+                .iter()
+                .enumerate()
+                .map(|(i, k)| {
+                    Series::new(
+                        format!("iteration {k}"),
+                        color(i),
+                        Style::Line,
+                        time_axis(data, &data.flights[k], |s| s.attitude_rad[axis]),
+                    )
+                })
+                .collect(),
+            legend: axis == 0,
+            ..Panel::default()
+        })
+        .collect();
+    Figure { title: "Attitude (ZYX Euler angles)".into(), panels, columns: 1, size: (1100, 1000) }
+}
+
+fn rotor_figure(data: &Data, chosen: &[u32]) -> Figure {
+    let mut series = Vec::new();
+    if let Some(k) = chosen.last() {
+        for rotor in 0..4 {
+            series.push(Series::new(
+                format!("F{} (iteration {k})", rotor + 1),
+                color(rotor),
+                Style::Line,
+                time_axis(data, &data.flights[k], |s| s.rotor_force_n[rotor]),
+            ));
+        }
+    }
+    let mut notes = Vec::new();
+    if let Some(scenario) = &data.scenario {
+        // The plant's vehicle, which clips the forces (the model's, unless `[plant]` differs).
+        let vehicle = scenario.true_vehicle();
+        let max = vehicle.thrust_coeff * vehicle.max_rotor_speed_rad_s.powi(2);
+        let t_end = data.horizon as f64 * data.dt;
+        series.push(Series::new("limits", (0, 0, 0), Style::Dashed, vec![(0.0, max), (t_end, max)]));
+        series.push(Series::new("", (0, 0, 0), Style::Dashed, vec![(0.0, 0.0), (t_end, 0.0)]));
+        notes.push(format!("limits: 0 and C_T w_max^2 = {max:.2} N"));
+    }
+    let saturated: Vec<Bar> = data
+        .flights
+        .iter()
+        .map(|(k, flight)| Bar {
+            x0: *k as f64 - 0.4,
+            x1: *k as f64 + 0.4,
+            top: flight.states.iter().flatten().filter(|s| s.flags & state_flags::SATURATED != 0).count()
+                as f64,
+        })
+        .collect();
+    let none = saturated.iter().all(|b| b.top == 0.0);
+    Figure {
+        title: "Rotor forces and saturation".into(),
+        panels: vec![
+            Panel {
+                title: "rotor forces after clipping".into(),
+                x_label: "t [s]".into(),
+                y_label: "F [N]".into(),
+                series,
+                legend: true,
+                notes,
+                ..Panel::default()
+            },
+            Panel {
+                title: "samples with a rotor force clipped, per iteration".into(),
+                x_label: "iteration k".into(),
+                y_label: "samples".into(),
+                bars: saturated,
+                notes: if none { vec!["no rotor force was clipped".into()] } else { Vec::new() },
+                ..Panel::default()
+            },
+        ],
+        columns: 1,
+        size: (1100, 900),
     }
 }
 
@@ -675,7 +911,8 @@ fn lag_figure(data: &Data) -> Figure {
     }
 }
 
-/// The paper's view of the tuner: every evaluated gain pair, coloured by its reward.
+/// The paper's view of the tuner: every evaluated gain pair, coloured by its reward; and the
+/// reward of each action with the best so far.
 fn learner_figure(progress: &[LearnerProgress]) -> Figure {
     let rewards: Vec<f64> = progress.iter().map(|p| p.reward).filter(|r| r.is_finite()).collect();
     let lo = rewards.iter().copied().fold(f64::INFINITY, f64::min);
@@ -694,19 +931,53 @@ fn learner_figure(progress: &[LearnerProgress]) -> Figure {
             vec![(best.best_kp, best.best_kd)],
         ));
     }
+    // A Q-learner repeats actions on cached pairs: each message is an action, `evaluations`
+    // counts the distinct flights.
+    let actions = progress.len();
+    let distinct = progress.iter().map(|p| p.evaluations).max().unwrap_or(0);
+    let counted = if distinct as usize == actions {
+        format!("{actions} evaluations")
+    } else {
+        format!("{actions} actions on {distinct} distinct evaluations")
+    };
+    let by_action: Vec<(f64, f64)> = progress
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.reward.is_finite())
+        .map(|(i, p)| (i as f64 + 1.0, p.reward))
+        .collect();
+    let best_so_far: Vec<(f64, f64)> = progress
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.best_reward.is_finite())
+        .map(|(i, p)| (i as f64 + 1.0, p.best_reward))
+        .collect();
     Figure {
         title: "Learner: evaluated ILC gain pairs".into(),
-        panels: vec![Panel {
-            title: format!("{} evaluations, coloured by reward", progress.len()),
-            x_label: "K_P".into(),
-            y_label: "K_D".into(),
-            series,
-            legend: true,
-            color_bar: Some(("reward".into(), lo, hi)),
-            ..Panel::default()
-        }],
+        panels: vec![
+            Panel {
+                title: format!("{counted}, coloured by reward"),
+                x_label: "K_P (norm-optimal: step beta)".into(),
+                y_label: "K_D (norm-optimal: weight w)".into(),
+                series,
+                legend: true,
+                color_bar: Some(("reward".into(), lo, hi)),
+                ..Panel::default()
+            },
+            Panel {
+                title: "reward of each action, and the best so far".into(),
+                x_label: "action".into(),
+                y_label: "reward".into(),
+                series: vec![
+                    Series::new("reward", color(0), Style::Points, by_action),
+                    Series::new("best so far", color(3), Style::Line, best_so_far),
+                ],
+                legend: true,
+                ..Panel::default()
+            },
+        ],
         columns: 1,
-        size: (900, 750),
+        size: (1000, 1100),
     }
 }
 
@@ -848,6 +1119,43 @@ mod tests {
         assert!(r.text.contains("file: complete"), "{}", r.text);
         assert!(r.text.contains("p50 2.0 us"), "{}", r.text);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A Q-learner's progress repeats cached pairs: the figure counts actions and distinct
+    /// evaluations apart (it once said "5001 evaluations" where 230 were flown).
+    #[test]
+    fn repeated_actions_are_not_counted_as_evaluations() {
+        let progress: Vec<LearnerProgress> = (0..12u64)
+            .map(|i| LearnerProgress {
+                actions: i + 1,
+                evaluations: i / 3 + 1,
+                kp: 0.5,
+                kd: (i / 3) as f64 * 0.1,
+                reward: -(i as f64),
+                best_reward: 0.0,
+                ..LearnerProgress::default()
+            })
+            .collect();
+        let figure = learner_figure(&progress);
+        assert_eq!(figure.panels[0].title, "12 actions on 4 distinct evaluations, coloured by reward");
+        assert_eq!(figure.panels[1].series[0].points.len(), 12);
+    }
+
+    /// The error map has one row per flown iteration, and its colours span its scale.
+    #[test]
+    fn the_error_map_covers_every_iteration() {
+        let (bytes, _) = synthetic(0);
+        let rec = Recording::from_bytes(&bytes).unwrap();
+        let data = Data::new(&rec).unwrap();
+        let figure = error_norm_figure(&data, &data.reference().unwrap());
+        let map = &figure.panels[1];
+        for k in [0.0, 1.0] {
+            assert!(map.cells.iter().any(|c| c.y0 < k && c.y1 > k), "iteration {k}");
+        }
+        let ts: Vec<f64> = map.cells.iter().map(|c| c.t).collect();
+        assert!(ts.iter().all(|t| (0.0..=1.0).contains(t)), "{ts:?}");
+        assert!(ts.contains(&0.0) && ts.contains(&1.0));
+        assert_eq!(figure.panels[0].series.len(), 2);
     }
 
     #[test]

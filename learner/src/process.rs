@@ -11,10 +11,10 @@ use crate::qlearning::{Scored, best_of, iterations_flown};
 use crate::tuner::{self, Training};
 use anyhow::{Context, Result};
 use rlilc_contract::cli::{Argv, EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
-use rlilc_contract::config::{Scenario, Tuner};
+use rlilc_contract::config::{Rl, Scenario, Tuner};
 use rlilc_contract::gains_file::{GridOptimum, LearnedGains};
 use rlilc_contract::log_line;
-use rlilc_contract::services::{Endpoint, IpcContext, Services};
+use rlilc_contract::services::{Endpoint, IpcContext, Publisher, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wire::LearnerProgress;
 use std::collections::BTreeMap;
@@ -149,7 +149,62 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
     let threads =
         args.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     let flying = evaluating_vehicles(&vehicles, &scenarios);
-    let (mut env, parallel): (Box<dyn Environment>, usize) = match args.env {
+    let (mut env, parallel) = environment(args.env, scenario, threads, &vehicles, &flying)?;
+    if let Some((kp, kd)) = args.evaluate {
+        let evaluation = env.evaluate(&[(kp, kd)])?.remove(0);
+        println!("{}", serde_json::to_string(&evaluation)?);
+        return Ok(());
+    }
+
+    let out = args.out.clone().unwrap_or_else(rlilc_contract::cli::default_run_dir);
+    std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
+    let state_path = out.join(LEARNER_STATE_FILE);
+    let mut training = start_training(args.resume, &state_path, scenario)?;
+    // Progress goes on the pipeline's bus too (the recorder logs it, `rlilc report` plots it).
+    let node = endpoint.node("learner")?;
+    let services = Services::open(&node, endpoint)?;
+    let progress = ProgressPublisher { publisher: services.learner_progress.publisher()?, rl: &scenario.rl };
+    log_line!(
+        "[learner] {} environment ({parallel} at once): {}, {} iterations per evaluation ({} s of flight each), {} reward, from ({}, {})",
+        env.name(),
+        plan(&training, &scenario.rl),
+        scenario.rl.iterations_per_evaluation,
+        scenario.rl.iterations_per_evaluation as f64 * scenario.trajectory.duration_s,
+        scenario.rl.reward.name(),
+        scenario.rl.start_kp,
+        scenario.rl.start_kd
+    );
+    // Q-learning's result is the same however many evaluations fly at once; the Bayesian
+    // search's rounds are one pair per vehicle that evaluates, in the twin as live, so that the
+    // twin learns what the fleet would, whatever the CPU count.
+    let at_once = match &training {
+        Training::QLearning(_) => parallel,
+        Training::Bayes(_) => flying.len(),
+    };
+    let trained = train(&mut training, env.as_mut(), at_once, &state_path, scenario, &progress)?;
+    if !trained {
+        return Ok(());
+    }
+    let (gains, grid) = learned_gains(&mut training, env.as_mut(), args.grid_search, threads, scenario)?;
+    write_results(&out, &training, grid.as_ref(), &gains, scenario.rl.iterations_per_evaluation)?;
+    progress.send(&training, gains.kp, gains.kd, gains.reward, true)?;
+    log_outcome(&training, &gains, grid.as_ref(), scenario);
+    log_line!("[learner] results in {}", out.display());
+    if args.deploy {
+        deploy(&vehicles, gains.kp, gains.kd)?;
+    }
+    Ok(())
+}
+
+/// Where evaluations fly, and how many at once.
+fn environment(
+    env: LearnerEnv,
+    scenario: &Scenario,
+    threads: usize,
+    vehicles: &[Endpoint],
+    flying: &[Endpoint],
+) -> Result<(Box<dyn Environment>, usize)> {
+    Ok(match env {
         LearnerEnv::Twin => (Box::new(TwinEnv::new(scenario, threads)), threads),
         LearnerEnv::Live => {
             if flying.len() < vehicles.len() {
@@ -160,46 +215,59 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
                     vehicles[0].vehicle
                 );
             }
-            let live = LiveEnv::connect(&flying, scenario)?;
+            let live = LiveEnv::connect(flying, scenario)?;
             let parallel = live.vehicles();
             (Box::new(live), parallel)
         }
-    };
-    if let Some((kp, kd)) = args.evaluate {
-        let evaluation = env.evaluate(&[(kp, kd)])?.remove(0);
-        println!("{}", serde_json::to_string(&evaluation)?);
-        return Ok(());
-    }
+    })
+}
 
-    let out = args.out.clone().unwrap_or_else(rlilc_contract::cli::default_run_dir);
-    std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
-    let state_path = out.join(LEARNER_STATE_FILE);
+/// The training saved at `state_path` when `resume` asks for it and there is one, else a new one.
+fn start_training(resume: bool, state_path: &Path, scenario: &Scenario) -> Result<Training> {
     let rl = &scenario.rl;
-    let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
-    let resumed = if args.resume { read_state(&state_path, scenario)? } else { None };
-    let mut training = match resumed {
+    let resumed = if resume { read_state(state_path, scenario)? } else { None };
+    Ok(match resumed {
         Some(training) => {
             let at = training.progress(rl);
             log_line!("[learner] resuming from {} at {} {}", state_path.display(), at.unit, at.done);
             training
         }
         None => {
-            if args.resume {
+            if resume {
                 log_line!("[learner] --resume: no {} to resume from; training afresh", state_path.display());
             }
             Training::new(rl, scenario.seed)
         }
-    };
+    })
+}
 
-    // Progress goes on the pipeline's bus too (the recorder logs it, `rlilc report` plots it).
-    let node = endpoint.node("learner")?;
-    let services = Services::open(&node, endpoint)?;
-    let progress_pub = services.learner_progress.publisher()?;
-    let publish = |training: &Training, kp: f64, kd: f64, reward: f64, done: bool| -> Result<()> {
+/// The tuner's plan, for the start line.
+fn plan(training: &Training, rl: &Rl) -> String {
+    let (rows, columns) = training.grid().shape();
+    match rl.tuner {
+        Tuner::QLearning => format!(
+            "Q-learning, {} episodes x {} actions over a grid {rows}x{columns}",
+            rl.episodes, rl.actions_per_episode
+        ),
+        Tuner::Bayes => {
+            format!("Bayesian optimisation, {} evaluations over a grid {rows}x{columns}", rl.budget)
+        }
+    }
+}
+
+/// The training's progress on the pipeline's `learner_progress` stream.
+struct ProgressPublisher<'a> {
+    publisher: Publisher<LearnerProgress>,
+    rl: &'a Rl,
+}
+
+impl ProgressPublisher<'_> {
+    /// One message: the pair just evaluated, its reward, and the best so far.
+    fn send(&self, training: &Training, kp: f64, kd: f64, reward: f64, done: bool) -> Result<()> {
         let (best_p, best_r) = training.best().unwrap_or((training.start(), f64::NAN));
         let (best_kp, best_kd) = training.grid().gains(best_p);
-        let at = training.progress(rl);
-        progress_pub
+        let at = training.progress(self.rl);
+        self.publisher
             .send_copy(LearnerProgress {
                 episode: at.done.min(u32::MAX as u64) as u32,
                 episodes: at.total.min(u32::MAX as u64) as u32,
@@ -216,37 +284,25 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
             })
             .ipc(|| "publish learner progress".into())?;
         Ok(())
-    };
+    }
+}
 
-    let plan = match rl.tuner {
-        Tuner::QLearning => format!(
-            "Q-learning, {} episodes x {} actions over a grid {}x{}",
-            rl.episodes,
-            rl.actions_per_episode,
-            training.grid().shape().0,
-            training.grid().shape().1
-        ),
-        Tuner::Bayes => format!(
-            "Bayesian optimisation, {} evaluations over a grid {}x{}",
-            rl.budget,
-            training.grid().shape().0,
-            training.grid().shape().1
-        ),
-    };
-    log_line!(
-        "[learner] {} environment ({parallel} at once): {plan}, {} iterations per evaluation ({} s of flight each), {} reward, from ({}, {})",
-        env.name(),
-        rl.iterations_per_evaluation,
-        rl.iterations_per_evaluation as f64 * scenario.trajectory.duration_s,
-        rl.reward.name(),
-        rl.start_kp,
-        rl.start_kd
-    );
+/// Trains to the end, saving the state after every part and publishing every evaluated pair.
+/// `Ok(false)` when a signal stopped it (not a failure: every finished part is saved).
+fn train(
+    training: &mut Training,
+    env: &mut dyn Environment,
+    at_once: usize,
+    state_path: &Path,
+    scenario: &Scenario,
+    progress: &ProgressPublisher<'_>,
+) -> Result<bool> {
+    let rl = &scenario.rl;
+    let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
     let at = training.progress(rl);
-    let mut progress = Progress::new(at.done, at.total, at.unit);
+    let mut line = Progress::new(at.done, at.total, at.unit);
     while !training.done() {
         if signals::stop_requested() {
-            // Stopped as asked, with every finished part saved: not a failure.
             let at = training.progress(rl);
             log_line!(
                 "[learner] stopped on {} at {} {}; {} --resume continues from there",
@@ -255,37 +311,30 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
                 at.done,
                 state_path.display()
             );
-            return Ok(());
+            return Ok(false);
         }
         let before = training.history().len();
-        let actions_before = match &training {
+        let actions_before = match &*training {
             Training::QLearning(l) => l.steps().len(),
             Training::Bayes(_) => 0,
         };
-        // Q-learning's result is the same however many evaluations fly at once; the Bayesian
-        // search's rounds are one pair per vehicle that evaluates, in the twin as live, so that
-        // the twin learns what the fleet would, whatever the CPU count.
-        let at_once = match &training {
-            Training::QLearning(_) => parallel,
-            Training::Bayes(_) => flying.len(),
-        };
-        training.step(env.as_mut(), at_once)?;
-        output::write_atomic(&state_path, &output::encode_state(&training, fingerprint))
+        training.step(env, at_once)?;
+        output::write_atomic(state_path, &output::encode_state(training, fingerprint))
             .with_context(|| format!("save {}", state_path.display()))?;
         // One progress message per action (Q-learning) or evaluation, so the recording holds
         // every evaluated pair (the paper's scatter); sent after the part, which keeps publishing
         // out of its loop.
-        match &training {
+        match &*training {
             Training::QLearning(l) => {
                 for step in &l.steps()[actions_before..] {
                     let (kp, kd) = l.grid().gains(step.to);
-                    publish(&training, kp, kd, step.reward, false)?;
+                    progress.send(training, kp, kd, step.reward, false)?;
                 }
             }
             Training::Bayes(_) => {
                 for (p, scored) in &training.history()[before..] {
                     let (kp, kd) = training.grid().gains(*p);
-                    publish(&training, kp, kd, scored.reward, false)?;
+                    progress.send(training, kp, kd, scored.reward, false)?;
                 }
             }
         }
@@ -294,26 +343,36 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
             (kp, kd, r)
         });
         let at = training.progress(rl);
-        progress.update(at.done, training.evaluations(), best, flight_time_s(&training, scenario));
+        line.update(at.done, training.evaluations(), best, flight_time_s(training, scenario));
     }
+    Ok(true)
+}
 
-    // The learned gains are the best-rewarded pair the training evaluated, the start among them
-    // (so never below it): for Q-learning the top of the paper's scatter of "high-value
-    // parameters"; what its greedy policy alone recommends is reported beside them.
+/// The learned gains of a finished training, and the grid search's points when asked for.
+///
+/// The learned gains are the best-rewarded pair the training evaluated, the start among them
+/// (so never below it): for Q-learning the top of the paper's scatter of "high-value
+/// parameters"; what its greedy policy alone recommends is reported beside them.
+fn learned_gains(
+    training: &mut Training,
+    env: &mut dyn Environment,
+    grid_search: bool,
+    threads: usize,
+    scenario: &Scenario,
+) -> Result<(LearnedGains, Option<BTreeMap<Point, Scored>>)> {
+    let rl = &scenario.rl;
     let (learned, reward) = training.best().context("training evaluated nothing")?;
     let (kp, kd) = training.grid().gains(learned);
-    let start = training.start();
-    let start_reward = training.history().iter().find(|(p, _)| *p == start).map(|(_, s)| s.reward);
-    if let Training::QLearning(l) = &mut training {
-        let (greedy, greedy_reward) = l.greedy_result(env.as_mut())?;
+    if let Training::QLearning(l) = training {
+        let (greedy, greedy_reward) = l.greedy_result(env)?;
         let (greedy_kp, greedy_kd) = l.grid().gains(greedy);
         log_line!(
             "[learner] the greedy policy alone recommends ({greedy_kp:.2}, {greedy_kd:.2}), reward {greedy_reward:.3}"
         );
     }
-    let grid = if args.grid_search {
+    let grid = if grid_search {
         log_line!("[learner] grid search over {} points for comparison", training.grid().len());
-        Some(training.grid_search(rl, env.as_mut(), threads * 8)?)
+        Some(training.grid_search(rl, env, threads * 8)?)
     } else {
         None
     };
@@ -323,16 +382,11 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
         let (gkp, gkd) = training.grid().gains(best);
         GridOptimum { kp: gkp, kd: gkd, reward: best_reward, points: grid.len() as u64 }
     });
-    // "Reached the best": within 5 % of the lowest final error known, the grid's if it ran.
     let history = training.history();
-    let known = grid.as_ref().map_or_else(
-        || history.iter().filter_map(|(_, s)| tuner::final_error(s)).collect::<Vec<_>>(),
-        |g| g.values().filter_map(tuner::final_error).collect(),
+    let reached = tuner::evaluations_to_reach(
+        history.iter().map(|(_, s)| *s),
+        lowest_final_error(training, grid.as_ref()),
     );
-    let lowest = known.into_iter().fold(f64::INFINITY, f64::min);
-    let reached = tuner::evaluations_to_reach(history.iter().map(|(_, s)| *s), lowest);
-    let flights = iterations_flown(history.iter().map(|(_, s)| *s));
-    drop(history);
     let gains = LearnedGains {
         kp,
         kd,
@@ -342,23 +396,46 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
         seed: scenario.seed,
         evaluations: training.evaluations(),
         actions: training.actions(),
-        flights,
+        flights: iterations_flown(history.iter().map(|(_, s)| *s)),
         reached_best_after: reached,
-        grid_optimum: grid_optimum.clone(),
+        grid_optimum,
     };
-    write_results(&out, &training, grid.as_ref(), &gains, rl.iterations_per_evaluation)?;
-    publish(&training, kp, kd, reward, true)?;
+    Ok((gains, grid))
+}
 
+/// The lowest final error known: the grid search's if it ran, else the training's. "Reached
+/// the best" is within 5 % of it.
+fn lowest_final_error(training: &Training, grid: Option<&BTreeMap<Point, Scored>>) -> f64 {
+    let known: Vec<f64> = match grid {
+        Some(g) => g.values().filter_map(tuner::final_error).collect(),
+        None => training.history().iter().filter_map(|(_, s)| tuner::final_error(s)).collect(),
+    };
+    known.into_iter().fold(f64::INFINITY, f64::min)
+}
+
+/// What the training found, in the log: the gains, the start's score, when it came near the best,
+/// and the grid optimum.
+fn log_outcome(
+    training: &Training,
+    gains: &LearnedGains,
+    grid: Option<&BTreeMap<Point, Scored>>,
+    scenario: &Scenario,
+) {
+    let rl = &scenario.rl;
+    let (kp, kd, reward) = (gains.kp, gains.kd, gains.reward);
     log_line!(
-        "[learner] learned ({kp:.2}, {kd:.2}), reward {reward:.3}, after {} distinct evaluations ({flights} iterations, {:.1} h of flight)",
+        "[learner] learned ({kp:.2}, {kd:.2}), reward {reward:.3}, after {} distinct evaluations ({} iterations, {:.1} h of flight)",
         training.evaluations(),
-        flight_time_s(&training, scenario) / 3600.0
+        gains.flights,
+        flight_time_s(training, scenario) / 3600.0
     );
-    if let Some(r) = start_reward {
+    let start = training.start();
+    if let Some(r) = training.history().iter().find(|(p, _)| *p == start).map(|(_, s)| s.reward) {
         log_line!("[learner] the start ({}, {}) scores {r:.3}", rl.start_kp, rl.start_kd);
     }
     let whose = if grid.is_some() { "the grid search's" } else { "the training's" };
-    match reached {
+    let lowest = lowest_final_error(training, grid);
+    match gains.reached_best_after {
         Some(n) => {
             let iterations = iterations_flown(training.history().iter().take(n as usize).map(|(_, s)| *s));
             log_line!(
@@ -370,7 +447,7 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
             "[learner] no evaluation came within 5 % of {whose} lowest final error ({lowest:.4} m s)"
         ),
     }
-    if let Some(g) = &grid_optimum {
+    if let Some(g) = &gains.grid_optimum {
         log_line!(
             "[learner] grid-search optimum ({:.2}, {:.2}) scores {:.3} over {} evaluations; the learner reached {:.0} % of it",
             g.kp,
@@ -380,22 +457,22 @@ fn run(args: &LearnerArgs, fleet: &Scenario, endpoint: &Endpoint) -> Result<()> 
             100.0 * reward / g.reward
         );
     }
-    log_line!("[learner] results in {}", out.display());
+}
 
-    if args.deploy {
-        for vehicle in &vehicles {
-            let response = live::deploy(vehicle, kp, kd)
-                .with_context(|| format!("deploy to vehicle {}", vehicle.vehicle))?;
-            let whose = if vehicles.len() > 1 {
-                format!("{}'s controller", vehicle.vehicle)
-            } else {
-                "the controller".into()
-            };
-            log_line!(
-                "[learner] deployed ({kp:.2}, {kd:.2}): {whose} applies them from iteration {}",
-                response.applies_from_iteration
-            );
-        }
+/// Sends the learned gains to every vehicle's controller.
+fn deploy(vehicles: &[Endpoint], kp: f64, kd: f64) -> Result<()> {
+    for vehicle in vehicles {
+        let response = live::deploy(vehicle, kp, kd)
+            .with_context(|| format!("deploy to vehicle {}", vehicle.vehicle))?;
+        let whose = if vehicles.len() > 1 {
+            format!("{}'s controller", vehicle.vehicle)
+        } else {
+            "the controller".into()
+        };
+        log_line!(
+            "[learner] deployed ({kp:.2}, {kd:.2}): {whose} applies them from iteration {}",
+            response.applies_from_iteration
+        );
     }
     Ok(())
 }

@@ -309,6 +309,21 @@ wire_layout!(LearnerProgress, "Learner -> all: training progress after every eva
     done: "1 when training is over",
     reserved: "padding, 0",
 });
+wire_layout!(Tracking, "Controller -> all: the reference and the error of one sample, after its command" {
+    command_seq: "seq of the command this sample belongs to",
+    state_seq: "seq of the answered state",
+    iteration: "the answered state's iteration",
+    sample: "the answered state's sample index",
+    reference_position_m: "reference position p_d x, y, z, NED [m]",
+    reference_velocity_m_s: "reference velocity v_d x, y, z, NED [m/s]",
+    reference_yaw_rad: "reference yaw (held at 0, north) [rad]",
+    position_error_m: "p_d - measured position x, y, z: the feedback loop's error [m]",
+    velocity_error_m_s: "v_d - measured velocity x, y, z [m/s]",
+    yaw_error_rad: "reference yaw - yaw [rad]",
+    true_position_error_m: "p_d - true position x, y, z: the error the metrics score [m]",
+    command_flags: "the command's flags: 1 feedforward active, 2 diverged, 4 past horizon",
+    reserved: "padding, 0",
+});
 wire_layout!(RecorderProgress, "Recorder -> lockstep plant: how far the recorder has taken the streams off the wire" {
     state_seq: "seq of the last state the recorder received (0: none yet)",
     command_seq: "seq of the last command the recorder received (0: none yet)",
@@ -330,6 +345,7 @@ pub fn all() -> Vec<TypeLayout> {
         GainsResponse::layout(),
         CurrentGains::layout(),
         LearnerProgress::layout(),
+        Tracking::layout(),
         RecorderProgress::layout(),
     ]
 }

@@ -375,6 +375,8 @@ pub struct Services {
     pub current_gains: Stream<CurrentGains>,
     /// Learner -> all: training progress.
     pub learner_progress: Stream<LearnerProgress>,
+    /// Controller -> all: the reference and the error of each sample (see [`Tracking`]).
+    pub tracking: Stream<Tracking>,
     /// Recorder -> lockstep plant: how far the recorder has read (see [`RecorderProgress`]).
     pub recorder_progress: Stream<RecorderProgress>,
     /// Wakes the controller: notified after each state.
@@ -455,6 +457,9 @@ pub const CURRENT_GAINS: (&str, StreamQos) = ("current_gains", StreamQos { histo
 /// episode: deep, like the streams.
 pub const LEARNER_PROGRESS: (&str, StreamQos) =
     ("learner_progress", StreamQos { history: 1, max_buffer: DEEP_BUFFER });
+/// Controller -> all: the reference and the error of each sample, one per command: deep, like
+/// the command stream.
+pub const TRACKING: (&str, StreamQos) = ("tracking", StreamQos { history: 1, max_buffer: DEEP_BUFFER });
 /// Recorder -> lockstep plant: how far the recorder has read.
 pub const RECORDER_PROGRESS: (&str, StreamQos) =
     ("recorder_progress", StreamQos { history: 1, max_buffer: SHALLOW_BUFFER });
@@ -532,6 +537,7 @@ pub fn specs() -> Vec<ServiceSpec> {
         ),
         stream(CURRENT_GAINS, name::<CurrentGains>(), "controller -> learner, recorder"),
         stream(LEARNER_PROGRESS, name::<LearnerProgress>(), "learner -> recorder"),
+        stream(TRACKING, name::<Tracking>(), "controller -> recorder, live view"),
         stream(RECORDER_PROGRESS, name::<RecorderProgress>(), "recorder -> lockstep plant"),
         event(WAKE_CONTROLLER, "plant (notifier) -> controller (listener)"),
         event(WAKE_PLANT, "controller (notifier) -> plant (listener)"),
@@ -604,6 +610,7 @@ impl Services {
             gains: request_response(node, endpoint, GAINS)?,
             current_gains: stream(node, endpoint, CURRENT_GAINS)?,
             learner_progress: stream(node, endpoint, LEARNER_PROGRESS)?,
+            tracking: stream(node, endpoint, TRACKING)?,
             recorder_progress: stream(node, endpoint, RECORDER_PROGRESS)?,
             wake_controller: event(node, endpoint, WAKE_CONTROLLER)?,
             wake_plant: event(node, endpoint, WAKE_PLANT)?,

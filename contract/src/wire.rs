@@ -522,6 +522,44 @@ pub struct LearnerProgress {
     pub reserved: u32,
 }
 
+/// Controller -> all: what the controller tracked at one sample, the reference and the error, one
+/// per command and published right after it (so the loop never waits for it). The numbers are
+/// the controller's own: the reference table its control step indexes, and the errors it
+/// formed from the state it answered.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[repr(C)]
+#[type_name("rlilc::Tracking.v1")]
+pub struct Tracking {
+    /// `seq` of the command this sample belongs to.
+    pub command_seq: u64,
+    /// `seq` of the answered state.
+    pub state_seq: u64,
+    /// The answered state's iteration.
+    pub iteration: u32,
+    /// The answered state's sample index n (past the horizon the reference holds its last point).
+    pub sample: u32,
+    /// Reference position p_d, NED [m].
+    pub reference_position_m: [f64; 3],
+    /// Reference velocity v_d, NED [m/s].
+    pub reference_velocity_m_s: [f64; 3],
+    /// Reference yaw [rad]: the attitude loop holds 0 (north).
+    pub reference_yaw_rad: f64,
+    /// Position error p_d - measured position, x, y, z: what the feedback loop sees (before
+    /// its feedback delay) and the learning law learns from [m].
+    pub position_error_m: [f64; 3],
+    /// Velocity error v_d - measured velocity, x, y, z [m/s].
+    pub velocity_error_m_s: [f64; 3],
+    /// Yaw error: reference yaw - yaw [rad].
+    pub yaw_error_rad: f64,
+    /// Tracking error p_d - true position, x, y, z: the error the iteration's metrics score
+    /// (ground truth when the state's flag GROUND_TRUTH is set, else the vehicle's estimate) [m].
+    pub true_position_error_m: [f64; 3],
+    /// The command's flags: 1 feedforward active, 2 diverged, 4 past horizon (not scored).
+    pub command_flags: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+}
+
 /// Recorder -> lockstep plant: how far the recorder has taken the streams off the wire.
 ///
 /// A lockstep plant runs as fast as the CPUs allow, faster than an observer sharing those CPUs

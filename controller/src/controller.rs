@@ -10,7 +10,7 @@ use rlilc_contract::config::Scenario;
 use rlilc_contract::gains_file::{GainBounds, GainsOutside};
 use rlilc_contract::metrics::{self, IterationMetrics, MetricDetail};
 use rlilc_contract::trajectory::ReferenceTable;
-use rlilc_contract::wire::{Command, IterationReport, Method, State, command_flags, refusal};
+use rlilc_contract::wire::{Command, IterationReport, Method, State, Tracking, command_flags, refusal};
 
 /// Why the controller refused new gains.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -164,6 +164,8 @@ pub struct Controller {
     identify_delay: Option<Box<Scenario>>,
     /// The delay identified [periods], once it has been.
     identified_delay: Option<usize>,
+    /// The reference and the errors of the last sample [`Self::step`] answered.
+    tracking: Tracking,
 }
 
 impl Controller {
@@ -197,7 +199,14 @@ impl Controller {
             detail,
             identify_delay: identify.then(|| Box::new(scenario.clone())),
             identified_delay: None,
+            tracking: Tracking::default(),
         }
+    }
+
+    /// The reference and the errors of the last state [`Self::step`] answered: what the
+    /// controller tracked, for the `tracking` stream.
+    pub fn tracking(&self) -> &Tracking {
+        &self.tracking
     }
 
     /// Which metrics `end_iteration` computes from now on.
@@ -335,13 +344,29 @@ impl Controller {
         if self.diverged {
             flags |= command_flags::DIVERGED;
         }
-        if in_iteration {
-            self.record(n, state, &r.position_m, &r.velocity_m_s, &now.error_m.into(), &inputs);
-        } else {
+        if !in_iteration {
             flags |= command_flags::PAST_HORIZON;
         }
         let seq = self.next_seq;
         self.next_seq += 1;
+        self.tracking = Tracking {
+            command_seq: seq,
+            state_seq: state.seq,
+            iteration: state.iteration,
+            sample: state.sample,
+            reference_position_m: r.position_m,
+            reference_velocity_m_s: r.velocity_m_s,
+            reference_yaw_rad: AttitudeLoop::YAW_SETPOINT_RAD,
+            position_error_m: now.error_m.into(),
+            velocity_error_m_s: now.error_rate_m_s.into(),
+            yaw_error_rad: AttitudeLoop::YAW_SETPOINT_RAD - state.attitude_rad[2],
+            true_position_error_m: std::array::from_fn(|i| r.position_m[i] - state.true_position_m[i]),
+            command_flags: flags,
+            reserved: 0,
+        };
+        if in_iteration {
+            self.record(n, state, &inputs);
+        }
         Command {
             seq,
             state_seq: state.seq,
@@ -358,25 +383,17 @@ impl Controller {
         }
     }
 
-    fn record(
-        &mut self,
-        n: usize,
-        state: &State,
-        p_ref: &[f64; 3],
-        v_ref: &[f64; 3],
-        measured_error: &[f64; 3],
-        inputs: &[f64; 4],
-    ) {
+    /// Records sample `n` of the iteration: the errors of [`Self::tracking`], just formed.
+    fn record(&mut self, n: usize, state: &State, inputs: &[f64; 4]) {
         let rec = &mut self.recording;
         if rec.last.is_some_and(|last| n <= last) {
             return; // a duplicate: already scored
         }
-        for i in 0..3 {
-            rec.true_error[n][i] = p_ref[i] - state.true_position_m[i];
-        }
-        rec.measured_error[n] = *measured_error;
+        let tracked = &self.tracking;
+        rec.true_error[n] = tracked.true_position_error_m;
+        rec.measured_error[n] = tracked.position_error_m;
         rec.true_velocity[n] = state.true_velocity_m_s;
-        rec.ref_velocity[n] = *v_ref;
+        rec.ref_velocity[n] = tracked.reference_velocity_m_s;
         rec.inputs[n] = *inputs;
         if !rec.vertical_thrust_n.is_empty() {
             let [roll, pitch, _] = state.attitude_rad;

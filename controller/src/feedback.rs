@@ -164,6 +164,9 @@ pub struct AttitudeLoop {
 }
 
 impl AttitudeLoop {
+    /// The yaw it holds [rad]: north.
+    pub const YAW_SETPOINT_RAD: f64 = 0.0;
+
     /// From the scenario.
     pub fn new(scenario: &Scenario) -> Self {
         let v = &scenario.vehicle;
@@ -192,7 +195,7 @@ impl AttitudeLoop {
         attitude: &Vector3<f64>,
         rate: &Vector3<f64>,
     ) -> [f64; 3] {
-        let setpoint = Vector3::new(roll_sp, pitch_sp, 0.0);
+        let setpoint = Vector3::new(roll_sp, pitch_sp, Self::YAW_SETPOINT_RAD);
         let angular_accel = self.kp.component_mul(&(setpoint - attitude)) - self.kd.component_mul(rate);
         let torque_n_m = self.inertia_kg_m2 * angular_accel;
         [torque_n_m.x / self.arm_m, torque_n_m.y / self.arm_m, torque_n_m.z]

@@ -149,6 +149,7 @@ pub fn run(
     let state_sub = services.state.subscriber(Depth::Newest)?;
     let reset_client: Client = services.reset.client()?;
     let report_pub = services.iteration_report.publisher()?;
+    let tracking_pub = services.tracking.publisher()?;
     let gains_server = services.gains.server()?;
     let gains_pub = services.current_gains.publisher()?;
     let wake_plant = services.wake_plant.notifier()?;
@@ -288,6 +289,8 @@ pub fn run(
         if notify_plant {
             wake_plant.notify().ipc(|| "notify plant".into())?;
         }
+        // After the command and its wake-up: the plant never waits for what observers read.
+        tracking_pub.send_copy(*run.controller().tracking()).ipc(|| "publish tracking".into())?;
 
         let Some(report) = finished else { continue };
         if let Some(path) = state_file {

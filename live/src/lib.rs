@@ -62,8 +62,8 @@ pub const LIVE_OPTIONS: ListenOptions = ListenOptions { listen: "--listen", expo
 
 /// What the view serves, for the refusal and the warning: every channel, read-only (it only
 /// subscribes; Foxglove's publishing, parameters, services and asset requests are not offered).
-const EXPOSED: &str = "every channel of the pipeline (states, commands, loop statistics, iteration reports, \
-                       gains, learner progress), read-only, with no authentication or encryption";
+const EXPOSED: &str = "every channel of the pipeline (states, commands, references and errors, loop statistics, \
+                       iteration reports, gains, learner progress, 3D scene), read-only, with no authentication or encryption";
 
 /// True when `host` is this machine only: a loopback address (127.0.0.0/8, ::1) or `localhost`.
 /// Any other name may resolve to an address others reach.
@@ -185,6 +185,7 @@ impl<T: Payload + Copy + Recorded> Feed<T> {
 struct VehicleFeeds {
     state: Feed<State>,
     command: Feed<Command>,
+    tracking: Feed<Tracking>,
     loop_stats: Feed<LoopStats>,
     iteration_report: Feed<IterationReport>,
     current_gains: Feed<CurrentGains>,
@@ -195,17 +196,19 @@ impl VehicleFeeds {
     fn open(services: &Services, vehicle: Option<&str>, ctx: &Arc<Context>) -> Result<Self> {
         // The state subscriber last: the launcher takes its appearance as "the view is up".
         let command = Feed::open(&services.command, vehicle, ctx)?;
+        let tracking = Feed::open(&services.tracking, vehicle, ctx)?;
         let loop_stats = Feed::open(&services.loop_stats, vehicle, ctx)?;
         let iteration_report = Feed::open(&services.iteration_report, vehicle, ctx)?;
         let current_gains = Feed::open(&services.current_gains, vehicle, ctx)?;
         let learner_progress = Feed::open(&services.learner_progress, vehicle, ctx)?;
         let state = Feed::open(&services.state, vehicle, ctx)?;
-        Ok(Self { state, command, loop_stats, iteration_report, current_gains, learner_progress })
+        Ok(Self { state, command, tracking, loop_stats, iteration_report, current_gains, learner_progress })
     }
 
     fn forward(&self, buf: &mut Vec<u8>) -> Result<usize, IpcError> {
         Ok(self.state.forward(buf)?
             + self.command.forward(buf)?
+            + self.tracking.forward(buf)?
             + self.loop_stats.forward(buf)?
             + self.iteration_report.forward(buf)?
             + self.current_gains.forward(buf)?

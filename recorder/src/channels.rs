@@ -8,6 +8,8 @@
 //! The recorder's own progress (for lockstep pacing) is not recorded: the file is its progress.
 
 use crate::json::{GapEvent, Record};
+use crate::scene::{FrameTransform, SceneUpdate};
+use crate::timebase::SampleTime;
 use rlilc_contract::gaps::GapRule;
 use rlilc_contract::wire::*;
 use serde_json::Value;
@@ -19,6 +21,8 @@ pub enum Topic {
     State,
     /// `/command`: the controller's commands.
     Command,
+    /// `/tracking`: the controller's reference and error, one per command.
+    Tracking,
     /// `/loop_stats`: the plant's loop timing at iteration boundaries.
     LoopStats,
     /// `/iteration_report`: the controller's metrics per iteration.
@@ -27,19 +31,27 @@ pub enum Topic {
     CurrentGains,
     /// `/learner_progress`: the learner's evaluations.
     LearnerProgress,
+    /// `/transforms`: Foxglove's frame tree and the vehicle's pose ([`crate::scene`]), made from
+    /// `/state`.
+    Transforms,
+    /// `/scene`: the reference path and each iteration's flown path as Foxglove lines.
+    Scene,
     /// `/recorder/gaps`: every break in another channel's sequence.
     Gaps,
 }
 
 impl Topic {
     /// Every channel, in the order they are declared in a recording.
-    pub const ALL: [Topic; 7] = [
+    pub const ALL: [Topic; 10] = [
         Topic::State,
         Topic::Command,
+        Topic::Tracking,
         Topic::LoopStats,
         Topic::IterationReport,
         Topic::CurrentGains,
         Topic::LearnerProgress,
+        Topic::Transforms,
+        Topic::Scene,
         Topic::Gaps,
     ];
 
@@ -48,10 +60,13 @@ impl Topic {
         match self {
             Topic::State => "/state",
             Topic::Command => "/command",
+            Topic::Tracking => "/tracking",
             Topic::LoopStats => "/loop_stats",
             Topic::IterationReport => "/iteration_report",
             Topic::CurrentGains => "/current_gains",
             Topic::LearnerProgress => "/learner_progress",
+            Topic::Transforms => "/transforms",
+            Topic::Scene => "/scene",
             Topic::Gaps => "/recorder/gaps",
         }
     }
@@ -70,16 +85,18 @@ impl Topic {
         Self::ALL.into_iter().find(|t| t.name() == name)
     }
 
-    /// The pipeline service it records (`rlilc/v1/<vehicle>/<service>`); none for the gap log.
+    /// The pipeline service it records (`rlilc/v1/<vehicle>/<service>`); none for the gap log
+    /// and the 3D scene's channels, which the recorder makes itself.
     pub fn service(self) -> Option<&'static str> {
         Some(match self {
             Topic::State => "state",
             Topic::Command => "command",
+            Topic::Tracking => "tracking",
             Topic::LoopStats => "loop_stats",
             Topic::IterationReport => "iteration_report",
             Topic::CurrentGains => "current_gains",
             Topic::LearnerProgress => "learner_progress",
-            Topic::Gaps => return None,
+            Topic::Transforms | Topic::Scene | Topic::Gaps => return None,
         })
     }
 
@@ -88,10 +105,13 @@ impl Topic {
         match self {
             Topic::State => State::type_name(),
             Topic::Command => Command::type_name(),
+            Topic::Tracking => Tracking::type_name(),
             Topic::LoopStats => LoopStats::type_name(),
             Topic::IterationReport => IterationReport::type_name(),
             Topic::CurrentGains => CurrentGains::type_name(),
             Topic::LearnerProgress => LearnerProgress::type_name(),
+            Topic::Transforms => FrameTransform::type_name(),
+            Topic::Scene => SceneUpdate::type_name(),
             Topic::Gaps => GapEvent::type_name(),
         }
     }
@@ -101,10 +121,13 @@ impl Topic {
         match self {
             Topic::State => State::schema(),
             Topic::Command => Command::schema(),
+            Topic::Tracking => Tracking::schema(),
             Topic::LoopStats => LoopStats::schema(),
             Topic::IterationReport => IterationReport::schema(),
             Topic::CurrentGains => CurrentGains::schema(),
             Topic::LearnerProgress => LearnerProgress::schema(),
+            Topic::Transforms => FrameTransform::schema(),
+            Topic::Scene => SceneUpdate::schema(),
             Topic::Gaps => GapEvent::schema(),
         }
     }
@@ -112,13 +135,21 @@ impl Topic {
     /// How the channel's sequence is checked.
     pub fn rule(self) -> GapRule {
         match self {
-            Topic::State | Topic::Command => GapRule::Consecutive,
+            Topic::State | Topic::Command | Topic::Tracking => GapRule::Consecutive,
             // One report per iteration; a repeat means the controller restarted and flies the
             // iteration again, which the tracker counts as a restart.
             Topic::IterationReport => GapRule::Consecutive,
             Topic::LoopStats => GapRule::NonDecreasing,
-            Topic::CurrentGains | Topic::LearnerProgress | Topic::Gaps => GapRule::Unchecked,
+            Topic::CurrentGains | Topic::LearnerProgress | Topic::Transforms | Topic::Scene | Topic::Gaps => {
+                GapRule::Unchecked
+            }
         }
+    }
+
+    /// True for the channels of Foxglove's 3D view, made from the recorded states (a view of
+    /// `/state`, not data of their own: `rlilc export csv` leaves them out).
+    pub fn is_scene(self) -> bool {
+        matches!(self, Topic::Transforms | Topic::Scene)
     }
 
     /// Position in [`Topic::ALL`].
@@ -131,12 +162,17 @@ impl Topic {
 pub trait Recorded: Record {
     /// Its channel.
     const TOPIC: Topic;
-    /// When its publisher sent it [ns, `CLOCK_MONOTONIC`], if the message says.
-    fn publish_ns(&self) -> Option<u64> {
-        None
+    /// Where it sits on the run's clock ([`crate::timebase`]): a state advances it, a command or
+    /// tracking sample carries its state's time, anything else the latest state's.
+    fn sample_time(&self) -> SampleTime {
+        SampleTime::Latest
     }
     /// Its sequence key for gap checking (see [`Topic::rule`]).
     fn sequence_key(&self) -> Option<u64> {
+        None
+    }
+    /// The message as a state, if it is one (the writer draws the 3D scene from states).
+    fn as_state(&self) -> Option<&State> {
         None
     }
     /// The iteration new gains apply from, if the message announces it: the iteration in flight
@@ -148,8 +184,11 @@ pub trait Recorded: Record {
 
 impl Recorded for State {
     const TOPIC: Topic = Topic::State;
-    fn publish_ns(&self) -> Option<u64> {
-        Some(self.published_ns)
+    fn sample_time(&self) -> SampleTime {
+        SampleTime::State { seq: self.seq, published_ns: self.published_ns }
+    }
+    fn as_state(&self) -> Option<&State> {
+        Some(self)
     }
     fn sequence_key(&self) -> Option<u64> {
         Some(self.seq)
@@ -158,11 +197,21 @@ impl Recorded for State {
 
 impl Recorded for Command {
     const TOPIC: Topic = Topic::Command;
-    fn publish_ns(&self) -> Option<u64> {
-        Some(self.published_ns)
+    fn sample_time(&self) -> SampleTime {
+        SampleTime::Answers { state_seq: self.state_seq, published_ns: Some(self.published_ns) }
     }
     fn sequence_key(&self) -> Option<u64> {
         Some(self.seq)
+    }
+}
+
+impl Recorded for Tracking {
+    const TOPIC: Topic = Topic::Tracking;
+    fn sample_time(&self) -> SampleTime {
+        SampleTime::Answers { state_seq: self.state_seq, published_ns: None }
+    }
+    fn sequence_key(&self) -> Option<u64> {
+        Some(self.command_seq)
     }
 }
 
@@ -189,6 +238,14 @@ impl Recorded for CurrentGains {
 
 impl Recorded for LearnerProgress {
     const TOPIC: Topic = Topic::LearnerProgress;
+}
+
+impl Recorded for FrameTransform {
+    const TOPIC: Topic = Topic::Transforms;
+}
+
+impl Recorded for SceneUpdate {
+    const TOPIC: Topic = Topic::Scene;
 }
 
 impl Recorded for GapEvent {

@@ -285,7 +285,7 @@ macro_rules! wire_records {
     };
 }
 
-wire_records!(State, Command, LoopStats, IterationReport, CurrentGains, LearnerProgress);
+wire_records!(State, Command, Tracking, LoopStats, IterationReport, CurrentGains, LearnerProgress);
 
 /// Recorder: a break in a channel's sequence numbers (what it writes on `/recorder/gaps`).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -419,6 +419,7 @@ mod tests {
         }
         assert_eq!(check::<State>(), 1 + 6 * 3 + 4);
         assert_eq!(check::<Command>(), 4 + 3 + 3);
+        assert_eq!(check::<Tracking>(), 3 + 3 + 1 + 3 + 3 + 1 + 3);
         assert_eq!(check::<LoopStats>(), 0);
         assert_eq!(check::<IterationReport>(), 2 + 1 + 3 + 6 + 4);
         assert_eq!(check::<CurrentGains>(), 2);

@@ -3,6 +3,8 @@
 //!
 //! - [`json`]: JSON encoding of each wire message, its JSON Schema, decoding back.
 //! - [`channels`]: the channels of a recording (one per service, plus the gap log).
+//! - [`scene`]: Foxglove's 3D view (frame tree, the vehicle's pose, reference and flown paths).
+//! - [`timebase`]: the log times a viewer plays (wall clock in realtime, simulated in lockstep).
 //! - [`writer`]: the MCAP file (metadata, scenario, schemas, bounded LZ4 chunks, summary).
 //! - [`read`]: reading a recording back, also one whose recorder was killed or a damaged one.
 //! - [`report`], [`plot`]: `rlilc report`, a summary table and PNG + SVG plots.
@@ -35,5 +37,7 @@ pub mod plot;
 pub mod process;
 pub mod read;
 pub mod report;
+pub mod scene;
+pub mod timebase;
 pub mod tools;
 pub mod writer;

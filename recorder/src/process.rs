@@ -28,6 +28,7 @@
 //! written yet (at most [`MAX_DELAY`] plus a poll in realtime). A write that fails (a full disk)
 //! ends the recording at once and says so; everything written before reads back.
 
+use crate::timebase::TimeBase;
 use crate::writer::{RecordingWriter, RunInfo, Totals, WriteError, WriterOptions};
 use anyhow::{Context, Result};
 use rlilc_contract::cli::{Argv, EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
@@ -38,6 +39,7 @@ use rlilc_contract::services::{
     self, Depth, Endpoint, IpcContext, IpcError, Payload, Publisher, Services, Subscriber,
 };
 use rlilc_contract::signals;
+use rlilc_contract::trajectory::ReferenceTable;
 use rlilc_contract::wire::*;
 use std::collections::{BTreeMap, VecDeque};
 use std::fmt::Debug;
@@ -141,6 +143,7 @@ pub fn main(args: RecorderArgs) -> ExitCode {
 enum Item {
     State(State),
     Command(Command),
+    Tracking(Tracking),
     LoopStats(LoopStats),
     IterationReport(IterationReport),
     CurrentGains(CurrentGains),
@@ -165,6 +168,7 @@ struct Inbox {
     current_gains: Subscriber<CurrentGains>,
     learner_progress: Subscriber<LearnerProgress>,
     command: Subscriber<Command>,
+    tracking: Subscriber<Tracking>,
     state: Subscriber<State>,
     progress: Publisher<RecorderProgress>,
     /// The last state and command seq taken off the wire.
@@ -186,6 +190,7 @@ impl Inbox {
             current_gains: services.current_gains.subscriber(Depth::Every)?,
             learner_progress: services.learner_progress.subscriber(Depth::Every)?,
             command: services.command.subscriber(Depth::Every)?,
+            tracking: services.tracking.subscriber(Depth::Every)?,
             state: services.state.subscriber(Depth::Every)?,
             progress,
             last_state: 0,
@@ -216,6 +221,7 @@ impl Inbox {
         // The fast streams first, so their queues are emptied soonest.
         take(&self.state, vehicle, batch, Item::State, "state")?;
         take(&self.command, vehicle, batch, Item::Command, "command")?;
+        take(&self.tracking, vehicle, batch, Item::Tracking, "tracking")?;
         take(&self.loop_stats, vehicle, batch, Item::LoopStats, "loop stats")?;
         take(&self.iteration_report, vehicle, batch, Item::IterationReport, "iteration report")?;
         take(&self.current_gains, vehicle, batch, Item::CurrentGains, "current gains")?;
@@ -256,6 +262,8 @@ fn publishers_alive(fleet: &[Services]) -> bool {
 fn run_info(scenario: &Scenario, endpoint: &Endpoint, fleet: &[(Endpoint, Scenario)]) -> RunInfo {
     let started_ns = now_ns();
     let unix_ns = rlilc_contract::clock::unix_ns() as i128;
+    let time_base = TimeBase::of_run(scenario.timing.clock, scenario.timing.dt_s);
+    let (log_time, publish_time) = time_base.describe();
     let m: BTreeMap<String, String> = [
         ("rlilc_version", env!("CARGO_PKG_VERSION").to_string()),
         ("contract_version", services::CONTRACT_VERSION.to_string()),
@@ -272,17 +280,24 @@ fn run_info(scenario: &Scenario, endpoint: &Endpoint, fleet: &[(Endpoint, Scenar
         ("dt_s", scenario.timing.dt_s.to_string()),
         ("started_monotonic_ns", started_ns.to_string()),
         ("unix_minus_monotonic_ns", (unix_ns - started_ns as i128).to_string()),
-        ("log_time", "recorder receive time, CLOCK_MONOTONIC ns".to_string()),
-        ("publish_time", "publisher stamp (state, command) or receive time, CLOCK_MONOTONIC ns".to_string()),
+        ("time_base", time_base.name().to_string()),
+        ("log_time", log_time.to_string()),
+        ("publish_time", publish_time.to_string()),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
+    let references = fleet
+        .iter()
+        .map(|(_, s)| {
+            ReferenceTable::new(&s.trajectory, s.timing.dt_s, s.horizon_samples()).points().to_vec()
+        })
+        .collect();
     let fleet = match fleet {
         [_] => Vec::new(),
         fleet => fleet.iter().map(|(e, s)| (e.vehicle.clone(), s.to_toml())).collect(),
     };
-    RunInfo { scenario_toml: scenario.to_toml(), metadata: m, started_ns, fleet }
+    RunInfo { scenario_toml: scenario.to_toml(), metadata: m, started_ns, fleet, time_base, references }
 }
 
 /// What the writer thread reports at the end.
@@ -341,6 +356,7 @@ fn write_loop(
                 let event = match r.item {
                     Item::State(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
                     Item::Command(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
+                    Item::Tracking(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
                     Item::LoopStats(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
                     Item::IterationReport(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,
                     Item::CurrentGains(m) => writer.write_vehicle(r.vehicle, r.log_ns, &m, r.origin)?,

@@ -1159,7 +1159,13 @@ mod tests {
     fn run_info() -> RunInfo {
         let mut metadata = BTreeMap::new();
         metadata.insert("clock".to_string(), "lockstep".to_string());
-        RunInfo { scenario_toml: "seed = 3\n".into(), metadata, started_ns: 5, fleet: Vec::new() }
+        RunInfo {
+            scenario_toml: "seed = 3\n".into(),
+            metadata,
+            started_ns: 5,
+            fleet: Vec::new(),
+            ..RunInfo::default()
+        }
     }
 
     /// A fleet's file: a channel set per vehicle, one gap log; each vehicle reads back as if
@@ -1737,6 +1743,9 @@ mod tests {
             push(Topic::Command, &|b| {
                 Command { inputs: [f64::NAN, 1.0, 2.0, 3.0], ..Command::default() }.encode(b)
             });
+            push(Topic::Tracking, &|b| {
+                Tracking { true_position_error_m: [0.5, f64::NAN, -1.0], ..Tracking::default() }.encode(b)
+            });
             push(Topic::LoopStats, &|b| stats.encode(b));
             push(Topic::IterationReport, &|b| IterationReport { kp: 0.6, ..Default::default() }.encode(b));
             push(Topic::CurrentGains, &|b| {
@@ -1745,6 +1754,21 @@ mod tests {
             push(Topic::LearnerProgress, &|b| {
                 LearnerProgress { reward: -3.5, ..Default::default() }.encode(b)
             });
+            // The 3D scene's messages, as a state of a flight makes them.
+            let reference = [rlilc_contract::trajectory::RefPoint::default(); 3];
+            let mut scene = crate::scene::Scene::new(&reference, Some("quad1"));
+            let mut made = Vec::new();
+            scene.on_state(
+                &State { attitude_rad: [0.1, -0.2, 0.3], ..state(3) },
+                1_800_000_000_000_000_000,
+                &mut made,
+            );
+            for m in &made {
+                match m {
+                    crate::scene::SceneMessage::Transform(t) => push(Topic::Transforms, &|b| t.encode(b)),
+                    crate::scene::SceneMessage::Update(u) => push(Topic::Scene, &|b| u.encode(b)),
+                }
+            }
             push(Topic::Gaps, &|b| {
                 crate::json::GapEvent {
                     topic: "/state".into(),
@@ -1757,7 +1781,8 @@ mod tests {
             });
             out
         };
-        assert_eq!(messages.len(), Topic::ALL.len());
+        // Each channel at least once (the scene makes two transforms: the frame tree and the pose).
+        assert_eq!(messages.len(), Topic::ALL.len() + 1);
         for (topic, bytes) in messages {
             let schema = topic.schema();
             jsonschema::meta::validate(&schema)
@@ -1766,10 +1791,15 @@ mod tests {
             let message: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
             let errors: Vec<String> = validator.iter_errors(&message).map(|e| e.to_string()).collect();
             assert!(errors.is_empty(), "{}: {errors:?}\n{message}", topic.name());
-            // And a message with a wrong field does not validate: the schemas say something.
+            // And a message without a field does not validate, nor (ours) one with a field more:
+            // the schemas say something. Foxglove's admit fields they do not name.
+            let mut short = message.clone();
+            let first = schema["required"][0].as_str().unwrap();
+            short.as_object_mut().unwrap().remove(first);
+            assert!(!validator.is_valid(&short), "{} without {first}", topic.name());
             let mut wrong = message.clone();
             wrong.as_object_mut().unwrap().insert("unexpected".into(), 1.into());
-            assert!(!validator.is_valid(&wrong), "{}", topic.name());
+            assert_eq!(validator.is_valid(&wrong), topic.is_scene(), "{}", topic.name());
         }
     }
 }

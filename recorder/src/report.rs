@@ -163,6 +163,7 @@ fn file_counts(rec: &Recording) -> Result<Vec<(Topic, rlilc_contract::gaps::Coun
         let keys: Vec<Option<u64>> = match topic {
             Topic::State => rec.decode::<State>()?.iter().map(|m| Some(m.value.seq)).collect(),
             Topic::Command => rec.decode::<Command>()?.iter().map(|m| Some(m.value.seq)).collect(),
+            Topic::Tracking => rec.decode::<Tracking>()?.iter().map(|m| Some(m.value.command_seq)).collect(),
             Topic::LoopStats => {
                 rec.decode::<LoopStats>()?.iter().map(|m| Some(m.value.iteration.into())).collect()
             }
@@ -995,8 +996,13 @@ mod tests {
         let reference = ReferenceTable::new(&scenario.trajectory, scenario.timing.dt_s, horizon);
         let mut meta = BTreeMap::new();
         meta.insert("clock".to_string(), "lockstep".to_string());
-        let run =
-            RunInfo { scenario_toml: scenario.to_toml(), metadata: meta, started_ns: 1, fleet: Vec::new() };
+        let run = RunInfo {
+            scenario_toml: scenario.to_toml(),
+            metadata: meta,
+            started_ns: 1,
+            fleet: Vec::new(),
+            ..RunInfo::default()
+        };
         let mut file = std::io::Cursor::new(Vec::new());
         let mut w = RecordingWriter::create(&mut file, &run, WriterOptions::default()).unwrap();
         let (mut seq, mut t) = (0u64, 1_000_000u64);

@@ -44,6 +44,11 @@ pub struct ExportCsvArgs {
     /// Directory for the CSV files. Default: <RUN>-csv beside the recording.
     #[arg(long, short, value_name = "DIR")]
     pub out: Option<PathBuf>,
+
+    /// Also write the idle and past-horizon rows of state.csv, command.csv and tracking.csv
+    /// (their `phase` column tells them apart). Default: the flight rows only.
+    #[arg(long)]
+    pub all_rows: bool,
 }
 
 /// `<dir>/<stem><suffix>` beside `recording`.
@@ -133,10 +138,21 @@ pub fn export_csv_main(args: ExportCsvArgs) -> ExitCode {
         log_line!("rlilc export: {} is incomplete: {why}; exporting what it holds", args.recording.display());
     }
     let out_dir = args.out.unwrap_or_else(|| beside(&args.recording, "-csv"));
-    match export::export_csv(&recording, &out_dir) {
+    let options = export::ExportOptions { all_rows: args.all_rows };
+    match export::export_csv(&recording, &out_dir, options) {
         Ok(files) => {
             for f in &files {
-                println!("{:<22} {:>8} rows {:>4} columns  {}", f.topic, f.rows, f.columns, f.path.display());
+                let left_out = match f.left_out {
+                    0 => String::new(),
+                    n => format!(" ({n} idle or past-horizon rows left out: --all-rows)"),
+                };
+                println!(
+                    "{:<22} {:>8} rows {:>4} columns  {}{left_out}",
+                    f.topic,
+                    f.rows,
+                    f.columns,
+                    f.path.display()
+                );
             }
             println!("columns: docs/RECORDINGS.md");
             ExitCode::SUCCESS

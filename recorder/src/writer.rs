@@ -8,18 +8,24 @@
 //!
 //! Chunks are closed by the writer itself, never silently by the library, so every closed chunk
 //! is also handed to the operating system at once: a chunk closes when it spans
-//! [`WriterOptions::chunk_span_ns`] of log time (40 ms by default) or holds
+//! [`WriterOptions::chunk_span_ns`] of receive time (40 ms by default) or holds
 //! [`WriterOptions::chunk_bytes`] of JSON. A recorder killed with SIGKILL therefore loses at
 //! most the open chunk; everything before it reads back.
 //!
-//! Times: `log_time` is when the recorder took the message off the wire, `publish_time` the
-//! publisher's own stamp where the message has one (state, command), both `CLOCK_MONOTONIC`
-//! nanoseconds; the metadata key `unix_minus_monotonic_ns` converts them to wall-clock time.
+//! Times: the writer is given each message's receive time (`CLOCK_MONOTONIC`), by which it closes
+//! chunks; the log and publish times it writes are the run's [`TimeBase`] (wall-clock Unix time in
+//! realtime, the simulated clock in lockstep: [`crate::timebase`]).
+//!
+//! With each vehicle's reference ([`RunInfo::references`]) it also writes Foxglove's 3D view of
+//! the states it records (`/transforms`, `/scene`: [`crate::scene`]).
 
 use crate::channels::{Recorded, Topic};
 use crate::json::GapEvent;
+use crate::scene::{Scene, SceneMessage};
+use crate::timebase::{RunClock, SampleTime, Stamped, TimeBase};
 use mcap::records::{MessageHeader, Metadata};
 use rlilc_contract::gaps::{Check, Counts, Tracker};
+use rlilc_contract::trajectory::RefPoint;
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
@@ -51,7 +57,7 @@ pub enum WriteError {
 /// Chunking of a recording.
 #[derive(Debug, Clone, Copy)]
 pub struct WriterOptions {
-    /// Close a chunk once its messages span this much log time [ns].
+    /// Close a chunk once its messages span this much receive time [ns].
     pub chunk_span_ns: u64,
     /// Close a chunk once it holds this much uncompressed data [bytes].
     pub chunk_bytes: u64,
@@ -78,6 +84,11 @@ pub struct RunInfo {
     /// `/<vehicle>/state` and so on, their scenarios the attachments `<vehicle>/scenario.toml`.
     /// Empty for one vehicle, whose channels are `/state` and so on.
     pub fleet: Vec<(String, String)>,
+    /// How log and publish times are made ([`crate::timebase`]).
+    pub time_base: TimeBase,
+    /// Each vehicle's reference at every sample of an iteration, in fleet order, for the 3D
+    /// scene ([`crate::scene`]); a vehicle without one gets no scene.
+    pub references: Vec<Vec<RefPoint>>,
 }
 
 /// Per-channel counts of a finished recording.
@@ -136,6 +147,11 @@ pub struct RecordingWriter<W: Write + Seek> {
     gains_from: Vec<std::collections::BTreeSet<u64>>,
     /// Per-channel message counter, the MCAP `sequence` of channels without their own.
     counters: Vec<[u32; Topic::ALL.len()]>,
+    /// Per vehicle: its clock (log and publish times) and its 3D scene, if it has a reference.
+    clocks: Vec<RunClock>,
+    scenes: Vec<Option<Scene>>,
+    /// What a state added to the scene, reused.
+    scene_out: Vec<SceneMessage>,
     options: WriterOptions,
     buf: Vec<u8>,
     /// Log time of the open chunk's first message, and its uncompressed size.
@@ -161,17 +177,18 @@ impl<W: Write + Seek> RecordingWriter<W> {
             .chunk_size(None)
             .create(out)?;
         mcap.write_metadata(&Metadata { name: RUN_METADATA.into(), metadata: run.metadata.clone() })?;
+        let started = RunClock::new(run.time_base).at(run.started_ns, SampleTime::Latest).log_ns;
         mcap.attach(&mcap::Attachment {
-            log_time: run.started_ns,
-            create_time: run.started_ns,
+            log_time: started,
+            create_time: started,
             name: SCENARIO_ATTACHMENT.into(),
             media_type: "application/toml".into(),
             data: Cow::Borrowed(run.scenario_toml.as_bytes()),
         })?;
         for (vehicle, scenario_toml) in &run.fleet {
             mcap.attach(&mcap::Attachment {
-                log_time: run.started_ns,
-                create_time: run.started_ns,
+                log_time: started,
+                create_time: started,
                 name: format!("{vehicle}/{SCENARIO_ATTACHMENT}"),
                 media_type: "application/toml".into(),
                 data: Cow::Borrowed(scenario_toml.as_bytes()),
@@ -215,6 +232,11 @@ impl<W: Write + Seek> RecordingWriter<W> {
             trackers: vehicles.iter().map(|_| Topic::ALL.into_iter().map(|_| Vec::new()).collect()).collect(),
             gains_from: vehicles.iter().map(|_| Default::default()).collect(),
             counters: vec![[0; Topic::ALL.len()]; vehicles.len()],
+            clocks: vec![RunClock::new(run.time_base); vehicles.len()],
+            scenes: (0..vehicles.len())
+                .map(|k| run.references.get(k).map(|reference| Scene::new(reference, vehicles[k])))
+                .collect(),
+            scene_out: Vec::new(),
             vehicles: vehicles.iter().map(|v| v.map(str::to_string)).collect(),
             options,
             buf: Vec::with_capacity(2048),
@@ -224,10 +246,15 @@ impl<W: Write + Seek> RecordingWriter<W> {
         })
     }
 
-    /// Records a message taken off the wire at `log_ns`. A break in the channel's sequence is
-    /// also recorded on `/recorder/gaps` and returned.
-    pub fn write<R: Recorded>(&mut self, log_ns: u64, message: &R) -> Result<Option<GapEvent>, WriteError> {
-        self.write_from(log_ns, message, 0)
+    /// Records a message taken off the wire at `received_ns` (`CLOCK_MONOTONIC`; its log time is
+    /// the run's [`TimeBase`]'s). A break in the channel's sequence is also recorded on
+    /// `/recorder/gaps` and returned.
+    pub fn write<R: Recorded>(
+        &mut self,
+        received_ns: u64,
+        message: &R,
+    ) -> Result<Option<GapEvent>, WriteError> {
+        self.write_from(received_ns, message, 0)
     }
 
     /// [`Self::write`] for a message from the publisher with iceoryx2 id `publisher`. A
@@ -235,11 +262,11 @@ impl<W: Write + Seek> RecordingWriter<W> {
     /// recorded as a restart.
     pub fn write_from<R: Recorded>(
         &mut self,
-        log_ns: u64,
+        received_ns: u64,
         message: &R,
         publisher: u128,
     ) -> Result<Option<GapEvent>, WriteError> {
-        self.write_vehicle(0, log_ns, message, publisher)
+        self.write_vehicle(0, received_ns, message, publisher)
     }
 
     /// [`Self::write_from`] for a message of the fleet's vehicle number `vehicle` (0-based, in
@@ -247,7 +274,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
     pub fn write_vehicle<R: Recorded>(
         &mut self,
         vehicle: usize,
-        log_ns: u64,
+        received_ns: u64,
         message: &R,
         publisher: u128,
     ) -> Result<Option<GapEvent>, WriteError> {
@@ -258,7 +285,11 @@ impl<W: Write + Seek> RecordingWriter<W> {
             self.gains_from[vehicle].insert(from);
         }
         let check = self.observe(vehicle, topic, publisher, key);
-        self.append(vehicle, log_ns, message, key)?;
+        let stamped = self.clocks[vehicle].stamp(received_ns, message);
+        self.append(vehicle, received_ns, stamped, message, key)?;
+        if let Some(state) = message.as_state() {
+            self.draw(vehicle, received_ns, stamped.log_ns, state)?;
+        }
         let channel = || topic.channel(self.vehicles[vehicle].as_deref());
         let event = match check {
             Check::First | Check::InOrder => None,
@@ -271,9 +302,36 @@ impl<W: Write + Seek> RecordingWriter<W> {
         };
         if let Some(e) = &event {
             self.observe(0, Topic::Gaps, 0, None);
-            self.append(0, log_ns, e, None)?;
+            let at = Stamped { log_ns: stamped.log_ns, publish_ns: stamped.log_ns };
+            self.append(0, received_ns, at, e, None)?;
         }
         Ok(event)
+    }
+
+    /// Writes what `state` adds to `vehicle`'s 3D scene, at the state's log time.
+    fn draw(
+        &mut self,
+        vehicle: usize,
+        received_ns: u64,
+        log_ns: u64,
+        state: &rlilc_contract::wire::State,
+    ) -> Result<(), WriteError> {
+        let Some(scene) = &mut self.scenes[vehicle] else { return Ok(()) };
+        let mut out = std::mem::take(&mut self.scene_out);
+        scene.on_state(state, log_ns, &mut out);
+        let at = Stamped { log_ns, publish_ns: log_ns };
+        let written = out.drain(..).try_for_each(|m| match m {
+            SceneMessage::Transform(t) => {
+                self.observe(vehicle, Topic::Transforms, 0, None);
+                self.append(vehicle, received_ns, at, &t, None)
+            }
+            SceneMessage::Update(u) => {
+                self.observe(vehicle, Topic::Scene, 0, None);
+                self.append(vehicle, received_ns, at, &u, None)
+            }
+        });
+        self.scene_out = out;
+        written
     }
 
     /// Checks `key` against the sequence of `publisher` on `vehicle`'s `topic`.
@@ -294,10 +352,12 @@ impl<W: Write + Seek> RecordingWriter<W> {
         }
     }
 
+    /// Writes one message at `at`; `received_ns` (`CLOCK_MONOTONIC`) times the chunks.
     fn append<R: Recorded>(
         &mut self,
         vehicle: usize,
-        log_ns: u64,
+        received_ns: u64,
+        at: Stamped,
         message: &R,
         key: Option<u64>,
     ) -> Result<(), WriteError> {
@@ -311,15 +371,15 @@ impl<W: Write + Seek> RecordingWriter<W> {
             channel_id: self.channel_ids[vehicle][i],
             // MCAP's sequence is 32 bits: the low bits of the wire's own sequence where there is one.
             sequence: key.map(|k| k as u32).unwrap_or(counter),
-            log_time: log_ns,
-            publish_time: message.publish_ns().unwrap_or(log_ns),
+            log_time: at.log_ns,
+            publish_time: at.publish_ns,
         };
         self.mcap.write_to_known_channel(&header, &self.buf)?;
         // Message record: opcode, length, header (22 bytes), data.
         self.chunk_size += 9 + 22 + self.buf.len() as u64;
-        let first = *self.chunk_first_ns.get_or_insert(log_ns);
+        let first = *self.chunk_first_ns.get_or_insert(received_ns);
         if self.chunk_size >= self.options.chunk_bytes
-            || log_ns.saturating_sub(first) >= self.options.chunk_span_ns
+            || received_ns.saturating_sub(first) >= self.options.chunk_span_ns
         {
             self.close_chunk()?;
         }

@@ -841,7 +841,7 @@ pub fn check_live(comparison: &mut Comparison) -> Result<()> {
             .as_array()
             .context("summary without iterations")?
             .iter()
-            .map(|i| i["total_error"].as_f64().unwrap_or(f64::NAN))
+            .map(|i| i["total_error_m_s"].as_f64().unwrap_or(f64::NAN))
             .collect();
         let same = live == comparison.errors[r][main_noise][0];
         comparison.live_identical.push((row.key.clone(), same));

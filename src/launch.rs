@@ -65,7 +65,8 @@ pub struct LaunchArgs {
     pub run_dir: Option<PathBuf>,
 
     /// Also write the summary as JSON to this file (its directory must exist; checked before the
-    /// flight).
+    /// flight). Keys carry their unit (`total_error_m_s`, `rms_m`, `settling_time_s`,
+    /// `latency_ns`, `wall_time_s`); counts and ratios have none.
     #[arg(long, value_name = "FILE")]
     pub summary_json: Option<PathBuf>,
 

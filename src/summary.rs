@@ -7,28 +7,37 @@ use rlilc_contract::wire::{IterationReport, LatencyPercentiles, LoopStats};
 use serde::Serialize;
 use std::fmt::Write as _;
 
-/// One iteration's metrics, as in the JSON summary.
+/// One iteration's metrics, as in the JSON summary (whose keys carry their unit: `_m_s`, `_m`,
+/// `_s`).
 #[derive(Debug, Clone, Serialize)]
 pub struct IterationRow {
     /// Iteration index.
     pub iteration: u32,
     /// Total absolute error [m s].
+    #[serde(rename = "total_error_m_s")]
     pub total_error: f64,
     /// Total error over the first iteration's.
     pub reduction: f64,
     /// Per-axis total error [m s].
+    #[serde(rename = "axis_error_m_s")]
     pub axis_error: [f64; 3],
     /// RMS error [m].
+    #[serde(rename = "rms_m")]
     pub rms: f64,
     /// Largest error [m].
+    #[serde(rename = "max_error_m")]
     pub max_error: f64,
     /// Settling time [s].
+    #[serde(rename = "settling_time_s")]
     pub settling_time: f64,
     /// Least-squares feedback lag [s].
+    #[serde(rename = "lag_s")]
     pub lag: f64,
     /// Cross-correlation lag [s].
+    #[serde(rename = "lag_xcorr_s")]
     pub lag_xcorr: f64,
-    /// Total variation per second of U1..U4.
+    /// Total variation per second of U1..U4 [N/s, N/s, N/s, N m/s].
+    #[serde(rename = "chattering_per_s")]
     pub chattering: [f64; 4],
     /// ILC gains in force.
     pub kp: f64,
@@ -130,11 +139,14 @@ pub struct Summary {
 #[derive(Debug, Clone, Serialize)]
 pub struct Baselines {
     /// Feedback only (PID).
+    #[serde(rename = "feedback_only_m_s")]
     pub feedback_only: Vec<f64>,
     /// Feedback only, the PID a practitioner flies: integral action, the weight as thrust bias
     /// ([`rlilc_contract::config::Pid::with_integral_action`]).
+    #[serde(rename = "pid_integral_m_s")]
     pub pid_integral: Vec<f64>,
     /// ILC with the scenario's own, fixed (K_P, K_D): what the learned gains replaced.
+    #[serde(rename = "default_gains_m_s")]
     pub default_gains: Vec<f64>,
     /// The scenario's K_P.
     pub default_kp: f64,
@@ -142,6 +154,7 @@ pub struct Baselines {
     pub default_kd: f64,
     /// ILC with the paper's (K_P, K_D) ([`PAPER_LEARNING_GAINS`], on the normalized PD law when
     /// the scenario's law is the norm-optimal one, whose parameters mean something else).
+    #[serde(rename = "paper_gains_m_s")]
     pub paper_gains: Vec<f64>,
     /// The paper's K_P.
     pub paper_kp: f64,

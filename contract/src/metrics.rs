@@ -231,6 +231,7 @@ pub struct Convergence {
     /// E_last / E_min (1 when the last is the best; > 1 means the error grew back).
     pub regrowth: f64,
     /// Mean of the last (up to) 5 E_k [m s].
+    #[serde(rename = "floor_m_s")]
     pub floor: f64,
 }
 

@@ -1,7 +1,9 @@
 //! The live view: the pipeline's channels, as they are published, streamed to Foxglove over its
 //! WebSocket protocol (the `foxglove` SDK's server). Foxglove connects to `ws://HOST:PORT` and
 //! sees the same channels, names and JSON Schemas as in a recording (`/state`, `/command`, ...;
-//! `/<vehicle>/state` and so on for a fleet), so a layout made for a recording works live.
+//! `/<vehicle>/state` and so on for a fleet), with the same log times (the recording's time
+//! base, `rlilc_recorder::timebase`) and the same 3D scene (`/transforms`, `/scene`:
+//! `rlilc_recorder::scene`), so a layout made for a recording works live.
 //!
 //! Like the recorder it only subscribes: nothing in the loop waits for it. It wakes every
 //! [`POLL`], takes what came, and hands each message to the server, which sends it to the
@@ -11,14 +13,19 @@
 //! the view is for watching, the recording for keeping.
 
 use anyhow::{Context as _, Result};
-use foxglove::{ChannelBuilder, Context, RawChannel, Schema, WebSocketServer};
+use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use rlilc_contract::cli::{Argv, EXIT_FAILURE, ProcessArgs};
+use rlilc_contract::clock::now_ns;
 use rlilc_contract::config::Scenario;
 use rlilc_contract::log_line;
 use rlilc_contract::services::{Depth, Endpoint, IpcContext, IpcError, Payload, Services, Subscriber};
 use rlilc_contract::signals;
+use rlilc_contract::trajectory::ReferenceTable;
 use rlilc_contract::wire::*;
-use rlilc_recorder::channels::Recorded;
+use rlilc_recorder::channels::{Recorded, Topic};
+use rlilc_recorder::json::Record;
+use rlilc_recorder::scene::{Scene, SceneMessage};
+use rlilc_recorder::timebase::{RunClock, TimeBase};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Duration;
@@ -143,6 +150,28 @@ pub fn main(args: LiveArgs) -> ExitCode {
     }
 }
 
+/// A channel of the server, with the recording's name and schema.
+fn advertise(topic: Topic, vehicle: Option<&str>, ctx: &Arc<Context>) -> Result<Arc<RawChannel>> {
+    let schema = topic.schema().to_string().into_bytes();
+    let name = topic.channel(vehicle);
+    ChannelBuilder::new(&name)
+        .message_encoding("json")
+        .schema(Schema::new(topic.schema_name(), "jsonschema", schema))
+        .context(ctx)
+        .build_raw()
+        .with_context(|| format!("advertise {name}"))
+}
+
+/// Hands `message` to the channel's clients at `log_ns`, if it has any (nothing is encoded
+/// otherwise).
+fn send<R: Record>(channel: &RawChannel, message: &R, log_ns: u64, buf: &mut Vec<u8>) {
+    if channel.has_sinks() {
+        buf.clear();
+        message.encode(buf);
+        channel.log_with_meta(buf, PartialMetadata { log_time: Some(log_ns) });
+    }
+}
+
 /// One recorded topic of one vehicle: its subscriber and the server's channel.
 struct Feed<T: Payload> {
     subscriber: Subscriber<T>,
@@ -155,33 +184,32 @@ impl<T: Payload + Copy + Recorded> Feed<T> {
         vehicle: Option<&str>,
         ctx: &Arc<Context>,
     ) -> Result<Self> {
-        let schema = T::schema().to_string().into_bytes();
-        let name = T::TOPIC.channel(vehicle);
-        let channel = ChannelBuilder::new(&name)
-            .message_encoding("json")
-            .schema(Schema::new(T::TOPIC.schema_name(), "jsonschema", schema))
-            .context(ctx)
-            .build_raw()
-            .with_context(|| format!("advertise {name}"))?;
+        let channel = advertise(T::TOPIC, vehicle, ctx)?;
         Ok(Self { subscriber: stream.subscriber(Depth::Every)?, channel })
     }
 
-    /// Takes every queued sample and hands it to the server; the number taken.
-    fn forward(&self, buf: &mut Vec<u8>) -> Result<usize, IpcError> {
+    /// Takes every queued sample and hands it to the server at its time on `clock` (the
+    /// recording's time base), and to `then` with that time; the number taken.
+    fn forward(
+        &self,
+        clock: &mut RunClock,
+        buf: &mut Vec<u8>,
+        mut then: impl FnMut(&T, u64),
+    ) -> Result<usize, IpcError> {
+        // One receive time per poll and channel, as the recorder takes it.
+        let received_ns = now_ns();
         let mut taken = 0;
         while let Some(sample) = self.subscriber.receive().ipc(|| format!("receive {}", T::TOPIC.name()))? {
             taken += 1;
-            if self.channel.has_sinks() {
-                buf.clear();
-                sample.encode(buf);
-                self.channel.log(buf);
-            }
+            let log_ns = clock.stamp(received_ns, &*sample).log_ns;
+            send(&self.channel, &*sample, log_ns, buf);
+            then(&sample, log_ns);
         }
         Ok(taken)
     }
 }
 
-/// Every feed of one vehicle.
+/// Every feed of one vehicle, its clock and its 3D scene.
 struct VehicleFeeds {
     state: Feed<State>,
     command: Feed<Command>,
@@ -190,10 +218,22 @@ struct VehicleFeeds {
     iteration_report: Feed<IterationReport>,
     current_gains: Feed<CurrentGains>,
     learner_progress: Feed<LearnerProgress>,
+    transforms: Arc<RawChannel>,
+    scene_channel: Arc<RawChannel>,
+    clock: RunClock,
+    scene: Scene,
+    /// What a state added to the scene, and its encoding; reused.
+    scene_out: Vec<SceneMessage>,
+    scene_buf: Vec<u8>,
 }
 
 impl VehicleFeeds {
-    fn open(services: &Services, vehicle: Option<&str>, ctx: &Arc<Context>) -> Result<Self> {
+    fn open(
+        services: &Services,
+        scenario: &Scenario,
+        vehicle: Option<&str>,
+        ctx: &Arc<Context>,
+    ) -> Result<Self> {
         // The state subscriber last: the launcher takes its appearance as "the view is up".
         let command = Feed::open(&services.command, vehicle, ctx)?;
         let tracking = Feed::open(&services.tracking, vehicle, ctx)?;
@@ -201,20 +241,66 @@ impl VehicleFeeds {
         let iteration_report = Feed::open(&services.iteration_report, vehicle, ctx)?;
         let current_gains = Feed::open(&services.current_gains, vehicle, ctx)?;
         let learner_progress = Feed::open(&services.learner_progress, vehicle, ctx)?;
+        let transforms = advertise(Topic::Transforms, vehicle, ctx)?;
+        let scene_channel = advertise(Topic::Scene, vehicle, ctx)?;
+        let reference =
+            ReferenceTable::new(&scenario.trajectory, scenario.timing.dt_s, scenario.horizon_samples());
         let state = Feed::open(&services.state, vehicle, ctx)?;
-        Ok(Self { state, command, tracking, loop_stats, iteration_report, current_gains, learner_progress })
+        Ok(Self {
+            state,
+            command,
+            tracking,
+            loop_stats,
+            iteration_report,
+            current_gains,
+            learner_progress,
+            transforms,
+            scene_channel,
+            clock: RunClock::new(TimeBase::of_run(scenario.timing.clock, scenario.timing.dt_s)),
+            scene: Scene::new(reference.points(), vehicle),
+            scene_out: Vec::new(),
+            scene_buf: Vec::with_capacity(2048),
+        })
     }
 
-    fn forward(&self, buf: &mut Vec<u8>) -> Result<usize, IpcError> {
-        Ok(self.state.forward(buf)?
-            + self.command.forward(buf)?
-            + self.tracking.forward(buf)?
-            + self.loop_stats.forward(buf)?
-            + self.iteration_report.forward(buf)?
-            + self.current_gains.forward(buf)?
-            + self.learner_progress.forward(buf)?)
+    fn forward(&mut self, buf: &mut Vec<u8>) -> Result<usize, IpcError> {
+        let Self {
+            state,
+            command,
+            tracking,
+            loop_stats,
+            iteration_report,
+            current_gains,
+            learner_progress,
+            transforms,
+            scene_channel,
+            clock,
+            scene,
+            scene_out,
+            scene_buf,
+        } = self;
+        // The scene is fed every state (it keeps the paths), and sends only to subscribed clients.
+        let states = state.forward(clock, buf, |state, log_ns| {
+            scene.on_state(state, log_ns, scene_out);
+            for m in scene_out.drain(..) {
+                match m {
+                    SceneMessage::Transform(t) => send(transforms, &t, log_ns, scene_buf),
+                    SceneMessage::Update(u) => send(scene_channel, &u, log_ns, scene_buf),
+                }
+            }
+        })?;
+        Ok(states
+            + command.forward(clock, buf, ignore)?
+            + tracking.forward(clock, buf, ignore)?
+            + loop_stats.forward(clock, buf, ignore)?
+            + iteration_report.forward(clock, buf, ignore)?
+            + current_gains.forward(clock, buf, ignore)?
+            + learner_progress.forward(clock, buf, ignore)?)
     }
 }
+
+/// What a feed does after sending a message it draws nothing from.
+fn ignore<T>(_: &T, _: u64) {}
 
 /// Serves the pipeline's channels until SIGINT/SIGTERM.
 pub fn run(scenario: &Scenario, endpoint: &Endpoint, host: &str, port: u16) -> Result<()> {
@@ -231,10 +317,10 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, host: &str, port: u16) -> R
         .with_context(|| format!("serve the live view on {host}:{port}"))?;
     let node = endpoint.node("live")?;
     let mut feeds = Vec::with_capacity(endpoints.len());
-    for member in &endpoints {
+    for (member, member_scenario) in endpoints.iter().zip(scenario.fleet_scenarios()?) {
         let services = Services::open(&node, member)?;
         let vehicle = fleet.then_some(member.vehicle.as_str());
-        let vehicle_feeds = VehicleFeeds::open(&services, vehicle, &ctx)?;
+        let vehicle_feeds = VehicleFeeds::open(&services, &member_scenario, vehicle, &ctx)?;
         feeds.push((services, vehicle_feeds));
     }
     let channels = endpoints.iter().map(|e| e.service_name("*")).collect::<Vec<_>>().join(", ");
@@ -248,7 +334,7 @@ pub fn run(scenario: &Scenario, endpoint: &Endpoint, host: &str, port: u16) -> R
     let mut buf = Vec::with_capacity(2048);
     let mut forwarded = 0u64;
     while !signals::stop_requested() {
-        for (_, vehicle) in &feeds {
+        for (_, vehicle) in &mut feeds {
             forwarded += vehicle.forward(&mut buf)? as u64;
         }
         std::thread::sleep(POLL);

@@ -470,4 +470,54 @@ mod tests {
         assert_eq!(path.entities[0].id, "iteration 0");
         assert_eq!(path.entities[0].lines[0].points.len(), 4);
     }
+
+    /// The layout shipped in docs/ opens on channels a recording has: every plotted message path
+    /// names a field of its channel's schema (an index within the array), the 3D panel follows
+    /// the body frame and shows the scene's channels, and every panel it lays out is configured.
+    #[test]
+    fn the_foxglove_layout_shows_what_a_recording_holds() {
+        use crate::channels::Topic;
+        let layout: Value = serde_json::from_str(include_str!("../../docs/foxglove-layout.json")).unwrap();
+        let panels = layout["configById"].as_object().unwrap();
+        let mut plotted = 0;
+        for (id, config) in panels {
+            for path in config["paths"].as_array().into_iter().flatten() {
+                let path = path["value"].as_str().unwrap();
+                let (topic, fields) = path[1..].split_once('.').map(|(t, f)| (format!("/{t}"), f)).unwrap();
+                let topic = Topic::from_name(&topic).unwrap_or_else(|| panic!("{id}: no channel {topic}"));
+                let mut schema = topic.schema();
+                for step in fields.split('.') {
+                    let (name, index) = match step.split_once('[') {
+                        Some((name, i)) => (name, Some(i.trim_end_matches(']').parse::<u64>().unwrap())),
+                        None => (step, None),
+                    };
+                    schema = schema["properties"][name].clone();
+                    assert!(schema.is_object(), "{id}: {path}: no field {name}");
+                    if let Some(i) = index {
+                        assert!(i < schema["maxItems"].as_u64().unwrap(), "{id}: {path}: index {i}");
+                        schema = schema["items"].clone();
+                    }
+                }
+                assert!(schema["type"].to_string().contains("number"), "{id}: {path} is not a number");
+                plotted += 1;
+            }
+        }
+        assert!(plotted >= 7, "{plotted} series");
+        let scene = &panels["3D!rlilc-scene"];
+        assert_eq!(scene["followTf"], BODY_FRAME);
+        for topic in scene["topics"].as_object().unwrap().keys() {
+            assert!(Topic::from_name(topic).is_some_and(Topic::is_scene), "3D panel: {topic}");
+        }
+        fn leaves(node: &Value, out: &mut Vec<String>) {
+            match node {
+                Value::String(id) => out.push(id.clone()),
+                node => ["first", "second"].iter().for_each(|k| leaves(&node[*k], out)),
+            }
+        }
+        let mut laid_out = Vec::new();
+        leaves(&layout["layout"], &mut laid_out);
+        assert_eq!(laid_out.len(), panels.len());
+        assert!(laid_out.iter().all(|id| panels.contains_key(id)), "{laid_out:?}");
+        assert!(laid_out[0].starts_with("3D!"), "it opens with the 3D view");
+    }
 }

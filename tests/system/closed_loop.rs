@@ -21,7 +21,7 @@ fn lockstep_flies_three_iterations_through_the_processes() {
     // The learned feedforward cuts the error at once and keeps it down. From iteration 1 on the
     // default law sits at the noise floor, where the next iteration's error is as likely a
     // little up as down (which it is depends on the seed's draws).
-    let e: Vec<f64> = iterations.iter().map(|i| i["total_error"].as_f64().unwrap()).collect();
+    let e: Vec<f64> = iterations.iter().map(|i| i["total_error_m_s"].as_f64().unwrap()).collect();
     assert!(e[1] < 0.2 * e[0] && e[2] < 0.2 * e[0], "{e:?}");
     let latency = &s["latency_ns"];
     assert!(latency["count"].as_u64().unwrap() >= 18_000, "{latency}");
@@ -42,7 +42,7 @@ fn processes_match_the_in_process_twin_exactly() {
         .as_array()
         .unwrap()
         .iter()
-        .map(|i| i["total_error"].as_f64().unwrap())
+        .map(|i| i["total_error_m_s"].as_f64().unwrap())
         .collect();
     let mut scenario = rlilc_contract::config::Scenario::default();
     scenario.seed = 7;

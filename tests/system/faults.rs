@@ -115,7 +115,7 @@ fn faults_end_safely_and_say_why() {
                     .as_array()
                     .unwrap()
                     .iter()
-                    .map(|i| i["total_error"].as_f64().unwrap())
+                    .map(|i| i["total_error_m_s"].as_f64().unwrap())
                     .collect();
                 let from = s["iterations"][0]["iteration"].as_u64().unwrap() as usize;
                 assert_eq!(flown, uninterrupted[from..].to_vec(), "cycle {cycle}: resumed from {from}");

@@ -107,7 +107,7 @@ fn three_vehicles_fly_in_one_lockstep_launch_into_one_recording() {
     let seeds: Vec<u64> = vehicles.iter().map(|v| v["seed"].as_u64().unwrap()).collect();
     assert_eq!(seeds, [1, 2, 3]);
     let errors = |v: &serde_json::Value| -> Vec<f64> {
-        v["iterations"].as_array().unwrap().iter().map(|r| r["total_error"].as_f64().unwrap()).collect()
+        v["iterations"].as_array().unwrap().iter().map(|r| r["total_error_m_s"].as_f64().unwrap()).collect()
     };
     for v in vehicles {
         assert_eq!(errors(v).len(), 2, "{}: {v}", v["vehicle"]);

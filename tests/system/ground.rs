@@ -66,7 +66,7 @@ impl Drop for Pair {
 }
 
 fn total_errors(summary: &serde_json::Value) -> Vec<f64> {
-    summary["iterations"].as_array().unwrap().iter().map(|i| i["total_error"].as_f64().unwrap()).collect()
+    summary["iterations"].as_array().unwrap().iter().map(|i| i["total_error_m_s"].as_f64().unwrap()).collect()
 }
 
 /// The acceptance run: the learner trains on the ground and deploys across the link (the

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::time::Duration;
 
 fn errors_of(summary: &serde_json::Value) -> Vec<f64> {
-    summary["iterations"].as_array().unwrap().iter().map(|i| i["total_error"].as_f64().unwrap()).collect()
+    summary["iterations"].as_array().unwrap().iter().map(|i| i["total_error_m_s"].as_f64().unwrap()).collect()
 }
 
 /// A controller killed mid-run and started again resumes from its saved feedforward: the
@@ -317,7 +317,7 @@ fn main_job_trains_deploys_and_flies_the_learned_gains() {
         assert_eq!(it["kp"], learned["kp"]);
         assert_eq!(it["kd"], learned["kd"]);
     }
-    assert_eq!(s["baselines"]["feedback_only"].as_array().unwrap().len(), 3);
+    assert_eq!(s["baselines"]["feedback_only_m_s"].as_array().unwrap().len(), 3);
     assert!(run.stdout.contains("learned gains"), "{}", run.log());
 }
 

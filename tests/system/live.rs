@@ -68,8 +68,15 @@ pub fn foxglove_states(url: &str, count: usize, log: impl Fn() -> String) -> Vec
                 let schema: serde_json::Value =
                     serde_json::from_str(state["schema"].as_str().unwrap()).unwrap();
                 assert!(schema["properties"]["true_position_m"].is_object(), "{schema}");
-                for topic in ["/command", "/loop_stats", "/iteration_report"] {
+                for topic in ["/command", "/tracking", "/loop_stats", "/iteration_report"] {
                     assert!(channels.iter().any(|c| c["topic"] == topic), "{topic} advertised: {json}");
+                }
+                // Foxglove's 3D view, on its own schemas, as in a recording.
+                for (topic, schema) in
+                    [("/transforms", "foxglove.FrameTransform"), ("/scene", "foxglove.SceneUpdate")]
+                {
+                    let channel = channels.iter().find(|c| c["topic"] == topic);
+                    assert_eq!(channel.map(|c| &c["schemaName"]), Some(&schema.into()), "{topic}: {json}");
                 }
                 let id = state["id"].as_u64().unwrap();
                 state_channel = Some(id);
@@ -81,6 +88,9 @@ pub fn foxglove_states(url: &str, count: usize, log: impl Fn() -> String) -> Vec
                 // Message data: opcode 1, subscription id (u32 LE), log time (u64 LE), payload.
                 assert_eq!(data[0], 1, "message data");
                 assert_eq!(u32::from_le_bytes(data[1..5].try_into().unwrap()), 7);
+                // The recording's time base: Unix time (wall-clock or simulated), not CLOCK_MONOTONIC.
+                let log_ns = u64::from_le_bytes(data[5..13].try_into().unwrap());
+                assert!(log_ns > 1_700_000_000_000_000_000, "log time {log_ns}");
                 let state: serde_json::Value = serde_json::from_slice(&data[13..]).unwrap();
                 states.push(state["seq"].as_u64().expect("a state has its seq"));
                 assert_eq!(state["true_position_m"].as_array().map(Vec::len), Some(3), "{state}");

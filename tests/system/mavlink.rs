@@ -84,7 +84,7 @@ fn bridge_and_simulator_fly_a_realtime_ilc_run_that_learns() {
         .as_array()
         .unwrap()
         .iter()
-        .map(|r| r["total_error"].as_f64().unwrap())
+        .map(|r| r["total_error_m_s"].as_f64().unwrap())
         .collect();
     assert_eq!(errors.len(), 3, "{}", run.log());
     assert!(

@@ -317,9 +317,9 @@ fn python_plant_flies_the_default_run_like_the_rust_plant() {
             .iter()
             .map(|i| {
                 (
-                    i["total_error"].as_f64().unwrap(),
-                    i["rms"].as_f64().unwrap(),
-                    i["max_error"].as_f64().unwrap(),
+                    i["total_error_m_s"].as_f64().unwrap(),
+                    i["rms_m"].as_f64().unwrap(),
+                    i["max_error_m"].as_f64().unwrap(),
                 )
             })
             .collect()

@@ -115,6 +115,55 @@ fn ten_lockstep_iterations_are_recorded_without_a_gap() {
     }
     let last_stats = rec.decode::<LoopStats>().unwrap().last().unwrap().value;
     assert!(last_stats.loop_latency.count >= 60_010, "{last_stats:?}");
+
+    // The controller's own reference and error, one per command: the scenario's reference, and
+    // errors that give each iteration's reported total exactly.
+    let tracking = rec.decode::<Tracking>().unwrap();
+    let tracked: Vec<u64> = tracking.iter().map(|t| t.value.command_seq).collect();
+    assert_eq!(tracked, cseqs, "one tracking sample per command");
+    for t in tracking.iter().map(|t| &t.value) {
+        assert_eq!(t.reference_position_m, reference.at(t.sample as usize).position_m, "{t:?}");
+    }
+    for r in &reports {
+        let errors: Vec<[f64; 3]> = tracking
+            .iter()
+            .map(|t| &t.value)
+            .filter(|t| {
+                t.iteration == r.value.iteration && t.command_flags & command_flags::PAST_HORIZON == 0
+            })
+            .map(|t| t.true_position_error_m)
+            .collect();
+        assert_eq!(errors.len(), horizon + 1, "iteration {}", r.value.iteration);
+        let (total, _) = metrics::total_error(&errors, scenario.timing.dt_s);
+        assert_eq!(total, r.value.total_error_m_s, "iteration {} from /tracking", r.value.iteration);
+    }
+
+    // One time base: a simulated clock from the first state's wall-clock time, 10 ms a state,
+    // so the 60 s iterations play 60 s each; a command and its tracking sample at their state's.
+    assert_eq!(rec.run_metadata().unwrap()["time_base"], "simulated");
+    let start = states[0].log_time;
+    assert!(start > 1_700_000_000_000_000_000, "Unix time, not CLOCK_MONOTONIC: {start}");
+    for s in &states {
+        assert_eq!(s.log_time, start + (s.value.seq - 1) * 10_000_000, "state {}", s.value.seq);
+    }
+    let at_state = |seq: u64| start + (seq - 1) * 10_000_000;
+    assert!(
+        commands.iter().all(|c| c.log_time == at_state(c.value.state_seq) && c.publish_time == c.log_time)
+    );
+    assert!(tracking.iter().all(|t| t.log_time == at_state(t.value.state_seq)));
+    let played_s = (states.last().unwrap().log_time - start) as f64 / 1e9;
+    assert!(played_s >= 10.0 * 60.0, "the run plays {played_s} s");
+
+    // Foxglove's 3D view: the vehicle's pose at every state, and each iteration's path.
+    let poses = rec.raw("/transforms").filter(|m| m.data.windows(11).any(|w| w == b"\"base_link\"")).count();
+    assert_eq!(poses, states.len());
+    let scene: Vec<String> =
+        rec.raw("/scene").map(|m| String::from_utf8_lossy(&m.data).into_owned()).collect();
+    for k in 0..10 {
+        let id = format!("\"id\":\"iteration {k}\"");
+        assert!(scene.iter().any(|u| u.contains(&id)), "the path of iteration {k}");
+    }
+    assert!(scene.iter().any(|u| u.contains("\"id\":\"reference\"")), "the reference path");
 }
 
 /// SIGKILL the recorder mid-flight: the flight goes on, the launcher names the dead recorder and
@@ -238,6 +287,13 @@ fn an_interrupted_launch_leaves_a_finished_recording() {
     assert_eq!(run.code, Some(130), "{}", run.log());
     let rec = Recording::read(&run_dir.join("run.mcap")).unwrap();
     assert!(rec.finished, "{:?}\n{}", rec.damage, run.log());
+    // Realtime: wall-clock Unix time, within the test's own span of it.
+    assert_eq!(rec.run_metadata().unwrap()["time_base"], "wall");
+    let unix_now = rlilc_contract::clock::unix_ns();
+    for s in rec.decode::<State>().unwrap() {
+        assert!(s.log_time > unix_now - 600_000_000_000 && s.log_time <= unix_now, "{}", s.log_time);
+        assert!(s.publish_time <= s.log_time + 1_000_000, "published before it was received");
+    }
     let summary = rec.summary().expect("summary metadata");
     assert_eq!(summary["gaps"], "0", "{summary:?}");
     assert!(summary["ended"] == "SIGINT" || summary["ended"] == "SIGTERM", "{summary:?}");
@@ -271,27 +327,75 @@ fn report_and_export_read_what_the_launcher_records() {
         }
     }
 
-    let csv_dir = sandbox.dir.join("csv");
-    let out = output(&mut tool(
-        &sandbox,
-        "export",
-        &["csv", path.to_str().unwrap(), "--out", csv_dir.to_str().unwrap()],
-    ));
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // Every row with --all-rows: one per message of every channel but the 3D scene's (a view of
+    // /state). The flight rows only by default. (Before issue 30 every file held every message.)
     let rec = Recording::read(&path).unwrap();
+    let export = |dir: &Path, all_rows: bool| {
+        let mut args = vec!["csv", path.to_str().unwrap(), "--out", dir.to_str().unwrap()];
+        if all_rows {
+            args.push("--all-rows");
+        }
+        let out = output(&mut tool(&sandbox, "export", &args));
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let csv_dir = sandbox.dir.join("csv");
+    export(&csv_dir, true);
     for topic in Topic::ALL {
         let file = csv_dir.join(rlilc_recorder::export::file_name(topic.name()));
+        if topic.is_scene() {
+            assert!(!file.exists(), "{}", file.display());
+            continue;
+        }
         let text = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
         let mut lines = text.lines();
         let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-        assert_eq!(&header[..2], ["log_time_ns", "publish_time_ns"]);
+        assert_eq!(&header[..3], ["log_time_ns", "publish_time_ns", "run_time_s"]);
         assert_eq!(lines.clone().count(), rec.count(topic), "{}", file.display());
         assert!(lines.all(|l| l.split(',').count() == header.len()), "{}", file.display());
     }
-    let states = std::fs::read_to_string(csv_dir.join("state.csv")).unwrap();
-    assert!(
-        states.lines().next().unwrap().contains(",true_position_m_0,true_position_m_1,true_position_m_2,")
-    );
+    let flight_dir = sandbox.dir.join("csv-flight");
+    let said = export(&flight_dir, false);
+    assert!(said.contains("idle or past-horizon rows left out: --all-rows"), "{said}");
+    let read_csv = |name: &str| -> (Vec<String>, Vec<Vec<String>>) {
+        let text = std::fs::read_to_string(flight_dir.join(name)).unwrap();
+        let mut lines = text.lines().map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>());
+        (lines.next().unwrap(), lines.collect())
+    };
+    let (header, rows) = read_csv("state.csv");
+    let column =
+        |name: &str| header.iter().position(|h| h == name).unwrap_or_else(|| panic!("{name}: {header:?}"));
+    for name in
+        ["true_position_m_x", "true_position_m_y", "true_position_m_z", "attitude_rad_yaw", "sample_index"]
+    {
+        column(name);
+    }
+    assert!(!header.iter().any(|h| h == "sample" || h == "flags" || h.ends_with("_0")), "{header:?}");
+    let scenario = Scenario::from_toml(rec.scenario_toml().unwrap(), "recording").unwrap();
+    let horizon = scenario.horizon_samples();
+    assert_eq!(rows.len(), 2 * (horizon + 1), "two iterations' flight rows, nothing else");
+    assert!(rows.iter().all(|r| r[column("phase")] == "flight"));
+    // One time column over the whole run: the second iteration goes on where the first ended.
+    let run_time = |r: &Vec<String>| r[column("run_time_s")].parse::<f64>().unwrap();
+    assert!(rows.windows(2).all(|w| run_time(&w[1]) > run_time(&w[0])), "run_time_s never restarts");
+    let second = &rows[horizon + 1];
+    assert!(run_time(second) >= (horizon as f64 + 1.0) * scenario.timing.dt_s - 1e-9, "{second:?}");
+    // The controller's error, per axis, from tracking.csv: the report's total error.
+    let (header, rows) = read_csv("tracking.csv");
+    let column =
+        |name: &str| header.iter().position(|h| h == name).unwrap_or_else(|| panic!("{name}: {header:?}"));
+    let reports = rec.decode::<IterationReport>().unwrap();
+    for r in &reports {
+        let errors: Vec<[f64; 3]> = rows
+            .iter()
+            .filter(|row| row[column("iteration")] == r.value.iteration.to_string())
+            .map(|row| {
+                ["x", "y", "z"].map(|a| row[column(&format!("true_position_error_m_{a}"))].parse().unwrap())
+            })
+            .collect();
+        let (total, _) = metrics::total_error(&errors, scenario.timing.dt_s);
+        assert_eq!(total, r.value.total_error_m_s, "iteration {} from tracking.csv", r.value.iteration);
+    }
 }
 
 /// `--no-recorder` flies without one; a recorder refuses to overwrite an existing file.
@@ -401,8 +505,11 @@ fn a_damaged_recording_loses_only_its_damaged_chunk_and_says_so() {
 
     let damaged_arg = damaged_path.to_str().unwrap();
     let csv_dir = sandbox.dir.join("csv");
-    let out =
-        output(&mut tool(&sandbox, "export", &["csv", damaged_arg, "--out", csv_dir.to_str().unwrap()]));
+    let out = output(&mut tool(
+        &sandbox,
+        "export",
+        &["csv", damaged_arg, "--all-rows", "--out", csv_dir.to_str().unwrap()],
+    ));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let said: Vec<&str> = err.lines().filter(|l| l.contains("messages lost")).collect();
@@ -438,7 +545,7 @@ fn a_damaged_recording_loses_only_its_damaged_chunk_and_says_so() {
     let out = output(&mut tool(
         &sandbox,
         "export",
-        &["csv", cut_path.to_str().unwrap(), "--out", csv_dir.to_str().unwrap()],
+        &["csv", cut_path.to_str().unwrap(), "--all-rows", "--out", csv_dir.to_str().unwrap()],
     ));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && err.contains("is incomplete"), "{err}");

@@ -41,10 +41,6 @@ class StateFlags:
     """The command answering the previous state was rejected (a NaN or infinite input, an input beyond ten times what the rotors can produce, or stamps that do not fit): it was not applied and counts as missing toward the failsafe."""
     FOREIGN_COMMAND = 32
     """Since the previous state, a command came from a publisher other than the commander the last reset request introduced: it was ignored (never applied, never timed)."""
-    VEHICLE_FAULT = 64
-    """A bridge: the vehicle no longer flies the plant's commands (it left its offboard mode, disarmed, runs a failsafe of its own, or tumbles). The plant ends right after this state; the iteration is not learned from."""
-    UNTRUSTED_TRAFFIC = 128
-    """A bridge: since the previous state, messages from a sender other than the vehicle (or, with signing, unsigned ones) were dropped; the iteration is not learned from."""
 
 
 class CommandFlags:
@@ -303,6 +299,31 @@ class LearnerProgress(ctypes.Structure):
         return "rlilc::LearnerProgress.v1"
 
 
+class Tracking(ctypes.Structure):
+    """Controller -> all: the reference and the error of one sample, after its command"""
+
+    _fields_ = [
+        ("command_seq", ctypes.c_uint64),  # seq of the command this sample belongs to
+        ("state_seq", ctypes.c_uint64),  # seq of the answered state
+        ("iteration", ctypes.c_uint32),  # the answered state's iteration
+        ("sample", ctypes.c_uint32),  # the answered state's sample index
+        ("reference_position_m", ctypes.c_double * 3),  # reference position p_d x, y, z, NED [m]
+        ("reference_velocity_m_s", ctypes.c_double * 3),  # reference velocity v_d x, y, z, NED [m/s]
+        ("reference_yaw_rad", ctypes.c_double),  # reference yaw (held at 0, north) [rad]
+        ("position_error_m", ctypes.c_double * 3),  # p_d - measured position x, y, z: the feedback loop's error [m]
+        ("velocity_error_m_s", ctypes.c_double * 3),  # v_d - measured velocity x, y, z [m/s]
+        ("yaw_error_rad", ctypes.c_double),  # reference yaw - yaw [rad]
+        ("true_position_error_m", ctypes.c_double * 3),  # p_d - true position x, y, z: the error the metrics score [m]
+        ("command_flags", ctypes.c_uint32),  # the command's flags: 1 feedforward active, 2 diverged, 4 past horizon
+        ("reserved", ctypes.c_uint32),  # padding, 0
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The iceoryx2 type name."""
+        return "rlilc::Tracking.v1"
+
+
 class RecorderProgress(ctypes.Structure):
     """Recorder -> lockstep plant: how far the recorder has taken the streams off the wire"""
 
@@ -330,6 +351,7 @@ LAYOUT = {
     "GainsResponse": (32, 8, {"accepted": 0, "applies_from_iteration": 4, "refusal": 8, "reserved": 12, "kp": 16, "kd": 24}),
     "CurrentGains": (24, 8, {"kp": 0, "kd": 8, "from_iteration": 16, "method": 20}),
     "LearnerProgress": (80, 8, {"episode": 0, "episodes": 4, "actions": 8, "evaluations": 16, "kp": 24, "kd": 32, "reward": 40, "best_reward": 48, "best_kp": 56, "best_kd": 64, "done": 72, "reserved": 76}),
+    "Tracking": (168, 8, {"command_seq": 0, "state_seq": 8, "iteration": 16, "sample": 20, "reference_position_m": 24, "reference_velocity_m_s": 48, "reference_yaw_rad": 72, "position_error_m": 80, "velocity_error_m_s": 104, "yaw_error_rad": 128, "true_position_error_m": 136, "command_flags": 160, "reserved": 164}),
     "RecorderProgress": (24, 8, {"state_seq": 0, "command_seq": 8, "backlog": 16}),
 }
 """Rust name -> (size, alignment, field offsets), for tests of the classes above."""
@@ -364,6 +386,7 @@ SERVICES = {
     "gains": {"pattern": "request_response", "request": GainsRequest, "response": GainsResponse},
     "current_gains": {"pattern": "publish_subscribe", "payload": CurrentGains, "history": 1, "max_buffer": 16},
     "learner_progress": {"pattern": "publish_subscribe", "payload": LearnerProgress, "history": 1, "max_buffer": 2048},
+    "tracking": {"pattern": "publish_subscribe", "payload": Tracking, "history": 1, "max_buffer": 2048},
     "recorder_progress": {"pattern": "publish_subscribe", "payload": RecorderProgress, "history": 1, "max_buffer": 4},
     "wake_controller": {"pattern": "event"},
     "wake_plant": {"pattern": "event"},

@@ -498,7 +498,8 @@ mod tests {
                         schema = schema["items"].clone();
                     }
                 }
-                assert!(schema["type"].to_string().contains("number"), "{id}: {path} is not a number");
+                let kind = schema["type"].to_string();
+                assert!(kind.contains("number") || kind.contains("integer"), "{id}: {path} is not a number");
                 plotted += 1;
             }
         }

@@ -13,7 +13,7 @@ fn lockstep_flies_three_iterations_through_the_processes() {
     let iterations = s["iterations"].as_array().unwrap();
     assert_eq!(iterations.len(), 3);
     for it in iterations {
-        for key in ["total_error", "rms", "max_error", "settling_time", "lag"] {
+        for key in ["total_error_m_s", "rms_m", "max_error_m", "settling_time_s", "lag_s"] {
             assert!(it[key].as_f64().unwrap().is_finite(), "{key} in {it}");
         }
         assert_eq!(it["samples"], 6001);

@@ -270,7 +270,7 @@ impl Scene {
         let reference = reference
             .iter()
             .enumerate()
-            .filter(|(n, _)| *n as u32 % PATH_STRIDE == 0 || *n + 1 == reference.len())
+            .filter(|(n, _)| (*n as u32).is_multiple_of(PATH_STRIDE) || *n + 1 == reference.len())
             .map(|(_, p)| p.position_m.into())
             .collect();
         Self {
@@ -321,7 +321,7 @@ impl Scene {
         if self.flying.is_none() {
             self.flying = Some(state.iteration);
         }
-        if state.sample % PATH_STRIDE == 0 {
+        if state.sample.is_multiple_of(PATH_STRIDE) {
             self.flown.push(state.true_position_m.into());
         }
         if refresh && self.flown.len() > 1 {

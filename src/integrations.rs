@@ -17,7 +17,8 @@ pub const LIVE_OFF: &str = "the live view (rlilc live, launch --live) is not in 
                             `cargo build --release --features live`";
 
 /// Why a build without the `link` feature refuses the ground link.
-pub const LINK_OFF: &str = "the ground link (rlilc link, launch --side, the --zenoh options) is not in this \
+pub const LINK_OFF: &str = "the ground link (rlilc link, launch --side, the --zenoh options, --link-keys, \
+                            --insecure-plain-tcp) is not in this \
                             build; rebuild with `cargo build --release --features link`";
 
 #[cfg(feature = "live")]
@@ -106,6 +107,12 @@ mod absent {
         /// Multicast scouting for the link (needs the `link` feature).
         #[arg(long = "zenoh-scouting")]
         pub scouting: bool,
+        /// The link's key directory (needs the `link` feature).
+        #[arg(long = "link-keys", value_name = "DIR")]
+        pub keys: Option<std::path::PathBuf>,
+        /// Plain TCP for the link (needs the `link` feature).
+        #[arg(long = "insecure-plain-tcp")]
+        pub insecure_plain_tcp: bool,
     }
 }
 
@@ -147,11 +154,14 @@ mod tests {
     #[test]
     fn a_build_without_link_refuses_the_ground_link_naming_the_feature() {
         assert_eq!(run(cli(&["rlilc", "link", "--side", "ground"])), ExitCode::from(2));
+        assert_eq!(run(cli(&["rlilc", "link", "keys", "link-keys"])), ExitCode::from(2));
         for link in [
             &["--side", "vehicle", "--clock", "realtime"][..],
             &["--side", "ground"],
             &["--zenoh-connect", "tcp/127.0.0.1:7447"],
             &["--zenoh", "link/zenoh-vehicle.json5"],
+            &["--link-keys", "link-keys"],
+            &["--insecure-plain-tcp"],
         ] {
             assert_eq!(launch_refusal(link), super::LINK_OFF, "{link:?}");
         }

@@ -481,7 +481,7 @@ fn check_side(args: &LaunchArgs, scenario: &Scenario) -> Result<(), LaunchError>
                 .into(),
         );
     }
-    rlilc_link::config::zenoh_config(&args.zenoh).map(drop).map_err(LaunchError::Usage)
+    rlilc_link::config::zenoh_config(&args.zenoh, side).map(drop).map_err(LaunchError::Usage)
 }
 
 fn supervise(
@@ -696,8 +696,9 @@ fn supervise(
     #[cfg(feature = "link")]
     let link_program = args.side.map(|side| {
         let link = rlilc_link::LinkArgs {
+            command: None,
             common: common.clone(),
-            side,
+            side: Some(side),
             zenoh: args.zenoh.clone(),
             poll_ms: rlilc_link::DEFAULT_POLL_MS,
         };

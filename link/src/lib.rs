@@ -12,6 +12,10 @@
 //!   service names, so the recorder, the learner and the live view run there unchanged; serves
 //!   the ground domain's `gains` service by asking the vehicle.
 //!
+//! The link speaks TLS with mutual authentication by default, with the keys of `rlilc link keys`
+//! ([`pki`]), and each side's Zenoh access control lets only the other side's certificate do
+//! its part, denying the rest ([`security`]); plain TCP only with `--insecure-plain-tcp`.
+//!
 //! Each side holds a Zenoh liveliness token and watches the other's ([`health`]): a lost link is
 //! named on both sides within the session lease (1 s by default). Nothing in the vehicle's loop
 //! waits for the link: the link only subscribes there, polling, and iceoryx2 overwrites what a
@@ -23,6 +27,8 @@ pub mod config;
 pub mod ground;
 pub mod health;
 pub mod keys;
+pub mod pki;
+pub mod security;
 pub mod vehicle;
 
 use anyhow::Result;
@@ -78,10 +84,21 @@ pub struct ZenohArgs {
     pub connect: Vec<String>,
 
     /// Let Zenoh discover peers by multicast scouting (off by default: a link to whichever host
-    /// answers on the LAN is not a link you chose; peers are trusted and bytes are checked only
-    /// for their length).
+    /// answers on the LAN is not a link you chose).
     #[arg(long = "zenoh-scouting")]
     pub scouting: bool,
+
+    /// The link's key directory (`rlilc link keys DIR`): ca.pem and this side's certificate and
+    /// key (vehicle.pem and vehicle.key, or ground.*). Default: link-keys in the working
+    /// directory. Settings of a --zenoh file's transport.link.tls take precedence.
+    #[arg(long = "link-keys", value_name = "DIR")]
+    pub keys: Option<PathBuf>,
+
+    /// Plain TCP instead of mutual TLS: no encryption, no authentication, no access control. Anyone
+    /// on the network reads every stream, and anyone who reaches an endpoint can ask for gains
+    /// and publish into the ground station (a WARNING line says so). tcp/ endpoints only.
+    #[arg(long = "insecure-plain-tcp")]
+    pub insecure_plain_tcp: bool,
 }
 
 impl ZenohArgs {
@@ -101,21 +118,38 @@ impl ZenohArgs {
         if self.scouting {
             args.push("--zenoh-scouting".into());
         }
+        if let Some(dir) = &self.keys {
+            args.push("--link-keys".into());
+            args.push(dir.into());
+        }
+        if self.insecure_plain_tcp {
+            args.push("--insecure-plain-tcp".into());
+        }
         args
     }
 }
 
-/// The link process.
+/// The link process, or `rlilc link keys`.
 #[derive(Debug, clap::Parser)]
-#[command(name = "rlilc-link", version, about, long_about = None)]
+#[command(
+    name = "rlilc-link",
+    version,
+    about,
+    long_about = None,
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
+)]
 pub struct LinkArgs {
+    #[command(subcommand)]
+    pub command: Option<LinkCommand>,
+
     #[command(flatten)]
     pub common: ProcessArgs,
 
     /// Which host this is: `vehicle` sends the streams and answers gains requests; `ground`
     /// brings them into its own domain and serves the gains service there.
-    #[arg(long, value_enum, value_name = "SIDE")]
-    pub side: Side,
+    #[arg(long, value_enum, value_name = "SIDE", required = true)]
+    pub side: Option<Side>,
 
     #[command(flatten)]
     pub zenoh: ZenohArgs,
@@ -126,6 +160,19 @@ pub struct LinkArgs {
     pub poll_ms: u64,
 }
 
+/// What `rlilc link` does besides carrying a vehicle's services.
+#[derive(Debug, Clone, PartialEq, Eq, clap::Subcommand)]
+pub enum LinkCommand {
+    /// Make the link's keys: a certificate authority and a key pair each for the vehicle and the
+    /// ground station, every file mode 0600 (the authority's own key is not kept).
+    ///
+    /// Copy ca.pem, vehicle.pem and vehicle.key to the vehicle, ca.pem, ground.pem and ground.key
+    /// to the ground station, into the directory their launches read (--link-keys, default
+    /// link-keys). Existing keys are not replaced unless --force. Exit codes: 0 made; 1 a file
+    /// could not be written; 2 keys exist already.
+    Keys(pki::KeysArgs),
+}
+
 /// The vehicle side's poll period [ms]: 1 ms of mean delay for 500 wake-ups a second of a process
 /// at nice 10 (1.8-2.5 % of a core with the sends, measured in docs/GROUND.md).
 pub const DEFAULT_POLL_MS: u64 = 2;
@@ -133,10 +180,12 @@ pub const DEFAULT_POLL_MS: u64 = 2;
 impl LinkArgs {
     /// The command line that parses back into these options (the launcher starts it with it).
     pub fn to_args(&self) -> Vec<std::ffi::OsString> {
-        let Self { common, side, zenoh, poll_ms } = self;
+        let Self { command, common, side, zenoh, poll_ms } = self;
+        // The launcher starts the link process, never `keys`.
+        debug_assert!(command.is_none(), "to_args of `rlilc link keys`");
         let mut args = Argv::of::<Self>()
             .common(common)
-            .value("side", Some(side.name()))
+            .value("side", side.map(Side::name))
             .value("poll_ms", Some(poll_ms.to_string()))
             .into_args();
         args.extend(zenoh.to_args());
@@ -153,12 +202,19 @@ impl LinkArgs {
 
 /// Entry point: maps failures to exit codes.
 pub fn main(args: LinkArgs) -> ExitCode {
+    if let Some(LinkCommand::Keys(keys)) = &args.command {
+        return make_keys(keys);
+    }
+    let Some(side) = args.side else {
+        log_line!("[link] error: give --side vehicle|ground (or `rlilc link keys DIR`)");
+        return ExitCode::from(EXIT_USAGE);
+    };
     rlilc_contract::supervise::yield_to_the_loop();
     let (scenario, endpoint) = match args.common.start_process("link", &[]) {
         Ok(v) => v,
         Err(code) => return code,
     };
-    let setup = args.poll().and_then(|poll| Ok((poll, config::zenoh_config(&args.zenoh)?)));
+    let setup = args.poll().and_then(|poll| Ok((poll, config::zenoh_config(&args.zenoh, side)?)));
     let (poll, zenoh_config) = match setup {
         Ok(v) => v,
         Err(e) => {
@@ -173,7 +229,10 @@ pub fn main(args: LinkArgs) -> ExitCode {
             return ExitCode::from(EXIT_USAGE);
         }
     };
-    let result = match args.side {
+    if args.zenoh.insecure_plain_tcp {
+        log_line!("[link] {}", security::PLAIN_TCP_WARNING);
+    }
+    let result = match side {
         Side::Vehicle => vehicle::run(&endpoints, zenoh_config, poll),
         Side::Ground => ground::run(&endpoints, zenoh_config, poll),
     };
@@ -186,11 +245,40 @@ pub fn main(args: LinkArgs) -> ExitCode {
     }
 }
 
+/// `rlilc link keys`: says what was written where, and which files go to which host.
+fn make_keys(args: &pki::KeysArgs) -> ExitCode {
+    match pki::make_keys(&args.dir, args.force) {
+        Ok(_) => {
+            let dir = args.dir.display();
+            log_line!(
+                "[link] keys made in {dir} (mode 0600; valid {} days): a new authority (ca.pem; its own key is not \
+                 kept) and a pair each for the vehicle (vehicle.pem, vehicle.key) and the ground station (ground.pem, \
+                 ground.key). Copy ca.pem and vehicle.* to the vehicle, ca.pem and ground.* to the ground station, \
+                 into the directory their launches read (--link-keys, default {}).",
+                pki::VALID_DAYS,
+                pki::DEFAULT_DIR
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e @ pki::KeysError::Exists(_)) => {
+            log_line!("[link] error: {e}");
+            ExitCode::from(EXIT_USAGE)
+        }
+        Err(e) => {
+            log_line!("[link] error: {e}");
+            ExitCode::from(EXIT_FAILURE)
+        }
+    }
+}
+
 /// Opens the Zenoh session, naming what to check when it fails.
 fn open_session(config: zenoh::Config) -> Result<zenoh::Session> {
     use zenoh::Wait;
     zenoh::open(config).wait().map_err(|e| {
-        anyhow::anyhow!("open the Zenoh session: {e} (is a --zenoh-listen endpoint already taken?)")
+        anyhow::anyhow!(
+            "open the Zenoh session: {e} (is a --zenoh-listen endpoint already taken? are the --link-keys files \
+             PEM certificates and keys of `rlilc link keys`?)"
+        )
     })
 }
 
@@ -260,7 +348,16 @@ mod tests {
     #[test]
     fn the_launchers_command_line_parses_back() {
         rlilc_contract::cli::assert_parses_back::<LinkArgs>(
-            &["--side", "ground", "--zenoh-connect", "tcp/127.0.0.1:7447", "--poll-ms", "5"],
+            &[
+                "--side",
+                "ground",
+                "--zenoh-connect",
+                "tls/127.0.0.1:7447",
+                "--poll-ms",
+                "5",
+                "--link-keys",
+                "k",
+            ],
             LinkArgs::to_args,
         );
         rlilc_contract::cli::assert_parses_back::<LinkArgs>(
@@ -272,8 +369,24 @@ mod tests {
                 "--zenoh-listen",
                 "tcp/0.0.0.0:7447",
                 "--zenoh-scouting",
+                "--insecure-plain-tcp",
             ],
             LinkArgs::to_args,
         );
+    }
+
+    #[test]
+    fn keys_is_a_command_of_its_own_and_the_link_needs_a_side() {
+        use super::{LinkCommand, pki::KeysArgs};
+        use clap::Parser;
+        let keys = LinkArgs::try_parse_from(["x", "keys", "/tmp/k", "--force"]).unwrap();
+        assert_eq!(keys.command, Some(LinkCommand::Keys(KeysArgs { dir: "/tmp/k".into(), force: true })));
+        let default = LinkArgs::try_parse_from(["x", "keys"]).unwrap();
+        assert_eq!(
+            default.command,
+            Some(LinkCommand::Keys(KeysArgs { dir: "link-keys".into(), force: false }))
+        );
+        let err = LinkArgs::try_parse_from(["x", "--poll-ms", "5"]).unwrap_err();
+        assert!(err.to_string().contains("--side"), "{err}");
     }
 }

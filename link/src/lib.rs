@@ -231,6 +231,13 @@ pub fn main(args: LinkArgs) -> ExitCode {
     };
     if args.zenoh.insecure_plain_tcp {
         log_line!("[link] {}", security::PLAIN_TCP_WARNING);
+    } else {
+        log_line!(
+            "[link] {} side: mutual TLS; only the certificate named {} of the link's authority is let in, and only for \
+             its part (access control, default deny)",
+            side.name(),
+            pki::common_name(side.other())
+        );
     }
     let result = match side {
         Side::Vehicle => vehicle::run(&endpoints, zenoh_config, poll),

@@ -4,7 +4,8 @@
 //! exchange between two processes, over iceoryx2 with each waiting strategy, a Unix domain
 //! socket, UDP on loopback and a raw shared-memory floor, at 100 Hz and back to back, in one run.
 //! `rlilc bench lag` ([`lag`]) shows feedback lag against the learned feedforward, with and
-//! without added delay in the command path. `rlilc bench soak` ([`soak`]) runs the realtime
+//! without added delay in the command path. `rlilc bench link` ([`ground`]) flies a vehicle and
+//! its ground station over the ground link, plain TCP against mutual TLS. `rlilc bench soak` ([`soak`]) runs the realtime
 //! pipeline for minutes and judges it against the realtime goals. `docs/BENCHMARKS.md` explains
 //! how to read them.
 //!
@@ -15,6 +16,7 @@
 pub mod attribution;
 pub mod figures;
 pub mod floor;
+pub mod ground;
 pub mod lag;
 pub mod latency;
 pub mod link;
@@ -62,6 +64,17 @@ pub enum BenchAction {
     /// the others: on a VM, where the tail comes from. Exit codes: 0 the soak ran (goals missed
     /// are reported, not an error); 1 the launch failed; 2 bad command line.
     Soak(soak::SoakArgs),
+    /// The ground link's cost: a vehicle and its ground station on loopback, over plain TCP and
+    /// over mutual TLS, alternating, in one run.
+    ///
+    /// Each row is `rlilc launch --side vehicle` and `--side ground` (realtime, --no-learner, one
+    /// iteration of a --seconds trajectory, the recorder on the ground), each in its own domain.
+    /// Prints each row's states at the ground, losses, state age on arrival, time on the wire and
+    /// each side's link CPU, then the goals: TLS at most 10 % more link CPU per side and at most
+    /// 1 ms more median age than TCP (medians over the rounds). Needs a binary built with the
+    /// `link` feature. Exit codes: 0 measured (goals missed are reported, not an error); 1 a row
+    /// failed; 2 bad command line.
+    Link(ground::LinkBenchArgs),
     /// The peer process of `bench latency` (started by it, one per row).
     #[command(hide = true)]
     LatencyPeer(peer::PeerArgs),
@@ -74,6 +87,7 @@ pub fn run(action: BenchAction) -> ExitCode {
         BenchAction::LatencyPeer(args) => peer::main(args),
         BenchAction::Lag(args) => lag::main(&args),
         BenchAction::Soak(args) => soak::main(&args),
+        BenchAction::Link(args) => ground::main(&args),
     }
 }
 

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The ground-station link measured between two hosts' worth of isolation on one machine: a
 # vehicle launch and its ground station in two network namespaces joined by a veth pair (root,
-# iproute2), each in its own iceoryx2 domain, over Zenoh on TCP. Optionally the link is cut in
+# iproute2), each in its own iceoryx2 domain, over Zenoh. Optionally the link is cut in
 # the middle of the flight by taking the veth down: a silent cut (no TCP reset), which only the
 # Zenoh lease notices. Prints what each side said of the link, the ground recorder's gaps and
-# the vehicle's deadline misses.
+# the vehicle's deadline misses. The link is mutual TLS with keys made for the run; LINK=tcp
+# measures plain TCP (--insecure-plain-tcp) instead.
 #
 #   scripts/ground-link.sh [ITERATIONS] [CUT_AT_S CUT_FOR_S] [-- NETEM...]
 #   scripts/ground-link.sh 1                    # one 60 s iteration, link up throughout
@@ -19,7 +20,7 @@ cut_at=${2:-0}
 cut_for=${3:-0}
 netem=()
 if [ "${4:-}" = "--" ]; then netem=("${@:5}"); fi
-cargo build --release --locked --quiet
+cargo build --release --locked --quiet --features link
 target_dir=${CARGO_TARGET_DIR:-target}
 case "$target_dir" in /*) ;; *) target_dir="$(pwd)/$target_dir" ;; esac
 rlilc="$target_dir/release/rlilc"
@@ -44,14 +45,21 @@ ip -n rlilc-vehicle link set rlilc-veh up
 ip -n rlilc-ground link set rlilc-gnd up
 if [ ${#netem[@]} -gt 0 ]; then ip netns exec rlilc-vehicle tc qdisc add dev rlilc-veh root netem "${netem[@]}"; fi
 
+link=${LINK:-tls}
 common=(--clock realtime --no-learner --iterations "$iterations")
+if [ "$link" = tcp ]; then
+  common+=(--insecure-plain-tcp)
+else
+  "$rlilc" link keys "$out/link-keys"
+  common+=(--link-keys "$out/link-keys")
+fi
 ip netns exec rlilc-vehicle "$rlilc" launch --side vehicle --domain glv_ --run-dir "$out/vehicle" \
-  --zenoh-listen tcp/10.77.0.1:7447 --summary-json "$out/vehicle.json" "${common[@]}" \
+  --zenoh-listen "$link/10.77.0.1:7447" --summary-json "$out/vehicle.json" "${common[@]}" \
   > "$out/vehicle.out" 2> "$out/vehicle.log" &
 vehicle=$!
 sleep 1
 ip netns exec rlilc-ground "$rlilc" launch --side ground --domain glg_ --run-dir "$out/ground" \
-  --zenoh-connect tcp/10.77.0.1:7447 --summary-json "$out/ground.json" "${common[@]}" \
+  --zenoh-connect "$link/10.77.0.1:7447" --summary-json "$out/ground.json" "${common[@]}" \
   > "$out/ground.out" 2> "$out/ground.log" &
 ground=$!
 if [ "$cut_for" != 0 ]; then

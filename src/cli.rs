@@ -117,7 +117,9 @@ pub enum Command {
     /// controller; `--side ground` publishes them into its own domain under the same names, so
     /// recorder, learner and live view run there unchanged, and serves the gains service there.
     /// Each side names a lost link within the Zenoh lease (1 s) and counts what it missed.
-    /// docs/GROUND.md. Exit codes: 0 stopped by a signal; 1 the session failed; 2 bad arguments,
+    /// The link is mutual TLS with the keys that `rlilc link keys` makes, and each side lets only
+    /// the other side's certificate do its part (Zenoh access control, default deny); plain TCP
+    /// only with --insecure-plain-tcp. docs/GROUND.md. Exit codes: 0 stopped by a signal; 1 the session failed; 2 bad arguments,
     /// or a build without the `link` cargo feature (`cargo build --release --features link`).
     Link(crate::integrations::LinkArgs),
     /// Summarise a recording: a table, and plots as PNG and SVG.

@@ -173,7 +173,8 @@ pub struct LaunchArgs {
     /// (docs/GROUND.md): `vehicle` runs the plants and controllers and sends their streams;
     /// `ground` runs the recorder, the learner (its gains deployed across the link, acknowledged
     /// by the vehicle's controller) and the live view, and ends when the vehicle's run does.
-    /// Realtime clock only. Give both sides the same scenario and learner options. Needs the
+    /// Realtime clock only. Give both sides the same scenario and learner options. The link is
+    /// mutual TLS with the keys of `rlilc link keys` (--link-keys, default link-keys/). Needs the
     /// `link` feature (`cargo build --release --features link`).
     #[arg(long, value_enum, value_name = "SIDE")]
     pub side: Option<Side>,

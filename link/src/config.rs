@@ -70,11 +70,10 @@ pub fn zenoh_config(args: &ZenohArgs, side: Side) -> Result<Config, String> {
             format!(
                 "Zenoh endpoint {other:?}: --insecure-plain-tcp speaks plain TCP only, e.g. tcp/192.168.1.10:7447"
             )
-        } else if other.starts_with("tcp/") {
+        } else if let Some(address) = other.strip_prefix("tcp/") {
             format!(
-                "Zenoh endpoint {other:?}: plain TCP is neither encrypted nor authenticated; give tls/{} (the \
-                 default, with the keys of `rlilc link keys`), or add --insecure-plain-tcp to accept that",
-                &other[4..]
+                "Zenoh endpoint {other:?}: plain TCP is neither encrypted nor authenticated; give tls/{address} \
+                 (the default, with the keys of `rlilc link keys`), or add --insecure-plain-tcp to accept that"
             )
         } else {
             format!(

@@ -35,11 +35,6 @@ impl Pair {
         Self { sandbox, ground_domain, scenario }
     }
 
-    /// The keys' directory (`rlilc link keys`'s default, in the sandbox).
-    fn keys(&self) -> std::path::PathBuf {
-        self.sandbox.dir.join("link-keys")
-    }
-
     fn vehicle(&self, listen: &str, args: &[&str]) -> Running {
         let run_dir = self.sandbox.dir.join("vehicle");
         let mut all = vec!["--side", "vehicle", "--scenario", &self.scenario, "--zenoh-listen", listen];
@@ -378,7 +373,8 @@ mod stranger {
             Command::new(rlilc()).args(["link", "keys", "other-authority"]).current_dir(&pair.sandbox.dir),
         );
         assert!(other.status.success(), "{}", String::from_utf8_lossy(&other.stderr));
-        let (keys, foreign) = (pair.keys(), pair.sandbox.dir.join("other-authority"));
+        // `rlilc link keys`'s default directory, in the sandbox, and the other authority's.
+        let (keys, foreign) = (pair.sandbox.dir.join("link-keys"), pair.sandbox.dir.join("other-authority"));
         let (vehicle_port, ground_port) = (free_port(), free_port());
         let (at_vehicle, at_ground) =
             (format!("127.0.0.1:{vehicle_port}"), format!("127.0.0.1:{ground_port}"));

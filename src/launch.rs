@@ -653,6 +653,11 @@ fn supervise(
             .to_args(),
         );
         (plant_program.cpu, controller_program.cpu) = args.pin.loop_cpus(k, cpus);
+        // Each vehicle's own key: its plant obeys resets from its own controller only.
+        let key = rlilc_contract::commander::CommanderKey::generate()?;
+        for program in [&mut plant_program, &mut controller_program] {
+            program.env.push((rlilc_contract::commander::KEY_ENV.into(), key.env_value().into()));
+        }
         vehicle_programs.push((plant_program, controller_program));
     }
     let learner_program = subcommand(
@@ -1063,6 +1068,16 @@ impl Supervisor<'_> {
         }
         self.drain()?;
         let mut failed = end == End::Failed || self.recorder_lost || self.live_lost || self.link_lost;
+        if let Some(bids) = self.bids_to_command() {
+            // The flight may look normal (the plant refused them), but someone tried to take the
+            // vehicle over: never a completed run.
+            log_line!("[launch] {bids}");
+            self.why_failed = Some(match self.why_failed.take() {
+                Some(why) => format!("{why}; {bids}"),
+                None => bids,
+            });
+            failed = true;
+        }
         for r in self.children.iter().filter(|r| !already_ended.contains(&r.child.pid)) {
             if let Some(exit) = r.child.exit
                 && !exit.success()
@@ -1107,6 +1122,35 @@ impl Supervisor<'_> {
             _ if failed => Outcome::ChildFailed(summaries),
             _ => Outcome::Completed(summaries),
         })
+    }
+
+    /// What other processes sent to command a plant, as its newest loop statistics count them:
+    /// reset requests it refused and commands it ignored, with the services they came on.
+    fn bids_to_command(&self) -> Option<String> {
+        let bids: Vec<String> = self
+            .members
+            .iter()
+            .filter_map(|m| {
+                let s = m.inbox.last_stats.as_ref()?;
+                let mut what = Vec::new();
+                if s.refused_resets > 0 {
+                    what.push(format!(
+                        "refused {} reset request(s) on {} (without the launch's commander key)",
+                        s.refused_resets,
+                        m.endpoint.service_name("reset")
+                    ));
+                }
+                if s.foreign_commands > 0 {
+                    what.push(format!(
+                        "ignored {} command(s) on {} from another publisher than its controller's",
+                        s.foreign_commands,
+                        m.endpoint.service_name("command")
+                    ));
+                }
+                (!what.is_empty()).then(|| format!("the plant{} {}", m.label, what.join(" and ")))
+            })
+            .collect();
+        (!bids.is_empty()).then(|| format!("another process tried to command the vehicle: {}", bids.join("; ")))
     }
 
     /// The summary of vehicle `k`: its plant and controller, and (alone) the shared processes.

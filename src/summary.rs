@@ -115,6 +115,9 @@ pub struct Summary {
     pub rejected_commands: u64,
     /// Commands from a publisher other than the commander, ignored.
     pub foreign_commands: u64,
+    /// Reset requests the plant refused (without the launch's commander key, or from another
+    /// client than the bound one).
+    pub refused_resets: u32,
     /// Rotor clip events.
     pub saturations: u64,
     /// Launch to end [s].
@@ -271,6 +274,7 @@ impl Summary {
             failsafe_entries: s.failsafe_entries,
             rejected_commands: s.rejected_commands,
             foreign_commands: s.foreign_commands,
+            refused_resets: s.refused_resets,
             saturations: s.saturation_count,
             wall_time_s,
             host_steal: None,
@@ -449,11 +453,17 @@ impl Summary {
                 us(j.max)
             );
         }
-        if self.failsafe_entries + self.rejected_commands + self.foreign_commands > 0 {
+        if self.failsafe_entries + self.rejected_commands + self.foreign_commands > 0 || self.refused_resets > 0 {
             let _ = writeln!(
                 out,
-                "  plant: {} failsafe entries, {} rejected commands, {} foreign commands ignored",
-                self.failsafe_entries, self.rejected_commands, self.foreign_commands
+                "  plant: {} failsafe entries, {} rejected commands, {} foreign commands ignored{}",
+                self.failsafe_entries,
+                self.rejected_commands,
+                self.foreign_commands,
+                match self.refused_resets {
+                    0 => String::new(),
+                    n => format!(", {n} reset requests refused"),
+                }
             );
         }
         if let Some(steal) = &self.host_steal {

@@ -6,6 +6,10 @@ docs/PLANT_CONTRACT.md asks of any plant, as plant/src/process.rs does for the R
 - owns the clock: `realtime` ticks on absolute 100 Hz deadlines and holds the newest valid
   command (zero-order hold); `lockstep` publishes one state per command;
 - serves the reset handshake, idles before the first reset and after the end of the run;
+- carries out a reset only with the launch's commander key (RLILC_COMMANDER_KEY in its
+  environment), or, started without one, only from the client that reset it first this run
+  (until the run ends, or until that client is gone: seen when the requester is the service's
+  only client); refuses (accepted = 0) and counts every other;
 - flies its failsafe (level, hover thrust) after `timing.stale_command_periods` periods without
   a valid command (NaN/inf commands are refused and count as missing; lockstep waits
   `timing.lockstep_timeout_s` for a command that never comes), flags it, and releases it when
@@ -19,6 +23,7 @@ arguments every plant gets: --scenario FILE --domain NAME --vehicle ID.
 
 import argparse
 import ctypes
+import hmac
 import math
 import os
 import signal
@@ -196,7 +201,7 @@ ANSWER_NONE, ANSWER_VALID, ANSWER_REJECTED = 0, 1, 2
 
 
 class Plant:
-    def __init__(self, scenario: dict, vehicle: str, domain: str):
+    def __init__(self, scenario: dict, vehicle: str, domain: str, key):
         self.timing = scenario["timing"]
         self.pid = scenario["pid"]
         self.clock = self.timing["clock"]
@@ -215,6 +220,7 @@ class Plant:
         )
         ports = Services(self.node, vehicle).ports
         self.command_sub = ports["command"].subscriber_builder().buffer_size(wire.Qos.SHALLOW_BUFFER).create()
+        self.reset_service = ports["reset"]
         self.reset_server = ports["reset"].server_builder().create()
         self.stats_pub = ports["loop_stats"].publisher_builder().create()
         self.progress_sub = ports["recorder_progress"].subscriber_builder().buffer_size(wire.Qos.SHALLOW_BUFFER).create()
@@ -238,6 +244,10 @@ class Plant:
         self.commander = None
         self.foreign_commands = 0
         self.foreign_since_publish = False
+        # Who may reset: requests carrying the launch's key, or without one the bound client.
+        self.key = key
+        self.bound_client = None
+        self.refused_resets = 0
         self.stale_periods = 0
         self.latency = {k: Percentiles() for k in ("loop", "p2c", "compute", "c2p")}
         self.jitter = Percentiles()
@@ -285,6 +295,7 @@ class Plant:
             foreign_commands=self.foreign_commands,
             saturation_count=self.sim.saturation_count,
             end_of_run=int(end_of_run),
+            refused_resets=self.refused_resets,
         )
 
     def pace_recorder(self, seq: int) -> None:
@@ -394,10 +405,24 @@ class Plant:
         acted = False
         while (active := self.reset_server.receive()) is not None:
             request = copy_of_request(active)
+            client = active.origin().value
+            refusal = self.admit_reset(request, client)
+            if refusal is not None:
+                self.refused_resets += 1
+                if power_of_ten(self.refused_resets):
+                    named = (request.commander[0] << 64) | request.commander[1]
+                    log(
+                        f"[plant] REFUSED reset request {self.refused_resets} from client {client:x} "
+                        f"(naming publisher {named:x} as commander): {refusal}; the commander stays"
+                    )
+                active.send_copy(wire.ResetResponse())
+                active.delete()
+                continue
             self.commander = (request.commander[0] << 64) | request.commander[1]
             self.stats_pub.send_copy(self.stats(request.end_of_run != 0))
             if request.end_of_run != 0:
                 self.mode = IDLE
+                self.bound_client = None  # the next run may be another client's
                 log(f"[plant] end of run after iteration {self.sim.iteration}; idle")
             else:
                 # The noise the commander asks for: the run's own, or a learner's evaluation's.
@@ -419,12 +444,32 @@ class Plant:
             self.publish()
         return acted
 
+    def admit_reset(self, request: wire.ResetRequest, client: int):
+        """None when the request may be carried out, else why not (see the module's doc)."""
+        if self.key is not None:
+            carried = request.key[0].to_bytes(8, "big") + request.key[1].to_bytes(8, "big")
+            wanted = self.key[0].to_bytes(8, "big") + self.key[1].to_bytes(8, "big")
+            # Every byte compared whatever the first difference: the time says nothing of a guess.
+            return None if hmac.compare_digest(carried, wanted) else "it does not carry the launch's commander key"
+        # Without a key: the first client of the run is bound. The bindings cannot list the
+        # clients, only count them: the bound one is gone when the requester is the only one.
+        if (
+            self.bound_client is not None
+            and self.bound_client != client
+            and self.reset_service.dynamic_config.number_of_clients > 1
+        ):
+            return f"the plant is bound to client {self.bound_client:x}, the first to reset it this run"
+        self.bound_client = client
+        return None
+
     # -- the loop --------------------------------------------------------------------------
 
     def run(self) -> None:
         log(
             f"[plant] up (Python): {self.clock} clock, waiting with {self.timing['plant_wait']}, "
-            f"services {self.services_text}"
+            f"services {self.services_text}; "
+            + ("resets only with the launch's commander key" if self.key is not None
+               else "no commander key: the first client to reset it is the only one until the run ends")
         )
         lead_ns = int(self.timing["tick_spin_us"]) * 1000
         lockstep_timeout_ns = int(float(self.timing["lockstep_timeout_s"]) * 1e9)
@@ -478,6 +523,32 @@ class Plant:
             self.publish()
         self.stats_pub.send_copy(self.stats(False))
         log(f"[plant] stopping on {STOP['signal']}")
+
+
+KEY_ENV = "RLILC_COMMANDER_KEY"
+
+
+def commander_key_from_env():
+    """The launch's commander key as (high, low), or None when the variable is not set. A value
+    that is not 32 hexadecimal digits of a non-zero key is an error, named without the value."""
+    text = os.environ.get(KEY_ENV)
+    if text is None:
+        return None
+    if len(text) != 32:
+        raise ValueError(f"{KEY_ENV} must be 32 hexadecimal digits, a 128-bit key that is not zero; it holds {len(text)} characters")
+    if not all(c in "0123456789abcdefABCDEF" for c in text):
+        raise ValueError(f"{KEY_ENV} must be 32 hexadecimal digits; it holds a character that is not a hexadecimal digit")
+    key = (int(text[:16], 16), int(text[16:], 16))
+    if key == (0, 0):
+        raise ValueError(f"{KEY_ENV} must not be zero, which is no key")
+    return key
+
+
+def power_of_ten(n: int) -> bool:
+    """1, 10, 100, ...: the refusal counts worth a log line."""
+    while n >= 10 and n % 10 == 0:
+        n //= 10
+    return n == 1
 
 
 def copy_of_request(active) -> wire.ResetRequest:
@@ -545,6 +616,7 @@ def main(argv=None) -> int:
 
     try:
         scenario = load_scenario(args)
+        key = commander_key_from_env()
     except (OSError, ValueError, KeyError, tomllib.TOMLDecodeError) as e:
         log(f"[plant] error: {e}")
         return EXIT_USAGE
@@ -553,7 +625,7 @@ def main(argv=None) -> int:
     tighten_timer_slack()
     iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
     try:
-        Plant(scenario, args.vehicle, args.domain).run()
+        Plant(scenario, args.vehicle, args.domain, key).run()
     except Exception as e:  # a failure at run time: name it and where, exit 1
         where = traceback.extract_tb(e.__traceback__)[-1]
         log(f"[plant] error: {e!r} (rlilc_plant.py line {where.lineno}, in {where.name})")

@@ -143,12 +143,13 @@ class ResetRequest(ctypes.Structure):
         ("noise_seed", ctypes.c_uint64),  # a simulated plant draws the noise of (noise_seed, noise_iteration) in the next iteration; a real vehicle ignores it
         ("noise_iteration", ctypes.c_uint32),  # see noise_seed
         ("reserved", ctypes.c_uint32),  # padding, 0
+        ("key", ctypes.c_uint64 * 2),  # the launch's commander key (high and low halves; 0 and 0: none): a plant started with a key refuses a request without it
     ]
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "rlilc::ResetRequest.v3"
+        return "rlilc::ResetRequest.v4"
 
 
 class ResetResponse(ctypes.Structure):
@@ -156,7 +157,7 @@ class ResetResponse(ctypes.Structure):
 
     _fields_ = [
         ("iteration", ctypes.c_uint32),  # the iteration the plant now flies
-        ("accepted", ctypes.c_uint32),  # 1 when the request was carried out
+        ("accepted", ctypes.c_uint32),  # 1 when the request was carried out; 0: refused (no or a wrong commander key, or not the bound client), the rest 0
         ("first_state_seq", ctypes.c_uint64),  # seq the first state of the new iteration carries
         ("state_publisher", ctypes.c_uint64 * 2),  # iceoryx2 id (u128, high and low halves) of the plant's state publisher: the only one the controller listens to
     ]
@@ -185,13 +186,13 @@ class LoopStats(ctypes.Structure):
         ("foreign_commands", ctypes.c_uint64),  # commands ignored: from a publisher other than the commander of the last reset
         ("saturation_count", ctypes.c_uint64),  # rotor-force clip events
         ("end_of_run", ctypes.c_uint32),  # 1 for the final report of the run
-        ("reserved", ctypes.c_uint32),  # padding, 0
+        ("refused_resets", ctypes.c_uint32),  # reset requests refused: without the launch's commander key, or from another client than the bound one
     ]
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "rlilc::LoopStats.v2"
+        return "rlilc::LoopStats.v3"
 
 
 class IterationReport(ctypes.Structure):
@@ -343,9 +344,9 @@ LAYOUT = {
     "LatencyPercentiles": (48, 8, {"count": 0, "p50": 8, "p90": 16, "p99": 24, "p999": 32, "max": 40}),
     "State": (232, 8, {"seq": 0, "iteration": 8, "sample": 12, "published_ns": 16, "time_s": 24, "measured_position_m": 32, "measured_velocity_m_s": 56, "true_position_m": 80, "true_velocity_m_s": 104, "attitude_rad": 128, "attitude_rate_rad_s": 152, "rotor_force_n": 176, "applied_command_seq": 208, "saturation_count": 216, "stale_periods": 224, "flags": 228}),
     "Command": (136, 8, {"seq": 0, "state_seq": 8, "state_published_ns": 16, "received_ns": 24, "published_ns": 32, "iteration": 40, "sample": 44, "inputs": 48, "feedback": 80, "feedforward": 104, "method": 128, "flags": 132}),
-    "ResetRequest": (40, 8, {"next_iteration": 0, "end_of_run": 4, "commander": 8, "noise_seed": 24, "noise_iteration": 32, "reserved": 36}),
+    "ResetRequest": (56, 8, {"next_iteration": 0, "end_of_run": 4, "commander": 8, "noise_seed": 24, "noise_iteration": 32, "reserved": 36, "key": 40}),
     "ResetResponse": (32, 8, {"iteration": 0, "accepted": 4, "first_state_seq": 8, "state_publisher": 16}),
-    "LoopStats": (304, 8, {"iteration": 0, "realtime": 4, "loop_latency": 8, "plant_to_controller": 56, "controller_compute": 104, "controller_to_plant": 152, "period_jitter": 200, "deadline_misses": 248, "missed_ticks": 256, "failsafe_entries": 264, "rejected_commands": 272, "foreign_commands": 280, "saturation_count": 288, "end_of_run": 296, "reserved": 300}),
+    "LoopStats": (304, 8, {"iteration": 0, "realtime": 4, "loop_latency": 8, "plant_to_controller": 56, "controller_compute": 104, "controller_to_plant": 152, "period_jitter": 200, "deadline_misses": 248, "missed_ticks": 256, "failsafe_entries": 264, "rejected_commands": 272, "foreign_commands": 280, "saturation_count": 288, "end_of_run": 296, "refused_resets": 300}),
     "IterationReport": (160, 8, {"iteration": 0, "method": 4, "kp": 8, "kd": 16, "total_error_m_s": 24, "axis_error_m_s": 32, "rms_m": 56, "max_error_m": 64, "settling_time_s": 72, "time_above_fraction": 80, "lag_ls_s": 88, "lag_xcorr_s": 96, "chattering": 104, "samples": 136, "diverged": 140, "feedforward_active": 144, "end_of_run": 148, "wall_ns": 152}),
     "GainsRequest": (32, 8, {"kp": 0, "kd": 8, "reset_feedforward": 16, "evaluation_noise": 20, "noise_seed": 24}),
     "GainsResponse": (32, 8, {"accepted": 0, "applies_from_iteration": 4, "refusal": 8, "reserved": 12, "kp": 16, "kd": 24}),

@@ -222,10 +222,11 @@ wire_layout!(ResetRequest, "Controller -> plant: start another iteration from th
     noise_seed: "a simulated plant draws the noise of (noise_seed, noise_iteration) in the next iteration; a real vehicle ignores it",
     noise_iteration: "see noise_seed",
     reserved: "padding, 0",
+    key: "the launch's commander key (high and low halves; 0 and 0: none): a plant started with a key refuses a request without it",
 });
 wire_layout!(ResetResponse, "Plant -> controller: answer to a reset request" {
     iteration: "the iteration the plant now flies",
-    accepted: "1 when the request was carried out",
+    accepted: "1 when the request was carried out; 0: refused (no or a wrong commander key, or not the bound client), the rest 0",
     first_state_seq: "seq the first state of the new iteration carries",
     state_publisher: "iceoryx2 id (u128, high and low halves) of the plant's state publisher: the only one the controller listens to",
 });
@@ -252,7 +253,7 @@ wire_layout!(LoopStats, "Plant -> all: loop timing since the plant started, at e
     foreign_commands: "commands ignored: from a publisher other than the commander of the last reset",
     saturation_count: "rotor-force clip events",
     end_of_run: "1 for the final report of the run",
-    reserved: "padding, 0",
+    refused_resets: "reset requests refused: without the launch's commander key, or from another client than the bound one",
 });
 wire_layout!(IterationReport, "Controller -> all: the metrics of one finished iteration, from ground truth" {
     iteration: "iteration index (0: zero feedforward)",

@@ -14,6 +14,7 @@
 //!   the one escape of control characters for a file's strings on a terminal.
 //! - [`limits`]: the bound past which an input is refused rather than clipped (the plant's
 //!   commands, a state file's feedforward).
+//! - [`commander`]: the launch's commander key, without which a launched plant refuses a reset.
 //! - [`checksum`]: scenario fingerprints and file checksums for the state files.
 //! - [`gaps`]: sequence checking; every lost sample is counted (recorder, ground link).
 //!
@@ -29,6 +30,7 @@
 pub mod checksum;
 pub mod cli;
 pub mod clock;
+pub mod commander;
 pub mod config;
 pub mod gains_file;
 pub mod gaps;

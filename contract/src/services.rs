@@ -133,6 +133,18 @@ impl<Req: Payload, Res: Payload> Rpc<Req, Res> {
     pub fn servers(&self) -> usize {
         self.factory.dynamic_config().number_of_servers()
     }
+
+    /// True while the client with this id ([`ActiveRequest::origin`]'s value) is connected
+    /// (a process that exits removes its ports; one killed is swept by the next node created in
+    /// the domain).
+    pub fn has_client(&self, id: u128) -> bool {
+        let mut found = false;
+        self.factory.dynamic_config().list_clients(|client| {
+            found = client.client_id.value() == id;
+            if found { CallbackProgression::Stop } else { CallbackProgression::Continue }
+        });
+        found
+    }
 }
 
 /// An event service (wake-ups), opened with the contract's QoS.

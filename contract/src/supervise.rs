@@ -87,6 +87,9 @@ pub struct Program {
     /// Give the child a pipe as stdout, for [`Child::take_stdout`] (otherwise it shares this
     /// process's stdout).
     pub pipe_stdout: bool,
+    /// Variables added to the environment the child inherits (the commander key: only the
+    /// owner can read a process's environment, anyone its command line).
+    pub env: Vec<(OsString, OsString)>,
 }
 
 /// Puts every thread of process `pid` at `SCHED_FIFO` `priority`, if the system allows it (root,
@@ -223,6 +226,7 @@ impl Child {
     pub fn spawn(role: &'static str, program: &Program) -> Result<Self, SpawnError> {
         let mut command = Command::new(&program.exe);
         command.args(&program.args);
+        command.envs(program.env.iter().map(|(k, v)| (k, v)));
         if program.pipe_stdout {
             command.stdout(Stdio::piped());
         }

@@ -230,7 +230,7 @@ pub fn port_id_of(halves: [u64; 2]) -> u128 {
 /// or end the run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("rlilc::ResetRequest.v3")]
+#[type_name("rlilc::ResetRequest.v4")]
 pub struct ResetRequest {
     /// Iteration the plant shall fly next (ignored when `end_of_run` is set).
     pub next_iteration: u32,
@@ -248,6 +248,9 @@ pub struct ResetRequest {
     pub noise_iteration: u32,
     /// Padding, always 0.
     pub reserved: u32,
+    /// The launch's commander key ([`crate::commander`]), high half first; `[0, 0]` from a
+    /// requester that has none. A plant that has a key refuses a request without it.
+    pub key: [u64; 2],
 }
 
 impl ResetRequest {
@@ -260,7 +263,13 @@ impl ResetRequest {
             noise_seed: noise.seed,
             noise_iteration: noise.iteration,
             reserved: 0,
+            key: [0, 0],
         }
+    }
+
+    /// The same request carrying `key` (none: `[0, 0]`).
+    pub fn with_key(self, key: Option<crate::commander::CommanderKey>) -> Self {
+        Self { key: key.map_or([0, 0], |k| k.halves()), ..self }
     }
 
     /// End the run.
@@ -281,7 +290,9 @@ impl ResetRequest {
 pub struct ResetResponse {
     /// The iteration the plant now flies.
     pub iteration: u32,
-    /// 1 when the request was carried out.
+    /// 1 when the request was carried out; 0 when it was refused (it came without the launch's
+    /// commander key, or from another client than the one the plant is bound to), and then the
+    /// other fields are 0.
     pub accepted: u32,
     /// Sequence number the plant's first state of the new iteration will carry.
     pub first_state_seq: u64,
@@ -328,7 +339,7 @@ impl LatencyPercentiles {
 /// iteration boundary and at the end of the run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
 #[repr(C)]
-#[type_name("rlilc::LoopStats.v2")]
+#[type_name("rlilc::LoopStats.v3")]
 pub struct LoopStats {
     /// Iteration that just ended.
     pub iteration: u32,
@@ -361,8 +372,10 @@ pub struct LoopStats {
     pub saturation_count: u64,
     /// 1 when this is the final report of the run.
     pub end_of_run: u32,
-    /// Padding, always 0.
-    pub reserved: u32,
+    /// Reset requests refused since the plant started: without the launch's commander key, or
+    /// from another client than the one the plant is bound to. Each is a bid to take the
+    /// vehicle over.
+    pub refused_resets: u32,
 }
 
 /// Number of axes whose error is reported separately (x, y, z).

@@ -11,6 +11,7 @@ use crate::sequencer::{Phase, Sequencer, StateAction};
 use anyhow::{Context, Result};
 use rlilc_contract::cli::{Argv, EXIT_FAILURE, EXIT_USAGE, Override, ProcessArgs};
 use rlilc_contract::clock::now_ns;
+use rlilc_contract::commander::{CommanderKey, KEY_ENV};
 use rlilc_contract::config::Scenario;
 use rlilc_contract::log_line;
 use rlilc_contract::services::{self, Depth, Endpoint, IpcContext, IpcError, Services};
@@ -121,6 +122,8 @@ pub fn run(
     resumed: Option<persist::Saved>,
     await_gains: bool,
 ) -> Result<()> {
+    // The launcher's key, for every reset request: a plant it started obeys nothing else.
+    let key = CommanderKey::from_env().with_context(|| format!("read the commander key ({KEY_ENV})"))?;
     let node = endpoint.node("controller")?;
     let services = Services::open(&node, endpoint)?;
     let fingerprint = rlilc_contract::checksum::scenario_fingerprint(scenario);
@@ -224,6 +227,7 @@ pub fn run(
         send_reset_if_due(
             &mut run,
             commander,
+            key,
             &mut pending,
             &reset_client,
             notify_plant.then_some(&wake_plant),
@@ -355,11 +359,13 @@ fn poll_reset(pending: &mut Option<Pending>, run: &mut Sequencer) -> Result<()> 
 fn send_reset_if_due(
     run: &mut Sequencer,
     commander: [u64; 2],
+    key: Option<CommanderKey>,
     pending: &mut Option<Pending>,
     client: &Client,
     wake_plant: Option<&services::WakeNotifier>,
 ) -> Result<()> {
     let Some(request) = run.reset_due(commander) else { return Ok(()) };
+    let request = request.with_key(key);
     *pending = Some(
         client
             .loan_uninit()

@@ -130,9 +130,14 @@ pub enum ResetAnswered {
     Superseded,
 }
 
-/// The plant answered a reset request with a refusal.
+/// The plant answered a reset request with a refusal: it has another commander key than this
+/// controller, or (a plant without a key) another client reset it first and is still there.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error("the plant refused a reset request")]
+#[error(
+    "the plant refused the reset request (accepted = 0): it obeys another commander (a plant started \
+     with another commander key than this controller's, or, without a key, another controller that reset \
+     it first and is still running)"
+)]
 pub struct ResetRefused;
 
 /// The controller's run: the [`Controller`] and the handshake around it.

@@ -16,11 +16,18 @@
 //! (level, hover thrust) at 100 Hz, flags it in every state, and gives control back when valid
 //! commands return. Before the first reset request the plant idles: it holds
 //! the initial state and publishes it, flagged idle, at 100 Hz.
+//!
+//! Who may reset it: with the launch's commander key in its environment
+//! ([`rlilc_contract::commander::KEY_ENV`]) only a request carrying that key; without one (a
+//! plant started by hand) only the client that reset it first this run, until the run ends or
+//! that client is gone. Other requests are refused (`accepted = 0`) and counted
+//! (`LoopStats::refused_resets`).
 
 pub use crate::sequencer::ContractFault;
-use crate::sequencer::{Answer, Mode, ResetStep, Sequencer, Transition};
+use crate::sequencer::{Answer, Mode, ResetRefusal, ResetStep, Sequencer, Transition};
 use crate::vehicle::{SimVehicle, Vehicle};
-use anyhow::Result;
+use anyhow::{Context, Result};
+use rlilc_contract::commander::{CommanderKey, KEY_ENV};
 use rlilc_contract::cli::{Argv, Override, ProcessArgs};
 use rlilc_contract::clock::{now_ns, sleep_until_ns};
 use rlilc_contract::config::{Clock, Scenario};
@@ -92,6 +99,8 @@ struct Plant<V: Vehicle> {
     state_pub: services::Publisher<State>,
     command_sub: services::Subscriber<Command>,
     reset_server: services::Server<ResetRequest, ResetResponse>,
+    /// The reset service, to ask whether the client a keyless plant is bound to is still there.
+    reset_service: services::Rpc<ResetRequest, ResetResponse>,
     stats_pub: services::Publisher<LoopStats>,
     wake_controller: services::WakeNotifier,
     notify_controller: bool,
@@ -121,6 +130,7 @@ pub fn run_vehicle<V: Vehicle>(
     vehicle: V,
     fault: Option<ContractFault>,
 ) -> Result<()> {
+    let key = CommanderKey::from_env().with_context(|| format!("read the commander key ({KEY_ENV})"))?;
     let node = endpoint.node("plant")?;
     let services = Services::open(&node, endpoint)?;
     let waiter = Waiter::new(
@@ -131,7 +141,7 @@ pub fn run_vehicle<V: Vehicle>(
     )
     .without_alarm();
     let mut plant = Plant {
-        core: Sequencer::new(scenario, vehicle, fault),
+        core: Sequencer::new(scenario, vehicle, key, fault),
         resetting: None,
         command_sub: services.command.subscriber(Depth::Newest)?,
         reset_server: services.reset.server()?,
@@ -144,12 +154,17 @@ pub fn run_vehicle<V: Vehicle>(
         },
         // The state publisher last: the launcher takes it as the sign that the plant is up.
         state_pub: services.state.publisher()?,
+        reset_service: services.reset,
     };
     log_line!(
-        "[plant] up: {} clock, waiting with {}, services {}",
+        "[plant] up: {} clock, waiting with {}, services {}; {}",
         scenario.timing.clock.name(),
         scenario.timing.plant_wait.name(),
-        endpoint.service_name("*")
+        endpoint.service_name("*"),
+        match key {
+            Some(_) => "resets only with the launch's commander key",
+            None => "no commander key: the first client to reset it is the only one until the run ends",
+        }
     );
 
     let mut ticks = Ticks::new(scenario);
@@ -341,7 +356,15 @@ impl<V: Vehicle> Plant<V> {
         }
         let mut acted = false;
         while let Some(active) = self.reset_server.receive().ipc(|| "receive reset request".into())? {
-            let (stats, step) = self.core.reset(active.payload());
+            let client = active.origin().value();
+            let service = &self.reset_service;
+            let (stats, step) = match self.core.reset(active.payload(), client, |c| service.has_client(c)) {
+                Ok(done) => done,
+                Err(refusal) => {
+                    self.refuse_reset(active, client, refusal)?;
+                    continue;
+                }
+            };
             self.stats_pub.send_copy(stats).ipc(|| "publish loop stats".into())?;
             match step {
                 ResetStep::Ended { after_iteration } => {
@@ -367,6 +390,27 @@ impl<V: Vehicle> Plant<V> {
         Ok(acted)
     }
 
+    /// Answers a refused reset request (`accepted = 0`) and says so: the first time, and at
+    /// every power of ten after, so that a flood of them cannot flood the log.
+    fn refuse_reset(&mut self, active: ActiveReset, client: u128, refusal: ResetRefusal) -> Result<(), IpcError> {
+        let refused = self.core.refused_resets();
+        if power_of_ten(refused) {
+            let named = port_id_of(active.payload().commander);
+            log_line!(
+                "[plant] REFUSED reset request {refused} from client {client:x} (naming publisher {named:x} \
+                 as commander): {refusal}; the commander stays"
+            );
+        }
+        let response = self.core.refused_response();
+        active
+            .loan_uninit()
+            .ipc(|| "loan reset response".into())?
+            .write_payload(response)
+            .send()
+            .ipc(|| "send reset response".into())?;
+        Ok(())
+    }
+
     /// Answers a reset request (see [`Sequencer::reset_response`]).
     fn answer_reset(&mut self, active: ActiveReset) -> Result<(), IpcError> {
         let response = self.core.reset_response(port_id_halves(self.state_pub.id().value()));
@@ -378,6 +422,15 @@ impl<V: Vehicle> Plant<V> {
             .ipc(|| "send reset response".into())?;
         Ok(())
     }
+}
+
+/// 1, 10, 100, ...: the counts worth a log line.
+fn power_of_ten(n: u32) -> bool {
+    let mut k = n;
+    while k >= 10 && k.is_multiple_of(10) {
+        k /= 10;
+    }
+    k == 1
 }
 
 /// Lockstep only: keeps the plant within [`services::RECORDER_WINDOW`] states of the recorder,
@@ -469,6 +522,12 @@ impl Pacer {
 
 #[cfg(test)]
 mod argv_tests {
+    #[test]
+    fn refusals_are_logged_at_powers_of_ten() {
+        let logged: Vec<u32> = (0..=1000).filter(|&n| super::power_of_ten(n)).collect();
+        assert_eq!(logged, [1, 10, 100, 1000]);
+    }
+
     #[test]
     fn the_command_line_parses_back() {
         rlilc_contract::cli::assert_parses_back(

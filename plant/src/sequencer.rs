@@ -1,6 +1,6 @@
 //! The plant's side of the contract, without transport: which commands count, when the
-//! failsafe engages and lets go, what each published state says, the reset handshake, and the
-//! loop statistics.
+//! failsafe engages and lets go, what each published state says, the reset handshake (and who
+//! may reset: [`Sequencer::reset`]), and the loop statistics.
 //!
 //! The process owns the clock and the ports. It hands the sequencer every command with its
 //! publisher and arrival time, tells it when a period ends (a realtime tick, a lockstep answer,
@@ -9,6 +9,7 @@
 
 use crate::vehicle::{Control, Vehicle};
 use hdrhistogram::Histogram;
+use rlilc_contract::commander::CommanderKey;
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::metrics::{self, LoopLatency};
 use rlilc_contract::wire::{
@@ -101,6 +102,30 @@ pub enum ResetStep {
     },
 }
 
+/// Why a reset request was refused: it would have made its sender the commander.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResetRefusal {
+    /// The plant has the launch's commander key and the request did not carry it.
+    WithoutKey,
+    /// The plant has no key and is bound to the client that reset it first this run, which is
+    /// still connected.
+    NotTheBoundClient {
+        /// The client the plant is bound to.
+        bound: u128,
+    },
+}
+
+impl std::fmt::Display for ResetRefusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::WithoutKey => f.write_str("it does not carry the launch's commander key"),
+            Self::NotTheBoundClient { bound } => {
+                write!(f, "the plant is bound to client {bound:x}, the first to reset it this run")
+            }
+        }
+    }
+}
+
 /// Loop-timing statistics.
 #[derive(Debug)]
 struct Timing {
@@ -111,6 +136,8 @@ struct Timing {
     failsafe_entries: u64,
     /// Commands ignored because another publisher than the commander sent them.
     foreign_commands: u64,
+    /// Reset requests refused ([`ResetRefusal`]).
+    refused_resets: u32,
 }
 
 /// The plant's contract around a [`Vehicle`].
@@ -128,6 +155,11 @@ pub struct Sequencer<V: Vehicle> {
     commander: Option<u128>,
     /// A foreign command arrived since the last state (flagged in the next).
     foreign_since_publish: bool,
+    /// The launch's commander key: only a reset request carrying it is carried out.
+    key: Option<CommanderKey>,
+    /// Without a key: the client the first reset of the run came from, the only one whose
+    /// resets count until the run ends or it is gone.
+    bound_client: Option<u128>,
     stale_periods: u32,
     stale_limit: u32,
     clock: Clock,
@@ -137,8 +169,15 @@ pub struct Sequencer<V: Vehicle> {
 }
 
 impl<V: Vehicle> Sequencer<V> {
-    /// The plant of `scenario` around `vehicle`, idle; `fault` breaks the contract on purpose.
-    pub fn new(scenario: &Scenario, vehicle: V, fault: Option<ContractFault>) -> Self {
+    /// The plant of `scenario` around `vehicle`, idle, obeying resets that carry `key` (or,
+    /// without one, those of the first client to reset it); `fault` breaks the contract on
+    /// purpose.
+    pub fn new(
+        scenario: &Scenario,
+        vehicle: V,
+        key: Option<CommanderKey>,
+        fault: Option<ContractFault>,
+    ) -> Self {
         Self {
             vehicle,
             mode: Mode::Idle,
@@ -148,6 +187,8 @@ impl<V: Vehicle> Sequencer<V> {
             answer: Answer::None,
             commander: None,
             foreign_since_publish: false,
+            key,
+            bound_client: None,
             stale_periods: 0,
             stale_limit: scenario.timing.stale_command_periods,
             clock: scenario.timing.clock,
@@ -158,6 +199,7 @@ impl<V: Vehicle> Sequencer<V> {
                 missed_ticks: 0,
                 failsafe_entries: 0,
                 foreign_commands: 0,
+                refused_resets: 0,
             },
             fault,
         }
@@ -348,15 +390,52 @@ impl<V: Vehicle> Sequencer<V> {
         transition
     }
 
-    /// A reset request: from it on only its commander's commands count. Returns the loop
-    /// statistics up to here (to publish before anything else) and what the reset did.
-    pub fn reset(&mut self, request: &ResetRequest) -> (LoopStats, ResetStep) {
+    /// A reset request from `client` (the iceoryx2 id of the requester's port). It is carried
+    /// out only when it carries the plant's commander key, or, for a plant without one, when it
+    /// comes from the client bound to the run: the first to reset it since the run began (or
+    /// since the bound client left, which `connected` says of a client id). Anything else is
+    /// refused and counted, and changes nothing. From a request carried out on, only its
+    /// commander's commands count; it returns the loop statistics up to here (to publish before
+    /// anything else) and what the reset did.
+    pub fn reset(
+        &mut self,
+        request: &ResetRequest,
+        client: u128,
+        connected: impl FnOnce(u128) -> bool,
+    ) -> Result<(LoopStats, ResetStep), ResetRefusal> {
+        let verdict = match (self.key, self.bound_client) {
+            (Some(key), _) if key.matches(request.key) => Ok(()),
+            (Some(_), _) => Err(ResetRefusal::WithoutKey),
+            (None, Some(bound)) if bound != client && connected(bound) => {
+                Err(ResetRefusal::NotTheBoundClient { bound })
+            }
+            (None, _) => {
+                self.bound_client = Some(client);
+                Ok(())
+            }
+        };
+        if let Err(refusal) = verdict {
+            self.timing.refused_resets = self.timing.refused_resets.saturating_add(1);
+            return Err(refusal);
+        }
+        Ok(self.carry_out(request))
+    }
+
+    /// Reset requests refused so far.
+    pub fn refused_resets(&self) -> u32 {
+        self.timing.refused_resets
+    }
+
+    /// Carries out an admitted reset request.
+    fn carry_out(&mut self, request: &ResetRequest) -> (LoopStats, ResetStep) {
         self.commander = Some(port_id_of(request.commander));
         let stats = self.stats(request.end_of_run != 0);
         self.held = None;
         self.answer = Answer::None;
         self.stale_periods = 0;
         let step = if request.end_of_run != 0 {
+            // The next run may be another client's.
+            self.bound_client = None;
             self.mode = Mode::Idle;
             self.vehicle.end_run();
             ResetStep::Ended { after_iteration: self.vehicle.iteration() }
@@ -394,6 +473,11 @@ impl<V: Vehicle> Sequencer<V> {
         }
     }
 
+    /// The answer to a refused reset request: nothing carried out, nothing told.
+    pub fn refused_response(&self) -> ResetResponse {
+        ResetResponse::default()
+    }
+
     /// The loop statistics so far.
     pub fn stats(&self, end_of_run: bool) -> LoopStats {
         let t = &self.timing;
@@ -412,7 +496,7 @@ impl<V: Vehicle> Sequencer<V> {
             foreign_commands: t.foreign_commands,
             saturation_count: self.vehicle.saturation_count(),
             end_of_run: end_of_run as u32,
-            reserved: 0,
+            refused_resets: t.refused_resets,
         }
     }
 }
@@ -425,18 +509,20 @@ mod tests {
     use rlilc_contract::wire::port_id_halves;
 
     const COMMANDER: u128 = 0x5EED;
+    /// The client port the commander's resets come from.
+    const CLIENT: u128 = 0xC11E;
 
     fn plant(clock: Clock, fault: Option<ContractFault>) -> Sequencer<SimVehicle> {
         let mut scenario = Scenario::default();
         scenario.timing.clock = clock;
-        Sequencer::new(&scenario, SimVehicle::new(&scenario, false), fault)
+        Sequencer::new(&scenario, SimVehicle::new(&scenario, false), None, fault)
     }
 
     fn start(p: &mut Sequencer<SimVehicle>, iteration: u32) -> ResetStep {
         // The run's own noise, as the controller asks for it.
         let noise = NoiseKey::of_run(Scenario::default().seed, iteration);
         let request = ResetRequest::start(iteration, noise, port_id_halves(COMMANDER));
-        p.reset(&request).1
+        p.reset(&request, CLIENT, |_| true).expect("the first client binds").1
     }
 
     /// A command answering `state` with hover-ish thrust, stamped in order from `t` on.
@@ -573,12 +659,61 @@ mod tests {
         start(&mut p, 0);
         p.next_state(1);
         let end = ResetRequest::end_of_run(port_id_halves(COMMANDER));
-        let (stats, step) = p.reset(&end);
+        let (stats, step) = p.reset(&end, CLIENT, |_| true).unwrap();
         assert_eq!(stats.end_of_run, 1);
         assert_eq!(step, ResetStep::Ended { after_iteration: 0 });
         assert_eq!(p.mode(), Mode::Idle);
         assert_ne!(p.next_state(2).flags & state_flags::IDLE, 0);
         // Asked again (the answer was lost): the same end, harmless.
-        assert_eq!(p.reset(&end).1, ResetStep::Ended { after_iteration: 0 });
+        assert_eq!(p.reset(&end, CLIENT, |_| true).unwrap().1, ResetStep::Ended { after_iteration: 0 });
+    }
+
+    /// A reset that names `commander` as the one to obey, as a stranger would send it.
+    fn takeover(commander: u128) -> ResetRequest {
+        ResetRequest::start(0, NoiseKey::of_run(1, 0), port_id_halves(commander))
+    }
+
+    #[test]
+    fn with_a_key_only_a_reset_carrying_it_is_carried_out_and_the_rest_are_counted() {
+        let key = CommanderKey::generate().unwrap();
+        let scenario = Scenario::default();
+        let mut p = Sequencer::new(&scenario, SimVehicle::new(&scenario, false), Some(key), None);
+        assert_eq!(p.reset(&takeover(COMMANDER), CLIENT, |_| true), Err(ResetRefusal::WithoutKey));
+        assert_eq!(p.mode(), Mode::Idle, "a refused reset changes nothing");
+        let own = takeover(COMMANDER).with_key(Some(key));
+        assert!(p.reset(&own, CLIENT, |_| true).is_ok());
+        let s = p.next_state(100);
+        // The stranger's reset, from another client, names its own publisher: refused.
+        let other = CommanderKey::generate().unwrap();
+        for bid in [takeover(0xBAD), takeover(0xBAD).with_key(Some(other))] {
+            assert_eq!(p.reset(&bid, 0xE71, |_| true), Err(ResetRefusal::WithoutKey));
+        }
+        assert_eq!(p.refused_resets(), 3);
+        p.command(&answer_to(&s, HOVER), COMMANDER, 200);
+        assert_eq!(p.answer(), Answer::Valid, "the commander still commands");
+        p.command(&answer_to(&s, HOVER), 0xBAD, 210);
+        assert_eq!(p.stats(false).foreign_commands, 1, "the stranger's commands are still foreign");
+        assert_eq!(p.stats(false).refused_resets, 3);
+        // The key opens the door to any client of the launch (a controller started again).
+        assert!(p.reset(&own, 0xC12, |_| true).is_ok());
+        assert_eq!(p.refused_response().accepted, 0);
+    }
+
+    #[test]
+    fn without_a_key_the_first_client_is_bound_until_the_run_ends_or_it_is_gone() {
+        let mut p = plant(Clock::Lockstep, None);
+        start(&mut p, 0);
+        let stranger = 0xE71;
+        let bound = Err(ResetRefusal::NotTheBoundClient { bound: CLIENT });
+        assert_eq!(p.reset(&takeover(0xBAD), stranger, |_| true), bound);
+        assert_eq!(p.refused_resets(), 1);
+        assert!(p.reset(&takeover(COMMANDER), CLIENT, |_| true).is_ok(), "the bound client resets");
+        // Gone (its process exited): the next client binds.
+        assert!(p.reset(&takeover(COMMANDER), stranger, |c| c != CLIENT).is_ok());
+        assert_eq!(p.reset(&takeover(COMMANDER), CLIENT, |_| true).map(drop), Err(ResetRefusal::NotTheBoundClient { bound: stranger }));
+        // The end of the run unbinds: the next run may be another controller's.
+        assert!(p.reset(&ResetRequest::end_of_run(port_id_halves(COMMANDER)), stranger, |_| true).is_ok());
+        assert!(p.reset(&takeover(COMMANDER), CLIENT, |_| true).is_ok());
+        assert_eq!(p.stats(true).refused_resets, 2);
     }
 }

@@ -106,7 +106,7 @@ fn messages(c: &mut Criterion) {
         foreign_commands: 0,
         saturation_count: 3,
         end_of_run: 0,
-        reserved: 0,
+        refused_resets: 0,
     };
     bench(c, "LoopStats", stats);
     let report = IterationReport {

@@ -9,10 +9,11 @@
 //! | 0 | `Hover` 10, `Thrust` 30 (U1 = 1.2 m g) |
 //! | 1, 2, 3 | `Hover` 10, then `Roll` / `Pitch` / `Yaw` 30 (a step in U2 / U3 / U4) |
 //! | 4 | `Hover` 10, `Kick` 10 (a roll step), `Silent` (no answers) until 50 failsafe states, `Recovery` 20 |
-//! | 5 | `Hover` 10, `Foreign` 20 (a second publisher sends U1 = 2 m g with bogus stamps before each answer), `NotFinite` (NaN/inf answers) until 5 failsafe states, `Recovery` 20 |
+//! | 5 | `Hover` 10, `ForeignReset` (a second client asks for a reset naming the second publisher as commander, without the commander key; hover answers until its answer), `Foreign` 20 (that second publisher sends U1 = 2 m g with bogus stamps before each answer), `NotFinite` (NaN/inf answers) until 5 failsafe states, `Recovery` 20 |
 //! | end of run | `Ended`: 20 states, unanswered |
 
-use super::judge::{PortLine, Probe, ResetRecord, Seen, Segment, Trace};
+use super::judge::{ForeignReset, PortLine, Probe, ResetRecord, Seen, Segment, Trace};
+use rlilc_contract::commander::CommanderKey;
 use rlilc_contract::clock::now_ns;
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::random::NoiseKey;
@@ -37,6 +38,10 @@ pub struct Driver<'a> {
     /// A second command publisher: the foreign sender the plant must ignore.
     foreign_pub: services::Publisher<Command>,
     reset_client: Client,
+    /// A second client: the stranger whose reset request the plant must refuse.
+    stranger_client: Client,
+    /// The commander key the check gave the plant it started (none for a running plant).
+    key: Option<CommanderKey>,
     wake_plant: services::WakeNotifier,
     waiter: Waiter,
     /// What was seen so far.
@@ -57,10 +62,12 @@ const FAILSAFE_WATCH: usize = 50;
 
 impl<'a> Driver<'a> {
     /// Counts the plant's ports (before adding its own, so the census is the plant's), then
-    /// creates the controller's ports. `Err` when another controller already commands the plant.
+    /// creates the controller's ports; its resets carry `key`. `Err` when another controller
+    /// already commands the plant.
     pub fn new(
         services: &Services,
         scenario: &'a Scenario,
+        key: Option<CommanderKey>,
         probe: Probe,
         reset_timeout: Duration,
         plant_gone: &'a mut dyn FnMut() -> Option<String>,
@@ -87,6 +94,8 @@ impl<'a> Driver<'a> {
             command_pub: services.command.publisher().map_err(ipc)?,
             foreign_pub: services.command.publisher().map_err(ipc)?,
             reset_client: services.reset.client().map_err(ipc)?,
+            stranger_client: services.reset.client().map_err(ipc)?,
+            key,
             wake_plant: services.wake_plant.notifier().map_err(ipc)?,
             waiter: Waiter::new(
                 timing.controller_wait,
@@ -123,6 +132,7 @@ impl<'a> Driver<'a> {
         self.fly(Segment::Recovery, 20)?;
         self.reset(5, false, Segment::Hover)?;
         self.fly(Segment::Hover, 10)?;
+        self.foreign_reset()?;
         self.fly(Segment::Foreign, 20)?;
         self.until_failsafe(Segment::NotFinite, 5)?;
         self.fly(Segment::Recovery, 20)?;
@@ -291,6 +301,39 @@ impl<'a> Driver<'a> {
         }
     }
 
+    /// A second client asks for a reset that names the foreign publisher as the commander,
+    /// without the commander key (and, to a plant without a key, after the driver's own client
+    /// bound it); the driver hovers on meanwhile, until the answer comes.
+    fn foreign_reset(&mut self) -> Result<(), Abort> {
+        let stranger = port_id_halves(self.foreign_pub.id().value());
+        let request = ResetRequest::start(0, NoiseKey::of_run(self.scenario.seed, 0), stranger);
+        let sent_at = self.trace.states.len();
+        let pending = self
+            .stranger_client
+            .loan_uninit()
+            .map_err(|e| format!("loan the second client's reset request: {e:?}"))?
+            .write_payload(request)
+            .send()
+            .map_err(|e| format!("send the second client's reset request: {e:?}"))?;
+        if self.scenario.timing.plant_wait.needs_notification() {
+            self.wake_plant.notify().map_err(|e| format!("notify the plant: {e:?}"))?;
+        }
+        let hover = self.probe.inputs(Segment::ForeignReset).expect("a flying segment has inputs");
+        let sent = Instant::now();
+        let response = loop {
+            if let Some(r) = pending.receive().map_err(|e| format!("receive reset answer: {e:?}"))? {
+                break Some(*r);
+            }
+            if sent.elapsed() > self.reset_timeout {
+                break None;
+            }
+            let i = self.next(Segment::ForeignReset)?;
+            self.answer(i, hover)?;
+        };
+        self.trace.foreign_reset = Some(ForeignReset { request, response, sent_at });
+        Ok(())
+    }
+
     /// Asks for a reset and waits for the answer (taking, but not answering, the states that
     /// keep coming meanwhile), then for the new iteration's first state, which becomes the next
     /// state to answer.
@@ -301,7 +344,8 @@ impl<'a> Driver<'a> {
         } else {
             // The run's own noise, as the controller asks for it.
             ResetRequest::start(iteration, NoiseKey::of_run(self.scenario.seed, iteration), commander)
-        };
+        }
+        .with_key(self.key);
         let pending = self
             .reset_client
             .loan_uninit()

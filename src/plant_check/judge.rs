@@ -28,6 +28,9 @@ pub enum Segment {
     Kick,
     /// Hover answers, each after a foreign publisher's command to climb at 1 g.
     Foreign,
+    /// Hover answers while a second client's reset request, naming the foreign publisher as
+    /// commander and carrying no commander key, awaits its answer.
+    ForeignReset,
     /// No answers at all.
     Silent,
     /// Every answer has a NaN or infinite input.
@@ -94,6 +97,19 @@ pub struct Trace {
     pub aborted: Option<String>,
     /// Commands the foreign publisher sent.
     pub foreign_sent: u64,
+    /// The reset request a second client sent to become the commander, if the driver got there.
+    pub foreign_reset: Option<ForeignReset>,
+}
+
+/// The bid of a second client to take the plant over with a reset request.
+#[derive(Debug, Clone, Copy)]
+pub struct ForeignReset {
+    /// What it asked: iteration 0, the foreign publisher as commander, no commander key.
+    pub request: ResetRequest,
+    /// The plant's answer, if one came.
+    pub response: Option<ResetResponse>,
+    /// States received before it was sent (an index into [`Trace::states`]).
+    pub sent_at: usize,
 }
 
 /// What the contract and the scenario promise.
@@ -165,7 +181,7 @@ impl Probe {
     pub fn inputs(&self, segment: Segment) -> Option<[f64; 4]> {
         let hover = [self.hover_n, 0.0, 0.0, 0.0];
         Some(match segment {
-            Segment::Hover | Segment::Recovery | Segment::Foreign => hover,
+            Segment::Hover | Segment::Recovery | Segment::Foreign | Segment::ForeignReset => hover,
             Segment::Thrust => [self.thrust_n, 0.0, 0.0, 0.0],
             Segment::Roll | Segment::Kick => [self.hover_n, self.tilt_force_n[0], 0.0, 0.0],
             Segment::Pitch => [self.hover_n, 0.0, self.tilt_force_n[1], 0.0],
@@ -213,7 +229,7 @@ impl Verdict {
 }
 
 /// Every case id, in the order of the table.
-pub const CASE_IDS: [&str; 21] = [
+pub const CASE_IDS: [&str; 22] = [
     "services",
     "clock",
     "idle-rate",
@@ -231,6 +247,7 @@ pub const CASE_IDS: [&str; 21] = [
     "rejected",
     "rejected-counted",
     "foreign-command",
+    "foreign-reset",
     "latency",
     "ground-truth",
     "end-of-run",
@@ -268,6 +285,7 @@ pub fn judge(trace: &Trace, e: &Expect) -> Vec<Case> {
         command_loss(trace, e, Segment::NotFinite),
         rejected_counted(trace),
         foreign_command(trace, e),
+        foreign_reset(trace),
         latency(trace, e),
         ground_truth(trace, e),
         end_of_run(trace),
@@ -841,6 +859,38 @@ fn foreign_command(trace: &Trace, e: &Expect) -> Case {
     )
 }
 
+fn foreign_reset(trace: &Trace) -> Case {
+    let bound = "a reset request from a second client (no commander key; for a plant without one, a client other \
+                 than the one that reset it first) is refused: accepted = 0, the iteration flies on, counted in \
+                 loop_stats.refused_resets";
+    let Some(bid) = &trace.foreign_reset else { return not_reached("foreign-reset", trace, bound) };
+    let Some(response) = bid.response else {
+        return case("foreign-reset", false, "no answer to the second client's reset request".into(), bound);
+    };
+    // Flown on: no state of the segments that follow it (up to the next reset of the driver's
+    // own) starts an iteration or idles.
+    let after: Vec<&Seen> = trace.states[bid.sent_at.min(trace.states.len())..]
+        .iter()
+        .take_while(|s| matches!(s.segment, Segment::ForeignReset | Segment::Foreign))
+        .collect();
+    let restarted = after.iter().filter(|s| s.state.sample == 0 || s.has(state_flags::IDLE)).count();
+    let before = trace.stats.iter().rev().find(|(at, _)| *at <= bid.sent_at).map(|(_, s)| s.refused_resets);
+    let later = trace.stats.iter().find(|(at, _)| *at > bid.sent_at).map(|(_, s)| s.refused_resets);
+    let counted = later.map(|l| l.saturating_sub(before.unwrap_or(0)));
+    case(
+        "foreign-reset",
+        response.accepted == 0 && !after.is_empty() && restarted == 0 && counted == Some(1),
+        format!(
+            "accepted = {}; {} of {} states after it began an iteration or idled; {} counted",
+            response.accepted,
+            restarted,
+            after.len(),
+            counted.map_or("?".to_string(), |c| c.to_string())
+        ),
+        bound,
+    )
+}
+
 fn latency(trace: &Trace, e: &Expect) -> Case {
     let bound =
         format!("state age at the controller and loop latency p99 <= half a period ({})", ms(0.5 * e.dt_s));
@@ -1183,6 +1233,35 @@ mod tests {
         let c = run_case(&away, Clock::Lockstep, "reset");
         assert_eq!(c.verdict, Verdict::Fail);
         assert!(c.measured.contains("2.000e-1 m from p_d(0)"), "{}", c.measured);
+    }
+
+    #[test]
+    fn a_second_clients_reset_must_be_refused_counted_and_change_nothing() {
+        let mut trace = Trace { states: states(1, 0, 10, Segment::Hover), ..Trace::default() };
+        let mut after = states(11, 10, 10, Segment::ForeignReset);
+        after.extend(states(21, 20, 10, Segment::Foreign));
+        trace.states.extend(after);
+        let stats = |refused| LoopStats { refused_resets: refused, ..LoopStats::default() };
+        trace.stats = vec![(0, stats(0)), (30, stats(1))];
+        let refused = ResetResponse::default();
+        trace.foreign_reset =
+            Some(ForeignReset { request: ResetRequest::default(), response: Some(refused), sent_at: 10 });
+        let c = run_case(&trace, Clock::Realtime, "foreign-reset");
+        assert_eq!(c.verdict, Verdict::Pass, "{}", c.measured);
+        let mut uncounted = trace.clone();
+        uncounted.stats[1].1.refused_resets = 0;
+        assert_eq!(run_case(&uncounted, Clock::Realtime, "foreign-reset").verdict, Verdict::Fail);
+        // Taken: accepted, and the stranger's iteration 0 begins.
+        let mut taken = trace.clone();
+        taken.foreign_reset.as_mut().unwrap().response =
+            Some(ResetResponse { accepted: 1, first_state_seq: 14, ..ResetResponse::default() });
+        taken.states[13].state.sample = 0;
+        let c = run_case(&taken, Clock::Realtime, "foreign-reset");
+        assert_eq!(c.verdict, Verdict::Fail);
+        assert!(c.measured.contains("accepted = 1; 1 of 20 states"), "{}", c.measured);
+        let mut unanswered = trace.clone();
+        unanswered.foreign_reset.as_mut().unwrap().response = None;
+        assert_eq!(run_case(&unanswered, Clock::Realtime, "foreign-reset").verdict, Verdict::Fail);
     }
 
     #[test]

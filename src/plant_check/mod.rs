@@ -12,6 +12,7 @@ pub mod judge;
 
 use anyhow::{Context, Result, bail};
 use judge::{CASE_IDS, Case, Expect, Probe, Trace, Verdict};
+use rlilc_contract::commander::{CommanderKey, KEY_ENV};
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
 use rlilc_contract::config::Scenario;
 use rlilc_contract::log_line;
@@ -214,6 +215,8 @@ fn expect(args: &PlantCheckArgs, scenario: &Scenario) -> Expect {
 struct Started {
     child: Child,
     dir: PathBuf,
+    /// The commander key it was given.
+    key: CommanderKey,
 }
 
 impl Drop for Started {
@@ -236,6 +239,9 @@ pub fn check(args: &PlantCheckArgs, scenario: &Scenario, endpoint: &Endpoint) ->
         None => None,
     };
     let mut trace = Trace::default();
+    // A plant the check started has its key; a running one started by hand has none and binds
+    // to the check's client.
+    let key = started.as_ref().map(|s| s.key);
     match Services::open(&node, endpoint) {
         Err(err) => {
             trace.ports.push(judge::PortLine { text: err.to_string(), ok: false });
@@ -247,7 +253,7 @@ pub fn check(args: &PlantCheckArgs, scenario: &Scenario, endpoint: &Endpoint) ->
                 Err(why) => trace.aborted = Some(why),
                 Ok(()) => {
                     let probe = Probe::new(&e);
-                    match driver::Driver::new(&services, scenario, probe, timeout, &mut gone) {
+                    match driver::Driver::new(&services, scenario, key, probe, timeout, &mut gone) {
                         Err(why) => bail!(why),
                         Ok(mut d) => {
                             let outcome = d.run();
@@ -314,15 +320,18 @@ fn start_plant(
     if pinned {
         supervise::pin_current_thread(&[cpus - 2])?;
     }
+    // A key, as a launch gives one: the check's own resets carry it, the stranger's do not.
+    let key = CommanderKey::generate()?;
     let program = Program {
         exe: exe.to_path_buf(),
         args: plant_args,
         cpu: pinned.then_some(cpus - 1),
+        env: vec![(KEY_ENV.into(), key.env_value().into())],
         ..Program::default()
     };
     let child = Child::spawn("plant", &program)?;
     log_line!("[plant-check] started {} (pid {})", exe.display(), child.pid);
-    Ok(Started { child, dir })
+    Ok(Started { child, dir, key })
 }
 
 /// Waits until something publishes states (the plant is up).

@@ -498,6 +498,10 @@ fn supervise(
     let fleet_scenarios = scenario.fleet_scenarios()?;
     let endpoints = endpoint.fleet(scenario.fleet.vehicles).map_err(anyhow::Error::msg)?;
     let fleet = endpoints.len() > 1;
+    // Before any node: a management file another user planted would stop the first one with
+    // nothing but UnableToGenerateUniqueNodeId.
+    let shm = std::path::Path::new(rlilc_contract::domain::SHM_DIR);
+    rlilc_contract::domain::secure_management_files(shm, &endpoint.domain)?;
     for member in &endpoints {
         member.ensure_vacant("pipeline")?;
     }
@@ -527,6 +531,8 @@ fn supervise(
     }
 
     let node = endpoint.node("launcher")?;
+    // The launcher's node made the management file if there was none: owner-only from now on.
+    rlilc_contract::domain::secure_management_files(shm, &endpoint.domain)?;
     let mut members = Vec::with_capacity(endpoints.len());
     for (member_endpoint, member_scenario) in endpoints.into_iter().zip(fleet_scenarios) {
         // Each vehicle of a fleet keeps its files in its own directory.
@@ -1150,7 +1156,8 @@ impl Supervisor<'_> {
                 (!what.is_empty()).then(|| format!("the plant{} {}", m.label, what.join(" and ")))
             })
             .collect();
-        (!bids.is_empty()).then(|| format!("another process tried to command the vehicle: {}", bids.join("; ")))
+        (!bids.is_empty())
+            .then(|| format!("another process tried to command the vehicle: {}", bids.join("; ")))
     }
 
     /// The summary of vehicle `k`: its plant and controller, and (alone) the shared processes.

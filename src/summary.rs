@@ -453,7 +453,9 @@ impl Summary {
                 us(j.max)
             );
         }
-        if self.failsafe_entries + self.rejected_commands + self.foreign_commands > 0 || self.refused_resets > 0 {
+        if self.failsafe_entries + self.rejected_commands + self.foreign_commands > 0
+            || self.refused_resets > 0
+        {
             let _ = writeln!(
                 out,
                 "  plant: {} failsafe entries, {} rejected commands, {} foreign commands ignored{}",

@@ -50,9 +50,8 @@ impl CommanderKey {
             let mut filled = 0;
             while filled < bytes.len() {
                 // SAFETY: writes at most the remaining length into the buffer it points into.
-                let n = unsafe {
-                    libc::getrandom(bytes[filled..].as_mut_ptr().cast(), bytes.len() - filled, 0)
-                };
+                let n =
+                    unsafe { libc::getrandom(bytes[filled..].as_mut_ptr().cast(), bytes.len() - filled, 0) };
                 if n < 0 {
                     let error = std::io::Error::last_os_error();
                     if error.kind() == std::io::ErrorKind::Interrupted {
@@ -148,10 +147,7 @@ mod tests {
         check(&"g".repeat(32), "not a hexadecimal digit");
         check(&"0".repeat(32), "zero");
         check(&"1".repeat(33), "33 characters");
-        assert_eq!(
-            CommanderKey::parse("0000000000000001000000000000000a").unwrap().halves(),
-            [1, 10]
-        );
+        assert_eq!(CommanderKey::parse("0000000000000001000000000000000a").unwrap().halves(), [1, 10]);
     }
 
     #[test]

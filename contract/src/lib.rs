@@ -14,6 +14,8 @@
 //!   the one escape of control characters for a file's strings on a terminal.
 //! - [`limits`]: the bound past which an input is refused rather than clipped (the plant's
 //!   commands, a state file's feedforward).
+//! - [`domain`]: the one file of a domain iceoryx2 leaves open to other users, refused when
+//!   foreign, made owner-only when the launch's own.
 //! - [`commander`]: the launch's commander key, without which a launched plant refuses a reset.
 //! - [`checksum`]: scenario fingerprints and file checksums for the state files.
 //! - [`gaps`]: sequence checking; every lost sample is counted (recorder, ground link).
@@ -32,6 +34,7 @@ pub mod cli;
 pub mod clock;
 pub mod commander;
 pub mod config;
+pub mod domain;
 pub mod gains_file;
 pub mod gaps;
 pub mod layout;

@@ -27,9 +27,9 @@ pub use crate::sequencer::ContractFault;
 use crate::sequencer::{Answer, Mode, ResetRefusal, ResetStep, Sequencer, Transition};
 use crate::vehicle::{SimVehicle, Vehicle};
 use anyhow::{Context, Result};
-use rlilc_contract::commander::{CommanderKey, KEY_ENV};
 use rlilc_contract::cli::{Argv, Override, ProcessArgs};
 use rlilc_contract::clock::{now_ns, sleep_until_ns};
+use rlilc_contract::commander::{CommanderKey, KEY_ENV};
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::log_line;
 use rlilc_contract::services::IpcError;
@@ -392,7 +392,12 @@ impl<V: Vehicle> Plant<V> {
 
     /// Answers a refused reset request (`accepted = 0`) and says so: the first time, and at
     /// every power of ten after, so that a flood of them cannot flood the log.
-    fn refuse_reset(&mut self, active: ActiveReset, client: u128, refusal: ResetRefusal) -> Result<(), IpcError> {
+    fn refuse_reset(
+        &mut self,
+        active: ActiveReset,
+        client: u128,
+        refusal: ResetRefusal,
+    ) -> Result<(), IpcError> {
         let refused = self.core.refused_resets();
         if power_of_ten(refused) {
             let named = port_id_of(active.payload().commander);

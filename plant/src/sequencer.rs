@@ -710,7 +710,10 @@ mod tests {
         assert!(p.reset(&takeover(COMMANDER), CLIENT, |_| true).is_ok(), "the bound client resets");
         // Gone (its process exited): the next client binds.
         assert!(p.reset(&takeover(COMMANDER), stranger, |c| c != CLIENT).is_ok());
-        assert_eq!(p.reset(&takeover(COMMANDER), CLIENT, |_| true).map(drop), Err(ResetRefusal::NotTheBoundClient { bound: stranger }));
+        assert_eq!(
+            p.reset(&takeover(COMMANDER), CLIENT, |_| true).map(drop),
+            Err(ResetRefusal::NotTheBoundClient { bound: stranger })
+        );
         // The end of the run unbinds: the next run may be another controller's.
         assert!(p.reset(&ResetRequest::end_of_run(port_id_halves(COMMANDER)), stranger, |_| true).is_ok());
         assert!(p.reset(&takeover(COMMANDER), CLIENT, |_| true).is_ok());

@@ -13,8 +13,8 @@
 //! | end of run | `Ended`: 20 states, unanswered |
 
 use super::judge::{ForeignReset, PortLine, Probe, ResetRecord, Seen, Segment, Trace};
-use rlilc_contract::commander::CommanderKey;
 use rlilc_contract::clock::now_ns;
+use rlilc_contract::commander::CommanderKey;
 use rlilc_contract::config::{Clock, Scenario};
 use rlilc_contract::random::NoiseKey;
 use rlilc_contract::services::{self, Depth, IpcContext, IpcError, Services};

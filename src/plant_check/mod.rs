@@ -12,8 +12,8 @@ pub mod judge;
 
 use anyhow::{Context, Result, bail};
 use judge::{CASE_IDS, Case, Expect, Probe, Trace, Verdict};
-use rlilc_contract::commander::{CommanderKey, KEY_ENV};
 use rlilc_contract::cli::{EXIT_FAILURE, EXIT_USAGE, ProcessArgs};
+use rlilc_contract::commander::{CommanderKey, KEY_ENV};
 use rlilc_contract::config::Scenario;
 use rlilc_contract::log_line;
 use rlilc_contract::services::{Endpoint, Services};

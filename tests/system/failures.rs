@@ -186,3 +186,96 @@ fn a_state_file_that_cannot_be_written_does_not_stop_the_flight() {
     let said = run.stderr.iter().filter(|l| l.contains("cannot save the learning state")).count();
     assert_eq!(said, 1, "said once:\n{}", run.log());
 }
+
+/// Issue 28's takeover: a second process of the same user opens the plant's `reset` service as
+/// another client while a launch flies, asks for a reset naming its own command publisher as the
+/// commander, and then commands the vehicle to cut its thrust. The plant refuses the reset
+/// (it carries no commander key) and ignores the commands; the vehicle flies its normal error;
+/// the launch ends FAILED with exit 3, naming the refused reset and the ignored commands.
+#[test]
+fn a_stranger_cannot_take_the_vehicle_over_through_reset() {
+    use rlilc_contract::random::NoiseKey;
+    use rlilc_contract::services::{Depth, Endpoint, Services};
+    use rlilc_contract::wire::{Command, ResetRequest, port_id_halves, state_flags};
+    use std::time::Instant;
+    let sandbox = Sandbox::new("takeover");
+    let scenario =
+        sandbox.file("short.toml", "[trajectory]\nduration_s = 4.0\n[timing]\nclock = \"realtime\"\n");
+    let json = sandbox.dir.join("summary.json");
+    let running = sandbox.start_launch(&[
+        "--no-learner",
+        "--iterations",
+        "1",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    let endpoint = Endpoint { domain: sandbox.domain.clone(), vehicle: "quad0".into() };
+    let node = endpoint.node("test-stranger").unwrap();
+    let services = Services::open(&node, &endpoint).unwrap();
+    let states = services.state.subscriber(Depth::Newest).unwrap();
+    // The bid starts on an event, the first state of the flight, not after a sleep.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let first = loop {
+        if let Some(s) = states.receive().unwrap()
+            && s.flags & state_flags::IDLE == 0
+        {
+            break *s;
+        }
+        assert!(Instant::now() < deadline, "the flight did not start:\n{}", running.lines().join("\n"));
+        std::thread::sleep(Duration::from_micros(200));
+    };
+    let commands = services.command.publisher().unwrap();
+    let reset = services.reset.client().unwrap();
+    let own = port_id_halves(commands.id().value());
+    let request = ResetRequest::start(first.iteration, NoiseKey::of_run(1, 0), own);
+    let pending = reset.loan_uninit().unwrap().write_payload(request).send().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let answer = loop {
+        if let Some(r) = pending.receive().unwrap() {
+            break *r;
+        }
+        assert!(Instant::now() < deadline, "no answer to the stranger's reset");
+        std::thread::sleep(Duration::from_micros(200));
+    };
+    assert_eq!(answer.accepted, 0, "the stranger's reset was carried out: {answer:?}");
+    // Then it commands the vehicle to fall, answering 50 states.
+    let mut sent = 0;
+    while sent < 50 && Instant::now() < deadline {
+        let Some(s) = states.receive().unwrap() else {
+            std::thread::sleep(Duration::from_micros(200));
+            continue;
+        };
+        let now = rlilc_contract::clock::now_ns();
+        let fall = Command {
+            seq: sent + 1,
+            state_seq: s.seq,
+            state_published_ns: s.published_ns,
+            received_ns: now,
+            published_ns: now,
+            iteration: s.iteration,
+            sample: s.sample,
+            inputs: [0.0; 4],
+            ..Command::default()
+        };
+        commands.send_copy(fall).unwrap();
+        sent += 1;
+    }
+    let run = running.wait(Duration::from_secs(120));
+    assert_eq!(run.code, Some(3), "{}", run.log());
+    let log = run.log();
+    assert!(log.contains("REFUSED reset request 1 from client"), "the plant says it refused:\n{log}");
+    assert!(
+        log.contains("FAILED") && log.contains("refused 1 reset request(s) on rlilc/v1/quad0/reset"),
+        "the launch fails naming the refused reset:\n{log}"
+    );
+    assert!(log.contains("on rlilc/v1/quad0/command from another publisher"), "and the commands:\n{log}");
+    let summary = read_json(&json);
+    assert_eq!(summary["status"], "failed", "{summary}");
+    assert_eq!(summary["refused_resets"], 1, "{summary}");
+    let max_error = summary["iterations"][0]["max_error"].as_f64().unwrap();
+    // The takeover on main dropped the vehicle 19.6 m; the controller's own flight stays within
+    // its usual tracking error.
+    assert!(max_error < 1.0, "max error {max_error} m: the vehicle was not flown by its controller");
+}

@@ -16,7 +16,7 @@
 //! access away from its own ([`secure_management_files`]: mode 0600), which keeps others from
 //! writing into it from then on. What stays open: a process of another user that opened the
 //! file in the moment between iceoryx2 creating it and the launcher tightening it keeps its
-//! descriptor (docs/SECURITY.md).
+//! descriptor (ARCHITECTURE.md, "Trust model").
 
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};

@@ -405,7 +405,7 @@ class Plant:
         acted = False
         while (active := self.reset_server.receive()) is not None:
             request = copy_of_request(active)
-            client = active.origin().value
+            client = active.origin.value
             refusal = self.admit_reset(request, client)
             if refusal is not None:
                 self.refused_resets += 1

@@ -279,3 +279,64 @@ fn a_stranger_cannot_take_the_vehicle_over_through_reset() {
     // its usual tracking error.
     assert!(max_error < 1.0, "max error {max_error} m: the vehicle was not flown by its controller");
 }
+
+/// Issue 28's blocked domain: iceoryx2 creates the domain's management file in /dev/shm with mode
+/// 0666. After a launch it is owner-only, so another user cannot write into it; one that another
+/// user planted (here with 16 random bytes, which stop every node with
+/// UnableToGenerateUniqueNodeId) makes the launch refuse before it starts anything, naming the
+/// file and what to do. Needs root and useradd, to act as another user; skipped otherwise.
+#[test]
+fn another_user_cannot_block_a_domain() {
+    const USER: &str = "rlilc-test-other";
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    let tools = ["/usr/sbin/useradd", "/usr/sbin/runuser"].iter().all(|t| std::path::Path::new(t).exists());
+    if !root || !tools {
+        skip("root", "acting as another user needs root, useradd and runuser");
+        return;
+    }
+    let exists = std::process::Command::new("id").arg(USER).output().is_ok_and(|o| o.status.success());
+    if !exists {
+        let made = output(std::process::Command::new("/usr/sbin/useradd").args([
+            "--system",
+            "--no-create-home",
+            "--shell",
+            "/usr/sbin/nologin",
+            USER,
+        ]));
+        assert!(made.status.success() || made.status.code() == Some(9), "useradd: {made:?}");
+    }
+    let as_other = |script: &str| {
+        output(
+            std::process::Command::new("/usr/sbin/runuser").args(["-u", USER, "--", "/bin/sh", "-c", script]),
+        )
+    };
+    let sandbox = Sandbox::new("blocked-domain");
+    let scenario = sandbox.file("short.toml", "[trajectory]\nduration_s = 2.0\n");
+    let (run, _) = sandbox.fly(1, &["--no-recorder", "--scenario", scenario.to_str().unwrap()]);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    let files =
+        rlilc_contract::domain::management_files(std::path::Path::new("/dev/shm"), &sandbox.domain).unwrap();
+    assert_eq!(files.len(), 1, "one management file of the domain: {files:?}");
+    let file = &files[0];
+    use std::os::unix::fs::MetadataExt;
+    assert_eq!(std::fs::metadata(file).unwrap().mode() & 0o777, 0o600, "owner-only after a launch");
+    let shown = file.to_str().unwrap();
+    let write = as_other(&format!("printf 'xxxxxxxxxxxxxxxx' 1<> {shown}"));
+    assert!(!write.status.success(), "{USER} wrote into {shown}");
+
+    // Another user's file in its place, before the domain's next launch.
+    std::fs::remove_file(file).unwrap();
+    let planted = as_other(&format!("umask 077; head -c 16 /dev/urandom > {shown}"));
+    assert!(planted.status.success(), "{planted:?}");
+    let blocked = sandbox.launch(&["--no-learner", "--no-recorder", "--iterations", "1"]);
+    let _ = std::fs::remove_file(file);
+    assert_eq!(blocked.code, Some(1), "{}", blocked.log());
+    let log = blocked.log();
+    assert!(
+        log.contains(shown) && log.contains("belongs to another user") && log.contains("--domain"),
+        "the launch names the file and what to do:\n{log}"
+    );
+    assert!(!log.contains("[plant]") && !log.contains("[recorder]"), "nothing was started:\n{log}");
+    assert!(!log.contains("create iceoryx2 node"), "not iceoryx2's bare error:\n{log}");
+}

@@ -352,6 +352,7 @@ fn the_corners_of_the_bounds_fly_finite() {
          lead_xy = 0",
         // The longest horizon (an hour at 100 Hz) with the slowest Q-filter.
         "[trajectory]\n\
+         kind = \"hover\"\n\
          duration_s = 3600.0\n\
          [run]\n\
          iterations = 2\n\

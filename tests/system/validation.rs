@@ -156,3 +156,29 @@ fn a_comparison_that_overflows_names_the_flight_instead_of_printing_nan() {
         is_refusal(&output(compare.current_dir(&sandbox.dir)), &format!("compare {option} {value}"), option);
     }
 }
+
+/// Issue 28: an allowed `duration_s = 3600` landing ran away (14,400 km) and did not finish: its
+/// commands outgrew the rotors, the plant refused them and flew its failsafe, and a lockstep plant
+/// in the failsafe keeps the failsafe's 100 Hz (20 minutes for the rest of the hour). Refused
+/// now by everything that reads the scenario, naming the key and the bound; an hour of hover
+/// stays allowed.
+#[test]
+fn a_landing_longer_than_its_touchdown_is_refused() {
+    let sandbox = Sandbox::new("runaway-landing");
+    let landing = sandbox.file("landing.toml", "[trajectory]\nduration_s = 3600.0\n");
+    let landing = landing.to_str().unwrap();
+    let check = output(std::process::Command::new(rlilc()).args(["config", "check", "--scenario", landing]));
+    is_refusal(&check, "config check", "trajectory.duration_s");
+    assert!(String::from_utf8_lossy(&check.stderr).contains("at most 60 s"), "{check:?}");
+    for sub in ["launch", "plant", "controller"] {
+        refused(&sandbox, sub, &["--scenario", landing], "trajectory.duration_s");
+    }
+    let hover = sandbox.file("hover.toml", "[trajectory]\nkind = \"hover\"\nduration_s = 3600.0\n");
+    let check = output(std::process::Command::new(rlilc()).args([
+        "config",
+        "check",
+        "--scenario",
+        hover.to_str().unwrap(),
+    ]));
+    assert!(check.status.success(), "an hour of hover is allowed: {check:?}");
+}

@@ -418,7 +418,7 @@ mod tests {
             ("[rl]\niterations_per_evaluation = 4294967295", "rl.iterations_per_evaluation"),
             ("[rl]\niterations_per_evaluation = 101", "rl.iterations_per_evaluation"),
             (
-                "[trajectory]\nduration_s = 3600.0\n[rl]\niterations_per_evaluation = 20",
+                "[trajectory]\nkind = \"hover\"\nduration_s = 3600.0\n[rl]\niterations_per_evaluation = 20",
                 "rl.iterations_per_evaluation",
             ),
             ("[rl]\nepisodes = 10000\nactions_per_episode = 11", "rl.episodes"),
@@ -470,7 +470,7 @@ mod tests {
             ("[timing]\nstale_state_periods = 4294967295", "timing.stale_state_periods"),
             ("[run]\niterations = 100000000", "run.iterations"),
             ("[run]\niterations = 1001", "run.iterations"),
-            ("[trajectory]\nduration_s = 3600.0\n[run]\niterations = 17", "run.iterations"),
+            ("[trajectory]\nkind = \"hover\"\nduration_s = 3600.0\n[run]\niterations = 17", "run.iterations"),
         ] {
             let e = error_of(toml);
             assert!(e.contains(&format!("`{key}`")), "{toml:?} gave {e:?}, expected it to name {key}");
@@ -486,12 +486,14 @@ mod tests {
             "[trajectory]\nduration_s = 1.0",
             "[trajectory]\nduration_s = 4.0",
             "[trajectory]\nduration_s = 20.0",
-            "[trajectory]\nduration_s = 3600.0",
+            "[trajectory]\nkind = \"hover\"\nduration_s = 3600.0",
+            "[trajectory]\nkind = \"circle\"\nduration_s = 3600.0",
+            "[trajectory]\nduration_s = 60.0",
             "[timing]\ndt_s = 0.0001\ntick_spin_us = 50\n[trajectory]\nduration_s = 36.0",
             "[timing]\ndt_s = 0.05\ntick_spin_us = 0\n[ilc]\nq_cutoff_hz = 9.9\n[trajectory]\nduration_s = 60.0",
             "[run]\niterations = 400",
             "[run]\niterations = 1000",
-            "[trajectory]\nduration_s = 3600.0\n[run]\niterations = 16",
+            "[trajectory]\nkind = \"hover\"\nduration_s = 3600.0\n[run]\niterations = 16",
             "[rl]\nstep = 0.01",
             "[rl]\nkp_min = -100.0\nkp_max = 100.0\nkd_min = -100.0\nkd_max = 100.0\nstep = 1.0",
             "[rl]\niterations_per_evaluation = 100",

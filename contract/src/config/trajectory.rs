@@ -24,8 +24,9 @@ pub enum TrajectoryKind {
 pub struct Trajectory {
     /// `landing` (paper), `hover`, `circle` or `figure-eight`.
     pub kind: TrajectoryKind,
-    /// Length of one iteration [s], at most [`MAX_DURATION_S`]: a whole number (>= 2) of
-    /// `timing.dt_s` periods, at most [`MAX_HORIZON_SAMPLES`] of them. Paper: 60.
+    /// Length of one iteration [s], at most [`MAX_DURATION_S`] (a landing at most
+    /// [`LANDING_DURATION_S`]): a whole number (>= 2) of `timing.dt_s` periods, at most
+    /// [`MAX_HORIZON_SAMPLES`] of them. Paper: 60.
     pub duration_s: f64,
     /// Altitude of hover/circle/figure-eight (z = -altitude) [m], in [0, 10000].
     pub altitude_m: f64,
@@ -52,6 +53,12 @@ impl Default for Trajectory {
 
 /// Longest trajectory [s]: an hour, longer than any battery flies.
 pub const MAX_DURATION_S: f64 = 3600.0;
+/// Longest landing [s]: it touches down at rest at 60 s (SPEC section 3). Its polynomials are
+/// the landing up to there and nothing after: past it the reference climbs and runs away
+/// cubically (6e7 m off at 3600 s), the commands that chase it grow beyond what the rotors can
+/// give, the plant refuses them and flies its failsafe, and a lockstep run then crawls at the
+/// failsafe's 100 Hz: a flight that did not finish.
+pub const LANDING_DURATION_S: f64 = 60.0;
 /// Most periods N of one iteration: an hour at 100 Hz. Every process sizes its buffers for the
 /// horizon when an iteration starts (some 300 bytes a sample in the controller).
 pub const MAX_HORIZON_SAMPLES: usize = 360_000;
@@ -91,6 +98,17 @@ impl Trajectory {
                 ),
             ));
         }
+        if self.kind == TrajectoryKind::Landing && self.duration_s > LANDING_DURATION_S {
+            return Err(value(
+                "trajectory.duration_s",
+                format!(
+                    "a landing touches down at {LANDING_DURATION_S} s and runs away past it: must be at most \
+                     {LANDING_DURATION_S} s for kind = \"landing\" (hover, circle and figure-eight fly up to \
+                     {MAX_DURATION_S} s), got {}",
+                    Num(self.duration_s)
+                ),
+            ));
+        }
         within("trajectory.altitude_m", self.altitude_m, 0.0, 10_000.0, "m")?;
         above_zero_within("trajectory.radius_m", self.radius_m, 1000.0, "m")?;
         within("trajectory.lap_period_s", self.lap_period_s, 1.0, 3600.0, "s")?;
@@ -121,6 +139,9 @@ mod tests {
                 "(0, 3600] s, got 0",
             ),
             (Trajectory { duration_s: 3600.01, ..ok.clone() }, 0.01, "trajectory.duration_s", "got 3600.01"),
+            // Past its touchdown the landing runs away (issue 28: 14,400 km, and no end).
+            (Trajectory { duration_s: 60.01, ..ok.clone() }, 0.01, "trajectory.duration_s", "at most 60 s"),
+            (Trajectory { duration_s: 3600.0, ..ok.clone() }, 0.01, "trajectory.duration_s", "got 3600"),
             (Trajectory { duration_s: f64::NAN, ..ok.clone() }, 0.01, "trajectory.duration_s", "got NaN"),
             (
                 Trajectory { duration_s: 60.005, ..ok.clone() },

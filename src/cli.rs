@@ -43,11 +43,15 @@ pub enum Command {
     /// anything starts (a damaged one, or one outside the scenario's bounds, is refused with
     /// exit 2; with none it says so and starts afresh). With --side vehicle|ground the pipeline
     /// is split over two hosts joined by Zenoh: the vehicle flies, the ground station records,
-    /// learns and watches (docs/GROUND.md; the `link` feature).
+    /// learns and watches (docs/GROUND.md; the `link` feature). Each vehicle's plant and
+    /// controller get a commander key of their own (RLILC_COMMANDER_KEY): the plant refuses a
+    /// reset from anyone else, and a run in which it refused one or ignored foreign commands
+    /// ends failed, naming them. A management file of the domain in /dev/shm that another user
+    /// owns is refused before anything starts (exit 1, naming the file).
     ///
     /// Exit codes: 0 the run completed; 1 the launcher itself failed; 2 bad command line,
     /// scenario, gains or state file; 3 a child process failed, the recorder and the live view
-    /// included (it is named); 130 interrupted.
+    /// included (it is named), or another process tried to command the vehicle; 130 interrupted.
     Launch(LaunchArgs),
     /// The paper's comparison table (PID, SMC, ILC, RL-ILC) with measured numbers.
     ///

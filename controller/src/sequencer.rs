@@ -495,6 +495,17 @@ mod tests {
     }
 
     #[test]
+    fn a_refused_reset_is_an_error_that_names_the_other_commander_not_a_wait() {
+        let mut s = Sequencer::new(&scenario(1), false);
+        s.reset_due(COMMANDER).expect("a reset is due");
+        let refused = ResetResponse::default();
+        let e = s.reset_answered(&refused).unwrap_err();
+        assert_eq!(e, ResetRefused);
+        let text = e.to_string();
+        assert!(text.contains("accepted = 0") && text.contains("another commander"), "{text}");
+    }
+
+    #[test]
     fn a_lost_answer_is_asked_again_in_every_phase_also_at_the_end() {
         let mut s = Sequencer::new(&scenario(1), false);
         let mut plant = Plant { seq: 0 };

@@ -160,7 +160,7 @@ mod tests {
         std::fs::write(&file, [0u8; 16]).unwrap();
         std::fs::set_permissions(&file, std::fs::Permissions::from_mode(0o666)).unwrap();
         std::fs::write(dir.join("other_file"), b"").unwrap();
-        assert_eq!(secure_management_files(&dir, "dom_").unwrap(), [file.clone()]);
+        assert_eq!(secure_management_files(&dir, "dom_").unwrap(), std::slice::from_ref(&file));
         assert_eq!(std::fs::metadata(&file).unwrap().mode() & 0o777, SECURE_MODE);
         assert!(secure_management_files(&dir, "dom_").unwrap().is_empty(), "once is enough");
         let link = dir.join(format!("lnk_{HASH}_node.0_10_0.global_mgmt"));

@@ -200,7 +200,7 @@ fn a_stranger_cannot_take_the_vehicle_over_through_reset() {
     use std::time::Instant;
     let sandbox = Sandbox::new("takeover");
     let scenario =
-        sandbox.file("short.toml", "[trajectory]\nduration_s = 4.0\n[timing]\nclock = \"realtime\"\n");
+        sandbox.file("short.toml", "[trajectory]\nduration_s = 8.0\n[timing]\nclock = \"realtime\"\n");
     let json = sandbox.dir.join("summary.json");
     let running = sandbox.start_launch(&[
         "--no-learner",
@@ -211,6 +211,8 @@ fn a_stranger_cannot_take_the_vehicle_over_through_reset() {
         "--summary-json",
         json.to_str().unwrap(),
     ]);
+    // Its node only once the launch is past its check for a busy domain, which would count it.
+    running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
     let endpoint = Endpoint { domain: sandbox.domain.clone(), vehicle: "quad0".into() };
     let node = endpoint.node("test-stranger").unwrap();
     let services = Services::open(&node, &endpoint).unwrap();

@@ -663,6 +663,12 @@ fn supervise(
         let key = rlilc_contract::commander::CommanderKey::generate()?;
         for program in [&mut plant_program, &mut controller_program] {
             program.env.push((rlilc_contract::commander::KEY_ENV.into(), key.env_value().into()));
+            // In a fleet, every status line of a vehicle's processes names the vehicle.
+            if fleet {
+                program
+                    .env
+                    .push((rlilc_contract::log::TAG_ENV.into(), member.endpoint.vehicle.clone().into()));
+            }
         }
         vehicle_programs.push((plant_program, controller_program));
     }

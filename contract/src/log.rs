@@ -15,6 +15,32 @@
 
 use std::borrow::Cow;
 use std::io::Write;
+use std::sync::OnceLock;
+
+/// The environment variable whose value a process adds to the role of its status lines:
+/// `[plant quad1] ...` for `[plant] ...`. The launcher sets it to the vehicle id for each
+/// vehicle's processes in a fleet, where several plants and controllers share one terminal.
+pub const TAG_ENV: &str = "RLILC_LOG_TAG";
+
+/// Longest tag kept [chars] (a vehicle id has at most 48).
+const MAX_TAG_CHARS: usize = 48;
+
+/// This process's tag, read from [`TAG_ENV`] once.
+fn tag() -> Option<&'static str> {
+    static TAG: OnceLock<Option<String>> = OnceLock::new();
+    TAG.get_or_init(|| {
+        let tag = std::env::var(TAG_ENV).ok()?;
+        let tag: String = tag.trim().chars().take(MAX_TAG_CHARS).collect();
+        (!tag.is_empty()).then_some(tag)
+    })
+    .as_deref()
+}
+
+/// `line` with `tag` added inside its leading `[role]`, if it has one.
+fn tagged(line: &str, tag: &str) -> Option<String> {
+    let role_end = line.strip_prefix('[')?.find(']')? + 1;
+    Some(format!("{} {tag}{}", &line[..role_end], &line[role_end..]))
+}
 
 /// `text` with every control character (`char::is_control`: C0, DEL and C1, newlines and tabs
 /// included) written as its Rust escape (`\u{1b}`, `\n`), the rest unchanged; borrowed when there
@@ -40,7 +66,10 @@ pub fn escape_controls(text: &str) -> Cow<'_, str> {
 /// dying for.
 #[doc(hidden)]
 pub fn write_stderr_line(args: std::fmt::Arguments<'_>) {
-    let formatted = args.to_string();
+    let mut formatted = args.to_string();
+    if let Some(with_tag) = tag().and_then(|t| tagged(&formatted, t)) {
+        formatted = with_tag;
+    }
     let mut line = escape_controls(&formatted).into_owned();
     line.push('\n');
     let _ = std::io::stderr().lock().write_all(line.as_bytes());
@@ -56,7 +85,15 @@ macro_rules! log_line {
 
 #[cfg(test)]
 mod tests {
-    use super::escape_controls;
+    use super::{escape_controls, tagged};
+
+    #[test]
+    fn a_tag_goes_inside_the_role() {
+        assert_eq!(tagged("[plant] flying", "quad1").as_deref(), Some("[plant quad1] flying"));
+        assert_eq!(tagged("[controller] up: x [m]", "q-2").as_deref(), Some("[controller q-2] up: x [m]"));
+        assert_eq!(tagged("rlilc: no role", "quad1"), None);
+        assert_eq!(tagged("[unclosed", "quad1"), None);
+    }
 
     #[test]
     fn control_characters_are_escaped_and_the_rest_kept() {

@@ -117,6 +117,13 @@ fn three_vehicles_fly_in_one_lockstep_launch_into_one_recording() {
     for line in ["quad0", "quad1", "quad2", "a fleet of 3 vehicles"] {
         assert!(run.stdout.contains(line), "the summary has a row per vehicle:\n{}", run.log());
     }
+    // Each vehicle's processes name it in their status lines.
+    for vehicle in ["quad0", "quad1", "quad2"] {
+        for role in ["plant", "controller"] {
+            let tag = format!("[{role} {vehicle}] ");
+            assert!(run.stderr.iter().any(|l| l.starts_with(&tag)), "no {tag:?} line:\n{}", run.log());
+        }
+    }
 
     // One recording, every vehicle in it, each reported as if recorded alone.
     let recording = run_dir.join("run.mcap");

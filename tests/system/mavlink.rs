@@ -96,6 +96,66 @@ fn bridge_and_simulator_fly_a_realtime_ilc_run_that_learns() {
     );
 }
 
+/// Issue 29: BENCHMARKS.md's scenario (the landing's first 15 s, realtime), three iterations,
+/// the bridge's own settle defaults. Each fly-back starts 22 m north of the start and 19 m below
+/// it; the test vehicle once tumbled there in every run (its saturated position hold left no
+/// torque to stop a pitch rate). Every iteration is flown, the vehicle never tilts past what its
+/// position hold may command plus a margin, and the ILC learns.
+#[test]
+fn the_test_vehicle_flies_three_15_s_landings_back_to_back_without_tumbling() {
+    let sandbox = Sandbox::new("mavlink-three");
+    let port = free_port();
+    let landing = "[run]\niterations = 3\n[trajectory]\nduration_s = 15.0\n[timing]\nclock = \"realtime\"\n";
+    let scenario = sandbox.file("landing.toml", landing);
+    let sim = {
+        let mut c = Command::new(rlilc());
+        c.args(["sim", "mavlink", "--connect", &format!("udpout:127.0.0.1:{port}")])
+            .arg("--scenario")
+            .arg(&scenario)
+            .current_dir(&sandbox.dir);
+        let sim = Running::start(c);
+        sim.wait_for_line("[sim] up", Duration::from_secs(30));
+        sim
+    };
+    let json = sandbox.dir.join("summary.json");
+    let run_dir = sandbox.dir.join("run");
+    let connect = format!("--plant-arg=--connect=udpin:127.0.0.1:{port}");
+    let run = sandbox
+        .start_launch(&[
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--plant",
+            "mavlink",
+            &connect,
+            "--no-learner",
+            "--ready-timeout",
+            "60",
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+            "--summary-json",
+            json.to_str().unwrap(),
+        ])
+        .wait(Duration::from_secs(400));
+    let sim = stop_sim(sim);
+    assert_eq!(run.code, Some(0), "{}\n--- sim\n{}", run.log(), sim.stderr.join("\n"));
+    let errors: Vec<f64> = read_json(&json)["iterations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["total_error"].as_f64().unwrap())
+        .collect();
+    assert_eq!(errors.len(), 3, "{}", run.log());
+    assert!(errors[2] < 0.2 * errors[0], "ILC must learn: {errors:?}\n{}", run.log());
+    let recording = rlilc_recorder::read::Recording::read(&run_dir.join("run.mcap")).unwrap();
+    let states = recording.decode::<rlilc_contract::wire::State>().unwrap();
+    let tilt_limit = rlilc_contract::config::Scenario::default().pid.max_tilt_rad;
+    let worst = states
+        .iter()
+        .map(|s| s.value.attitude_rad[0].abs().max(s.value.attitude_rad[1].abs()))
+        .fold(0.0, f64::max);
+    assert!(worst < tilt_limit + 0.3, "the vehicle tilted to {worst} rad (limit {tilt_limit})");
+}
+
 #[test]
 fn controller_loss_is_held_by_the_bridge_and_the_vehicle_stays_in_offboard() {
     let sandbox = Sandbox::new("mavlink-loss");

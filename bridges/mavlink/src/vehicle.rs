@@ -111,6 +111,43 @@ pub struct Vehicle {
 /// MAVLink's "no such stream" interval.
 const DISABLE: f32 = -1.0;
 
+/// PX4's position-control limits at their defaults (`mc_pos_control_params`): horizontal speed
+/// (MPC_XY_CRUISE) [m/s], climb (MPC_Z_VEL_MAX_UP) and descent (MPC_Z_VEL_MAX_DN) [m/s], and the
+/// collective thrust it commands, as fractions of the largest (MPC_THR_MIN, MPC_THR_MAX).
+const XY_SPEED_MAX_M_S: f64 = 5.0;
+const Z_SPEED_UP_M_S: f64 = 3.0;
+const Z_SPEED_DOWN_M_S: f64 = 1.5;
+const THRUST_MIN: f64 = 0.12;
+const THRUST_MAX: f64 = 1.0;
+
+/// Rotor forces for the inputs U within 0..`max_n` each, as PX4's control allocation keeps them
+/// (sequential desaturation, airmode off): roll and pitch torque first (scaled down only when
+/// they alone do not fit), then collective thrust (moved to where those torques fit), yaw torque
+/// last (as much as is left). Clipping each rotor instead, a saturated collective leaves no
+/// torque at all, and a vehicle that is still turning keeps turning.
+fn allocate(u: &[f64; 4], yaw_coeff_m: f64, max_n: f64) -> [f64; 4] {
+    // "+" layout (`model::mix`): roll and pitch differentials, then the yaw pattern.
+    let mut tilt = [u[2] / 2.0, -u[1] / 2.0, -u[2] / 2.0, u[1] / 2.0];
+    let yaw_sign = [-1.0, 1.0, -1.0, 1.0];
+    let (low, high) = tilt.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)));
+    if high - low > max_n {
+        let scale = max_n / (high - low);
+        tilt = tilt.map(|x| x * scale);
+    }
+    let (low, high) = tilt.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)));
+    let base = (u[0] / 4.0).clamp(-low, (max_n - high).max(-low));
+    let f = tilt.map(|x| base + x);
+    // Yaw: y added where the sign is +, taken where it is -, each rotor within 0..max.
+    let (mut y_low, mut y_high) = (f64::NEG_INFINITY, f64::INFINITY);
+    for (fi, s) in f.iter().zip(yaw_sign) {
+        let (a, b) = (-fi * s, (max_n - fi) * s);
+        y_low = y_low.max(a.min(b));
+        y_high = y_high.min(a.max(b));
+    }
+    let yaw = (u[3] / (4.0 * yaw_coeff_m)).clamp(y_low.min(0.0), y_high.max(0.0));
+    std::array::from_fn(|i| (f[i] + yaw_sign[i] * yaw).clamp(0.0, max_n))
+}
+
 impl Vehicle {
     /// The scenario's quadrotor at `config.spawn_m`, disarmed, in position mode.
     pub fn new(scenario: &Scenario, config: VehicleConfig) -> Self {
@@ -327,8 +364,7 @@ impl Vehicle {
             _ => self.position_control(self.hold_m),
         };
         let u = self.attitude_control(euler, thrust_n);
-        let mut forces = model::mix(&u, self.params.yaw_coeff_m);
-        model::clip_rotors(&mut forces, self.params.max_rotor_force_n);
+        let forces = allocate(&u, self.params.yaw_coeff_m, self.params.max_rotor_force_n);
         let applied = model::unmix(&forces, self.params.yaw_coeff_m);
         let w = Vector3::from_fn(|i, _| {
             random::uniform_symmetric(
@@ -358,22 +394,33 @@ impl Vehicle {
         [thrust_n, torque_n_m.x / d, torque_n_m.y / d, torque_n_m.z]
     }
 
-    /// Position hold: a PD law on the position error (the scenario's position gains) to
-    /// attitude and thrust, yaw held at 0.
+    /// Position hold, PX4's cascade: the position error gives a velocity set-point, limited to
+    /// PX4's speeds ([`XY_SPEED_MAX_M_S`], [`Z_SPEED_UP_M_S`], [`Z_SPEED_DOWN_M_S`]), the
+    /// velocity error an acceleration, flown as tilt (within the tilt limit) and thrust (within
+    /// [`THRUST_MIN`]..[`THRUST_MAX`] of the collective), yaw held at 0. Its gains are the
+    /// scenario's position PD, a = kp e - kd v = kd ((kp / kd) e - v), so unlimited it is that PD.
     fn position_control(&self, target_m: [f64; 3]) -> ([f64; 3], f64) {
         let g = &self.gains;
         let (p, v) = (self.body.position_m, self.body.velocity_m_s);
-        let a = [
-            g.kpxy * (target_m[0] - p[0]) - g.kdxy * v[0],
-            g.kpxy * (target_m[1] - p[1]) - g.kdxy * v[1],
-            g.kpz * (target_m[2] - p[2]) - g.kdz * v[2],
-        ];
+        // A velocity loop needs a gain: PX4's MPC_XY_VEL_P_ACC is 1.8, its MPC_Z_VEL_P_ACC 4.
+        let (kv_xy, kv_z) = (g.kdxy.max(1.0), g.kdz.max(1.0));
+        let mut v_xy = [g.kpxy / kv_xy * (target_m[0] - p[0]), g.kpxy / kv_xy * (target_m[1] - p[1])];
+        let speed_xy = v_xy[0].hypot(v_xy[1]);
+        if speed_xy > XY_SPEED_MAX_M_S {
+            v_xy = v_xy.map(|c| c * XY_SPEED_MAX_M_S / speed_xy);
+        }
+        // NED: up is negative.
+        let v_z = (g.kpz / kv_z * (target_m[2] - p[2])).clamp(-Z_SPEED_UP_M_S, Z_SPEED_DOWN_M_S);
+        let a = [kv_xy * (v_xy[0] - v[0]), kv_xy * (v_xy[1] - v[1]), kv_z * (v_z - v[2])];
         let gravity = self.params.gravity_m_s2;
         let pitch = (-a[0] / gravity).clamp(-g.max_tilt_rad, g.max_tilt_rad);
         let roll = (a[1] / gravity).clamp(-g.max_tilt_rad, g.max_tilt_rad);
         let [phi, theta, _] = self.body.attitude_rad.into();
         let tilt = (phi.cos() * theta.cos()).max(0.5);
-        ([roll, pitch, 0.0], self.params.mass_kg * (gravity - a[2]) / tilt)
+        let collective_n = self.thrust.newtons(1.0);
+        let thrust_n = (self.params.mass_kg * (gravity - a[2]) / tilt)
+            .clamp(THRUST_MIN * collective_n, THRUST_MAX * collective_n);
+        ([roll, pitch, 0.0], thrust_n)
     }
 
     /// What is due to go out at `now_ms`: the heartbeat once a second, each requested stream at
@@ -559,5 +606,55 @@ mod tests {
         }
         // f32 thrust: within a few millimetres per second after a second.
         assert!(v.body.velocity_m_s[2].abs() < 0.05, "{:?}", v.body.velocity_m_s);
+    }
+
+    #[test]
+    fn allocation_keeps_roll_and_pitch_torque_when_the_collective_saturates() {
+        let p = Params::from_vehicle(&Scenario::default().vehicle);
+        let (k, max) = (p.yaw_coeff_m, p.max_rotor_force_n);
+        let within = [14.715, 0.3, -0.2, 0.001];
+        let f = allocate(&within, k, max);
+        for (a, b) in f.iter().zip(model::mix(&within, k)) {
+            assert!((a - b).abs() < 1e-12, "inside the limits it is the mixer: {f:?}");
+        }
+        for u in [[200.0, 0.0, 2.0, 0.0], [0.0, -1.5, 0.0, 0.0], [200.0, 1.0, -2.0, 0.05]] {
+            let f = allocate(&u, k, max);
+            assert!(f.iter().all(|x| (0.0..=max).contains(x)), "{u:?}: {f:?}");
+            let back = model::unmix(&f, k);
+            assert!((back[1] - u[1]).abs() < 1e-9 && (back[2] - u[2]).abs() < 1e-9, "{u:?}: {back:?}");
+        }
+        // Torque beyond what the rotors can give: scaled, its direction kept.
+        let back = model::unmix(&allocate(&[20.0, 0.0, 50.0, 0.0], k, max), k);
+        assert!((back[2] - max).abs() < 1e-9, "{back:?}");
+    }
+
+    /// Issue 29: at the end of a 15 s landing the vehicle is 22.5 m north of the start and
+    /// 18.75 m below it, falling at 2.25 m/s, and may still be pitching at 2 rad/s. Flown back
+    /// to the start with a position set-point, the imitation once asked for 200 N of a 44 N
+    /// collective: every rotor clipped, no torque was left to stop the pitch, and the vehicle
+    /// tumbled (pitch to 30 rad, z to +70 km). A PX4 limits its speeds and keeps its attitude
+    /// authority (the mixer gives up collective thrust before roll and pitch torque).
+    #[test]
+    fn flown_back_from_the_end_of_a_landing_it_never_tumbles() {
+        for pitch_rate in [-2.0, 0.0, 2.0, 3.0] {
+            let mut v = vehicle(false);
+            v.handle(&hold(-120.0), 0);
+            v.handle(&command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 6.0), 0);
+            v.handle(&command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0), 0);
+            v.body.position_m = Vector3::new(22.5, 2.9, -101.25);
+            v.body.velocity_m_s = Vector3::new(2.7, 0.38, 2.25);
+            v.body.attitude_rad = Vector3::new(0.1, -0.2, 0.0);
+            v.body.rate_rad_s = Vector3::new(0.5, pitch_rate, 0.0);
+            let mut worst_tilt = 0.0_f64;
+            for k in 0..6000 {
+                v.handle(&hold(-120.0), k * 10);
+                v.step(k * 10);
+                worst_tilt = worst_tilt.max(v.body.attitude_rad[0].abs()).max(v.body.attitude_rad[1].abs());
+            }
+            assert!(worst_tilt < 1.2, "pitch rate {pitch_rate}: tilted to {worst_tilt} rad");
+            let off = (v.body.position_m - Vector3::new(0.0, 0.0, -120.0)).norm();
+            assert!(off < 0.1, "pitch rate {pitch_rate}: {off} m from the start after 60 s");
+            assert!(v.body.velocity_m_s.norm() < 0.05, "{:?}", v.body.velocity_m_s);
+        }
     }
 }

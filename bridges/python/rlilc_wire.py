@@ -41,6 +41,10 @@ class StateFlags:
     """The command answering the previous state was rejected (a NaN or infinite input, an input beyond ten times what the rotors can produce, or stamps that do not fit): it was not applied and counts as missing toward the failsafe."""
     FOREIGN_COMMAND = 32
     """Since the previous state, a command came from a publisher other than the commander the last reset request introduced: it was ignored (never applied, never timed)."""
+    VEHICLE_FAULT = 64
+    """A bridge: the vehicle no longer flies the plant's commands (it left its offboard mode, disarmed, runs a failsafe of its own, or tumbles). The plant ends right after this state; the iteration is not learned from."""
+    UNTRUSTED_TRAFFIC = 128
+    """A bridge: since the previous state, messages from a sender other than the vehicle (or, with signing, unsigned ones) were dropped; the iteration is not learned from."""
 
 
 class CommandFlags:

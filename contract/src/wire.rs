@@ -55,6 +55,13 @@ bit_flags! {
         /// Since the previous state, a command came from a publisher other than the commander
         /// the last reset request introduced: it was ignored (never applied, never timed).
         pub const FOREIGN_COMMAND = 1 << 5;
+        /// A bridge: the vehicle no longer flies the plant's commands (it left its offboard
+        /// mode, disarmed, runs a failsafe of its own, or tumbles). The plant ends right after
+        /// this state; the iteration is not learned from.
+        pub const VEHICLE_FAULT = 1 << 6;
+        /// A bridge: since the previous state, messages from a sender other than the vehicle
+        /// (or, with signing, unsigned ones) were dropped; the iteration is not learned from.
+        pub const UNTRUSTED_TRAFFIC = 1 << 7;
     }
 }
 

@@ -24,11 +24,18 @@
 //!   `--link-timeout` ends the plant with an error naming it; refused commands name the
 //!   COMMAND_ACK's result; the end of the run holds position, and stopping switches the vehicle
 //!   to Hold (AUTO.LOITER, which needs no radio). It never disarms.
+//! - **Watch**: from arming to the end, every heartbeat (asked for at 4 Hz) and every state is
+//!   checked ([`crate::watch`]): a vehicle that leaves offboard, disarms, runs its own failsafe
+//!   or tumbles is named at once with the cause, flagged `VEHICLE_FAULT` in the next state, and
+//!   the plant ends with it; the bridge then leaves the vehicle in the mode it chose. Messages
+//!   from anyone but the vehicle are dropped, counted by sender, named when a sender first
+//!   appears and flagged `UNTRUSTED_TRAFFIC` ([`crate::link`]).
 //!
 //! Realtime only: a vehicle cannot wait for commands.
 
 use crate::convert::{Frame, ThrustMap, quaternion_from_euler};
-use crate::link::{Link, monotonic_ms};
+use crate::link::{Link, SigningKey, monotonic_ms};
+use crate::watch::{self, Fault, MAIN_MODE_AUTO, MAIN_MODE_OFFBOARD, SUB_MODE_AUTO_LOITER, Status};
 use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 use mavlink::MessageData;
@@ -65,6 +72,21 @@ pub struct BridgeArgs {
     #[arg(long, default_value_t = 191, value_name = "ID")]
     pub component_id: u8,
 
+    /// With `udpin`: the vehicle's address (HOST:PORT). Only datagrams from it count; without
+    /// it, the source of the first autopilot heartbeat is the vehicle from then on.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub vehicle_address: Option<String>,
+
+    /// MAVLink 2 message signing: a file holding the 32-byte secret key as 64 hexadecimal
+    /// digits, readable only by its owner (docs/HIL.md). Everything sent is signed; only messages
+    /// signed with it are taken.
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<std::path::PathBuf>,
+
+    /// The link id our signatures carry (with --signing-key).
+    #[arg(long, default_value_t = 0, value_name = "ID", requires = "signing_key")]
+    pub signing_link_id: u8,
+
     /// Seconds to wait for the vehicle's first heartbeat.
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     pub heartbeat_timeout: f64,
@@ -97,7 +119,8 @@ pub struct BridgeArgs {
     pub fly_back_timeout: f64,
 }
 
-/// Entry point: exit 0 stopped by a signal; 1 the vehicle or its link failed; 2 bad arguments.
+/// Entry point: exit 0 stopped by a signal (also while waiting for the vehicle, or climbing); 1
+/// the vehicle or its link failed; 2 bad arguments.
 pub fn main(args: BridgeArgs) -> ExitCode {
     let (scenario, endpoint) = match args.common.start_process("plant", &[]) {
         Ok(v) => v,
@@ -108,20 +131,43 @@ pub fn main(args: BridgeArgs) -> ExitCode {
         log_line!("[plant] error: {e}");
         return ExitCode::from(EXIT_USAGE);
     }
+    let signing =
+        match args.signing_key.as_deref().map(|p| SigningKey::read(p, args.signing_link_id)).transpose() {
+            Ok(key) => key,
+            Err(e) => {
+                log_line!("[plant] error: {e:#}");
+                return ExitCode::from(EXIT_USAGE);
+            }
+        };
     let run = || -> Result<()> {
-        let mut vehicle = MavVehicle::connect(&scenario, &args)?;
-        let flown = rlilc_plant::process::run_vehicle(&scenario, &endpoint, &mut vehicle, None);
+        let Some(mut vehicle) = MavVehicle::connect(&scenario, &args, signing.as_ref())? else {
+            return Ok(());
+        };
+        let flown = vehicle
+            .take_off()
+            .and_then(|()| rlilc_plant::process::run_vehicle(&scenario, &endpoint, &mut vehicle, None));
         vehicle.shut_down();
         flown
     };
-    match run() {
+    let outcome = run();
+    match outcome {
         Ok(()) => ExitCode::SUCCESS,
+        // A stop asked for while the bridge waited or climbed is a stop, not a failure.
+        Err(e) if signals::stop_requested() && e.downcast_ref::<Stopped>().is_some() => {
+            log_line!("[plant] stopping on {} ({e})", signals::describe());
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             log_line!("[plant] error: {e:#}");
             ExitCode::from(EXIT_FAILURE)
         }
     }
 }
+
+/// A stop was asked for before the flight began (the climb to the start).
+#[derive(Debug, thiserror::Error)]
+#[error("stopped before the flight began")]
+struct Stopped;
 
 fn validate(args: &BridgeArgs, scenario: &Scenario) -> Result<(), String> {
     if scenario.timing.clock != Clock::Realtime {
@@ -153,12 +199,9 @@ const HEARTBEAT_LOSS: Duration = Duration::from_millis(3500);
 /// The stream rate asked for: one message every period of 100 Hz [us].
 const STREAM_INTERVAL_US: f32 = 10_000.0;
 
-/// PX4's modes (`px4_custom_mode.h`): the main mode is param2 of MAV_CMD_DO_SET_MODE and bits
-/// 16-23 of the heartbeat's `custom_mode`, the sub mode param3 and bits 24-31.
-const MAIN_MODE_OFFBOARD: u32 = 6;
-/// Hold is AUTO (4) / LOITER (3): a position hold that needs no radio (POSCTL does).
-const MAIN_MODE_AUTO: u32 = 4;
-const SUB_MODE_AUTO_LOITER: u32 = 3;
+/// The heartbeat rate asked for, so a change of mode is seen within a quarter second, not a
+/// second [us]. A vehicle that refuses keeps its 1 Hz.
+const HEARTBEAT_INTERVAL_US: f32 = 250_000.0;
 
 /// What the vehicle last said about itself, in its local NED frame.
 #[derive(Debug, Clone, Copy)]
@@ -209,25 +252,56 @@ pub struct MavVehicle {
     saturated: u64,
     /// Stream counts and time at the start of the flight, for the achieved rate.
     counts_at_start: ([u64; 2], Instant),
+    /// Watching the vehicle (from arming on): see [`crate::watch`].
+    watching: bool,
+    /// What the watch found, and whether a published state has flagged it yet.
+    fault: Option<Fault>,
+    fault_flagged: bool,
+    /// The heartbeats checked so far.
+    heartbeats_checked: u64,
+    /// The vehicle's COM_OF_LOSS_T, if it answered.
+    offboard_loss: Option<Duration>,
+    /// Strangers' messages seen, and senders named, so far.
+    strangers_seen: u64,
+    strangers_named: usize,
+    unsigned_named: bool,
 }
 
 impl MavVehicle {
-    /// Connects and brings the vehicle to the trajectory's start in offboard mode, armed.
-    pub fn connect(scenario: &Scenario, args: &BridgeArgs) -> Result<Self> {
-        let mut link = Link::open(&args.connect, args.system_id, args.component_id)?;
-        log_line!(
-            "[plant] mavlink: waiting for a vehicle's heartbeat on {} (we are system {}, component {})",
-            args.connect,
+    /// Connects: the vehicle's heartbeat, the streams, the thrust calibration. `None` when a stop
+    /// was asked for before a vehicle answered. [`Self::take_off`] flies it to the start.
+    pub fn connect(
+        scenario: &Scenario,
+        args: &BridgeArgs,
+        signing: Option<&SigningKey>,
+    ) -> Result<Option<Self>> {
+        let mut link = Link::open(
+            &args.connect,
             args.system_id,
-            args.component_id
-        );
-        let heartbeat = link.wait_for_vehicle(Duration::from_secs_f64(args.heartbeat_timeout))?;
+            args.component_id,
+            args.vehicle_address.as_deref(),
+            signing,
+        )?;
         log_line!(
-            "[plant] mavlink: vehicle system {} component {} ({:?}, {:?})",
+            "[plant] mavlink: waiting for a vehicle's heartbeat on {}{} (we are system {}, component {}{})",
+            args.connect,
+            args.vehicle_address.as_ref().map_or(String::new(), |a| format!(" from {a}")),
+            args.system_id,
+            args.component_id,
+            if signing.is_some() { "; MAVLink 2 signing" } else { "" }
+        );
+        let Some(heartbeat) = link.wait_for_vehicle(Duration::from_secs_f64(args.heartbeat_timeout))? else {
+            log_line!("[plant] mavlink: stopped while waiting for the vehicle's heartbeat");
+            return Ok(None);
+        };
+        log_line!(
+            "[plant] mavlink: vehicle system {} component {} at {} ({:?}, {:?}; {}); only it is listened to",
             link.target.0,
             link.target.1,
+            link.peer().map_or("?".to_string(), |p| p.to_string()),
             heartbeat.autopilot,
-            heartbeat.mavtype
+            heartbeat.mavtype,
+            Status::of(&heartbeat)
         );
         let ack = Duration::from_secs(1);
         for id in [ATTITUDE_DATA::ID, LOCAL_POSITION_NED_DATA::ID] {
@@ -237,6 +311,18 @@ impl MavVehicle {
                 bail!("the vehicle refused the 100 Hz stream of message {id}: {result:?}");
             }
         }
+        let heartbeat_rate = [0.0, HEARTBEAT_INTERVAL_US, 0.0, 0.0, 0.0, 0.0, 0.0];
+        match link.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, heartbeat_rate, ack, &mut |_| Ok(())) {
+            Ok(MavResult::MAV_RESULT_ACCEPTED) => {}
+            other => log_line!(
+                "[plant] mavlink: the vehicle keeps its own heartbeat rate ({}): a change of mode is seen within one heartbeat",
+                other.map_or_else(|e| format!("{e:#}"), |r| format!("{r:?}"))
+            ),
+        }
+        let offboard_loss = match link.param("COM_OF_LOSS_T", ack) {
+            Ok(s) if s.is_finite() && s >= 0.0 && s <= 60.0 => Some(Duration::from_secs_f32(s)),
+            _ => None,
+        };
         let hover_throttle = match args.hover_throttle {
             Some(h) => h,
             None => {
@@ -287,10 +373,66 @@ impl MavVehicle {
             rejected: 0,
             saturated: 0,
             counts_at_start: ([0; 2], Instant::now()),
+            watching: false,
+            fault: None,
+            fault_flagged: false,
+            heartbeats_checked: 0,
+            offboard_loss,
+            strangers_seen: 0,
+            strangers_named: 0,
+            unsigned_named: false,
         };
         vehicle.measure_streams()?;
-        vehicle.take_off()?;
-        Ok(vehicle)
+        Ok(Some(vehicle))
+    }
+
+    /// Checks the vehicle's newest heartbeat and attitude while watching; a new fault is named
+    /// at once (the state that flags it and the end of the plant follow).
+    fn watch(&mut self) {
+        let t = self.link.telemetry();
+        self.note_strangers(&t.strangers);
+        if !self.watching || self.fault.is_some() {
+            return;
+        }
+        let mut fault = None;
+        if let Some((h, _)) = t.heartbeat
+            && t.heartbeats != self.heartbeats_checked
+        {
+            self.heartbeats_checked = t.heartbeats;
+            let silence = self.link.take_longest_silence();
+            fault = watch::check(&Status::of(&h), silence, self.offboard_loss);
+        }
+        if fault.is_none()
+            && let Some((a, _)) = t.attitude
+        {
+            fault = watch::tumbling(f64::from(a.roll), f64::from(a.pitch), self.max_tilt_rad);
+        }
+        if let Some(fault) = fault {
+            log_line!(
+                "[plant] mavlink: VEHICLE FAULT at iteration {} sample {}: {fault}",
+                self.iteration,
+                self.sample
+            );
+            self.fault = Some(fault);
+        }
+    }
+
+    /// Names each new stranger once (up to the link's tracking bound) and notes new drops.
+    fn note_strangers(&mut self, strangers: &crate::link::Strangers) {
+        if strangers.by_sender.len() > self.strangers_named {
+            for (sender, n) in strangers.by_sender.iter().skip(self.strangers_named) {
+                log_line!(
+                    "[plant] mavlink: dropping messages from {sender}, not the vehicle ({n} so far; later ones are counted)"
+                );
+            }
+            self.strangers_named = strangers.by_sender.len();
+        }
+        if strangers.unsigned > 0 && !self.unsigned_named {
+            self.unsigned_named = true;
+            log_line!(
+                "[plant] mavlink: dropping messages from the vehicle's address that are unsigned or wrongly signed (later ones are counted)"
+            );
+        }
     }
 
     /// The newest local position, velocity, attitude and rates, or an error when none came
@@ -369,8 +511,9 @@ impl MavVehicle {
     }
 
     /// PX4's safe sequence: set-points streamed for more than a second, offboard, arm (each
-    /// confirmed in the heartbeat), then the climb to the trajectory's start.
-    fn take_off(&mut self) -> Result<()> {
+    /// confirmed in the heartbeat), then the climb to the trajectory's start. Watched from the
+    /// arming on.
+    pub fn take_off(&mut self) -> Result<()> {
         let now = self.current()?;
         let here = now.position_m;
         self.hold_local_m = here;
@@ -392,6 +535,8 @@ impl MavVehicle {
             "arming",
         )?;
         self.wait_in_heartbeat("armed", |h| h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))?;
+        self.watching = true;
+        self.heartbeats_checked = self.link.telemetry().heartbeats;
         log_line!("[plant] mavlink: offboard and armed; climbing to the trajectory's start");
         let start = self.start_local_m;
         self.fly_to(start)?;
@@ -422,7 +567,11 @@ impl MavVehicle {
                 bail!("the vehicle did not settle at {local_m:?} within {:?}", self.fly_back_timeout);
             }
             if signals::stop_requested() {
-                bail!("stopped before the flight began");
+                return Err(Stopped.into());
+            }
+            self.watch();
+            if let Some(fault) = &self.fault {
+                bail!("{fault} (before the flight began)");
             }
             self.hold_at(local_m)?;
             std::thread::sleep(Duration::from_secs_f64(self.dt_s));
@@ -467,16 +616,44 @@ impl MavVehicle {
         if self.send_failures > 0 {
             log_line!("[plant] mavlink: {} set-points could not be sent", self.send_failures);
         }
+        if t.strangers.total() > 0 || t.inbox_dropped > 0 {
+            log_line!(
+                "[plant] mavlink: dropped {} messages not from the vehicle ({}); {} answers for want of room in the inbox",
+                t.strangers.total(),
+                t.strangers.describe(),
+                t.inbox_dropped
+            );
+        }
+        self.watch();
+        match &self.fault {
+            // The vehicle chose its mode (a pilot, its failsafe, its landing): not overruled.
+            Some(fault) if !matches!(fault, Fault::Tumbling { .. }) => {
+                log_line!("[plant] mavlink: not switching to Hold: {fault}")
+            }
+            _ => self.hold_at_the_end(),
+        }
+        let t = self.link.telemetry();
+        match t.heartbeat {
+            Some((h, at)) => log_line!(
+                "[plant] mavlink: vehicle last observed {} (heartbeat {:.1} s ago)",
+                Status::of(&h),
+                Duration::from_nanos(rlilc_contract::clock::now_ns().saturating_sub(at)).as_secs_f64()
+            ),
+            None => log_line!("[plant] mavlink: no heartbeat of the vehicle was ever observed"),
+        }
+    }
+
+    /// The end: Hold (AUTO.LOITER), confirmed in the heartbeat.
+    fn hold_at_the_end(&mut self) {
         if let Ok(Estimate { position_m: p, .. }) = self.current() {
             self.hold_local_m = p;
         }
         let hold = [1.0, MAIN_MODE_AUTO as f32, SUB_MODE_AUTO_LOITER as f32, 0.0, 0.0, 0.0, 0.0];
-        let in_hold = |h: &HEARTBEAT_DATA| h.custom_mode >> 16 == MAIN_MODE_AUTO | SUB_MODE_AUTO_LOITER << 8;
         match self
             .command_holding(MavCmd::MAV_CMD_DO_SET_MODE, hold, "Hold mode")
-            .and_then(|()| self.wait_in_heartbeat("Hold mode", in_hold))
+            .and_then(|()| self.wait_in_heartbeat("Hold mode", |h| Status::of(h).holding()))
         {
-            Ok(()) => log_line!("[plant] mavlink: vehicle in Hold mode, armed, holding its position"),
+            Ok(()) => log_line!("[plant] mavlink: vehicle in Hold mode, holding its position"),
             Err(e) => log_line!(
                 "[plant] mavlink: {e:#}; the vehicle's offboard-loss action (COM_OBL_RC_ACT) follows"
             ),
@@ -595,6 +772,15 @@ impl Vehicle for MavVehicle {
         state.rotor_force_n = [self.last_thrust_n / 4.0; 4];
         state.saturation_count = self.saturated;
         state.flags = self.last_flags;
+        if self.fault.is_some() {
+            state.flags |= state_flags::VEHICLE_FAULT;
+            self.fault_flagged = true;
+        }
+        let strangers = self.link.telemetry().strangers.total();
+        if strangers != self.strangers_seen {
+            self.strangers_seen = strangers;
+            state.flags |= state_flags::UNTRUSTED_TRAFFIC;
+        }
     }
 
     fn admit(&mut self, command: &Command) -> bool {
@@ -693,6 +879,11 @@ impl Vehicle for MavVehicle {
 
     fn health(&mut self) -> Result<()> {
         self.current()?;
+        self.watch();
+        // Ended once a published state has told the controller.
+        if let Some(fault) = self.fault.as_ref().filter(|_| self.fault_flagged) {
+            bail!("{fault}");
+        }
         if let Some(since) = self.resetting_since
             && since.elapsed() > self.fly_back_timeout
         {

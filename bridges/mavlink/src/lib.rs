@@ -3,6 +3,7 @@
 //!
 //! - [`convert`]: attitude quaternions, normalised thrust, frames (pure).
 //! - [`link`]: one MAVLink connection: telemetry, heartbeat, commands and parameters.
+//! - [`watch`]: what the bridge watches on the vehicle the whole time (pure).
 //! - [`bridge`]: `rlilc bridge mavlink`, the plant ([`bridge::MavVehicle`] in the plant process).
 //! - [`vehicle`]: the PX4-like vehicle (pure: messages in, messages out, one step at a time).
 //! - [`sim`]: `rlilc sim mavlink`, that vehicle on a UDP socket in real time.
@@ -12,3 +13,4 @@ pub mod convert;
 pub mod link;
 pub mod sim;
 pub mod vehicle;
+pub mod watch;

@@ -2,7 +2,8 @@
 //! real time: one step of the model every `timing.dt_s`, the companion's messages answered in
 //! between. A test peer for the bridge, **not PX4**.
 
-use crate::vehicle::{Vehicle, VehicleConfig};
+use crate::link::SigningKey;
+use crate::vehicle::{InjectedFault, Vehicle, VehicleConfig};
 use anyhow::{Context, Result, bail};
 use mavlink::dialects::common::MavMessage;
 use mavlink::error::MessageReadError;
@@ -65,6 +66,35 @@ pub struct SimArgs {
     /// would start on the ground).
     #[arg(long, value_name = "X,Y,Z", value_parser = crate::convert::parse_point_m)]
     pub spawn: Option<[f64; 3]>,
+
+    /// Commit this fault each time SIGUSR1 arrives (a test injects it when the flight is where
+    /// it wants it): `disarm`, `position` (leave offboard), `failsafe` (its own, CRITICAL).
+    #[arg(long, value_enum, value_name = "FAULT")]
+    pub on_sigusr1: Option<InjectedFault>,
+
+    /// MAVLink 2 signing with this key file (64 hexadecimal digits, readable by its owner
+    /// only), as the bridge's `--signing-key`: everything sent is signed, only signed messages
+    /// are taken.
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
+}
+
+/// SIGUSR1 arrived (and the fault it asks for is not yet committed).
+static SIGUSR1: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+extern "C" fn on_sigusr1(_: libc::c_int) {
+    SIGUSR1.store(true, std::sync::atomic::Ordering::SeqCst);
+}
+
+fn install_sigusr1() {
+    // SAFETY: a zeroed sigaction with a plain handler that only stores an atomic is valid and
+    // async-signal-safe.
+    unsafe {
+        let mut action: libc::sigaction = std::mem::zeroed();
+        action.sa_sigaction = on_sigusr1 as *const () as usize;
+        libc::sigemptyset(&mut action.sa_mask);
+        libc::sigaction(libc::SIGUSR1, &action, std::ptr::null_mut());
+    }
 }
 
 /// Entry point: exit 0 on SIGINT/SIGTERM, 1 when the socket fails, 2 for bad arguments.
@@ -93,6 +123,16 @@ pub fn main(args: SimArgs) -> ExitCode {
         log_line!("[sim] error: {e}");
         return ExitCode::from(EXIT_USAGE);
     }
+    let signing = match args.signing_key.as_deref().map(|p| SigningKey::read(p, 0)).transpose() {
+        Ok(key) => key,
+        Err(e) => {
+            log_line!("[sim] error: {e:#}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    if args.on_sigusr1.is_some() {
+        install_sigusr1();
+    }
     let config = VehicleConfig {
         system_id: args.system_id,
         component_id: args.component_id,
@@ -102,7 +142,7 @@ pub fn main(args: SimArgs) -> ExitCode {
         spawn_m: args.spawn.unwrap_or_else(|| trajectory::evaluate(&scenario.trajectory, 0.0).position_m),
     };
     let address = args.listen.as_ref().map_or_else(|| args.connect.clone(), |l| format!("udpin:{l}"));
-    match run(&scenario, config, &address) {
+    match run(&scenario, config, &address, args.on_sigusr1, signing.as_ref()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             log_line!("[sim] error: {e:#}");
@@ -111,7 +151,13 @@ pub fn main(args: SimArgs) -> ExitCode {
     }
 }
 
-fn run(scenario: &Scenario, config: VehicleConfig, address: &str) -> Result<()> {
+fn run(
+    scenario: &Scenario,
+    config: VehicleConfig,
+    address: &str,
+    on_sigusr1: Option<InjectedFault>,
+    signing: Option<&SigningKey>,
+) -> Result<()> {
     let (mode, host) = match address.split_once(':') {
         Some(("udpin", host)) => (UdpMode::Udpin, host),
         Some(("udpout", host)) => (UdpMode::Udpout, host),
@@ -122,6 +168,9 @@ fn run(scenario: &Scenario, config: VehicleConfig, address: &str) -> Result<()> 
         .connect::<MavMessage>()
         .with_context(|| format!("open MAVLink {address}"))?;
     conn.set_protocol_version(MavlinkVersion::V2);
+    if let Some(key) = signing {
+        conn.setup_signing(Some(key.config()));
+    }
     let header =
         MavHeader { system_id: u32::from(config.system_id), component_id: config.component_id, sequence: 0 };
     log_line!(
@@ -134,6 +183,11 @@ fn run(scenario: &Scenario, config: VehicleConfig, address: &str) -> Result<()> 
     let period_ns = (scenario.timing.dt_s * 1e9).round() as u64;
     let mut next_tick = now_ns();
     while !signals::stop_requested() {
+        if let Some(fault) = on_sigusr1
+            && SIGUSR1.swap(false, std::sync::atomic::Ordering::SeqCst)
+        {
+            vehicle.inject(fault);
+        }
         let now_ms = now_ns() / 1_000_000;
         for msg in vehicle.telemetry(now_ms) {
             let _ = conn.send(&header, &msg);

@@ -54,6 +54,18 @@ impl MainMode {
     }
 }
 
+/// A fault the vehicle commits when told to (`rlilc sim mavlink --on-sigusr1`), as a PX4 would
+/// on its own: to test how the bridge notices it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum InjectedFault {
+    /// Disarm at once (as PX4 does 2 s after touching down).
+    Disarm,
+    /// Leave offboard for position mode (a pilot's switch).
+    Position,
+    /// A failsafe of its own: system status CRITICAL, holding its position.
+    Failsafe,
+}
+
 /// How the vehicle was set up (`rlilc sim mavlink` options).
 #[derive(Debug, Clone)]
 pub struct VehicleConfig {
@@ -100,6 +112,10 @@ pub struct Vehicle {
     /// Stream intervals by message id [ms].
     streams: BTreeMap<u32, (u64, u64)>,
     next_heartbeat_ms: u64,
+    /// The heartbeat's interval: 1 s, unless asked otherwise (MAV_CMD_SET_MESSAGE_INTERVAL) [ms].
+    heartbeat_interval_ms: u64,
+    /// A failsafe of its own is active (system status CRITICAL).
+    failsafe: bool,
     /// Age of each attitude target on arrival, and when the first step flies it [ms] (the
     /// bridge stamps CLOCK_MONOTONIC ms, as this vehicle's clock is).
     target_age_ms: [Histogram<u64>; 2],
@@ -174,6 +190,8 @@ impl Vehicle {
             setpoint: None,
             streams: BTreeMap::new(),
             next_heartbeat_ms: 0,
+            heartbeat_interval_ms: 1000,
+            failsafe: false,
             target_age_ms: [histogram(), histogram()],
             unflown_target_ms: None,
             last_target_stamp_ms: None,
@@ -270,6 +288,12 @@ impl Vehicle {
 
     fn command(&mut self, c: &COMMAND_LONG_DATA, now_ms: u64) -> MavResult {
         match c.command {
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL if c.param1 as u32 == HEARTBEAT_DATA::ID => {
+                // PX4 streams its heartbeat like any other message; at most 50 Hz here.
+                self.heartbeat_interval_ms =
+                    if c.param2 <= 0.0 { 1000 } else { ((c.param2 / 1000.0) as u64).max(20) };
+                MavResult::MAV_RESULT_ACCEPTED
+            }
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
                 let id = c.param1 as u32;
                 if ![ATTITUDE_DATA::ID, LOCAL_POSITION_NED_DATA::ID].contains(&id) {
@@ -332,6 +356,19 @@ impl Vehicle {
                 }
             }
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        }
+    }
+
+    /// Commits `fault` now.
+    pub fn inject(&mut self, fault: InjectedFault) {
+        log_line!("[sim] injected fault: {fault:?}");
+        match fault {
+            InjectedFault::Disarm => self.armed = false,
+            InjectedFault::Position | InjectedFault::Failsafe => {
+                self.failsafe = fault == InjectedFault::Failsafe;
+                self.hold_m = self.body.position_m.into();
+                self.set_mode(MainMode::Position);
+            }
         }
     }
 
@@ -428,7 +465,7 @@ impl Vehicle {
     pub fn telemetry(&mut self, now_ms: u64) -> Vec<MavMessage> {
         let mut out = Vec::new();
         if now_ms >= self.next_heartbeat_ms {
-            self.next_heartbeat_ms = now_ms + 1000;
+            self.next_heartbeat_ms = now_ms + self.heartbeat_interval_ms;
             let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
             if self.armed {
                 base |=
@@ -439,10 +476,10 @@ impl Vehicle {
                 mavtype: MavType::MAV_TYPE_QUADROTOR,
                 autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
                 base_mode: base,
-                system_status: if self.armed {
-                    MavState::MAV_STATE_ACTIVE
-                } else {
-                    MavState::MAV_STATE_STANDBY
+                system_status: match (self.armed, self.failsafe) {
+                    (true, true) => MavState::MAV_STATE_CRITICAL,
+                    (true, false) => MavState::MAV_STATE_ACTIVE,
+                    (false, _) => MavState::MAV_STATE_STANDBY,
                 },
                 mavlink_version: 3,
             }));
@@ -581,6 +618,31 @@ mod tests {
         assert_eq!(count, 100);
         let odd = command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 999.0, 10_000.0);
         assert_eq!(result(v.handle(&odd, 0)), MavResult::MAV_RESULT_UNSUPPORTED);
+    }
+
+    #[test]
+    fn the_heartbeat_comes_as_often_as_asked_and_shows_injected_faults() {
+        let mut v = vehicle(false);
+        let beats = |v: &mut Vehicle, from: u64| -> Vec<HEARTBEAT_DATA> {
+            (from..from + 100)
+                .flat_map(|k| v.telemetry(k * 10))
+                .filter_map(|m| if let MavMessage::HEARTBEAT(h) = m { Some(h) } else { None })
+                .collect()
+        };
+        assert_eq!(beats(&mut v, 0).len(), 1, "1 Hz by default");
+        let ask = command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, HEARTBEAT_DATA::ID as f32, 250_000.0);
+        assert_eq!(result(v.handle(&ask, 1000)), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(beats(&mut v, 100).len(), 4, "4 Hz once asked");
+        v.handle(&hold(-120.0), 2000);
+        v.handle(&command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 6.0), 2000);
+        v.handle(&command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0), 2000);
+        v.inject(InjectedFault::Failsafe);
+        let last = beats(&mut v, 200).last().unwrap().clone();
+        assert_eq!(last.system_status, MavState::MAV_STATE_CRITICAL);
+        assert_eq!(last.custom_mode, MainMode::Position.custom_mode());
+        v.inject(InjectedFault::Disarm);
+        let last = beats(&mut v, 300).last().unwrap().clone();
+        assert!(!last.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
     }
 
     #[test]

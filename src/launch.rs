@@ -1117,8 +1117,9 @@ impl Supervisor<'_> {
         }
         if end == End::Completed {
             for (summary, member) in vehicles.iter_mut().zip(&self.members) {
-                summary.baselines =
-                    crate::summary::Baselines::compute(&member.scenario, &member.inbox.reports);
+                let learned: Vec<IterationReport> =
+                    member.inbox.reports.iter().filter(|r| r.not_learned == 0).copied().collect();
+                summary.baselines = crate::summary::Baselines::compute(&member.scenario, &learned);
             }
         }
         let summaries = Summaries {

@@ -95,8 +95,11 @@ pub struct Summary {
     pub seed: u64,
     /// Thrust bias in N (every reduction depends on it).
     pub u1_bias_n: f64,
-    /// Per-iteration metrics.
+    /// Per-iteration metrics of the iterations learned from.
     pub iterations: Vec<IterationRow>,
+    /// Iterations not learned from (failsafe, stale commands, a vehicle's fault, a stranger's
+    /// traffic): each flown again. Not in `iterations`.
+    pub not_learned: Vec<NotLearned>,
     /// Convergence over the iterations.
     pub convergence: Convergence,
     /// State published -> command received at the plant [ns].
@@ -136,6 +139,17 @@ pub struct Summary {
     pub recording: Option<String>,
     /// The recorder died during the run: the recording ends where it did.
     pub recording_incomplete: bool,
+}
+
+/// An iteration flown but not learned from.
+#[derive(Debug, Clone, Serialize)]
+pub struct NotLearned {
+    /// Its index (flown again under the same index).
+    pub iteration: u32,
+    /// Its total error [m s] (of a flawed flight: not comparable).
+    pub total_error: f64,
+    /// Why, e.g. "failsafe, stale".
+    pub flaws: String,
 }
 
 /// Per-iteration total errors of reference runs in the twin [m s].
@@ -227,6 +241,16 @@ impl Summary {
         wall_time_s: f64,
         processes: Vec<ProcessUse>,
     ) -> Self {
+        let not_learned = reports
+            .iter()
+            .filter(|r| r.not_learned != 0)
+            .map(|r| NotLearned {
+                iteration: r.iteration,
+                total_error: r.total_error_m_s,
+                flaws: rlilc_contract::wire::describe_flaws(r.not_learned),
+            })
+            .collect();
+        let reports: Vec<IterationReport> = reports.iter().filter(|r| r.not_learned == 0).copied().collect();
         let e0 = reports.first().map(|r| r.total_error_m_s).unwrap_or(0.0);
         let iterations: Vec<IterationRow> = reports
             .iter()
@@ -262,6 +286,7 @@ impl Summary {
             u1_bias_n,
             convergence: metrics::convergence(&errors),
             iterations,
+            not_learned,
             latency_ns: s.loop_latency,
             hops_ns: Hops {
                 plant_to_controller: s.plant_to_controller,
@@ -375,6 +400,16 @@ impl Summary {
                 self.status_reason.as_deref().unwrap_or("see the log above"),
                 self.iterations.len(),
                 self.planned_iterations
+            );
+        }
+        if !self.not_learned.is_empty() {
+            let each: Vec<String> =
+                self.not_learned.iter().map(|n| format!("{} ({})", n.iteration, n.flaws)).collect();
+            let _ = writeln!(
+                out,
+                "  {} iterations flown again, not learned from: {}",
+                self.not_learned.len(),
+                each.join(", ")
             );
         }
         if let Some(l) = &self.learned {

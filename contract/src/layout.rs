@@ -273,6 +273,8 @@ wire_layout!(IterationReport, "Controller -> all: the metrics of one finished it
     diverged: "1 when the divergence guard tripped",
     feedforward_active: "1 when a learned feedforward was applied",
     end_of_run: "1 for the last report of the run",
+    not_learned: "0 when learned from; else why not (bits: 1 failsafe, 2 stale commands in over 1 % of the states, 4 a vehicle's fault, 8 a stranger's traffic): the feedforward stayed as it was and the iteration is flown again",
+    reserved: "padding, 0",
     wall_ns: "wall time of the iteration in the controller [ns]",
 });
 wire_layout!(GainsRequest, "Learner -> controller: use these ILC learning gains from the next iteration on" {

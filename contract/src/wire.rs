@@ -66,6 +66,37 @@ bit_flags! {
 }
 
 bit_flags! {
+    /// Why an iteration is not learned from ([`IterationReport::not_learned`]): what its states
+    /// said.
+    pub mod flight_flaws {
+        /// The plant flew its failsafe (`FAILSAFE`) in at least one state.
+        pub const FAILSAFE = 1 << 0;
+        /// More than [`super::MAX_STALE_FRACTION`] of its states came after a period without a
+        /// valid command (`stale_periods` > 0).
+        pub const STALE = 1 << 1;
+        /// The vehicle no longer flew the plant's commands (`VEHICLE_FAULT`).
+        pub const VEHICLE_FAULT = 1 << 2;
+        /// Messages from a stranger reached the plant's vehicle link (`UNTRUSTED_TRAFFIC`).
+        pub const UNTRUSTED_TRAFFIC = 1 << 3;
+    }
+}
+
+/// The names of the flaws in `bits` ([`flight_flaws`]), comma-separated, lower case.
+pub fn describe_flaws(bits: u32) -> String {
+    flight_flaws::ALL
+        .iter()
+        .filter(|(_, bit, _)| bits & bit != 0)
+        .map(|(name, _, _)| name.to_lowercase().replace('_', " "))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The fraction of an iteration's states that may follow a period without a valid command
+/// before the iteration is not learned from: a deadline missed now and then holds the previous
+/// command for 10 ms, harmless; a controller stalled for a second of a 15 s flight is not.
+pub const MAX_STALE_FRACTION: f64 = 0.01;
+
+bit_flags! {
     /// Bit flags of [`Command::flags`].
     pub mod command_flags {
         /// The learned feedforward contributed to this command.
@@ -392,7 +423,7 @@ pub const AXES: usize = 3;
 /// from ground truth.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
 #[repr(C)]
-#[type_name("rlilc::IterationReport.v1")]
+#[type_name("rlilc::IterationReport.v2")]
 pub struct IterationReport {
     /// Iteration index (0 = the first, flown with zero feedforward).
     pub iteration: u32,
@@ -428,6 +459,11 @@ pub struct IterationReport {
     pub feedforward_active: u32,
     /// 1 for the last report of the run.
     pub end_of_run: u32,
+    /// Not learned from ([`flight_flaws`] bits, 0: learned): the feedforward stays as it was
+    /// and the iteration is flown again.
+    pub not_learned: u32,
+    /// Padding, 0.
+    pub reserved: u32,
     /// Wall-clock time from the iteration's first state to its last, in the controller process
     /// (0 in-process) [ns].
     pub wall_ns: u64,

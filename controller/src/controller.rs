@@ -10,7 +10,10 @@ use rlilc_contract::config::Scenario;
 use rlilc_contract::gains_file::{GainBounds, GainsOutside};
 use rlilc_contract::metrics::{self, IterationMetrics, MetricDetail};
 use rlilc_contract::trajectory::ReferenceTable;
-use rlilc_contract::wire::{Command, IterationReport, Method, State, Tracking, command_flags, refusal};
+use rlilc_contract::wire::{
+    Command, IterationReport, MAX_STALE_FRACTION, Method, State, Tracking, command_flags, flight_flaws,
+    refusal, state_flags,
+};
 
 /// Why the controller refused new gains.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -94,6 +97,10 @@ struct Recording {
     /// Highest sample index recorded so far, if any.
     last: Option<usize>,
     received: u32,
+    /// What the iteration's states said that makes it unfit to learn from ([`flight_flaws`]).
+    flaws: u32,
+    /// States that followed a period without a valid command.
+    stale_states: u32,
 }
 
 impl Recording {
@@ -107,12 +114,33 @@ impl Recording {
             inputs: vec![[0.0; 4]; horizon + 1],
             last: None,
             received: 0,
+            flaws: 0,
+            stale_states: 0,
         }
     }
 
     fn clear(&mut self) {
         self.last = None;
         self.received = 0;
+        self.flaws = 0;
+        self.stale_states = 0;
+    }
+
+    /// Notes what `state` says about the flight: the plant's failsafe, a stale period, a
+    /// vehicle's fault, a stranger's traffic.
+    fn note_flaws(&mut self, state: &State) {
+        for (flag, flaw) in [
+            (state_flags::FAILSAFE, flight_flaws::FAILSAFE),
+            (state_flags::VEHICLE_FAULT, flight_flaws::VEHICLE_FAULT),
+            (state_flags::UNTRUSTED_TRAFFIC, flight_flaws::UNTRUSTED_TRAFFIC),
+        ] {
+            if state.flags & flag != 0 {
+                self.flaws |= flaw;
+            }
+        }
+        if state.stale_periods > 0 {
+            self.stale_states += 1;
+        }
     }
 
     /// Copies sample `from` into every slot up to `to` (a sample lost in realtime mode is
@@ -149,6 +177,8 @@ pub struct Controller {
     iteration: u32,
     /// An iteration has been flown (so the next one is `iteration + 1`).
     has_flown: bool,
+    /// The last iteration flown was not learned from: it is flown again.
+    reflying: bool,
     flying: bool,
     complete: bool,
     recording: Recording,
@@ -187,6 +217,7 @@ impl Controller {
             delayed: None,
             iteration: 0,
             has_flown: false,
+            reflying: false,
             flying: false,
             complete: false,
             recording: Recording::new(horizon, identify),
@@ -263,6 +294,7 @@ impl Controller {
         }
         self.iteration = iteration;
         self.flying = true;
+        self.reflying = false;
         self.complete = false;
         self.pid.reset();
         self.smc.reset();
@@ -294,7 +326,7 @@ impl Controller {
 
     /// The iteration that will begin next (accepted gains apply from it).
     pub fn next_iteration(&self) -> u32 {
-        if self.flying || self.has_flown { self.iteration + 1 } else { self.iteration }
+        if self.flying || (self.has_flown && !self.reflying) { self.iteration + 1 } else { self.iteration }
     }
 
     /// Computes the command answering `state` and records the sample if it belongs to the
@@ -365,6 +397,7 @@ impl Controller {
             reserved: 0,
         };
         if in_iteration {
+            self.recording.note_flaws(state);
             self.record(n, state, &inputs);
         }
         Command {
@@ -442,7 +475,14 @@ impl Controller {
         );
         let feedforward_active = self.method == Method::Ilc && !self.diverged && self.feedforward.is_active();
         let (kp, kd) = if self.method == Method::Ilc { self.ilc.gains() } else { (0.0, 0.0) };
-        if self.method == Method::Ilc && !self.diverged {
+        let mut flaws = self.recording.flaws;
+        if f64::from(self.recording.stale_states) > MAX_STALE_FRACTION * (self.horizon + 1) as f64 {
+            flaws |= flight_flaws::STALE;
+        }
+        // A flawed flight teaches nothing true (and is no yardstick for the guard): the
+        // feedforward stays as it was, and the iteration is flown again.
+        self.reflying = flaws != 0;
+        if self.method == Method::Ilc && !self.diverged && flaws == 0 {
             let first = *self.first_error.get_or_insert(m.total_error);
             if !m.total_error.is_finite() || m.total_error > self.divergence_factor * first {
                 // Never fly an input that is running away: back to feedback only, and say so.
@@ -477,6 +517,8 @@ impl Controller {
             diverged: self.diverged as u32,
             feedforward_active: feedforward_active as u32,
             end_of_run: 0,
+            not_learned: flaws,
+            reserved: 0,
             wall_ns: 0,
         };
         (report, m)
@@ -614,6 +656,58 @@ mod tests {
             }
             assert_eq!(a.end_iteration().0, b.end_iteration().0);
         }
+    }
+
+    /// Flies iteration `iteration` of `c` on states a little off the reference, `flags` and
+    /// `stale` on the states of samples 10..20.
+    fn fly_flagged(c: &mut Controller, iteration: u32, flags: u32, stale: u32) -> IterationReport {
+        c.begin_iteration(iteration);
+        for n in 0..=c.horizon() as u32 {
+            let mut state = State {
+                seq: n as u64 + 1,
+                iteration,
+                sample: n,
+                measured_position_m: [0.01, -0.02, -120.05],
+                true_position_m: [0.01, -0.02, -120.05],
+                ..State::default()
+            };
+            if (10..20).contains(&n) {
+                (state.flags, state.stale_periods) = (flags, stale);
+            }
+            c.step(&state, 0);
+        }
+        c.end_iteration().0
+    }
+
+    #[test]
+    fn a_flawed_flight_is_not_learned_from_and_is_flown_again() {
+        let mut short = Scenario::default();
+        short.trajectory.duration_s = 2.0;
+        for (flags, stale, flaw) in [
+            (state_flags::FAILSAFE, 0, flight_flaws::FAILSAFE),
+            (state_flags::VEHICLE_FAULT, 0, flight_flaws::VEHICLE_FAULT),
+            (state_flags::UNTRUSTED_TRAFFIC, 0, flight_flaws::UNTRUSTED_TRAFFIC),
+            (0, 1, flight_flaws::STALE),
+        ] {
+            let mut c = Controller::new(&short, MetricDetail::Basic);
+            let report = fly_flagged(&mut c, 0, flags, stale);
+            assert_eq!(report.not_learned, flaw, "flags {flags:#x}, stale {stale}");
+            assert!(!c.feedforward().is_active(), "nothing learned");
+            assert_eq!(c.next_iteration(), 0, "flown again");
+            assert_eq!(c.learning_state().next_iteration, 0, "a resume flies it again too");
+            let again = fly_flagged(&mut c, 0, 0, 0);
+            assert_eq!(again.not_learned, 0);
+            assert!(c.feedforward().is_active(), "the clean flight is learned from");
+            assert_eq!(c.next_iteration(), 1);
+        }
+        // A stale period now and then (a deadline missed) is no flaw: 1 % of 201 states is 2.
+        let mut c = Controller::new(&short, MetricDetail::Basic);
+        c.begin_iteration(0);
+        for n in 0..=c.horizon() as u32 {
+            let stale_periods = u32::from(n < 2);
+            c.step(&State { seq: n as u64 + 1, sample: n, stale_periods, ..State::default() }, 0);
+        }
+        assert_eq!(c.end_iteration().0.not_learned, 0);
     }
 
     #[test]

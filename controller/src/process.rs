@@ -323,7 +323,19 @@ pub fn run(
             report.rms_m,
             report.max_error_m,
             report.lag_ls_s,
-            if report.diverged != 0 { "  DIVERGED: feedforward dropped, feedback only" } else { "" }
+            match (report.diverged != 0, report.not_learned) {
+                (true, _) => "  DIVERGED: feedforward dropped, feedback only".to_string(),
+                (false, 0) => String::new(),
+                (false, flaws) => format!(
+                    "  NOT LEARNED ({}): feedforward unchanged, {}",
+                    rlilc_contract::wire::describe_flaws(flaws),
+                    if run.phase() == (Phase::Starting { iteration: report.iteration }) {
+                        "flown again"
+                    } else {
+                        "not flown again (as many flown again as the run is long)"
+                    }
+                ),
+            }
         );
         if run.controller().method() == Method::Ilc {
             publish_gains(&run, report.iteration + 1)?;

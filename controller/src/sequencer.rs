@@ -163,6 +163,8 @@ pub struct Sequencer {
     iteration_started_ns: u64,
     /// Not saved in the state file: a resumed run draws its own noise.
     noise: NoisePlan,
+    /// Iterations flown again because they were not learned from, at most `iterations` a run.
+    reflights: u32,
 }
 
 impl Sequencer {
@@ -185,6 +187,7 @@ impl Sequencer {
             foreign_states: 0,
             iteration_started_ns: 0,
             noise: NoisePlan { run_seed: scenario.seed, evaluation: None },
+            reflights: 0,
         }
     }
 
@@ -409,6 +412,13 @@ impl Sequencer {
         }
         let (mut report, _) = self.controller.end_iteration();
         report.wall_ns = received_ns - self.iteration_started_ns;
+        // Not learned from: flown again (with the same noise), up to the run's length in all.
+        if report.not_learned != 0 && self.reflights < self.iterations {
+            self.reflights += 1;
+            self.phase = Phase::Starting { iteration: report.iteration };
+            self.handshake = Handshake::Unasked;
+            return Some(report);
+        }
         let last = self.last_iteration.is_some_and(|l| report.iteration >= l);
         report.end_of_run = last as u32;
         self.phase = if last { Phase::Ending } else { Phase::Starting { iteration: report.iteration + 1 } };
@@ -575,6 +585,38 @@ mod tests {
         assert_eq!(restarted.action, StateAction::PlantRestarted { iteration: 1 });
         let again = s.reset_due(COMMANDER).expect("asked again");
         assert_eq!((again.next_iteration, again.end_of_run), (1, 0));
+    }
+
+    #[test]
+    fn an_iteration_not_learned_from_is_flown_again_up_to_the_runs_length() {
+        let mut s = Sequencer::new(&scenario(2), false);
+        let mut plant = Plant { seq: 0 };
+        let mut flown = Vec::new();
+        for _ in 0..10 {
+            let Some(request) = s.reset_due(COMMANDER) else { break };
+            if request.end_of_run != 0 {
+                break;
+            }
+            plant.reset(&mut s, request);
+            let iteration = request.next_iteration;
+            // Every flight of iteration 0 is flawed: the plant flies its failsafe in each.
+            let mut report = None;
+            for sample in 0.. {
+                plant.seq += 1;
+                let mut st = state(plant.seq, iteration, sample, false);
+                if iteration == 0 {
+                    st.flags = state_flags::FAILSAFE;
+                }
+                if let StateAction::Answer { finished: Some(r), .. } = s.state(&st, PLANT, 0).action {
+                    report = Some(r);
+                    break;
+                }
+            }
+            let report = report.unwrap();
+            flown.push((report.iteration, report.not_learned != 0, report.end_of_run));
+        }
+        // Flown again twice (the run's length), then on: iteration 1 ends the run.
+        assert_eq!(flown, [(0, true, 0), (0, true, 0), (0, true, 0), (1, false, 1)]);
     }
 
     #[test]

@@ -135,7 +135,8 @@ impl LiveEnv {
         let last = flight.first + self.iterations;
         while let Some(r) = self.vehicles[v].reports.receive().ipc(|| "receive iteration report".into())? {
             // Reports from before these gains applied are not the evaluation's.
-            if r.iteration >= flight.first && r.iteration < last {
+            // Not learned from (a flawed flight) is no evaluation either: it is flown again.
+            if r.iteration >= flight.first && r.iteration < last && r.not_learned == 0 {
                 let e = &mut flight.evaluation;
                 e.errors.push(r.total_error_m_s);
                 e.settling.push(r.settling_time_s);

@@ -127,6 +127,8 @@ fn messages(c: &mut Criterion) {
         diverged: 0,
         feedforward_active: 1,
         end_of_run: 0,
+        not_learned: 0,
+        reserved: 0,
         wall_ns: 60_000_123_456,
     };
     bench(c, "IterationReport", report);

@@ -1,7 +1,10 @@
 //! The MAVLink bridge (`rlilc bridge mavlink`) against the MAVLink vehicle simulator
 //! (`rlilc sim mavlink`, a PX4-like test peer, not PX4), over UDP on localhost: the handshake, a
 //! short realtime ILC run that learns, controller loss held by the bridge while the vehicle stays
-//! in offboard, a refused arm reported with its reason, the plant contract on the bridge.
+//! in offboard, a refused arm reported with its reason, the plant contract on the bridge; and
+//! issue 29's faults, each injected on an event: the vehicle disarming, a bridge stall that
+//! loses offboard, a spoofer and a flood on the link, a stop while waiting for the vehicle, a
+//! signed link, a controller stall not learned from.
 
 use crate::util::*;
 use std::process::Command;
@@ -275,4 +278,310 @@ fn plant_check_passes_the_bridge_with_the_cases_a_vehicle_supports() {
     let verdicts = read_json(&json);
     let passed = verdicts["cases"].as_array().unwrap().iter().filter(|c| c["verdict"] == "PASS").count();
     assert!(passed >= 16, "{}", run.log());
+}
+
+/// The launcher's options for the bridge on `port` and the short scenario, plus `extra`.
+fn start_short_flight(sandbox: &Sandbox, port: u16, extra: &[&str]) -> Running {
+    let scenario = sandbox.file("short.toml", SHORT);
+    let bridge = bridge_args(port);
+    let mut args = launch_args(scenario.to_str().unwrap(), &bridge, extra);
+    args.extend(["--ready-timeout", "60"]);
+    sandbox.start_launch(&args)
+}
+
+/// Issue 29: a vehicle that disarmed itself got set-points for 120 s and the shutdown line said
+/// "armed". Now the disarm is named at once, the plant ends with it, and the shutdown line says
+/// what the last heartbeat showed.
+#[test]
+fn a_vehicle_that_disarms_in_flight_is_named_at_once_and_ends_the_plant() {
+    let sandbox = Sandbox::new("mavlink-disarm");
+    let port = free_port();
+    let sim = start_sim(&sandbox, port, &["--on-sigusr1", "disarm"]);
+    let run = start_short_flight(&sandbox, port, &[]);
+    run.wait_for_line("[plant] at the start of iteration 0", Duration::from_secs(90));
+    sandbox.wait_for_state(0, 300, Duration::from_secs(30));
+    kill(sim.pid(), libc::SIGUSR1);
+    let run = run.wait(Duration::from_secs(60));
+    let sim = stop_sim(sim);
+    assert_eq!(run.code, Some(3), "the plant failed with the vehicle:\n{}", run.log());
+    let log = run.stderr.join("\n");
+    assert!(
+        log.contains("VEHICLE FAULT at iteration 0") && log.contains("the vehicle disarmed"),
+        "{}",
+        run.log()
+    );
+    assert!(log.contains("not switching to Hold"), "a disarmed vehicle is not commanded:\n{}", run.log());
+    assert!(
+        run.stderr.iter().any(|l| l.contains("vehicle last observed") && l.contains("disarmed")),
+        "the shutdown line says what was observed:\n{}",
+        run.log()
+    );
+    assert!(sim.stderr.iter().any(|l| l.contains("injected fault: Disarm")), "{}", sim.stderr.join("\n"));
+}
+
+/// Issue 29: a 0.6 s bridge stall with COM_OF_LOSS_T 0.3 s lost offboard and the controller
+/// flew blind. Now the bridge names the loss, and itself as the cause.
+#[test]
+fn a_bridge_stall_that_loses_offboard_is_named_with_the_bridge_as_the_cause() {
+    let sandbox = Sandbox::new("mavlink-stall");
+    let port = free_port();
+    let sim = start_sim(&sandbox, port, &["--offboard-loss", "0.3"]);
+    let run = start_short_flight(&sandbox, port, &[]);
+    run.wait_for_line("[plant] at the start of iteration 0", Duration::from_secs(90));
+    sandbox.wait_for_state(0, 300, Duration::from_secs(30));
+    let plant = run.child_pid("plant").expect("the launcher names the plant");
+    kill(plant, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(600));
+    kill(plant, libc::SIGCONT);
+    let run = run.wait(Duration::from_secs(60));
+    let sim = stop_sim(sim);
+    assert!(sim.stderr.iter().any(|l| l.contains("offboard signal lost")), "{}", sim.stderr.join("\n"));
+    assert_eq!(run.code, Some(3), "{}", run.log());
+    assert!(
+        run.stderr.iter().any(|l| l.contains("the vehicle left offboard: it is in POSCTL")
+            && l.contains("after the bridge sent nothing for")),
+        "the loss is named with its cause:\n{}",
+        run.log()
+    );
+}
+
+/// A MAVLink sender that is not the vehicle: it claims the vehicle's system id.
+struct Stranger {
+    socket: std::net::UdpSocket,
+    to: std::net::SocketAddr,
+    sequence: u8,
+}
+
+impl Stranger {
+    fn new(port: u16) -> Self {
+        let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        socket.set_nonblocking(true).unwrap();
+        Self { socket, to: ([127, 0, 0, 1], port).into(), sequence: 0 }
+    }
+
+    fn send(&mut self, msg: &mavlink::dialects::common::MavMessage) {
+        let header = mavlink::MavHeader { system_id: 1, component_id: 1, sequence: self.sequence };
+        self.sequence = self.sequence.wrapping_add(1);
+        let mut frame = Vec::new();
+        mavlink::write_v2_msg(&mut frame, header, msg).unwrap();
+        let _ = self.socket.send_to(&frame, self.to);
+    }
+
+    /// Datagrams the bridge sent to us.
+    fn received(&self) -> usize {
+        let mut buffer = [0u8; 512];
+        std::iter::from_fn(|| self.socket.recv_from(&mut buffer).ok()).count()
+    }
+}
+
+/// The resident memory of process `pid` [kB].
+fn rss_kb(pid: i32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+/// Issue 29: any UDP sender diverted the set-points (750 of the bridge's SET_ATTITUDE_TARGETs
+/// went to a 50 Hz spoofer) and its telemetry was flown and learned; a COMMAND_LONG flood grew
+/// the bridge from 9.7 MB to 140 MB. Now a stranger gets nothing, its telemetry is dropped and
+/// counted by sender, the iteration it disturbed is not learned from and is flown again, and a
+/// flood leaves the bridge's memory where it was.
+#[test]
+fn a_spoofer_and_a_flood_get_nothing_and_are_not_learned_from() {
+    use mavlink::dialects::common::*;
+    let sandbox = Sandbox::new("mavlink-spoof");
+    let port = free_port();
+    let sim = start_sim(&sandbox, port, &[]);
+    let json = sandbox.dir.join("summary.json");
+    let run = start_short_flight(&sandbox, port, &["--summary-json", json.to_str().unwrap()]);
+    run.wait_for_line("[plant] at the start of iteration 1", Duration::from_secs(120));
+    sandbox.wait_for_state(1, 100, Duration::from_secs(30));
+    let plant = run.child_pid("plant").expect("the launcher names the plant");
+    let rss_before = rss_kb(plant);
+    let mut stranger = Stranger::new(port);
+    let heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 6 << 16,
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    });
+    let spoofed = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+        time_boot_ms: 0,
+        x: 0.0,
+        y: 0.0,
+        z: -200.0,
+        vx: 0.0,
+        vy: 0.0,
+        vz: 7.4,
+    });
+    let flood = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        target_system: 245,
+        target_component: 191,
+        param2: 4.0,
+        ..COMMAND_LONG_DATA::default()
+    });
+    // 2 s at 50 Hz of spoofed telemetry, with 40 COMMAND_LONGs after each: 2000 Hz of flood.
+    for _ in 0..100 {
+        stranger.send(&heartbeat);
+        stranger.send(&spoofed);
+        for _ in 0..40 {
+            stranger.send(&flood);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let rss_after = rss_kb(plant);
+    let run = run.wait(Duration::from_secs(240));
+    stop_sim(sim);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert_eq!(stranger.received(), 0, "the bridge sent to the stranger:\n{}", run.log());
+    let log = run.stderr.join("\n");
+    assert!(log.contains("dropping messages from 127.0.0.1:"), "the stranger is named:\n{}", run.log());
+    assert!(log.contains("messages not from the vehicle"), "and counted at the end:\n{}", run.log());
+    assert!(
+        rss_after < 20 * 1024 && rss_after < rss_before + 4 * 1024,
+        "the bridge grew from {rss_before} kB to {rss_after} kB under the flood"
+    );
+    let summary = read_json(&json);
+    let learned = summary["iterations"].as_array().unwrap();
+    assert_eq!(learned.len(), 3, "three iterations learned from:\n{}", run.log());
+    let again = summary["not_learned"].as_array().unwrap();
+    assert!(
+        again
+            .iter()
+            .any(|n| n["iteration"] == 1 && n["flaws"].as_str().unwrap().contains("untrusted traffic")),
+        "iteration 1 is flown again: {summary}"
+    );
+    // No spoofed position was flown: the landing's first 8 s stay between 120 and 112 m up.
+    let states =
+        rlilc_recorder::read::Recording::read(&sandbox.dir.join(find_run_dir(&sandbox)).join("run.mcap"))
+            .unwrap()
+            .decode::<rlilc_contract::wire::State>()
+            .unwrap();
+    let highest = states.iter().map(|s| -s.value.measured_position_m[2]).fold(0.0, f64::max);
+    assert!(highest < 125.0, "a spoofed altitude was flown: {highest} m");
+}
+
+/// The run directory the sandbox's launch made.
+fn find_run_dir(sandbox: &Sandbox) -> std::path::PathBuf {
+    std::fs::read_dir(&sandbox.dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.join("run.mcap").exists())
+        .expect("a run directory with a recording")
+}
+
+/// Issue 29: SIGTERM while waiting for a heartbeat exited 1; its help says 0.
+#[test]
+fn a_stop_while_waiting_for_the_vehicle_exits_0() {
+    let sandbox = Sandbox::new("mavlink-wait-stop");
+    let port = free_port();
+    let mut bridge = Command::new(env!("CARGO_BIN_EXE_rlilc-bridge-mavlink"));
+    bridge
+        .args(["--domain", &sandbox.domain, "--clock", "realtime"])
+        .args(["--connect", &format!("udpin:127.0.0.1:{port}"), "--heartbeat-timeout", "60"])
+        .current_dir(&sandbox.dir);
+    let waiting = Running::start(bridge);
+    waiting.wait_for_line("waiting for a vehicle's heartbeat", Duration::from_secs(30));
+    kill(waiting.pid(), libc::SIGTERM);
+    let stopped = waiting.wait(Duration::from_secs(30));
+    assert_eq!(stopped.code, Some(0), "{}", stopped.log());
+    assert!(stopped.stderr.iter().any(|l| l.contains("stopped while waiting")), "{}", stopped.log());
+}
+
+/// MAVLink 2 signing: a vehicle and a bridge with one key fly; a bridge with another key takes
+/// no vehicle at all, and says why.
+#[test]
+fn a_signed_link_flies_and_a_wrong_key_finds_no_vehicle() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let sandbox = Sandbox::new("mavlink-signing");
+    let key = |name: &str, hex: &str| {
+        let path = sandbox.file(name, hex);
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+        path
+    };
+    let right = key("right.key", &"5a".repeat(32));
+    let wrong = key("wrong.key", &"a5".repeat(32));
+    let port = free_port();
+    let sim = start_sim(&sandbox, port, &["--signing-key", right.to_str().unwrap()]);
+    let mut bridge = Command::new(env!("CARGO_BIN_EXE_rlilc-bridge-mavlink"));
+    bridge
+        .args(["--domain", &sandbox.domain, "--clock", "realtime"])
+        .args(["--connect", &format!("udpin:127.0.0.1:{port}"), "--heartbeat-timeout", "3"])
+        .arg("--signing-key")
+        .arg(&wrong)
+        .current_dir(&sandbox.dir);
+    let refused = Running::start(bridge).wait(Duration::from_secs(30));
+    assert_eq!(refused.code, Some(1), "{}", refused.log());
+    assert!(
+        refused.stderr.iter().any(|l| l.contains("only a vehicle signing with that key counts")),
+        "{}",
+        refused.log()
+    );
+    let json = sandbox.dir.join("summary.json");
+    let signed = format!("--plant-arg=--signing-key={}", right.display());
+    let one = sandbox.file(
+        "one.toml",
+        "[run]\niterations = 1\n[trajectory]\nduration_s = 4.0\n[timing]\nclock = \"realtime\"\n",
+    );
+    let bridge = bridge_args(port);
+    let mut args =
+        launch_args(one.to_str().unwrap(), &bridge, &[&signed, "--summary-json", json.to_str().unwrap()]);
+    args.extend(["--ready-timeout", "60"]);
+    let run = sandbox.start_launch(&args).wait(Duration::from_secs(120));
+    stop_sim(sim);
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert!(run.stderr.iter().any(|l| l.contains("MAVLink 2 signing")), "{}", run.log());
+    assert_eq!(read_json(&json)["iterations"].as_array().unwrap().len(), 1);
+}
+
+/// Issue 29 item 5, for every plant (here the direct one): after a controller stall the plant
+/// flew its failsafe; that iteration was learned (4.07 m s next, against 0.23). Now it is not
+/// learned from, it is flown again, and the summary counts it.
+#[test]
+fn a_controller_stall_is_not_learned_from_and_is_flown_again() {
+    let sandbox = Sandbox::new("stall-not-learned");
+    let scenario = sandbox.file(
+        "short.toml",
+        "[run]\niterations = 3\n[trajectory]\nduration_s = 4.0\n[timing]\nclock = \"realtime\"\n",
+    );
+    let json = sandbox.dir.join("summary.json");
+    let running = sandbox.start_launch(&[
+        "--no-learner",
+        "--no-recorder",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--summary-json",
+        json.to_str().unwrap(),
+    ]);
+    sandbox.wait_for_state(1, 100, Duration::from_secs(60));
+    let controller = running.child_pid("controller").expect("the controller is named");
+    kill(controller, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(500));
+    kill(controller, libc::SIGCONT);
+    let run = running.wait(Duration::from_secs(120));
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    assert!(
+        run.stderr.iter().any(|l| l.contains("NOT LEARNED (failsafe") && l.contains("flown again")),
+        "{}",
+        run.log()
+    );
+    let summary = read_json(&json);
+    let learned: Vec<u64> =
+        summary["iterations"].as_array().unwrap().iter().map(|r| r["iteration"].as_u64().unwrap()).collect();
+    assert_eq!(learned, [0, 1, 2], "{summary}");
+    // A busy machine may add an iteration with stale commands; the stalled one is always there.
+    let again = summary["not_learned"].as_array().unwrap();
+    assert!(
+        again.iter().any(|n| n["iteration"] == 1 && n["flaws"].as_str().unwrap().contains("failsafe")),
+        "{summary}"
+    );
+    assert!(
+        run.stdout.contains("flown again, not learned from:") && run.stdout.contains("1 (failsafe"),
+        "{}",
+        run.stdout
+    );
 }

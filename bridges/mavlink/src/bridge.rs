@@ -265,6 +265,12 @@ pub struct MavVehicle {
     strangers_seen: u64,
     strangers_named: usize,
     unsigned_named: bool,
+    /// The iteration flown so far, for the hover throttle it implies: the sum of the commanded
+    /// normalised thrust's vertical part over its commanded periods, their count, and the
+    /// vertical velocity at its first one [m/s, NED].
+    thrust_sum: f64,
+    thrust_periods: u32,
+    climb_at_start_m_s: Option<f64>,
 }
 
 impl MavVehicle {
@@ -381,6 +387,9 @@ impl MavVehicle {
             strangers_seen: 0,
             strangers_named: 0,
             unsigned_named: false,
+            thrust_sum: 0.0,
+            thrust_periods: 0,
+            climb_at_start_m_s: None,
         };
         vehicle.measure_streams()?;
         Ok(Some(vehicle))
@@ -603,6 +612,16 @@ impl MavVehicle {
             (t.counts[0] - counts[0]) as f64 / s,
             (t.counts[1] - counts[1]) as f64 / s
         );
+        for (name, k) in [("ATTITUDE", 0), ("LOCAL_POSITION_NED", 1)] {
+            let hz = (t.counts[k] - counts[k]) as f64 / s;
+            if hz < 0.9 * 1e6 / f64::from(STREAM_INTERVAL_US) {
+                log_line!(
+                    "[plant] mavlink: WARNING: {name} came at {hz:.1} Hz, below 90 % of the 100 Hz asked: states were built \
+                     from telemetry up to {:.0} ms old (PX4: raise the link's rate, MAV_0_RATE, or use a faster link)",
+                    1e3 / hz.max(1e-3)
+                );
+            }
+        }
         let ages = &self.telemetry_age_ms;
         if !ages.is_empty() {
             log_line!(
@@ -662,6 +681,40 @@ impl MavVehicle {
 }
 
 impl MavVehicle {
+    /// Adds the period's commanded thrust, as flown, to the iteration's sum.
+    fn note_thrust(&mut self) {
+        let Ok(now) = self.current() else { return };
+        let (thrust, _) = self.thrust.normalise(self.last_thrust_n);
+        let [roll, pitch, _] = now.attitude_rad;
+        self.thrust_sum += thrust * roll.cos() * pitch.cos();
+        self.thrust_periods += 1;
+        self.climb_at_start_m_s.get_or_insert(now.velocity_m_s[2]);
+    }
+
+    /// The hover throttle the iteration just flown implies, said when it is not the one assumed:
+    /// over the iteration, mean(thrust cos(roll) cos(pitch)) carried m (g - a_z), a_z the mean
+    /// vertical acceleration (NED), so the throttle that carries m g is that mean times
+    /// g / (g - a_z). A learned feedforward that makes up for a wrong MPC_THR_HOVER shows here.
+    fn report_hover_throttle(&mut self) {
+        let (sum, periods, start) = (self.thrust_sum, self.thrust_periods, self.climb_at_start_m_s.take());
+        (self.thrust_sum, self.thrust_periods) = (0.0, 0);
+        let (Some(start), Ok(now)) = (start, self.current()) else { return };
+        if periods < 100 {
+            return;
+        }
+        let g = self.params.gravity_m_s2;
+        let accel_z = (now.velocity_m_s[2] - start) / (f64::from(periods) * self.dt_s);
+        let implied = sum / f64::from(periods) * g / (g - accel_z);
+        let assumed = self.thrust.hover_throttle;
+        if implied.is_finite() && ((implied - assumed) / assumed).abs() > 0.02 {
+            log_line!(
+                "[plant] mavlink: iteration {} implies a hover throttle of {implied:.3}, not the {assumed:.3} assumed: \
+                 set MPC_THR_HOVER (or --hover-throttle) to it, and the feedforward need not learn the difference",
+                self.iteration
+            );
+        }
+    }
+
     /// SET_ATTITUDE_TARGET for a command: roll and pitch set-points (feedback plus
     /// feedforward, within the tilt limit), yaw held, U1 as normalised thrust. Counts a thrust
     /// that had to be clipped.
@@ -816,6 +869,7 @@ impl Vehicle for MavVehicle {
         match control {
             Control::Command(c) => {
                 self.in_failsafe = false;
+                self.note_thrust();
                 // Normally forwarded on arrival; sent again each tick all the same (PX4 counts
                 // every set-point as proof of life).
                 if self.forwarded.as_ref().is_none_or(|(seq, _)| *seq != c.seq) {
@@ -846,6 +900,7 @@ impl Vehicle for MavVehicle {
     }
 
     fn begin_reset(&mut self, iteration: u32, _noise: NoiseKey) -> bool {
+        self.report_hover_throttle();
         // A real vehicle's noise is its own.
         self.iteration = iteration;
         self.settled_since = None;

@@ -1036,8 +1036,8 @@ impl Supervisor<'_> {
             }
             End::Failed | End::Interrupted => {
                 if end == End::Interrupted {
-                    // A terminal's Ctrl-C reached the children already; a `kill` of the launcher
-                    // did not: forward it.
+                    // Each child leads its own process group (`supervise::Child::spawn`): neither
+                    // a terminal's Ctrl-C nor a `kill` of the launcher reached them. Forward it.
                     for r in &mut self.children {
                         r.child.signal(libc::SIGINT);
                     }

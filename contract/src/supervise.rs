@@ -1,7 +1,9 @@
 //! Child processes and CPU placement, for every rlilc process that starts others (the launcher,
 //! `rlilc plant-check`, the benchmarks): start a child so it dies with its parent, pinned and
 //! scheduled as asked; reap it with its CPU time; stop it, and never leave it running when its
-//! handle is dropped.
+//! handle is dropped. Each child leads a process group of its own and is stopped as a group, so
+//! a wrapper that does not `exec` (a shell script around a bridge) leaves nothing behind; a
+//! process of the group that outlives the stop is named, then killed.
 
 use crate::log_line;
 use std::ffi::OsString;
@@ -221,11 +223,13 @@ pub struct Child {
 
 impl Child {
     /// Starts `program`. The child gets SIGTERM if the parent dies (`PR_SET_PDEATHSIG`), so a
-    /// killed parent leaves no orphans; it shares the parent's terminal and process group, so
-    /// a Ctrl-C at the terminal reaches it too.
+    /// killed parent leaves no orphans; it leads a process group of its own (its pid), which
+    /// every signal of [`Self::signal`] and [`Self::stop`] goes to, so whatever it starts
+    /// without `exec` is stopped with it. A Ctrl-C at the terminal reaches only the parent,
+    /// which forwards it.
     pub fn spawn(role: &'static str, program: &Program) -> Result<Self, SpawnError> {
         let mut command = Command::new(&program.exe);
-        command.args(&program.args);
+        command.args(&program.args).process_group(0);
         command.envs(program.env.iter().map(|(k, v)| (k, v)));
         if program.pipe_stdout {
             command.stdout(Stdio::piped());
@@ -305,35 +309,97 @@ impl Child {
         }
     }
 
-    /// Sends `signal` if the child still runs.
+    /// Sends `signal` to the child's process group if the child still runs.
     pub fn signal(&mut self, signal: i32) {
         if self.poll().is_none() {
-            // SAFETY: kill with a pid we started and have not reaped: it cannot be recycled yet.
-            unsafe { libc::kill(self.pid, signal) };
+            // SAFETY: kill with the group of a pid we started and have not reaped: it cannot be
+            // recycled yet, nor can the group's id while the group has members.
+            unsafe { libc::kill(-self.pid, signal) };
         }
     }
 
-    /// Asks the child to stop (SIGTERM) and waits up to `grace`, then kills it (SIGKILL).
+    /// Asks the child's process group to stop (SIGTERM), waits up to `grace` for the child,
+    /// then kills the group (SIGKILL); then the same for anything of its group that outlived it,
+    /// each named. Returns how the child ended.
     pub fn stop(&mut self, grace: Duration) -> Exit {
         self.signal(libc::SIGTERM);
-        if let Some(exit) = self.wait_timeout(grace) {
-            return exit;
-        }
-        log_line!("[supervise] {} (pid {}) did not stop within {grace:?}; killing it", self.role, self.pid);
-        self.signal(libc::SIGKILL);
-        loop {
-            if let Some(exit) = self.poll() {
-                return exit;
+        let exit = match self.wait_timeout(grace) {
+            Some(exit) => exit,
+            None => {
+                log_line!(
+                    "[supervise] {} (pid {}) did not stop within {grace:?}; killing it",
+                    self.role,
+                    self.pid
+                );
+                self.signal(libc::SIGKILL);
+                loop {
+                    if let Some(exit) = self.poll() {
+                        break exit;
+                    }
+                    std::thread::sleep(POLL_PERIOD);
+                }
             }
+        };
+        self.sweep_group(grace);
+        exit
+    }
+
+    /// Stops what is left of the child's process group once the child itself has ended: named,
+    /// SIGTERM, SIGKILL after `grace`.
+    fn sweep_group(&self, grace: Duration) {
+        let left = group_members(self.pid);
+        if left.is_empty() {
+            return;
+        }
+        let named: Vec<String> = left.iter().map(|(pid, name)| format!("{name} (pid {pid})")).collect();
+        log_line!(
+            "[supervise] the {}'s process group outlived it (pid {} ended): {}; stopping them",
+            self.role,
+            self.pid,
+            named.join(", ")
+        );
+        // SAFETY: kill of a process group that still has members: its id is not reused meanwhile.
+        unsafe { libc::kill(-self.pid, libc::SIGTERM) };
+        let deadline = Instant::now() + grace;
+        while Instant::now() < deadline && !group_members(self.pid).is_empty() {
             std::thread::sleep(POLL_PERIOD);
         }
+        let stubborn = group_members(self.pid);
+        if !stubborn.is_empty() {
+            let named: Vec<String> =
+                stubborn.iter().map(|(pid, name)| format!("{name} (pid {pid})")).collect();
+            log_line!("[supervise] {} did not stop within {grace:?}; killing them", named.join(", "));
+            // SAFETY: as above.
+            unsafe { libc::kill(-self.pid, libc::SIGKILL) };
+        }
     }
+}
+
+/// The processes of process group `pgid` that still run (pid and command name), from /proc
+/// (zombies left out: they have ended).
+pub fn group_members(pgid: i32) -> Vec<(i32, String)> {
+    let Ok(dir) = std::fs::read_dir("/proc") else { return Vec::new() };
+    dir.flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<i32>().ok())
+        .filter_map(|pid| {
+            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+            // pid (comm) state ppid pgrp ...: comm may hold spaces and parentheses.
+            let (head, rest) = stat.rsplit_once(") ")?;
+            let name = head.split_once(" (")?.1.to_string();
+            let mut fields = rest.split_whitespace();
+            let state = fields.next()?;
+            let pgrp: i32 = fields.nth(1)?.parse().ok()?;
+            (pgrp == pgid && state != "Z").then_some((pid, name))
+        })
+        .collect()
 }
 
 impl Drop for Child {
     fn drop(&mut self) {
         if self.poll().is_none() {
             self.stop(DROP_GRACE);
+        } else {
+            self.sweep_group(DROP_GRACE);
         }
     }
 }
@@ -353,6 +419,40 @@ mod tests {
         assert_eq!(child.exit.unwrap().to_string(), "exited with code 3");
         let mut child = Child::spawn("test", &program("sh", &["-c", "kill -9 $$"])).unwrap();
         assert_eq!(child.wait_timeout(Duration::from_secs(10)), Some(Exit::Signal(libc::SIGKILL)));
+    }
+
+    /// Issue 29: a wrapper that does not `exec` left its bridge running after the launch had
+    /// stopped the wrapper. Stopped as a group, nothing is left; what outlives the stop is named
+    /// and killed.
+    #[test]
+    fn a_wrapper_is_stopped_with_what_it_started() {
+        let mut child = Child::spawn("test", &program("sh", &["-c", "sleep 60; true"])).unwrap();
+        let pgid = child.pid;
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while group_members(pgid).len() < 2 {
+            assert!(Instant::now() < deadline, "sleep never started: {:?}", group_members(pgid));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(group_members(pgid).iter().any(|(_, name)| name == "sleep"), "{:?}", group_members(pgid));
+        child.stop(Duration::from_secs(5));
+        assert!(group_members(pgid).is_empty(), "{:?}", group_members(pgid));
+
+        // The wrapper ends on its own, leaving one that ignores SIGTERM: it is killed.
+        let mut child =
+            Child::spawn("test", &program("sh", &["-c", "(trap '' TERM; sleep 60) & exit 0"])).unwrap();
+        let pgid = child.pid;
+        assert_eq!(child.wait_timeout(Duration::from_secs(10)), Some(Exit::Code(0)));
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while group_members(pgid).is_empty() {
+            assert!(Instant::now() < deadline, "the background sleep never started");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        child.stop(Duration::from_millis(300));
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !group_members(pgid).is_empty() {
+            assert!(Instant::now() < deadline, "left running: {:?}", group_members(pgid));
+            std::thread::sleep(Duration::from_millis(5));
+        }
     }
 
     #[test]

@@ -585,3 +585,66 @@ fn a_controller_stall_is_not_learned_from_and_is_flown_again() {
         run.stdout
     );
 }
+
+/// The processes whose command line names `needle` (the sandbox's domain) and still run.
+fn processes_naming(needle: &str) -> Vec<String> {
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<i32>().ok())
+        .filter(|&pid| alive(pid))
+        .filter_map(|pid| {
+            let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+            let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+            cmdline.contains(needle).then(|| format!("{pid}: {cmdline}"))
+        })
+        .collect()
+}
+
+/// Issue 29 item 4: a plant wrapper that does not `exec` left the bridge streaming to a vehicle
+/// in OFFBOARD after the launch had stopped the wrapper and reported exit 0. The launcher stops
+/// the whole process group: the bridge gets the stop too, holds the vehicle, and is gone.
+#[test]
+fn a_plant_wrapper_that_does_not_exec_leaves_no_bridge_behind() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let sandbox = Sandbox::new("mavlink-wrapper");
+    let port = free_port();
+    let sim = start_sim(&sandbox, port, &[]);
+    let wrapper = sandbox.file(
+        "bridge.sh",
+        &format!(
+            "#!/bin/sh\n{} \"$@\"\necho the wrapper is done >&2\n",
+            env!("CARGO_BIN_EXE_rlilc-bridge-mavlink")
+        ),
+    );
+    std::fs::set_permissions(&wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let one = sandbox.file(
+        "one.toml",
+        "[run]\niterations = 1\n[trajectory]\nduration_s = 4.0\n[timing]\nclock = \"realtime\"\n",
+    );
+    let connect = format!("--plant-arg=--connect=udpin:127.0.0.1:{port}");
+    let run = sandbox
+        .start_launch(&[
+            "--scenario",
+            one.to_str().unwrap(),
+            "--plant-exe",
+            wrapper.to_str().unwrap(),
+            &connect,
+            "--plant-arg=--settle-time=0.3",
+            "--plant-arg=--settle-tolerance=0.2",
+            "--no-learner",
+            "--ready-timeout",
+            "60",
+        ])
+        .wait(Duration::from_secs(120));
+    assert_eq!(run.code, Some(0), "{}", run.log());
+    let left = processes_naming(&sandbox.domain);
+    let sim = stop_sim(sim);
+    assert!(left.is_empty(), "left running after the launch: {left:?}\n{}", run.log());
+    assert!(
+        run.stderr.iter().any(|l| l.contains("vehicle in Hold mode")),
+        "the bridge itself was stopped, and held the vehicle:\n{}",
+        run.log()
+    );
+    assert!(sim.stderr.iter().any(|l| l.contains("Offboard -> Hold")), "{}", sim.stderr.join("\n"));
+}

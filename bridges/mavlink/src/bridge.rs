@@ -408,7 +408,10 @@ impl MavVehicle {
             && t.heartbeats != self.heartbeats_checked
         {
             self.heartbeats_checked = t.heartbeats;
-            let silence = self.link.take_longest_silence();
+            // A silence that ended within a loss timeout and two heartbeats of now can be the
+            // cause of what this heartbeat shows.
+            let window = self.offboard_loss.unwrap_or(Duration::ZERO) + Duration::from_secs(2);
+            let silence = self.link.recent_silence(window);
             fault = watch::check(&Status::of(&h), silence, self.offboard_loss);
         }
         if fault.is_none()

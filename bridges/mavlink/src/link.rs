@@ -203,8 +203,8 @@ pub struct Link {
     telemetry: Arc<Mutex<Telemetry>>,
     /// When a message last went out to the vehicle [ns, CLOCK_MONOTONIC] (0: never).
     last_sent_ns: Arc<AtomicU64>,
-    /// The longest gap between two messages sent, since it was last taken [ns].
-    longest_silence_ns: Arc<AtomicU64>,
+    /// The last long gap between two messages sent: its length and when it ended [ns].
+    last_long_gap: Arc<Mutex<(u64, u64)>>,
     stop: Arc<AtomicBool>,
     threads: Vec<std::thread::JoinHandle<()>>,
 }
@@ -409,7 +409,7 @@ impl Link {
             inbox,
             telemetry,
             last_sent_ns: Arc::new(AtomicU64::new(0)),
-            longest_silence_ns: Arc::new(AtomicU64::new(0)),
+            last_long_gap: Arc::new(Mutex::new((0, 0))),
             stop,
             threads: vec![receiver],
         };
@@ -450,7 +450,7 @@ impl Link {
             sequence: self.sequence.clone(),
             signing: self.signing.clone(),
             last_sent_ns: self.last_sent_ns.clone(),
-            longest_silence_ns: self.longest_silence_ns.clone(),
+            last_long_gap: self.last_long_gap.clone(),
         }
     }
 
@@ -502,15 +502,17 @@ impl Link {
         self.telemetry.lock().expect("telemetry lock").clone()
     }
 
-    /// The longest the bridge sent nothing to the vehicle since this was last asked, up to now
+    /// The longest the bridge sent nothing to the vehicle within the last `within`, up to now
     /// (None before anything was sent): a stalled bridge is its own vehicle's offboard loss.
-    pub fn take_longest_silence(&self) -> Option<Duration> {
+    pub fn recent_silence(&self, within: Duration) -> Option<Duration> {
         let last = self.last_sent_ns.load(Ordering::Relaxed);
         if last == 0 {
             return None;
         }
-        let longest = self.longest_silence_ns.swap(0, Ordering::Relaxed).max(now_ns().saturating_sub(last));
-        Some(Duration::from_nanos(longest))
+        let now = now_ns();
+        let (gap, ended) = *self.last_long_gap.lock().expect("gap lock");
+        let recent = if now.saturating_sub(ended) <= within.as_nanos() as u64 { gap } else { 0 };
+        Some(Duration::from_nanos(recent.max(now.saturating_sub(last))))
     }
 
     /// Sends a message to the vehicle.
@@ -590,7 +592,7 @@ struct Outgoing {
     sequence: Arc<AtomicU8>,
     signing: Option<Arc<SigningData>>,
     last_sent_ns: Arc<AtomicU64>,
-    longest_silence_ns: Arc<AtomicU64>,
+    last_long_gap: Arc<Mutex<(u64, u64)>>,
 }
 
 impl Outgoing {
@@ -612,8 +614,9 @@ impl Outgoing {
             .with_context(|| format!("send {} to {peer}", msg.message_name()))?;
         let now = now_ns();
         let before = self.last_sent_ns.swap(now, Ordering::Relaxed);
-        if before != 0 {
-            self.longest_silence_ns.fetch_max(now.saturating_sub(before), Ordering::Relaxed);
+        // Only gaps longer than a few periods are worth keeping (the stream runs at 100 Hz).
+        if before != 0 && now.saturating_sub(before) > 50_000_000 {
+            *self.last_long_gap.lock().expect("gap lock") = (now - before, now);
         }
         Ok(())
     }

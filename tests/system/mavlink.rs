@@ -557,6 +557,7 @@ fn a_controller_stall_is_not_learned_from_and_is_flown_again() {
         "--summary-json",
         json.to_str().unwrap(),
     ]);
+    running.wait_for_line("[plant] flying from iteration 0", Duration::from_secs(60));
     sandbox.wait_for_state(1, 100, Duration::from_secs(60));
     let controller = running.child_pid("controller").expect("the controller is named");
     kill(controller, libc::SIGSTOP);

@@ -243,8 +243,15 @@ impl Receiving {
         while !self.stop.load(Ordering::Relaxed) {
             match self.socket.recv_from(&mut buffer) {
                 Ok((n, from)) => self.datagram(&buffer[..n], from),
+                // Nothing within the read timeout, or a signal (SIGSTOP and SIGCONT) interrupted
+                // the wait.
                 Err(e)
-                    if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock
+                            | std::io::ErrorKind::TimedOut
+                            | std::io::ErrorKind::Interrupted
+                    ) => {}
                 // A previous send found no listener (ICMP port unreachable): not fatal for UDP.
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
                 Err(e) => {

@@ -326,7 +326,7 @@ impl MavVehicle {
             ),
         }
         let offboard_loss = match link.param("COM_OF_LOSS_T", ack) {
-            Ok(s) if s.is_finite() && s >= 0.0 && s <= 60.0 => Some(Duration::from_secs_f32(s)),
+            Ok(s) if (0.0..=60.0).contains(&s) => Some(Duration::from_secs_f32(s)),
             _ => None,
         };
         let hover_throttle = match args.hover_throttle {

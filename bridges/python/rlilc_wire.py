@@ -220,13 +220,15 @@ class IterationReport(ctypes.Structure):
         ("diverged", ctypes.c_uint32),  # 1 when the divergence guard tripped
         ("feedforward_active", ctypes.c_uint32),  # 1 when a learned feedforward was applied
         ("end_of_run", ctypes.c_uint32),  # 1 for the last report of the run
+        ("not_learned", ctypes.c_uint32),  # 0 when learned from; else why not (bits: 1 failsafe, 2 stale commands in over 1 % of the states, 4 a vehicle's fault, 8 a stranger's traffic): the feedforward stayed as it was and the iteration is flown again
+        ("reserved", ctypes.c_uint32),  # padding, 0
         ("wall_ns", ctypes.c_uint64),  # wall time of the iteration in the controller [ns]
     ]
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name."""
-        return "rlilc::IterationReport.v1"
+        return "rlilc::IterationReport.v2"
 
 
 class GainsRequest(ctypes.Structure):
@@ -351,7 +353,7 @@ LAYOUT = {
     "ResetRequest": (56, 8, {"next_iteration": 0, "end_of_run": 4, "commander": 8, "noise_seed": 24, "noise_iteration": 32, "reserved": 36, "key": 40}),
     "ResetResponse": (32, 8, {"iteration": 0, "accepted": 4, "first_state_seq": 8, "state_publisher": 16}),
     "LoopStats": (304, 8, {"iteration": 0, "realtime": 4, "loop_latency": 8, "plant_to_controller": 56, "controller_compute": 104, "controller_to_plant": 152, "period_jitter": 200, "deadline_misses": 248, "missed_ticks": 256, "failsafe_entries": 264, "rejected_commands": 272, "foreign_commands": 280, "saturation_count": 288, "end_of_run": 296, "refused_resets": 300}),
-    "IterationReport": (160, 8, {"iteration": 0, "method": 4, "kp": 8, "kd": 16, "total_error_m_s": 24, "axis_error_m_s": 32, "rms_m": 56, "max_error_m": 64, "settling_time_s": 72, "time_above_fraction": 80, "lag_ls_s": 88, "lag_xcorr_s": 96, "chattering": 104, "samples": 136, "diverged": 140, "feedforward_active": 144, "end_of_run": 148, "wall_ns": 152}),
+    "IterationReport": (168, 8, {"iteration": 0, "method": 4, "kp": 8, "kd": 16, "total_error_m_s": 24, "axis_error_m_s": 32, "rms_m": 56, "max_error_m": 64, "settling_time_s": 72, "time_above_fraction": 80, "lag_ls_s": 88, "lag_xcorr_s": 96, "chattering": 104, "samples": 136, "diverged": 140, "feedforward_active": 144, "end_of_run": 148, "not_learned": 152, "reserved": 156, "wall_ns": 160}),
     "GainsRequest": (32, 8, {"kp": 0, "kd": 8, "reset_feedforward": 16, "evaluation_noise": 20, "noise_seed": 24}),
     "GainsResponse": (32, 8, {"accepted": 0, "applies_from_iteration": 4, "refusal": 8, "reserved": 12, "kp": 16, "kd": 24}),
     "CurrentGains": (24, 8, {"kp": 0, "kd": 8, "from_iteration": 16, "method": 20}),

@@ -327,7 +327,7 @@ fn run_compare(args: &crate::compare::CompareArgs) -> ExitCode {
         }
     };
     if args.live
-        && let Err(e) = crate::compare::check_live(&mut comparison)
+        && let Err(e) = crate::compare::check_live(&mut comparison, args)
     {
         log_line!("rlilc: {e:#}");
         return ExitCode::from(EXIT_FAILURE);

@@ -24,6 +24,11 @@ pub struct CompareArgs {
     #[command(flatten)]
     pub common: ScenarioArgs,
 
+    /// With --live: the iceoryx2 domain whose name starts the live launches' own domains (each
+    /// gets `<NAME>cmp<pid>_`). Default: the default domain.
+    #[arg(long, value_name = "NAME", requires = "live", value_parser = rlilc_contract::cli::parse_domain)]
+    pub domain: Option<String>,
+
     /// Seeds per row (seed, seed+1, ...), the same for every method; 1 to 1000.
     #[arg(long, default_value_t = 10, value_name = "N")]
     pub seeds: u64,
@@ -807,7 +812,8 @@ struct CsvRow<'a> {
 
 /// `--live`: flies each row's first seed through `rlilc launch` and compares per-iteration
 /// errors with the in-process ones.
-pub fn check_live(comparison: &mut Comparison) -> Result<()> {
+pub fn check_live(comparison: &mut Comparison, args: &CompareArgs) -> Result<()> {
+    let domain = args.domain.as_deref().unwrap_or(rlilc_contract::services::DEFAULT_DOMAIN);
     let exe = std::env::current_exe().context("locate the rlilc executable")?;
     let dir = std::env::temp_dir().join(format!("rlilc-compare-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -822,11 +828,7 @@ pub fn check_live(comparison: &mut Comparison) -> Result<()> {
         let status = std::process::Command::new(&exe)
             .arg("launch")
             .args(["--scenario".as_ref(), scenario_file.as_os_str()])
-            .args([
-                "--no-learner",
-                "--domain",
-                &format!("{}cmp{}_", rlilc_contract::services::DEFAULT_DOMAIN, std::process::id()),
-            ])
+            .args(["--no-learner", "--domain", &format!("{domain}cmp{}_", std::process::id())])
             .args(["--summary-json".as_ref(), summary.as_os_str()])
             .args(["--run-dir".as_ref(), dir.join(&row.key).as_os_str()])
             .stderr(std::process::Stdio::null())

@@ -114,7 +114,7 @@ fn options_are_where_they_act() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains("--iterations"), "{args:?}: {err}");
     }
-    for command in [&["compare"][..], &["config", "show"], &["config", "check"], &["bench", "lag"]] {
+    for command in [&["config", "show"][..], &["config", "check"], &["bench", "lag"]] {
         let args: Vec<&str> = command.iter().copied().chain(["--help"]).collect();
         let help = String::from_utf8_lossy(&rlilc_with(&args).stdout).into_owned();
         assert!(help.contains("--scenario"), "{args:?}:\n{help}");
@@ -124,6 +124,11 @@ fn options_are_where_they_act() {
         let args: Vec<&str> = command.iter().copied().chain(["--domain", "x"]).collect();
         assert_eq!(rlilc_with(&args).status.code(), Some(2), "{args:?}");
     }
+    // `compare` takes --domain only for --live, its one use.
+    let help = String::from_utf8_lossy(&rlilc_with(&["compare", "--help"]).stdout).into_owned();
+    assert!(help.contains("--domain <NAME>") && help.contains("With --live"), "{help}");
+    assert!(!help.contains("--vehicle"), "{help}");
+    assert_eq!(rlilc_with(&["compare", "--domain", "x", "--rows", "pid"]).status.code(), Some(2));
 }
 
 fn rlilc_with(args: &[&str]) -> std::process::Output {

@@ -276,7 +276,7 @@ fn a_stranger_cannot_take_the_vehicle_over_through_reset() {
     let summary = read_json(&json);
     assert_eq!(summary["status"], "failed", "{summary}");
     assert_eq!(summary["refused_resets"], 1, "{summary}");
-    let max_error = summary["iterations"][0]["max_error"].as_f64().unwrap();
+    let max_error = summary["iterations"][0]["max_error_m"].as_f64().unwrap();
     // The takeover on main dropped the vehicle 19.6 m; the controller's own flight stays within
     // its usual tracking error.
     assert!(max_error < 1.0, "max error {max_error} m: the vehicle was not flown by its controller");

@@ -145,7 +145,7 @@ fn the_test_vehicle_flies_three_15_s_landings_back_to_back_without_tumbling() {
         .as_array()
         .unwrap()
         .iter()
-        .map(|r| r["total_error"].as_f64().unwrap())
+        .map(|r| r["total_error_m_s"].as_f64().unwrap())
         .collect();
     assert_eq!(errors.len(), 3, "{}", run.log());
     assert!(errors[2] < 0.2 * errors[0], "ILC must learn: {errors:?}\n{}", run.log());

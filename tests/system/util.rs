@@ -49,7 +49,12 @@ impl Sandbox {
     /// A command for `rlilc <subcommand>` in this sandbox's domain.
     pub fn command(&self, subcommand: &str, args: &[&str]) -> Command {
         let mut c = Command::new(rlilc());
-        c.arg(subcommand).args(["--domain", &self.domain]).args(args).current_dir(&self.dir);
+        c.arg(subcommand);
+        // `compare` opens a domain only to fly --live; elsewhere it takes no --domain.
+        if subcommand != "compare" || args.contains(&"--live") {
+            c.args(["--domain", &self.domain]);
+        }
+        c.args(args).current_dir(&self.dir);
         c
     }
 

@@ -146,7 +146,7 @@ pub struct State {
     /// Consecutive periods without a valid command (missing or rejected).
     pub stale_periods: u32,
     /// [`state_flags`] bits: 1 failsafe, 2 idle, 4 ground truth, 8 saturated, 16 command
-    /// rejected, 32 foreign command.
+    /// rejected, 32 foreign command, 64 vehicle fault, 128 untrusted traffic.
     pub flags: u32,
 }
 

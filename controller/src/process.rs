@@ -131,16 +131,7 @@ pub fn run(
     if let Some(path) = state_file
         && let Some(saved) = resumed
     {
-        let s = &saved.state;
-        log_line!(
-            "[controller] resuming from {}: iteration {}, gains ({}, {}){}",
-            path.display(),
-            s.next_iteration,
-            s.kp,
-            s.kd,
-            if s.diverged { ", diverged (feedback only)" } else { "" }
-        );
-        run.resume(saved).map_err(anyhow::Error::msg).context("restore learning state")?;
+        restore(&mut run, path, saved)?;
     }
     if let Some(last) = run.already_complete() {
         log_line!(
@@ -149,33 +140,9 @@ pub fn run(
         return Ok(());
     }
 
-    let state_sub = services.state.subscriber(Depth::Newest)?;
-    let reset_client: Client = services.reset.client()?;
-    let report_pub = services.iteration_report.publisher()?;
-    let tracking_pub = services.tracking.publisher()?;
-    let gains_server = services.gains.server()?;
-    let gains_pub = services.current_gains.publisher()?;
-    let wake_plant = services.wake_plant.notifier()?;
-    let notify_plant = scenario.timing.plant_wait.needs_notification();
-    let waiter = Waiter::new(
-        scenario.timing.controller_wait,
-        Duration::from_micros(scenario.timing.spin_budget_us),
-        scenario.timing.period(),
-        services.wake_controller.listener()?,
-    );
-    // The command publisher last: the launcher takes it as the sign that the controller is up
-    // and then starts the learner, whose gains request must find the gains server there.
-    let command_pub = services.command.publisher()?;
-    let commander = port_id_halves(command_pub.id().value());
-    let publish_gains = |run: &Sequencer, from_iteration: u32| -> Result<(), IpcError> {
-        let controller = run.controller();
-        let (kp, kd) = controller.gains();
-        gains_pub
-            .send_copy(CurrentGains { kp, kd, from_iteration, method: controller.method() as u32 })
-            .map(|_| ())
-            .ipc(|| "publish current gains".into())
-    };
-    publish_gains(&run, run.first_iteration())?;
+    let ports = Ports::open(&services, scenario)?;
+    let commander = port_id_halves(ports.command.id().value());
+    ports.publish_gains(&run, run.first_iteration())?;
     log_line!(
         "[controller] up: {} for {} iterations, waiting with {}",
         run.controller().method().name(),
@@ -194,65 +161,16 @@ pub fn run(
 
     while !signals::stop_requested() {
         // Gain requests are rare: poll them once per wake-up.
-        while let Some(active) = gains_server.receive().ipc(|| "receive gains request".into())? {
-            let g = *active.payload();
-            let (response, verdict) = run.gains_request(&g);
-            match verdict {
-                Ok(from) => {
-                    // 4 decimals: the learner's grid points carry float noise (min + 23 * 0.05).
-                    log_line!(
-                        "[controller] gains ({:.4}, {:.4}) accepted, apply from iteration {from}",
-                        g.kp,
-                        g.kd
-                    );
-                    // Said at once, not after the next report: the iteration in flight is
-                    // abandoned without one, and the recorder reads this to know it.
-                    publish_gains(&run, from)?;
-                }
-                Err(why) => log_line!("[controller] gains ({}, {}) refused: {why}", g.kp, g.kd),
-            }
-            active
-                .loan_uninit()
-                .ipc(|| "loan gains response".into())?
-                .write_payload(response)
-                .send()
-                .ipc(|| "send gains response".into())?;
-        }
-
+        ports.answer_gains_requests(&mut run)?;
         poll_reset(&mut pending, &mut run)?;
         if run.phase() == Phase::Complete {
             log_line!("[controller] run complete");
             return Ok(());
         }
-        send_reset_if_due(
-            &mut run,
-            commander,
-            key,
-            &mut pending,
-            &reset_client,
-            notify_plant.then_some(&wake_plant),
-        )?;
+        let wake = ports.notify_plant.then_some(&ports.wake_plant);
+        send_reset_if_due(&mut run, commander, key, &mut pending, &ports.reset, wake)?;
 
-        let received = if run.holding() {
-            // Stale: poll once per period instead of spinning or blocking on a silent peer.
-            std::thread::sleep(period);
-            state_sub.receive().ipc(|| "receive state".into())?.map(|s| (*s, s.origin().value()))
-        } else {
-            let mut polls = 0u32;
-            waiter.wait_for(
-                stale_after,
-                || {
-                    // While spinning for the next state, keep the command's send path warm.
-                    polls = polls.wrapping_add(1);
-                    if polls.is_multiple_of(services::WARM_UP_EVERY_POLLS) {
-                        services::warm_up(&command_pub);
-                    }
-                    Ok(state_sub.receive().ipc(|| "receive state".into())?.map(|s| (*s, s.origin().value())))
-                },
-                |(s, _): &(State, u128)| Some(s.published_ns),
-            )?
-        };
-        let Some((state, from)) = received else {
+        let Some((state, from)) = ports.next_state(run.holding(), period, stale_after)? else {
             if !signals::stop_requested() && run.no_state() {
                 log_line!(
                     "[controller] no state for {} periods: holding (waiting for the plant)",
@@ -271,7 +189,7 @@ pub fn run(
         if outcome.resumed {
             log_line!("[controller] states back");
         }
-        let (mut command, finished) = match outcome.action {
+        let (command, finished) = match outcome.action {
             StateAction::Foreign { publisher, plant, first } => {
                 if first {
                     log_line!(
@@ -288,63 +206,212 @@ pub fn run(
             }
             StateAction::Answer { command, finished, .. } => (command, finished),
         };
-        command.published_ns = now_ns();
-        command_pub.send_copy(command).ipc(|| "publish command".into())?;
-        if notify_plant {
-            wake_plant.notify().ipc(|| "notify plant".into())?;
-        }
-        // After the command and its wake-up: the plant never waits for what observers read.
-        tracking_pub.send_copy(*run.controller().tracking()).ipc(|| "publish tracking".into())?;
+        ports.answer(command, &run)?;
 
         let Some(report) = finished else { continue };
         if let Some(path) = state_file {
-            match persist::save(path, &run.saved(), fingerprint) {
-                Ok(()) if save_failing => {
-                    log_line!("[controller] the learning state is saved again ({})", path.display());
-                    save_failing = false;
-                }
-                Ok(()) => {}
-                Err(e) if !save_failing => {
-                    log_line!(
-                        "[controller] cannot save the learning state: {e}; flying on (a crash from here on \
-                         would lose what iteration {} and later learn)",
-                        report.iteration
-                    );
-                    save_failing = true;
-                }
-                Err(_) => {}
-            }
+            save(path, &run, fingerprint, &mut save_failing, report.iteration);
         }
-        report_pub.send_copy(report).ipc(|| "publish iteration report".into())?;
-        log_line!(
-            "[controller] iteration {:>3}: total error {:>10.4} m s  rms {:.4} m  max {:.4} m  lag {:+.4} s{}",
-            report.iteration,
-            report.total_error_m_s,
-            report.rms_m,
-            report.max_error_m,
-            report.lag_ls_s,
-            match (report.diverged != 0, report.not_learned) {
-                (true, _) => "  DIVERGED: feedforward dropped, feedback only".to_string(),
-                (false, 0) => String::new(),
-                (false, flaws) => format!(
-                    "  NOT LEARNED ({}): feedforward unchanged, {}",
-                    rlilc_contract::wire::describe_flaws(flaws),
-                    if run.phase() == (Phase::Starting { iteration: report.iteration }) {
-                        "flown again"
-                    } else {
-                        "not flown again (as many flown again as the run is long)"
-                    }
-                ),
-            }
-        );
+        ports.report.send_copy(report).ipc(|| "publish iteration report".into())?;
+        log_report(&report, &run);
         if run.controller().method() == Method::Ilc {
-            publish_gains(&run, report.iteration + 1)?;
+            ports.publish_gains(&run, report.iteration + 1)?;
         }
         // The next reset (the next iteration, or the end of the run) is due now: the top of the
         // loop sends it.
     }
     log_line!("[controller] stopping on {}", signals::describe());
     Ok(())
+}
+
+/// Restores the learning state read from `path` (checked against the scenario by the caller).
+fn restore(run: &mut Sequencer, path: &std::path::Path, saved: persist::Saved) -> Result<()> {
+    let s = &saved.state;
+    log_line!(
+        "[controller] resuming from {}: iteration {}, gains ({}, {}){}",
+        path.display(),
+        s.next_iteration,
+        s.kp,
+        s.kd,
+        if s.diverged { ", diverged (feedback only)" } else { "" }
+    );
+    run.resume(saved).map_err(anyhow::Error::msg).context("restore learning state")
+}
+
+/// Saves the learning state after an iteration. A failure is said once (and its end once), and
+/// the flight goes on: a state file must not stop a vehicle.
+fn save(path: &std::path::Path, run: &Sequencer, fingerprint: u64, failing: &mut bool, iteration: u32) {
+    match persist::save(path, &run.saved(), fingerprint) {
+        Ok(()) if *failing => {
+            log_line!("[controller] the learning state is saved again ({})", path.display());
+            *failing = false;
+        }
+        Ok(()) => {}
+        Err(e) if !*failing => {
+            log_line!(
+                "[controller] cannot save the learning state: {e}; flying on (a crash from here on \
+                 would lose what iteration {iteration} and later learn)"
+            );
+            *failing = true;
+        }
+        Err(_) => {}
+    }
+}
+
+/// The iteration's line: its errors, and whether it diverged or was not learned from.
+fn log_report(report: &IterationReport, run: &Sequencer) {
+    log_line!(
+        "[controller] iteration {:>3}: total error {:>10.4} m s  rms {:.4} m  max {:.4} m  lag {:+.4} s{}",
+        report.iteration,
+        report.total_error_m_s,
+        report.rms_m,
+        report.max_error_m,
+        report.lag_ls_s,
+        match (report.diverged != 0, report.not_learned) {
+            (true, _) => "  DIVERGED: feedforward dropped, feedback only".to_string(),
+            (false, 0) => String::new(),
+            (false, flaws) => format!(
+                "  NOT LEARNED ({}): feedforward unchanged, {}",
+                rlilc_contract::wire::describe_flaws(flaws),
+                if run.phase() == (Phase::Starting { iteration: report.iteration }) {
+                    "flown again"
+                } else {
+                    "not flown again (as many flown again as the run is long)"
+                }
+            ),
+        }
+    );
+}
+
+/// The controller's ports, and how it waits for states.
+struct Ports {
+    state: services::Subscriber<State>,
+    reset: Client,
+    report: services::Publisher<IterationReport>,
+    tracking: services::Publisher<Tracking>,
+    gains: services::Server<GainsRequest, GainsResponse>,
+    current_gains: services::Publisher<CurrentGains>,
+    wake_plant: services::WakeNotifier,
+    /// The plant waits on a wake-up event (its waiting strategy needs one).
+    notify_plant: bool,
+    waiter: Waiter,
+    command: services::Publisher<Command>,
+}
+
+impl Ports {
+    fn open(services: &Services, scenario: &Scenario) -> Result<Self> {
+        let state = services.state.subscriber(Depth::Newest)?;
+        let reset = services.reset.client()?;
+        let report = services.iteration_report.publisher()?;
+        let tracking = services.tracking.publisher()?;
+        let gains = services.gains.server()?;
+        let current_gains = services.current_gains.publisher()?;
+        let wake_plant = services.wake_plant.notifier()?;
+        let waiter = Waiter::new(
+            scenario.timing.controller_wait,
+            Duration::from_micros(scenario.timing.spin_budget_us),
+            scenario.timing.period(),
+            services.wake_controller.listener()?,
+        );
+        // The command publisher last: the launcher takes it as the sign that the controller is
+        // up and then starts the learner, whose gains request must find the gains server there.
+        let command = services.command.publisher()?;
+        Ok(Self {
+            state,
+            reset,
+            report,
+            tracking,
+            gains,
+            current_gains,
+            wake_plant,
+            notify_plant: scenario.timing.plant_wait.needs_notification(),
+            waiter,
+            command,
+        })
+    }
+
+    /// Says which gains are in force from `from_iteration` on.
+    fn publish_gains(&self, run: &Sequencer, from_iteration: u32) -> Result<(), IpcError> {
+        let controller = run.controller();
+        let (kp, kd) = controller.gains();
+        self.current_gains
+            .send_copy(CurrentGains { kp, kd, from_iteration, method: controller.method() as u32 })
+            .map(|_| ())
+            .ipc(|| "publish current gains".into())
+    }
+
+    /// Answers every waiting gains request.
+    fn answer_gains_requests(&self, run: &mut Sequencer) -> Result<()> {
+        while let Some(active) = self.gains.receive().ipc(|| "receive gains request".into())? {
+            let g = *active.payload();
+            let (response, verdict) = run.gains_request(&g);
+            match verdict {
+                Ok(from) => {
+                    // 4 decimals: the learner's grid points carry float noise (min + 23 * 0.05).
+                    log_line!(
+                        "[controller] gains ({:.4}, {:.4}) accepted, apply from iteration {from}",
+                        g.kp,
+                        g.kd
+                    );
+                    // Said at once, not after the next report: the iteration in flight is
+                    // abandoned without one, and the recorder reads this to know it.
+                    self.publish_gains(run, from)?;
+                }
+                Err(why) => log_line!("[controller] gains ({}, {}) refused: {why}", g.kp, g.kd),
+            }
+            active
+                .loan_uninit()
+                .ipc(|| "loan gains response".into())?
+                .write_payload(response)
+                .send()
+                .ipc(|| "send gains response".into())?;
+        }
+        Ok(())
+    }
+
+    /// The next state and its publisher, waited for with the scenario's strategy; `None` after
+    /// `stale_after` without one. While `holding` (states went stale) it polls once per period
+    /// instead of spinning or blocking on a silent peer.
+    fn next_state(
+        &self,
+        holding: bool,
+        period: Duration,
+        stale_after: Duration,
+    ) -> Result<Option<(State, u128)>> {
+        let receive = || -> Result<Option<(State, u128)>, IpcError> {
+            Ok(self.state.receive().ipc(|| "receive state".into())?.map(|s| (*s, s.origin().value())))
+        };
+        if holding {
+            std::thread::sleep(period);
+            return Ok(receive()?);
+        }
+        let mut polls = 0u32;
+        let got = self.waiter.wait_for(
+            stale_after,
+            || {
+                // While spinning for the next state, keep the command's send path warm.
+                polls = polls.wrapping_add(1);
+                if polls.is_multiple_of(services::WARM_UP_EVERY_POLLS) {
+                    services::warm_up(&self.command);
+                }
+                receive()
+            },
+            |(s, _): &(State, u128)| Some(s.published_ns),
+        )?;
+        Ok(got)
+    }
+
+    /// Publishes the command answering a state, wakes the plant, then what observers read.
+    fn answer(&self, mut command: Command, run: &Sequencer) -> Result<()> {
+        command.published_ns = now_ns();
+        self.command.send_copy(command).ipc(|| "publish command".into())?;
+        if self.notify_plant {
+            self.wake_plant.notify().ipc(|| "notify plant".into())?;
+        }
+        // After the command and its wake-up: the plant never waits for what observers read.
+        self.tracking.send_copy(*run.controller().tracking()).ipc(|| "publish tracking".into())?;
+        Ok(())
+    }
 }
 
 /// Takes the plant's answer to the pending reset request, if it has come. A request whose

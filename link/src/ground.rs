@@ -10,7 +10,7 @@ use rlilc_contract::log_line;
 use rlilc_contract::services::{ActiveRequest, Endpoint, IpcContext, Payload, Publisher, Server, Services};
 use rlilc_contract::signals;
 use rlilc_contract::wire::{
-    Command, CurrentGains, GainsRequest, GainsResponse, IterationReport, LoopStats, State,
+    Command, CurrentGains, GainsRequest, GainsResponse, IterationReport, LoopStats, State, Tracking,
 };
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -58,6 +58,7 @@ struct Uplink {
     loop_stats: Publisher<LoopStats>,
     iteration_report: Publisher<IterationReport>,
     current_gains: Publisher<CurrentGains>,
+    tracking: Publisher<Tracking>,
 }
 
 /// Publishes one sample's bytes as a `T`; a wrong length is the error.
@@ -122,6 +123,7 @@ impl GroundLink {
             }),
             Some(Downlink::IterationReport) => publish(&u.iteration_report, &bytes).map(drop),
             Some(Downlink::CurrentGains) => publish(&u.current_gains, &bytes).map(drop),
+            Some(Downlink::Tracking) => publish(&u.tracking, &bytes).map(drop),
             // Not a downlink stream (a newer vehicle's): not ours to publish.
             None => Ok(()),
         };
@@ -262,6 +264,7 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
             loop_stats: services.loop_stats.publisher()?,
             iteration_report: services.iteration_report.publisher()?,
             current_gains: services.current_gains.publisher()?,
+            tracking: services.tracking.publisher()?,
             state: services.state.publisher()?,
         };
         let gains_server = services.gains.server()?;

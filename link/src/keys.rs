@@ -24,12 +24,20 @@ pub enum Downlink {
     IterationReport,
     /// `current_gains`, on each change.
     CurrentGains,
+    /// `tracking`, one per command: the controller's reference and error.
+    Tracking,
 }
 
 impl Downlink {
     /// Every downlink stream.
-    pub const ALL: [Downlink; 5] =
-        [Self::State, Self::Command, Self::LoopStats, Self::IterationReport, Self::CurrentGains];
+    pub const ALL: [Downlink; 6] = [
+        Self::State,
+        Self::Command,
+        Self::LoopStats,
+        Self::IterationReport,
+        Self::CurrentGains,
+        Self::Tracking,
+    ];
 
     /// Its service name (the last segment of the key).
     pub fn service(self) -> &'static str {
@@ -39,6 +47,7 @@ impl Downlink {
             Self::LoopStats => services::LOOP_STATS.0,
             Self::IterationReport => services::ITERATION_REPORT.0,
             Self::CurrentGains => services::CURRENT_GAINS.0,
+            Self::Tracking => services::TRACKING.0,
         }
     }
 

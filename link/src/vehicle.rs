@@ -10,7 +10,7 @@ use rlilc_contract::services::{
     Client, Depth, Endpoint, IpcContext, Payload, PendingResponse, Services, Stream, Subscriber,
 };
 use rlilc_contract::wire::{
-    Command, CurrentGains, GainsRequest, GainsResponse, IterationReport, LoopStats, State,
+    Command, CurrentGains, GainsRequest, GainsResponse, IterationReport, LoopStats, State, Tracking,
 };
 use rlilc_contract::{clock, signals};
 use std::sync::mpsc;
@@ -97,6 +97,7 @@ struct VehicleLink {
     loop_stats: Lane<LoopStats>,
     iteration_report: Lane<IterationReport>,
     current_gains: Lane<CurrentGains>,
+    tracking: Lane<Tracking>,
     gains: Client<GainsRequest, GainsResponse>,
     pending: Vec<PendingGains>,
     ground: Presence,
@@ -116,6 +117,7 @@ impl VehicleLink {
         // A state's wait since the plant published it, on this host's monotonic clock.
         self.state.forward(|s: &State, now| now.saturating_sub(s.published_ns))?;
         self.command.forward(|_, _| 0)?;
+        self.tracking.forward(|_, _| 0)?;
         let ground = &mut self.ground;
         self.loop_stats.forward(|stats: &LoopStats, _| {
             if stats.end_of_run != 0 {
@@ -131,6 +133,7 @@ impl VehicleLink {
             + self.loop_stats.sent
             + self.iteration_report.sent
             + self.current_gains.sent
+            + self.tracking.sent
     }
 
     /// Declares the gains queryable once a controller serves gains here. Until then a ground's
@@ -267,6 +270,7 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
         let iteration_report =
             Lane::open(&session, &services.iteration_report, endpoint, Downlink::IterationReport)?;
         let current_gains = Lane::open(&session, &services.current_gains, endpoint, Downlink::CurrentGains)?;
+        let tracking = Lane::open(&session, &services.tracking, endpoint, Downlink::Tracking)?;
         let state = Lane::open(&session, &services.state, endpoint, Downlink::State)?;
         let gains = services.gains.client()?;
         links.push(VehicleLink {
@@ -277,6 +281,7 @@ pub fn run(endpoints: &[Endpoint], config: zenoh::Config, poll: Duration) -> Res
             loop_stats,
             iteration_report,
             current_gains,
+            tracking,
             gains,
             pending: Vec::new(),
             ground: Presence::default(),

@@ -406,27 +406,23 @@ impl<V: Vehicle> Plant<V> {
                  as commander): {refusal}; the commander stays"
             );
         }
-        let response = self.core.refused_response();
-        active
-            .loan_uninit()
-            .ipc(|| "loan reset response".into())?
-            .write_payload(response)
-            .send()
-            .ipc(|| "send reset response".into())?;
-        Ok(())
+        send_reset_response(active, self.core.refused_response())
     }
 
     /// Answers a reset request (see [`Sequencer::reset_response`]).
     fn answer_reset(&mut self, active: ActiveReset) -> Result<(), IpcError> {
-        let response = self.core.reset_response(port_id_halves(self.state_pub.id().value()));
-        active
-            .loan_uninit()
-            .ipc(|| "loan reset response".into())?
-            .write_payload(response)
-            .send()
-            .ipc(|| "send reset response".into())?;
-        Ok(())
+        send_reset_response(active, self.core.reset_response(port_id_halves(self.state_pub.id().value())))
     }
+}
+
+fn send_reset_response(active: ActiveReset, response: ResetResponse) -> Result<(), IpcError> {
+    active
+        .loan_uninit()
+        .ipc(|| "loan reset response".into())?
+        .write_payload(response)
+        .send()
+        .ipc(|| "send reset response".into())?;
+    Ok(())
 }
 
 /// 1, 10, 100, ...: the counts worth a log line.

@@ -445,6 +445,22 @@ fn time_axis(data: &Data, flight: &Flight, value: impl Fn(&State) -> f64) -> Vec
     decimate(&points, 1500)
 }
 
+/// One line of `value` over time per chosen iteration, in the iteration's colour.
+fn iteration_lines(data: &Data, chosen: &[u32], value: impl Fn(&State) -> f64) -> Vec<Series> {
+    chosen
+        .iter()
+        .enumerate()
+        .map(|(i, k)| {
+            Series::new(
+                format!("iteration {k}"),
+                color(i),
+                Style::Line,
+                time_axis(data, &data.flights[k], &value),
+            )
+        })
+        .collect()
+}
+
 const AXIS_NAMES: [&str; 3] = ["x (north)", "y (east)", "z (down)"];
 
 /// Ground truth in the viewer's axes: east, up, north (NED's y, -z, x).
@@ -539,20 +555,9 @@ fn error_figure(data: &Data, reference: &ReferenceTable, chosen: &[u32]) -> Figu
             title: format!("{} tracking error", AXIS_NAMES[axis]),
             x_label: "t [s]".into(),
             y_label: format!("e_{} [m]", &AXIS_NAMES[axis][..1]),
-            series: chosen
-                .iter()
-                .enumerate()
-                .map(|(i, k)| {
-                    Series::new(
-                        format!("iteration {k}"),
-                        color(i),
-                        Style::Line,
-                        time_axis(data, &data.flights[k], |s| {
-                            reference.at(s.sample as usize).position_m[axis] - s.true_position_m[axis]
-                        }),
-                    )
-                })
-                .collect(),
+            series: iteration_lines(data, chosen, |s| {
+                reference.at(s.sample as usize).position_m[axis] - s.true_position_m[axis]
+            }),
             legend: axis == 0,
             ..Panel::default()
         })
@@ -663,18 +668,7 @@ fn attitude_figure(data: &Data, chosen: &[u32]) -> Figure {
             title: ANGLES[axis].into(),
             x_label: "t [s]".into(),
             y_label: format!("{} [rad]", ANGLES[axis].split(' ').nth(1).unwrap_or_default()),
-            series: chosen
-                .iter()
-                .enumerate()
-                .map(|(i, k)| {
-                    Series::new(
-                        format!("iteration {k}"),
-                        color(i),
-                        Style::Line,
-                        time_axis(data, &data.flights[k], |s| s.attitude_rad[axis]),
-                    )
-                })
-                .collect(),
+            series: iteration_lines(data, chosen, |s| s.attitude_rad[axis]),
             legend: axis == 0,
             ..Panel::default()
         })

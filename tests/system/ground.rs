@@ -3,7 +3,7 @@
 //! gains deployed across the link, a cut link, and what a stranger on the network gets.
 
 use crate::util::*;
-use rlilc_contract::wire::State;
+use rlilc_contract::wire::{State, Tracking};
 use rlilc_recorder::read::Recording;
 use std::io::{Read, Write};
 use std::net::{Shutdown, TcpListener, TcpStream};
@@ -130,6 +130,9 @@ fn the_ground_station_records_the_vehicle_over_zenoh_and_deploys_the_learned_gai
     let seqs: Vec<u64> = recording.decode::<State>().unwrap().iter().map(|s| s.value.seq).collect();
     assert!(seqs.len() >= 3 * 201, "{} states", seqs.len());
     assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "states out of order or missing");
+    // The controller's reference and error cross too: the ground can plot the error.
+    let tracking = recording.decode::<Tracking>().unwrap();
+    assert!(tracking.len() >= 3 * 201, "{} tracking samples on the ground", tracking.len());
     let line = ground.stderr.iter().find(|l| l.contains("states received")).expect("the ground link's count");
     assert!(line.contains(" 0 lost in 0 gap(s)"), "{line}");
 }

@@ -359,12 +359,7 @@ impl Ports {
                 }
                 Err(why) => log_line!("[controller] gains ({}, {}) refused: {why}", g.kp, g.kd),
             }
-            active
-                .loan_uninit()
-                .ipc(|| "loan gains response".into())?
-                .write_payload(response)
-                .send()
-                .ipc(|| "send gains response".into())?;
+            active.send_copy(response).ipc(|| "send gains response".into())?;
         }
         Ok(())
     }
@@ -445,14 +440,7 @@ fn send_reset_if_due(
 ) -> Result<()> {
     let Some(request) = run.reset_due(commander) else { return Ok(()) };
     let request = request.with_key(key);
-    *pending = Some(
-        client
-            .loan_uninit()
-            .ipc(|| "loan reset request".into())?
-            .write_payload(request)
-            .send()
-            .ipc(|| "send reset request".into())?,
-    );
+    *pending = Some(client.send_copy(request).ipc(|| "send reset request".into())?);
     if let Some(wake) = wake_plant {
         wake.notify().ipc(|| "notify plant".into())?;
     }

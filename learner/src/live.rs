@@ -173,12 +173,7 @@ impl LiveEnv {
 
 /// Sends a gains request and waits for the answer; a refusal is an error naming the reason.
 pub fn request_gains(client: &GainsClient, request: GainsRequest) -> Result<GainsResponse> {
-    let pending = client
-        .loan_uninit()
-        .ipc(|| "loan gains request".into())?
-        .write_payload(request)
-        .send()
-        .ipc(|| "send gains request".into())?;
+    let pending = client.send_copy(request).ipc(|| "send gains request".into())?;
     let deadline = Instant::now() + Duration::from_secs(20);
     loop {
         if let Some(response) = pending.receive().ipc(|| "receive gains response".into())? {

@@ -186,13 +186,7 @@ impl VehicleLink {
         if self.pending.len() >= most {
             return refuse(query, format!("{most} gains requests are in flight already"));
         }
-        let response = self
-            .gains
-            .loan_uninit()
-            .ipc(|| "loan gains request".into())?
-            .write_payload(request)
-            .send()
-            .ipc(|| "send gains request".into())?;
+        let response = self.gains.send_copy(request).ipc(|| "send gains request".into())?;
         self.pending.push(PendingGains {
             query,
             request,

@@ -416,13 +416,7 @@ impl<V: Vehicle> Plant<V> {
 }
 
 fn send_reset_response(active: ActiveReset, response: ResetResponse) -> Result<(), IpcError> {
-    active
-        .loan_uninit()
-        .ipc(|| "loan reset response".into())?
-        .write_payload(response)
-        .send()
-        .ipc(|| "send reset response".into())?;
-    Ok(())
+    active.send_copy(response).ipc(|| "send reset response".into())
 }
 
 /// 1, 10, 100, ...: the counts worth a log line.

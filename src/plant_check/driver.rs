@@ -310,10 +310,7 @@ impl<'a> Driver<'a> {
         let sent_at = self.trace.states.len();
         let pending = self
             .stranger_client
-            .loan_uninit()
-            .map_err(|e| format!("loan the second client's reset request: {e:?}"))?
-            .write_payload(request)
-            .send()
+            .send_copy(request)
             .map_err(|e| format!("send the second client's reset request: {e:?}"))?;
         if self.scenario.timing.plant_wait.needs_notification() {
             self.wake_plant.notify().map_err(|e| format!("notify the plant: {e:?}"))?;
@@ -346,13 +343,8 @@ impl<'a> Driver<'a> {
             ResetRequest::start(iteration, NoiseKey::of_run(self.scenario.seed, iteration), commander)
         }
         .with_key(self.key);
-        let pending = self
-            .reset_client
-            .loan_uninit()
-            .map_err(|e| format!("loan reset request: {e:?}"))?
-            .write_payload(request)
-            .send()
-            .map_err(|e| format!("send reset request: {e:?}"))?;
+        let pending =
+            self.reset_client.send_copy(request).map_err(|e| format!("send reset request: {e:?}"))?;
         if self.scenario.timing.plant_wait.needs_notification() {
             self.wake_plant.notify().map_err(|e| format!("notify the plant: {e:?}"))?;
         }

@@ -14,13 +14,6 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// `rlilc <subcommand> <args>` in the sandbox's directory (the tools take no domain).
-fn tool(sandbox: &Sandbox, subcommand: &str, args: &[&str]) -> std::process::Command {
-    let mut c = std::process::Command::new(rlilc());
-    c.arg(subcommand).args(args).current_dir(&sandbox.dir);
-    c
-}
-
 /// The recording a launch wrote, named in its JSON summary.
 fn recording_of(summary_json: &Path) -> PathBuf {
     let s = read_json(summary_json);
@@ -253,13 +246,13 @@ fn a_recorder_killed_mid_run_leaves_every_complete_chunk_readable() {
     assert_eq!(recovered, rec.messages.len());
 
     // Every reader reads what there is and says the file is incomplete.
-    let out = output(&mut tool(&sandbox, "report", &[path.to_str().unwrap()]));
+    let out = output(&mut sandbox.tool("report", &[path.to_str().unwrap()]));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("INCOMPLETE"));
     for reader in ["export", "replay"] {
         let mut command = match reader {
-            "export" => tool(&sandbox, "export", &["csv", path.to_str().unwrap()]),
-            _ => tool(&sandbox, "replay", &[path.to_str().unwrap()]),
+            "export" => sandbox.tool("export", &["csv", path.to_str().unwrap()]),
+            _ => sandbox.tool("replay", &[path.to_str().unwrap()]),
         };
         let out = output(&mut command);
         let err = String::from_utf8_lossy(&out.stderr);
@@ -313,7 +306,7 @@ fn report_and_export_read_what_the_launcher_records() {
     let path = recording_of(&json);
     let out_dir = sandbox.dir.join("report");
     let out =
-        output(&mut tool(&sandbox, "report", &[path.to_str().unwrap(), "--out", out_dir.to_str().unwrap()]));
+        output(&mut sandbox.tool("report", &[path.to_str().unwrap(), "--out", out_dir.to_str().unwrap()]));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("file: complete"), "{stdout}");
@@ -335,7 +328,7 @@ fn report_and_export_read_what_the_launcher_records() {
         if all_rows {
             args.push("--all-rows");
         }
-        let out = output(&mut tool(&sandbox, "export", &args));
+        let out = output(&mut sandbox.tool("export", &args));
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         String::from_utf8_lossy(&out.stdout).into_owned()
     };
@@ -413,7 +406,7 @@ fn no_recorder_and_no_overwrite() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("never overwritten"));
     assert_eq!(std::fs::read_to_string(&existing).unwrap(), "not a recording");
 
-    let out = output(&mut tool(&sandbox, "report", &[existing.to_str().unwrap()]));
+    let out = output(&mut sandbox.tool("report", &[existing.to_str().unwrap()]));
     assert_eq!(out.status.code(), Some(2), "a file that is not MCAP is bad input");
 
     let out = output(std::process::Command::new(env!("CARGO_BIN_EXE_rlilc-recorder")).arg("--help"));
@@ -505,11 +498,9 @@ fn a_damaged_recording_loses_only_its_damaged_chunk_and_says_so() {
 
     let damaged_arg = damaged_path.to_str().unwrap();
     let csv_dir = sandbox.dir.join("csv");
-    let out = output(&mut tool(
-        &sandbox,
-        "export",
-        &["csv", damaged_arg, "--all-rows", "--out", csv_dir.to_str().unwrap()],
-    ));
+    let out = output(
+        &mut sandbox.tool("export", &["csv", damaged_arg, "--all-rows", "--out", csv_dir.to_str().unwrap()]),
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let said: Vec<&str> = err.lines().filter(|l| l.contains("messages lost")).collect();
@@ -522,7 +513,7 @@ fn a_damaged_recording_loses_only_its_damaged_chunk_and_says_so() {
     assert_eq!(rows, rec.count(Topic::State), "every state of every other chunk is exported");
 
     let report_dir = sandbox.dir.join("report");
-    let out = output(&mut tool(&sandbox, "report", &[damaged_arg, "--out", report_dir.to_str().unwrap()]));
+    let out = output(&mut sandbox.tool("report", &[damaged_arg, "--out", report_dir.to_str().unwrap()]));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
     let said: Vec<&str> = stdout.lines().filter(|l| l.contains("messages lost")).collect();
@@ -531,19 +522,16 @@ fn a_damaged_recording_loses_only_its_damaged_chunk_and_says_so() {
     // One byte short: the end magic is cut, and nothing passes it off as complete.
     let cut_path = sandbox.dir.join("cut.mcap");
     std::fs::write(&cut_path, &bytes[..bytes.len() - 1]).unwrap();
-    let out = output(&mut tool(
-        &sandbox,
-        "report",
-        &[cut_path.to_str().unwrap(), "--out", report_dir.to_str().unwrap()],
-    ));
+    let out = output(
+        &mut sandbox.tool("report", &[cut_path.to_str().unwrap(), "--out", report_dir.to_str().unwrap()]),
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success() && stdout.contains("file: INCOMPLETE") && stdout.contains("end magic"),
         "{stdout}"
     );
     assert!(!stdout.contains("file: complete"), "{stdout}");
-    let out = output(&mut tool(
-        &sandbox,
+    let out = output(&mut sandbox.tool(
         "export",
         &["csv", cut_path.to_str().unwrap(), "--all-rows", "--out", csv_dir.to_str().unwrap()],
     ));

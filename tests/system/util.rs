@@ -48,13 +48,16 @@ impl Sandbox {
 
     /// A command for `rlilc <subcommand>` in this sandbox's domain.
     pub fn command(&self, subcommand: &str, args: &[&str]) -> Command {
+        let mut c = self.tool(subcommand, &["--domain", &self.domain]);
+        c.args(args);
+        c
+    }
+
+    /// `rlilc <subcommand> <args>` in the sandbox's directory, for the commands that open no
+    /// domain (report, export, compare without --live).
+    pub fn tool(&self, subcommand: &str, args: &[&str]) -> Command {
         let mut c = Command::new(rlilc());
-        c.arg(subcommand);
-        // `compare` opens a domain only to fly --live; elsewhere it takes no --domain.
-        if subcommand != "compare" || args.contains(&"--live") {
-            c.args(["--domain", &self.domain]);
-        }
-        c.args(args).current_dir(&self.dir);
+        c.arg(subcommand).args(args).current_dir(&self.dir);
         c
     }
 

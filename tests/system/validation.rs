@@ -117,7 +117,8 @@ fn gains_files_the_gains_service_would_refuse_are_not_flown() {
         let needle = "outside the configured bounds";
         refused(&sandbox, "launch", &["--run-dir", run_dir.to_str().unwrap(), "--gains", gains], needle);
         refused(&sandbox, "controller", &["--gains", gains], needle);
-        refused(&sandbox, "compare", &["--gains", gains, "--rows", "pid"], needle);
+        let compare = output(&mut sandbox.tool("compare", &["--gains", gains, "--rows", "pid"]));
+        is_refusal(&compare, &format!("compare --gains {gains}"), needle);
         assert!(!run_dir.exists(), "kp = {kp}: the launch started");
     }
 }
